@@ -1,0 +1,209 @@
+"""Fast P1 assembly of the model's weak forms (model.py) in periodic DOF space.
+
+For P1 every integral in ``model.weak_forms`` reduces, element by element, to a few products of
+constant gradients with coefficients taken at the centroid or the vertices. Everything that does
+not depend on the state is built once: element gradients and areas, the sparsity pattern of the
+node graph (shared by all four Jacobian blocks), and the position in the CSR data array of every
+element-local entry. A Jacobian assembly is then a handful of vectorised products and one
+``np.bincount`` per block, instead of scikit-fem's COO->CSR conversion. ``tests/test_assembly.py``
+checks this against ``skfem.asm`` of the forms themselves.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .mesh import Domain
+from .model import Parameters, mobility, reaction
+
+
+@dataclass
+class Blocks:
+    """The 2x2 block Jacobian dF/du, four CSR matrices on one sparsity pattern."""
+
+    hh: sp.csr_matrix
+    hA: sp.csr_matrix
+    Ah: sp.csr_matrix
+    AA: sp.csr_matrix
+
+    @property
+    def n(self) -> int:
+        return self.hh.shape[0]
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        n = self.n
+        xh, xA = x[:n], x[n:]
+        return np.concatenate([self.hh @ xh + self.hA @ xA, self.Ah @ xh + self.AA @ xA])
+
+    def full(self) -> sp.csr_matrix:
+        return sp.bmat([[self.hh, self.hA], [self.Ah, self.AA]], format="csr")
+
+
+class P1System:
+    """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
+
+    def __init__(self, domain: Domain, params: Parameters):
+        self.domain, self.params = domain, params
+        mesh = domain.mesh
+        p, t = mesh.p, mesh.t
+        self.n = n = domain.ndof
+        self.t = td = domain.dof[t]  # (3, ne) dof connectivity
+
+        # Element geometry: gradients G[e, a, :] of the barycentric basis, areas.
+        a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+        J = np.stack([b - a, c - a], axis=-1).transpose(1, 0, 2)  # (ne, 2, 2)
+        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+        inv_T = np.stack([np.stack([J[:, 1, 1], -J[:, 1, 0]], -1),
+                          np.stack([-J[:, 0, 1], J[:, 0, 0]], -1)], 1) / det[:, None, None]
+        ref = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
+        self.G = np.einsum("aj,eij->eai", ref, inv_T)  # (ne, 3, 2)
+        self.area = 0.5 * np.abs(det)
+        S = np.einsum("eai,ebi->eab", self.G, self.G)  # grad phi_a . grad phi_b
+
+        # Sparsity pattern of the dof graph and the scatter map of element-local entries.
+        rows = np.repeat(td.T, 3, axis=1).ravel()
+        cols = np.tile(td.T, (1, 3)).ravel()
+        keys = rows.astype(np.int64) * n + cols
+        ukeys = np.unique(keys)
+        self.pos = np.searchsorted(ukeys, keys)  # (ne*9,), row-major local (a, b)
+        self.indices = (ukeys % n).astype(np.int32)
+        self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
+        self.nnz = len(ukeys)
+        self.diag = np.searchsorted(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
+        self.vpos = td.T.ravel()  # element-vertex -> dof, for vertex-rule terms
+
+        self.mass = np.bincount(self.vpos, np.repeat(self.area / 3.0, 3), minlength=n)
+        self.laplace = self._scatter(self.area[:, None, None] * S)
+        self._L = self._csr(self.laplace)
+        self.S_area = (self.area[:, None, None] * S)  # reused by the mobility-weighted stiffness
+
+        # Outflow facets: endpoints (dofs), length and outward normal x-component.
+        f = domain.boundaries.get("outflow", np.zeros(0, int))
+        self.out = None
+        if len(f):
+            e = mesh.facets[:, f]
+            d = p[:, e[1]] - p[:, e[0]]
+            length = np.hypot(*d)
+            normal = np.stack([d[1], -d[0]]) / length
+            inward = p[:, t[:, mesh.f2t[0, f]]].mean(1) - p[:, e[0]]
+            normal *= np.sign((normal * inward).sum(0)) * -1.0
+            ed = domain.dof[e]
+            fr = np.repeat(ed.T, 2, axis=1).ravel()
+            fc = np.tile(ed.T, (1, 2)).ravel()
+            self.out = dict(e=ed, w=0.5 * length * normal[0] * params.alpha,
+                            pos=np.searchsorted(ukeys, fr.astype(np.int64) * n + fc))
+
+        self.dirichlet = dn = domain.boundary_dofs("inflow").astype(np.int64)
+        self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _scatter(self, local: np.ndarray) -> np.ndarray:
+        return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
+
+    def _csr(self, data: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def split(self, u):
+        return u[: self.n], u[self.n:]
+
+    def element_fields(self, h, A):
+        """Centroid values and constant gradient of h per element."""
+        he, Ae = h[self.t], A[self.t]  # (3, ne)
+        grad_h = np.einsum("ae,eai->ei", he, self.G)
+        return he, Ae, he.mean(0), Ae.mean(0), grad_h
+
+    # -- the operator --------------------------------------------------------------------------
+    def residual(self, u: np.ndarray) -> np.ndarray:
+        return self.evaluate(u, jacobian=False)[0]
+
+    def evaluate(self, u: np.ndarray, jacobian: bool = True):
+        """F(u) and, if asked, the Blocks of dF/du (before boundary conditions)."""
+        p = self.params
+        h, A = self.split(u)
+        he, Ae, hc, Ac, grad_h = self.element_fields(h, A)
+        g, g_h, g_A = mobility(hc, Ac)
+        # s[e, a] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a): transport test weights.
+        s = p.alpha * self.area[:, None] * (
+            np.einsum("ei,eai->ea", grad_h, self.G) / p.phi - self.G[:, :, 0])
+        hx = grad_h[:, 0]
+        f, f_A, f_h, f_hx = reaction(Ae.T, he.T, hx[:, None], p)  # (ne, 3) vertex values
+        w3 = (self.area / 3.0)[:, None]
+
+        Fh = np.bincount(self.vpos, (g[:, None] * s).ravel(), minlength=self.n)
+        FA = self.laplace_matvec(A) - np.bincount(self.vpos, (w3 * f).ravel(), minlength=self.n)
+        if self.out is not None:
+            o = self.out
+            gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
+            Fh += np.bincount(o["e"].ravel(), np.tile(o["w"] * gf, 2), minlength=self.n)
+        F = np.concatenate([Fh, FA])
+        if not jacobian:
+            return F, None
+
+        # hh: mobility-weighted stiffness + (d g / d h_b) s_a, with d h_c / d h_b = 1/3.
+        hh = (p.alpha / p.phi) * g[:, None, None] * self.S_area + (s * (g_h / 3.0)[:, None])[:, :, None]
+        hA = np.broadcast_to((s * (g_A / 3.0)[:, None])[:, :, None], hh.shape)
+        Ah = -(w3 * f_hx)[:, :, None] * self.G[:, None, :, 0]
+        d_hh, d_hA, d_Ah = self._scatter(hh), self._scatter(hA), self._scatter(Ah)
+        d_Ah[self.diag] -= np.bincount(self.vpos, (w3 * f_h).ravel(), minlength=self.n)
+        d_AA = self.laplace.copy()
+        d_AA[self.diag] -= np.bincount(self.vpos, (w3 * f_A).ravel(), minlength=self.n)
+        if self.out is not None:  # every local (a, b) entry of a facet is equal: d g_f / d u_b = g'/2
+            d_hh += np.bincount(o["pos"], np.repeat(o["w"] * gf_h * 0.5, 4), minlength=self.nnz)
+            d_hA += np.bincount(o["pos"], np.repeat(o["w"] * gf_A * 0.5, 4), minlength=self.nnz)
+        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)))
+
+    def laplace_matvec(self, A: np.ndarray) -> np.ndarray:
+        return self._L @ A
+
+    def total_mass(self, u: np.ndarray) -> float:
+        """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
+        return float(self.mass @ u[: self.n])
+
+
+
+def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True):
+    """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
+    unfolded mesh, then restricted to periodic dofs, ``P^T K P``. Slow; for tests and benchmarks."""
+    from skfem import CellBasis, ElementTriP1, FacetBasis, asm
+
+    from .model import CENTROID_RULE, MIDPOINT_RULE, VERTEX_RULE, weak_forms
+
+    forms = weak_forms(params)
+    mesh, P, n = domain.mesh, domain.P, domain.ndof
+    h, A = P @ u[:n], P @ u[n:]
+    bc = CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE)
+    bv = CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE)
+    wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
+    wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
+    Fh = asm(forms["transport"], bc, **wc)
+    FA = asm(forms["reaction_A"], bv, **wv)
+    out = domain.boundaries.get("outflow", [])
+    if len(out):
+        bf = FacetBasis(mesh, ElementTriP1(), facets=out, quadrature=MIDPOINT_RULE)
+        wf = dict(h=bf.interpolate(h), A=bf.interpolate(A))
+        Fh = Fh + asm(forms["outflow"], bf, **wf)
+    F = np.concatenate([P.T @ Fh, P.T @ FA])
+    if not jacobian:
+        return F, None
+    hh = asm(forms["transport_dh"], bc, **wc)
+    hA = asm(forms["transport_dA"], bc, **wc)
+    if len(out):
+        hh = hh + asm(forms["outflow_dh"], bf, **wf)
+        hA = hA + asm(forms["outflow_dA"], bf, **wf)
+    Ah = asm(forms["reaction_dh"], bv, **wv)
+    AA = asm(forms["reaction_dA"], bv, **wv)
+    r = lambda K: (P.T @ K @ P).tocsr()
+    return F, Blocks(r(hh), r(hA), r(Ah), r(AA))
+
+
+def reference_mass(domain: Domain) -> np.ndarray:
+    """Lumped mass: the vertex rule applied to int u v."""
+    from skfem import CellBasis, ElementTriP1, asm
+
+    from .model import VERTEX_RULE, weak_forms
+
+    bv = CellBasis(domain.mesh, ElementTriP1(), quadrature=VERTEX_RULE)
+    M = asm(weak_forms(Parameters())["mass"], bv)
+    return np.asarray((domain.P.T @ M @ domain.P).sum(1)).ravel()
