@@ -1,0 +1,118 @@
+"""Command line: ``fem-avalanche run CONFIG.toml --out DIR [--set section.key=value ...]``.
+
+Exit codes: 0 success, 2 bad input (config, mesh, output directory), 1 a run that stopped
+(its last state saved; continue with --restart).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import time
+
+from . import config as config_mod
+from .mesh import MeshError
+
+OUTPUT_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz")
+
+
+class UsageError(Exception):
+    pass
+
+
+class Progress:
+    """One status line on stderr: simulated time, dt, Newton and Krylov iterations."""
+
+    def __init__(self, stream=sys.stderr):
+        self.stream, self.tty = stream, stream.isatty()
+        self.last = 0.0
+
+    def __call__(self, row: dict, t_end: float):
+        now = time.perf_counter()
+        if now - self.last < (0.2 if self.tty else 10.0) and row["t"] < t_end:
+            return
+        self.last = now
+        frac = min(1.0, row["t"] / t_end)
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        line = (f"[{bar}] t={row['t']:.4g}/{t_end:g} dt={row['dt']:.2e} step={row['step']}"
+                f" newton={row['newton_iterations']} krylov={row['krylov_iterations']}"
+                f" mass_drift={row['mass_drift']:+.1e}")
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        self.stream.flush()
+
+    def close(self):
+        if self.tty:
+            self.stream.write("\n")
+
+
+def _prepare_out(out: str, restart: bool, force: bool):
+    if restart:
+        if not os.path.exists(os.path.join(out, "checkpoint.npz")):
+            raise UsageError(f"--restart: no checkpoint.npz in {out}")
+        return
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"--out {out} exists and is not a directory")
+    if os.path.isdir(out) and os.listdir(out):
+        if not force:
+            raise UsageError(f"output directory {out} is not empty; use --force to replace its results"
+                             " or --restart to continue the run")
+        for name in os.listdir(out):  # only what a run writes; anything else stays
+            if name in OUTPUT_NAMES or (name.startswith("fields_") and name.endswith(".vtu")):
+                os.unlink(os.path.join(out, name))
+
+
+def cmd_run(args) -> int:
+    from .simulation import RunError, Simulation
+
+    cfg = config_mod.load(args.config, args.set)
+    _prepare_out(args.out, args.restart, args.force)
+    if args.restart:
+        saved = config_mod.load(os.path.join(args.out, "config.toml"))
+        diff = config_mod.restart_differences(saved, cfg)
+        if diff:
+            raise UsageError("--restart with a config that changes the run: " + "; ".join(diff))
+    sim = Simulation(cfg)
+    print(f"mesh: {sim.domain.describe()}", file=sys.stderr)
+    progress = Progress()
+    try:
+        s = sim.run(args.out, restart=args.restart, progress=progress)
+    except RunError as exc:
+        progress.close()
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    progress.close()
+    print(f"done: t = {s['t']:g} in {s['steps']} steps ({s['rejected']} rejected), {s['wall_seconds']:.1f} s wall\n"
+          f"  mass drift {s['mass_drift']:+.2e}; h in [{s['h_min']:.4g}, {s['h_max']:.4g}]; A_max {s['A_max']:.4g}"
+          f" (min before clipping {s['A_min_raw']:.1e})\n"
+          f"  front speed {s['front_speed']:.4g}; Newton {s['newton_per_step']:.2f}/step,"
+          f" Krylov {s['krylov_per_step']:.1f}/step\n"
+          f"  output: {os.path.join(args.out, 'fields.pvd')} (open in ParaView), diagnostics.csv")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="fem-avalanche", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="time-dependent run from a TOML config")
+    run.add_argument("config", help="TOML file ([mesh], [parameters], [initial], [time], [solver], [output])")
+    run.add_argument("--out", required=True, help="output directory")
+    run.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                     help="override one config entry (repeatable)")
+    run.add_argument("--restart", action="store_true", help="continue from DIR/checkpoint.npz")
+    run.add_argument("--force", action="store_true", help="replace the results in a non-empty DIR")
+    run.set_defaults(func=cmd_run)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (config_mod.ConfigError, MeshError, UsageError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

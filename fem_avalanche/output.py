@@ -1,0 +1,124 @@
+"""Run output: a ParaView time series (PVD index of VTU files), diagnostics.csv, checkpoints.
+
+Every file is written to a temporary name in the same directory and renamed into place, so a
+crash never leaves a half-written file, and the PVD index is rewritten after each VTU so that a
+running (or crashed) run still opens in ParaView. Fields are point data on the unfolded mesh:
+periodic images carry the value of their dof.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .mesh import Domain
+
+CHECKPOINT = "checkpoint.npz"
+DIAGNOSTICS = "diagnostics.csv"
+PVD = "fields.pvd"
+
+
+def atomic_write(path: str, write) -> None:
+    """Call write(tmp_path), then rename tmp_path to path."""
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_text(path: str, text: str) -> None:
+    def write(tmp):
+        with open(tmp, "w") as f:
+            f.write(text)
+    atomic_write(path, write)
+
+
+class SeriesWriter:
+    """fields_NNNNNN.vtu files with point data h and A, indexed by fields.pvd."""
+
+    def __init__(self, out_dir: str, domain: Domain, entries: list | None = None):
+        import meshio
+
+        self.out_dir, self.domain = out_dir, domain
+        self.entries = list(entries or [])  # (t, filename)
+        p = domain.mesh.p
+        self._mesh = meshio.Mesh(np.vstack([p, np.zeros(p.shape[1])]).T,
+                                 [("triangle", domain.mesh.t.T.astype(np.int64))])
+
+    def write(self, t: float, u: np.ndarray, extra: dict | None = None) -> str:
+        import meshio
+
+        n, dof = self.domain.ndof, self.domain.dof
+        name = f"fields_{len(self.entries):06d}.vtu"
+        self._mesh.point_data = {"h": u[:n][dof], "A": u[n:][dof], **(extra or {})}
+        self._mesh.field_data = {"TIME": np.array([t])}
+        atomic_write(os.path.join(self.out_dir, name),
+                     lambda tmp: meshio.write(tmp, self._mesh, file_format="vtu"))
+        self.entries.append((float(t), name))
+        self._write_index()
+        return name
+
+    def _write_index(self):
+        rows = "\n".join(f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>'
+                         for t, f in self.entries)
+        atomic_text(os.path.join(self.out_dir, PVD),
+                    '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+                    f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+
+
+class DiagnosticsLog:
+    """One CSV row per accepted step; on restart, rows past the checkpoint are dropped."""
+
+    def __init__(self, path: str, columns: list, keep_rows: int | None = None):
+        self.path, self.columns = path, columns
+        if keep_rows is None or not os.path.exists(path):
+            atomic_text(path, ",".join(columns) + "\n")
+        else:
+            with open(path) as f:
+                lines = f.readlines()
+            atomic_text(path, "".join(lines[: keep_rows + 1]))
+        self._file = open(path, "a", newline="")
+        self._csv = csv.writer(self._file)
+
+    def append(self, row: dict):
+        self._csv.writerow([_fmt(row[c]) for c in self.columns])
+        self._file.flush()
+
+    def close(self):
+        self._file.close()
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def read_diagnostics(path: str) -> dict:
+    """diagnostics.csv as a dict of float arrays."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {k: np.atleast_1d(data[k]) for k in data.dtype.names}
+
+
+def save_checkpoint(out_dir: str, **arrays) -> None:
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    atomic_write(os.path.join(out_dir, CHECKPOINT), write)
+
+
+def load_checkpoint(out_dir: str) -> dict:
+    path = os.path.join(out_dir, CHECKPOINT)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no checkpoint to restart from: {path}")
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}

@@ -1,0 +1,153 @@
+"""A run, set up from a config: config -> mesh -> model -> stepper -> output.
+
+``Simulation(cfg).run(out_dir)`` writes ``fields.pvd`` + ``fields_*.vtu`` every
+``output.interval``, a ``diagnostics.csv`` row per accepted step, the resolved ``config.toml``
+and a ``checkpoint.npz`` at every output; ``run(out_dir, restart=True)`` continues from it.
+If the time step collapses, the last accepted state is written out and checkpointed before the
+error is raised, so nothing computed is lost.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from . import config as config_mod
+from . import mesh as mesh_mod
+from .analysis import FrontTracker
+from .assembly import P1System
+from .initial import Initial
+from .linalg import LinearSolver
+from .model import Parameters
+from .output import (DIAGNOSTICS, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
+                     read_diagnostics, save_checkpoint)
+from .timestep import BDF2, NewtonOptions, State, TimeOptions, TimeStepError
+
+COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "h_min", "h_max", "A_max", "A_min_raw",
+           "front_x_mean", "front_x_rms", "newton_iterations", "krylov_iterations", "residual",
+           "error_estimate", "rejected", "wall_seconds"]
+
+
+class RunError(RuntimeError):
+    """The run stopped; its last state is saved (message says where)."""
+
+
+def build_domain(m: dict) -> mesh_mod.Domain:
+    sides = {s: m[s] for s in mesh_mod.SIDES}
+    if m["kind"] == "rectangle":
+        return mesh_mod.rectangle(m["Lx"], m["Ly"], m["dx"], m["dy"] or None, **sides)
+    if m["kind"] == "unstructured":
+        return mesh_mod.gmsh_rectangle(m["Lx"], m["Ly"], m["dx"], **sides)
+    return mesh_mod.load(m["file"], periodic=m["periodic"])
+
+
+class Simulation:
+    def __init__(self, cfg: dict):
+        self.cfg = cfg
+        self.domain = build_domain(cfg["mesh"])
+        self.params = Parameters(**cfg["parameters"])
+        self.initial = Initial(**cfg["initial"])
+        self.system = S = P1System(self.domain, self.params)
+        s, t = cfg["solver"], cfg["time"]
+        solver = LinearSolver(s["linear"], s["direct_max_dofs"], s["krylov_rtol"], s["krylov_maxiter"])
+        h_in = cfg["boundary"]["h_in"] or self.initial.h0
+        self.stepper = BDF2(S, solver, TimeOptions(**t),
+                            NewtonOptions(s["newton_tol"], s["newton_max_iter"], s["clip_negative_A"]),
+                            u_dirichlet=np.concatenate([np.full(S.n, h_in), np.zeros(S.n)]))
+
+    def output_times(self, start_index: int) -> list[tuple[int, float]]:
+        dt, t_end = self.cfg["output"]["interval"], self.cfg["time"]["t_end"]
+        out, k = [], start_index
+        while k * dt < t_end - 1e-9 * dt:
+            out.append((k, k * dt))
+            k += 1
+        return out + [(k, t_end)]
+
+    def run(self, out_dir: str, restart: bool = False, progress=None) -> dict:
+        S, dom = self.system, self.domain
+        os.makedirs(out_dir, exist_ok=True)
+        tracker = FrontTracker(dom, S.mass)
+        wall0 = time.perf_counter()
+        if restart:
+            ck = load_checkpoint(out_dir)
+            state = State(times=list(ck["times"]), states=list(ck["states"]), dt_next=float(ck["dt_next"]),
+                          steps=int(ck["steps"]), rejected=int(ck["rejected"]), error=float(ck["error"]))
+            if state.u.shape != (2 * S.n,):
+                raise RunError(f"checkpoint in {out_dir} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}")
+            tracker.previous = ck["front"] if ck["front"].size else None
+            writer = SeriesWriter(out_dir, dom, list(zip(ck["entry_t"].tolist(), ck["entry_file"].tolist())))
+            mass0, next_out, wall_before = float(ck["mass0"]), int(ck["next_output"]), float(ck["wall"])
+            log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS, keep_rows=state.steps)
+        else:
+            state = self.stepper.initial_state(self.initial(dom))
+            writer = SeriesWriter(out_dir, dom)
+            mass0, next_out, wall_before = S.total_mass(state.u), 0, 0.0
+            log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS)
+            tracker.summary(state.u[S.n:])
+        atomic_text(os.path.join(out_dir, "config.toml"), config_mod.to_toml(self.cfg))
+
+        def checkpoint(state, next_output):
+            save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
+                            dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
+                            front=tracker.previous if tracker.previous is not None else np.zeros(0),
+                            entry_t=np.array([e[0] for e in writer.entries]),
+                            entry_file=np.array([e[1] for e in writer.entries]),
+                            mass0=mass0, next_output=next_output,
+                            wall=wall_before + time.perf_counter() - wall0)
+
+        def on_step(state, rep):
+            h, A = state.u[: S.n], state.u[S.n:]
+            mass = S.total_mass(state.u)
+            xm, xr = tracker.summary(A)
+            row = dict(step=state.steps, t=state.t, dt=rep.dt, mass=mass, mass_drift=mass / mass0 - 1.0,
+                       h_min=float(h.min()), h_max=float(h.max()), A_max=float(A.max()), A_min_raw=rep.A_min_raw,
+                       front_x_mean=xm, front_x_rms=xr, newton_iterations=rep.newton_iterations,
+                       krylov_iterations=rep.krylov_iterations, residual=rep.residuals[-1],
+                       error_estimate=rep.error, rejected=rep.rejected,
+                       wall_seconds=wall_before + time.perf_counter() - wall0)
+            log.append(row)
+            if progress is not None:
+                progress(row, self.cfg["time"]["t_end"])
+
+        try:
+            for k, t_out in self.output_times(next_out):
+                if t_out > state.t + 1e-12 * max(1.0, t_out):
+                    state = self.stepper.advance(state, t_out, on_step)
+                if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
+                    writer.write(state.t, state.u)
+                checkpoint(state, k + 1)
+        except (TimeStepError, KeyboardInterrupt) as exc:
+            writer.write(state.t, state.u)
+            checkpoint(state, k)
+            log.close()
+            why = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)
+            detail = getattr(self.stepper, "last_failure", "")
+            raise RunError(f"{why}{'; last Newton failure: ' + detail if detail else ''}."
+                           f" The last accepted state (t = {state.t:.6g}) is saved in {out_dir};"
+                           " continue with --restart") from exc
+        log.close()
+        return self.summary(out_dir, state, mass0)
+
+    def summary(self, out_dir: str, state: State, mass0: float) -> dict:
+        S = self.system
+        d = read_diagnostics(os.path.join(out_dir, DIAGNOSTICS))
+        h, A = state.u[: S.n], state.u[S.n:]
+        speed = front_speed(d["t"], d["front_x_mean"]) if len(d["t"]) > 2 else float("nan")
+        return dict(t=state.t, steps=state.steps, rejected=state.rejected,
+                    mass_drift=S.total_mass(state.u) / mass0 - 1.0, h_min=float(h.min()),
+                    h_max=float(h.max()), A_max=float(A.max()),
+                    A_min_raw=float(np.min(d["A_min_raw"])) if len(d["t"]) else 0.0,
+                    front_speed=speed,
+                    newton_per_step=float(np.mean(d["newton_iterations"])) if len(d["t"]) else 0.0,
+                    krylov_per_step=float(np.mean(d["krylov_iterations"])) if len(d["t"]) else 0.0,
+                    wall_seconds=float(d["wall_seconds"][-1]) if len(d["t"]) else 0.0,
+                    mesh=self.domain.describe(), out_dir=out_dir)
+
+
+def front_speed(t: np.ndarray, x: np.ndarray, after: float = 0.5) -> float:
+    """Least-squares slope of the front position over the last (1 - after) of the run."""
+    ok = np.isfinite(x) & (t >= t[0] + after * (t[-1] - t[0]))
+    if ok.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(t[ok], x[ok], 1)[0])

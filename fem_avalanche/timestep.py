@@ -1,0 +1,254 @@
+"""Implicit time stepping: variable-step BDF2 (started by backward Euler), coupled Newton.
+
+Each step solves, for u = (h, A) at t_{n+1} = t_n + k, with omega = k / k_{n-1},
+
+    M (a0 u + a1 u_n + a2 u_{n-1}) / k + F(u) = 0,
+    a0 = (1 + 2 omega) / (1 + omega),  a1 = -(1 + omega),  a2 = omega^2 / (1 + omega),
+
+(the first step: backward Euler, a0 = 1, a1 = -1, a2 = 0), with inflow rows replaced by
+u = u_D. Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
+grows, and stops when the weighted update ||du / (atol + rtol |u|)||_inf <= newton_tol.
+
+Local error (Milne device): with the quadratic extrapolant u_p through the last three states,
+    err ~ r / (1 + r) ||u - u_p||,   r = k (1 + omega) / ((1 + 2 omega)(k + k_{n-1} + k_{n-2})),
+in the same weighted max-norm. A step with err > 1 or a failed Newton solve is rejected and
+retried with a smaller k; k never grows by more than ``max_growth`` (< 1 + sqrt 2, BDF2's
+zero-stability bound for increasing steps).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .assembly import P1System
+from .linalg import LinearSolveError, LinearSolver
+
+
+class NewtonError(RuntimeError):
+    pass
+
+
+class TimeStepError(RuntimeError):
+    """The step size fell below dt_min: the run cannot continue (the last good state is kept)."""
+
+
+@dataclass
+class TimeOptions:
+    t_end: float = 100.0
+    dt_init: float = 1e-2
+    dt_min: float = 1e-7
+    dt_max: float = 5.0
+    rtol: float = 1e-3
+    atol: float = 1e-3
+    adaptive: bool = True
+    max_growth: float = 2.0
+
+
+@dataclass
+class NewtonOptions:
+    tol: float = 1e-6
+    max_iter: int = 12
+    clip_negative_A: bool = True
+
+
+@dataclass
+class StepReport:
+    t: float
+    dt: float
+    newton_iterations: int
+    krylov_iterations: int
+    residuals: list
+    error: float
+    rejected: int
+    A_min_raw: float
+    seconds: float
+
+
+@dataclass
+class State:
+    """What a restart needs: the last three (t, u) and the proposed next step."""
+
+    times: list
+    states: list
+    dt_next: float
+    steps: int = 0
+    rejected: int = 0
+    error: float = 1.0  # last accepted error estimate, for the PI controller
+
+    @property
+    def t(self) -> float:
+        return self.times[-1]
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.states[-1]
+
+
+@dataclass
+class BDF2:
+    system: P1System
+    solver: LinearSolver
+    time: TimeOptions = field(default_factory=TimeOptions)
+    newton: NewtonOptions = field(default_factory=NewtonOptions)
+    u_dirichlet: np.ndarray | None = None  # full-length vector; only its Dirichlet entries matter
+
+    def __post_init__(self):
+        S = self.system
+        self.M = np.concatenate([S.mass, S.mass])
+        d = S.dirichlet
+        self.bc = np.concatenate([d, d + S.n])
+        rows = np.repeat(np.arange(S.n), np.diff(S.indptr))
+        self._bc_entries = np.isin(rows, d)  # CSR data entries in Dirichlet rows
+
+    # -- public --------------------------------------------------------------------------------
+    def initial_state(self, u0: np.ndarray, t0: float = 0.0) -> State:
+        u0 = self.apply_dirichlet_values(np.array(u0, dtype=float))
+        return State(times=[t0], states=[u0], dt_next=self.time.dt_init)
+
+    def apply_dirichlet_values(self, u):
+        if len(self.bc):
+            u[self.bc] = self.u_dirichlet[self.bc]
+        return u
+
+    def advance(self, state: State, t_target: float, on_step=None) -> State:
+        """Step until t_target (hit exactly), calling on_step(state, report) after each step."""
+        while t_target - state.t > 1e-12 * max(1.0, abs(t_target)):
+            remaining = t_target - state.t
+            dt = state.dt_next
+            if remaining <= 1.05 * dt:
+                dt = remaining
+            elif remaining < 2.0 * dt:
+                dt = 0.5 * remaining  # two equal steps instead of a sliver
+            state, report = self.step(state, dt)
+            if on_step is not None:
+                on_step(state, report)
+        return state
+
+    def step(self, state: State, dt: float) -> tuple[State, StepReport]:
+        """One accepted step (retrying with smaller dt as needed)."""
+        opts = self.time
+        rejected = 0
+        start = time.perf_counter()
+        while True:
+            if dt < opts.dt_min:
+                raise TimeStepError(f"time step {dt:.3e} fell below time.dt_min = {opts.dt_min:.1e} at t = {state.t:.6g}")
+            try:
+                u, rep = self._solve_step(state, dt)
+            except (NewtonError, LinearSolveError) as exc:
+                rejected += 1
+                self.last_failure = str(exc)
+                dt *= 0.25
+                continue
+            err = self._error(state, u, dt)
+            if opts.adaptive and err > 1.0:
+                rejected += 1
+                dt *= max(0.2, 0.9 * err ** (-1.0 / 3.0))
+                continue
+            break
+        dt_next = dt
+        if opts.adaptive and np.isfinite(err) and err > 0:
+            # PI step-size control (Gustafsson): smoother than err^(-1/3) alone, fewer rejections.
+            e = max(err, 1e-10)
+            dt_next = dt * min(opts.max_growth, max(0.2, 0.9 * e ** (-0.7 / 3.0) * max(state.error, 1e-10) ** (0.4 / 3.0)))
+        dt_next = min(dt_next, opts.dt_max, opts.max_growth * dt)
+        a_min = float(u[self.system.n:].min())
+        if self.newton.clip_negative_A:
+            np.maximum(u[self.system.n:], 0.0, out=u[self.system.n:])
+        new = State(times=(state.times + [state.t + dt])[-3:], states=(state.states + [u])[-3:],
+                    dt_next=dt_next, steps=state.steps + 1, rejected=state.rejected + rejected,
+                    error=float(err) if np.isfinite(err) and err > 0 else state.error)
+        report = StepReport(t=new.t, dt=dt, newton_iterations=rep["newton"], krylov_iterations=rep["krylov"],
+                            residuals=rep["residuals"], error=float(err), rejected=rejected,
+                            A_min_raw=a_min, seconds=time.perf_counter() - start)
+        return new, report
+
+    # -- internals -----------------------------------------------------------------------------
+    def coefficients(self, state: State, dt: float):
+        """BDF coefficients (a0, a1, a2) for a step of size dt from this history."""
+        if len(state.times) < 2:
+            return 1.0, -1.0, 0.0
+        w = dt / (state.times[-1] - state.times[-2])
+        return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
+
+    def _predictor(self, state: State, dt: float):
+        """Extrapolation of the history to t + dt (quadratic if three states are known)."""
+        ts, us = state.times, state.states
+        t = ts[-1] + dt
+        if len(ts) == 1:
+            return us[-1].copy()
+        pred = np.zeros_like(us[-1])
+        for i, ti in enumerate(ts):
+            li = np.prod([(t - tj) / (ti - tj) for j, tj in enumerate(ts) if j != i])
+            pred += li * us[i]
+        return pred
+
+    def _error(self, state: State, u, dt) -> float:
+        if len(state.times) < 3:
+            return 0.0 if self.time.adaptive else float("nan")
+        k1 = state.times[-1] - state.times[-2]
+        k2 = state.times[-2] - state.times[-3]
+        w = dt / k1
+        r = dt * (1 + w) / ((1 + 2 * w) * (dt + k1 + k2))
+        return r / (1 + r) * self.weighted_norm(u - self._predictor(state, dt), u)
+
+    def weighted_norm(self, du, u) -> float:
+        return float(np.max(np.abs(du) / (self.time.atol + self.time.rtol * np.abs(u))))
+
+    def _residual(self, u, hist, a0, dt, jacobian):
+        S = self.system
+        F, B = S.evaluate(u, jacobian=jacobian)
+        R = self.M * (a0 * u + hist) / dt + F
+        if len(self.bc):
+            R[self.bc] = u[self.bc] - self.u_dirichlet[self.bc]
+        if B is not None:
+            c = a0 / dt
+            B.hh.data[S.diag] += c * S.mass
+            B.AA.data[S.diag] += c * S.mass
+            if len(self.bc):
+                for K in (B.hh, B.hA, B.Ah, B.AA):
+                    K.data[self._bc_entries] = 0.0
+                B.hh.data[S.diag[S.dirichlet]] = 1.0
+                B.AA.data[S.diag[S.dirichlet]] = 1.0
+        return R, B
+
+    def _solve_step(self, state: State, dt: float):
+        S, opts = self.system, self.newton
+        a0, a1, a2 = self.coefficients(state, dt)
+        hist = a1 * state.states[-1] + (a2 * state.states[-2] if a2 else 0.0)
+        u = self._predictor(state, dt)
+        u[S.n:] = np.maximum(u[S.n:], 0.0)
+        if u[: S.n].min() <= 0:
+            u = state.u.copy()
+        u = self.apply_dirichlet_values(u)
+        self.solver.new_step()
+        R, J = self._residual(u, hist, a0, dt, True)
+        residuals = [float(np.linalg.norm(R))]
+        krylov = 0
+        for it in range(1, opts.max_iter + 1):
+            du, lin = self.solver.solve(J, -R)
+            krylov += lin.iterations
+            if S.closed:
+                # Make the correction satisfy the linearized mass balance exactly
+                # (sum of h-rows is linear in h), so an inexact Krylov solve cannot leak mass.
+                c = a0 / dt
+                du[: S.n] -= (R[: S.n].sum() + c * (S.mass @ du[: S.n])) / (c * S.mass.sum())
+            s, rnorm = 1.0, residuals[-1]
+            while True:
+                trial = u + s * du
+                ok = np.all(np.isfinite(trial)) and trial[: S.n].min() > 0
+                if ok:
+                    converged = s == 1.0 and self.weighted_norm(du, trial) <= opts.tol
+                    R_t, J_t = self._residual(trial, hist, a0, dt, not converged)
+                    r_t = float(np.linalg.norm(R_t))
+                    if r_t < rnorm or converged or s < 1.0 / 8.0:
+                        break
+                s *= 0.5
+                if s < 1.0 / 64.0:
+                    raise NewtonError(f"Newton line search failed at iteration {it} (residual {rnorm:.3e})")
+            u, R, J = trial, R_t, J_t
+            residuals.append(r_t)
+            if converged:
+                return u, dict(newton=it, krylov=krylov, residuals=residuals)
+        raise NewtonError(f"Newton did not converge in {opts.max_iter} iterations; residuals {residuals}")
