@@ -98,8 +98,8 @@ class DiagnosticsLog:
 
 
 def _fmt(v):
-    if isinstance(v, float):
-        return repr(v)
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
     return v
 
 

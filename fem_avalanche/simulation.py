@@ -71,7 +71,7 @@ class Simulation:
         wall0 = time.perf_counter()
         if restart:
             ck = load_checkpoint(out_dir)
-            state = State(times=list(ck["times"]), states=list(ck["states"]), dt_next=float(ck["dt_next"]),
+            state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]), dt_next=float(ck["dt_next"]),
                           steps=int(ck["steps"]), rejected=int(ck["rejected"]), error=float(ck["error"]))
             if state.u.shape != (2 * S.n,):
                 raise RunError(f"checkpoint in {out_dir} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}")

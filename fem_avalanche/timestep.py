@@ -199,7 +199,9 @@ class BDF2:
     def _residual(self, u, hist, a0, dt, jacobian):
         S = self.system
         F, B = S.evaluate(u, jacobian=jacobian)
-        R = self.M * (a0 * u + hist) / dt + F
+        un, back = hist
+        # a0 u + a1 u_n + a2 u_{n-1} written with a1 = -(a0 + a2): a still state has R = 0 exactly
+        R = self.M * (a0 * (u - un) + back) / dt + F
         if len(self.bc):
             R[self.bc] = u[self.bc] - self.u_dirichlet[self.bc]
         if B is not None:
@@ -215,8 +217,8 @@ class BDF2:
 
     def _solve_step(self, state: State, dt: float):
         S, opts = self.system, self.newton
-        a0, a1, a2 = self.coefficients(state, dt)
-        hist = a1 * state.states[-1] + (a2 * state.states[-2] if a2 else 0.0)
+        a0, _, a2 = self.coefficients(state, dt)
+        hist = (state.u, a2 * (state.states[-2] - state.u) if a2 else 0.0)
         u = self._predictor(state, dt)
         u[S.n:] = np.maximum(u[S.n:], 0.0)
         if u[: S.n].min() <= 0:

@@ -1,0 +1,68 @@
+"""The fast P1 kernels compute exactly the scikit-fem weak forms, and dF/du is F's derivative."""
+import os
+
+import numpy as np
+import pytest
+
+from conftest import MESHES, random_state
+from fem_avalanche import assembly, mesh, model
+
+PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
+
+DOMAINS = {
+    "structured periodic": lambda: mesh.rectangle(12, 6, 1.0, 0.75),
+    "unstructured periodic": lambda: mesh.gmsh_rectangle(12, 6, 1.1),
+    "walled strip (periodic x)": lambda: mesh.load(os.path.join(MESHES, "strip_walled.msh"), periodic="x"),
+    "open chute": lambda: mesh.load(os.path.join(MESHES, "chute_small.msh")),
+}
+
+
+@pytest.fixture(params=list(DOMAINS), scope="module")
+def domain(request):
+    return DOMAINS[request.param]()
+
+
+def test_fast_assembly_equals_skfem_forms(domain, rng):
+    S = assembly.P1System(domain, PARAMS)
+    u = random_state(S.n, rng)
+    F, J = S.evaluate(u)
+    F_ref, J_ref = assembly.reference_evaluate(domain, PARAMS, u)
+    scale = np.abs(F_ref).max()
+    assert np.abs(F - F_ref).max() <= 1e-12 * scale
+    for name in ("hh", "hA", "Ah", "AA"):
+        a, b = getattr(J, name), getattr(J_ref, name)
+        assert abs(a - b).max() <= 1e-12 * max(abs(b).max(), 1e-300), name
+    np.testing.assert_allclose(S.mass, assembly.reference_mass(domain), rtol=1e-13)
+
+
+def test_jacobian_matches_finite_differences(domain, rng):
+    """Central differences of F along random directions; error must shrink like eps^2."""
+    S = assembly.P1System(domain, PARAMS)
+    u = random_state(S.n, rng, A_shift=0.05)  # keep A away from the kink of max(A, 0)
+    _, J = S.evaluate(u)
+    d = rng.standard_normal(2 * S.n)
+    errs = []
+    for eps in (1e-3, 1e-4):
+        fd = (S.residual(u + eps * d) - S.residual(u - eps * d)) / (2 * eps)
+        errs.append(np.abs(fd - J.matvec(d)).max() / np.abs(J.matvec(d)).max())
+    assert errs[1] < 1e-6
+    assert errs[1] < 0.05 * errs[0]  # second-order convergence of the difference quotient
+
+
+def test_transport_rows_sum_to_zero_on_closed_domains(rng):
+    """No flux leaves a periodic or walled domain: sum_i F_h,i = 0 for any state (exact mass)."""
+    for make in (DOMAINS["structured periodic"], DOMAINS["walled strip (periodic x)"]):
+        S = assembly.P1System(make(), PARAMS)
+        F = S.residual(random_state(S.n, rng))
+        assert abs(F[: S.n].sum()) < 1e-12 * np.abs(F[: S.n]).sum()
+
+
+def test_outflow_removes_mass_at_the_advective_rate(rng):
+    """On the open chute, -sum F_h = int_outflow alpha h^3 A+ n_x ds (midpoint rule), nothing else."""
+    dom = DOMAINS["open chute"]()
+    S = assembly.P1System(dom, PARAMS)
+    h = np.full(S.n, 3.0)
+    A = np.full(S.n, 0.5)
+    F = S.residual(np.concatenate([h, A]))
+    outflow_length = 10.0
+    assert F[: S.n].sum() == pytest.approx(PARAMS.alpha * 27.0 * 0.5 * outflow_length, rel=1e-12)

@@ -1,0 +1,92 @@
+"""The command line: a run writes a ParaView series; bad input exits 2 naming the problem."""
+import os
+import xml.etree.ElementTree as ET
+
+import meshio
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES
+from fem_avalanche.cli import main
+
+TINY = ["--set", "mesh.Lx=20.0", "--set", "mesh.Ly=2.0", "--set", "mesh.dx=1.0", "--set", "time.t_end=1.0",
+        "--set", "output.interval=0.5", "--set", "initial.x_center=5.0"]
+QUICK = os.path.join(EXAMPLES, "quickstart.toml")
+
+
+def test_run_writes_a_paraview_series(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert main(["run", QUICK, "--out", out] + TINY) == 0
+    assert "done: t = 1" in capsys.readouterr().out
+    root = ET.parse(os.path.join(out, "fields.pvd")).getroot()
+    sets = root.findall("./Collection/DataSet")
+    assert [float(s.get("timestep")) for s in sets] == [0.0, 0.5, 1.0]
+    m = meshio.read(os.path.join(out, sets[-1].get("file")))
+    assert set(m.point_data) >= {"h", "A"}
+    # unfolded geometry: all nodes of the periodic rectangle, no element longer than a cell
+    assert len(m.points) == 21 * 3
+    tri = m.cells_dict["triangle"]
+    span = np.ptp(m.points[tri][:, :, 0], axis=1)
+    assert span.max() <= 1.0 + 1e-12
+    # periodic images carry the same value
+    left = np.isclose(m.points[:, 0], 0.0)
+    right = np.isclose(m.points[:, 0], 20.0)
+    order_l = np.argsort(m.points[left, 1])
+    order_r = np.argsort(m.points[right, 1])
+    np.testing.assert_array_equal(m.point_data["h"][left][order_l], m.point_data["h"][right][order_r])
+    for name in ("diagnostics.csv", "config.toml", "checkpoint.npz"):
+        assert os.path.exists(os.path.join(out, name))
+    header = open(os.path.join(out, "diagnostics.csv")).readline().strip().split(",")
+    for col in ("t", "dt", "mass", "h_max", "A_max", "front_x_mean", "front_x_rms",
+                "newton_iterations", "krylov_iterations"):
+        assert col in header
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "parameters.alpha=0.0"], "parameters.alpha"),
+    (["--set", "parameters.alpha=-1.0"], "parameters.alpha"),
+    (["--set", "initial.h0=-2.0"], "initial.h0"),
+    (["--set", "mesh.dx=-0.5"], "mesh.dx"),
+    (["--set", "parameters.gamma=1.0"], "parameters.gamma"),
+    (["--set", "parameters.alpha='x'"], "parameters.alpha"),
+    (["--set", "alpha=0.1"], "section.key=value"),
+    (["--set", 'mesh.kind="file"', "--set", 'mesh.file="nowhere.msh"'], "nowhere.msh"),
+    (["--set", 'mesh.left="wall"'], "mesh.left and mesh.right"),
+])
+def test_bad_input_exits_2_naming_the_key(args, message, tmp_path, capsys):
+    assert main(["run", QUICK, "--out", str(tmp_path / "o")] + args) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_bad_config_files(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "missing.toml" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mesh]\nwidth = 3\n")
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "mesh.width" in capsys.readouterr().err
+    bad.write_text("[meshes]\nLx = 3\n")
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "[meshes]" in capsys.readouterr().err
+
+
+def test_never_overwrites_results_without_force(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "fields.pvd").write_text("earlier results")
+    (out / "notes.txt").write_text("mine")
+    assert main(["run", QUICK, "--out", str(out)] + TINY) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "fields.pvd").read_text() == "earlier results"
+    assert main(["run", QUICK, "--out", str(out), "--force"] + TINY) == 0
+    assert (out / "notes.txt").read_text() == "mine"  # --force replaces only run outputs
+
+
+def test_restart_refuses_a_different_run(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert main(["run", QUICK, "--out", out] + TINY) == 0
+    assert main(["run", QUICK, "--out", out, "--restart"] + TINY + ["--set", "parameters.beta=2.0"]) == 2
+    assert "parameters.beta" in capsys.readouterr().err
+    assert main(["run", QUICK, "--out", str(tmp_path / "none"), "--restart"] + TINY) == 2
+    assert main(["run", QUICK, "--out", out, "--restart"] + TINY + ["--set", "time.t_end=1.5"]) == 0

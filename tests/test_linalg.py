@@ -1,0 +1,34 @@
+"""AMG-preconditioned GMRES solves the Newton system to the requested true residual."""
+import numpy as np
+import pytest
+
+from conftest import small_config
+from fem_avalanche.linalg import LinearSolveError, LinearSolver
+from fem_avalanche.simulation import Simulation
+
+
+@pytest.fixture(scope="module")
+def newton_system():
+    cfg = small_config(mesh=dict(Lx=60.0, Ly=20.0, dx=0.5), initial=dict(x_center=20.0, noise=0.05))
+    sim = Simulation(cfg)
+    st = sim.stepper
+    state = st.initial_state(sim.initial(sim.domain))
+    for _ in range(3):
+        state, _ = st.step(state, 0.05)
+    R, J = st._residual(state.u, (state.states[-2], 0.0), 1.0, 0.05, True)
+    return J, -R
+
+
+def test_amg_gmres_agrees_with_direct_solve(newton_system):
+    J, b = newton_system
+    x_d, rep_d = LinearSolver("direct").solve(J, b)
+    x_a, rep_a = LinearSolver("amg", rtol=1e-10).solve(J, b)
+    assert rep_a.residual <= 1e-9 and rep_d.residual < 1e-12
+    assert 0 < rep_a.iterations < 100
+    assert np.abs(x_a - x_d).max() <= 1e-7 * np.abs(x_d).max()
+
+
+def test_unconverged_krylov_solve_is_an_error(newton_system):
+    J, b = newton_system
+    with pytest.raises(LinearSolveError, match="true relative residual"):
+        LinearSolver("amg", rtol=1e-14, maxiter=2, restart=2).solve(J, b)

@@ -1,0 +1,118 @@
+"""Meshes: periodic DOF maps, boundary tags, and clear refusals of bad meshes."""
+import os
+
+import meshio
+import numpy as np
+import pytest
+
+from conftest import MESHES
+from fem_avalanche import mesh
+
+
+def test_structured_periodic_dof_count():
+    d = mesh.rectangle(10, 4, 0.5)
+    assert d.ndof == 20 * 8  # each periodic image (and the 4 corners) folded onto one dof
+    assert d.mesh.p.shape[1] == 21 * 9  # unfolded geometry keeps every node
+    assert d.quality()["obtuse"] == 0
+
+
+def test_periodic_images_have_matching_coordinates():
+    for d in (mesh.rectangle(10, 4, 0.5), mesh.gmsh_rectangle(10, 4, 0.7)):
+        p = d.mesh.p
+        for k in range(d.ndof):
+            nodes = np.flatnonzero(d.dof == k)
+            # images differ by whole periods only
+            dx = np.mod(p[0, nodes] - p[0, nodes[0]] + 1e-9, 10.0) - 1e-9
+            dy = np.mod(p[1, nodes] - p[1, nodes[0]] + 1e-9, 4.0) - 1e-9
+            assert np.abs(dx).max() < 1e-9 and np.abs(dy).max() < 1e-9
+
+
+def test_gmsh_periodic_rectangle_matches_node_counts():
+    d = mesh.gmsh_rectangle(20, 8, 1.0)
+    x = d.mesh.p[0]
+    left, right = np.isclose(x, 0).sum(), np.isclose(x, 20).sum()
+    assert left == right
+    corners = d.dof[[np.argmin(np.hypot(*(d.mesh.p - np.array([[cx], [cy]]))))
+                     for cx, cy in ((0, 0), (20, 0), (0, 8), (20, 8))]]
+    assert len(set(corners)) == 1
+
+
+def test_shipped_meshes_have_the_documented_tags():
+    chute = mesh.load(os.path.join(MESHES, "chute_small.msh"))
+    assert {k for k, v in chute.boundaries.items() if len(v)} == {"wall", "inflow", "outflow"}
+    np.testing.assert_allclose(chute.mesh.p[0, chute.boundary_nodes("inflow")], 0.0)
+    np.testing.assert_allclose(chute.mesh.p[0, chute.boundary_nodes("outflow")], 40.0)
+    strip = mesh.load(os.path.join(MESHES, "strip_walled.msh"), periodic="x")
+    assert strip.periodic == "x" and len(strip.boundaries["wall"]) > 0
+    assert len(strip.boundaries["inflow"]) == 0
+    wall_y = strip.mesh.p[1, strip.boundary_nodes("wall")]
+    assert np.all(np.isclose(wall_y, 0) | np.isclose(wall_y, 10))
+
+
+def _write(tmp_path, points, cells, name="m.msh", **kw):
+    path = str(tmp_path / name)
+    meshio.write(path, meshio.Mesh(points, cells, **kw), file_format="gmsh22", binary=False)
+    return path
+
+
+def _square(nx=4):
+    """A counter-clockwise triangulation of the unit square (skfem sorts element nodes)."""
+    d = mesh.rectangle(1.0, 1.0, 1.0 / nx)
+    p, t = d.mesh.p, d.mesh.t.T.copy()
+    a, b, c = p[:, t[:, 0]], p[:, t[:, 1]], p[:, t[:, 2]]
+    cw = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0
+    t[cw] = t[cw][:, ::-1]
+    return np.vstack([p, np.zeros(p.shape[1])]).T, t, d
+
+
+def test_refuses_untagged_boundary(tmp_path):
+    p, t, _ = _square()
+    path = _write(tmp_path, p, [("triangle", t)])
+    with pytest.raises(mesh.MeshError, match="without a tag"):
+        mesh.load(path)
+    # periodic in both directions, nothing needs a tag
+    assert mesh.load(path, periodic="xy").ndof == 16
+
+
+def test_refuses_non_matching_periodic_sides(tmp_path):
+    p, t, _ = _square()
+    right = np.flatnonzero(np.isclose(p[:, 0], 1.0) & (p[:, 1] > 0.1) & (p[:, 1] < 0.9))
+    p[right[0], 1] += 0.05
+    path = _write(tmp_path, p, [("triangle", t)])
+    with pytest.raises(mesh.MeshError, match="periodic sides in x do not match"):
+        mesh.load(path, periodic="xy")
+
+
+def test_refuses_inverted_and_degenerate_elements(tmp_path):
+    p, t, _ = _square()
+    bad = t.copy()
+    bad[3] = bad[3, ::-1]
+    with pytest.raises(mesh.MeshError, match="inverted"):
+        mesh.load(_write(tmp_path, p, [("triangle", bad)], "inv.msh"), periodic="xy")
+    deg = np.vstack([t, [[0, 1, 2]]])
+    p2 = p.copy()
+    p2[2] = 0.5 * (p2[0] + p2[1])  # collinear
+    with pytest.raises(mesh.MeshError, match="degenerate"):
+        mesh.load(_write(tmp_path, p2, [("triangle", deg)], "deg.msh"))
+
+
+def test_refuses_wrong_element_type_and_unknown_tags(tmp_path):
+    quads = np.array([[0, 1, 2, 3]])
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    with pytest.raises(mesh.MeshError, match="no linear triangles"):
+        mesh.load(_write(tmp_path, pts, [("quad", quads)], "q.msh"))
+    p, t, d = _square()
+    bf = d.mesh.facets[:, d.mesh.boundary_facets()].T
+    path = _write(tmp_path, p, [("triangle", t), ("line", bf)], "tags.msh",
+                  cell_data={"gmsh:physical": [np.full(len(t), 9), np.full(len(bf), 7)],
+                             "gmsh:geometrical": [np.full(len(t), 1), np.full(len(bf), 1)]},
+                  field_data={"slipway": np.array([7, 1]), "domain": np.array([9, 2])})
+    with pytest.raises(mesh.MeshError, match="unknown boundary tag 'slipway'"):
+        mesh.load(path)
+    with pytest.raises(mesh.MeshError, match="not found"):
+        mesh.load(str(tmp_path / "missing.msh"))
+
+
+def test_sides_must_pair_periodic():
+    with pytest.raises(mesh.MeshError, match="both be periodic"):
+        mesh.rectangle(4, 4, 1.0, left="wall")

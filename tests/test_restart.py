@@ -1,0 +1,29 @@
+"""A run stopped at a checkpoint and restarted repeats the uninterrupted run to round-off."""
+import numpy as np
+
+from conftest import small_config
+from fem_avalanche.output import load_checkpoint, read_diagnostics
+from fem_avalanche.simulation import Simulation
+
+
+def test_restart_reproduces_uninterrupted_run(tmp_path):
+    base = dict(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
+                output=dict(interval=3.0), time=dict(rtol=1e-2, atol=1e-2))
+    full = small_config(time=dict(t_end=6.0), **{k: v for k, v in base.items() if k != "time"})
+    full["time"].update(base["time"])
+    Simulation(full).run(str(tmp_path / "full"))
+
+    half = small_config(**base)
+    half["time"]["t_end"] = 3.0
+    Simulation(half).run(str(tmp_path / "split"))
+    half["time"]["t_end"] = 6.0
+    Simulation(half).run(str(tmp_path / "split"), restart=True)
+
+    a, b = load_checkpoint(str(tmp_path / "full")), load_checkpoint(str(tmp_path / "split"))
+    assert a["states"][-1].shape == b["states"][-1].shape
+    assert np.abs(a["states"][-1] - b["states"][-1]).max() <= 1e-12 * np.abs(a["states"][-1]).max()
+    assert a["times"][-1] == b["times"][-1] == 6.0
+    da, db = read_diagnostics(str(tmp_path / "full" / "diagnostics.csv")), read_diagnostics(str(tmp_path / "split" / "diagnostics.csv"))
+    np.testing.assert_array_equal(da["step"], db["step"])  # no rows lost or repeated
+    np.testing.assert_allclose(da["t"], db["t"], rtol=1e-14)
+    assert (tmp_path / "split" / "fields_000002.vtu").exists() and not (tmp_path / "split" / "fields_000003.vtu").exists()

@@ -1,0 +1,75 @@
+"""Time stepping: exact mass conservation, a static deposit stays still, quadratic Newton,
+positivity, and mesh-independence of the front speed."""
+import os
+
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES, MESHES, small_config
+from fem_avalanche import config
+from fem_avalanche.output import read_diagnostics
+from fem_avalanche.simulation import Simulation
+
+SHORT = dict(time=dict(t_end=4.0, rtol=1e-2, atol=1e-2), output=dict(interval=2.0))
+
+
+@pytest.mark.parametrize("mesh_cfg", [
+    dict(kind="rectangle", Lx=60.0, Ly=6.0, dx=0.75),
+    dict(kind="unstructured", Lx=60.0, Ly=6.0, dx=0.9),
+    dict(kind="file", file=os.path.join(MESHES, "strip_walled.msh"), periodic="x"),
+], ids=["structured", "unstructured", "walls+periodic"])
+def test_mass_is_conserved_to_round_off(mesh_cfg, tmp_path):
+    cfg = small_config(mesh=mesh_cfg, initial=dict(x_center=15.0, noise=0.05), **SHORT)
+    Simulation(cfg).run(str(tmp_path))
+    d = read_diagnostics(str(tmp_path / "diagnostics.csv"))
+    assert d["A_max"][-1] > 0.1  # the avalanche is alive: something moved
+    assert np.abs(d["mass_drift"]).max() < 1e-10
+
+
+@pytest.mark.parametrize("dh", [0.0, 2.0])
+def test_static_deposit_stays_exactly_still(dh, tmp_path):
+    """With A = 0 the diffusion of h vanishes and A = 0 is a steady state: nothing may move,
+    not even a bump (the deposit is static)."""
+    cfg = small_config(mesh=dict(Lx=30.0, Ly=4.0, dx=1.0), initial=dict(A0=0.0, dh=dh, x_center=10.0),
+                       time=dict(t_end=20.0), output=dict(interval=20.0))
+    sim = Simulation(cfg)
+    u0 = sim.initial(sim.domain)
+    sim.run(str(tmp_path))
+    from fem_avalanche.output import load_checkpoint
+    u = load_checkpoint(str(tmp_path))["states"][-1]
+    assert np.array_equal(u, u0)
+
+
+def test_newton_converges_quadratically():
+    cfg = small_config(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02))
+    sim = Simulation(cfg)
+    st = sim.stepper
+    st.newton.tol = 1e-10
+    state = st.initial_state(sim.initial(sim.domain))
+    state, _ = st.step(state, 0.05)
+    _, rep = st._solve_step(state, 0.5)  # a large step: many iterations from a poor guess
+    r = np.array(rep["residuals"])
+    assert len(r) >= 4, r
+    above = r[r > 1e-9 * r[0]]  # above round-off
+    orders = np.log(above[2:] / above[1:-1]) / np.log(above[1:-1] / above[:-2])
+    assert orders[-1] > 1.8, (r, orders)
+
+
+def test_positivity_and_mass_over_the_quickstart(tmp_path):
+    cfg = config.load(os.path.join(EXAMPLES, "quickstart.toml"), ["time.t_end=20.0"])
+    Simulation(cfg).run(str(tmp_path))
+    d = read_diagnostics(str(tmp_path / "diagnostics.csv"))
+    assert d["h_min"].min() > 0
+    assert d["A_min_raw"].min() >= 0.0  # A never went negative: nothing was clipped
+    assert np.abs(d["mass_drift"]).max() < 1e-10
+    assert d["front_x_mean"][-1] - d["front_x_mean"][0] > 20  # it travelled
+
+
+def test_structured_and_unstructured_meshes_give_the_same_front_speed(tmp_path):
+    speeds = {}
+    for kind, dx in (("rectangle", 0.5), ("unstructured", 0.55)):
+        cfg = config.load(os.path.join(EXAMPLES, "quickstart.toml"),
+                          [f'mesh.kind="{kind}"', f"mesh.dx={dx}", "time.t_end=30.0"])
+        speeds[kind] = Simulation(cfg).run(str(tmp_path / kind))["front_speed"]
+    assert speeds["rectangle"] > 1.0
+    assert abs(speeds["unstructured"] / speeds["rectangle"] - 1) < 0.02, speeds
