@@ -72,12 +72,14 @@ class P1System:
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
         self.diag = np.searchsorted(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
-        self.vpos = td.T.ravel()  # element-vertex -> dof, for vertex-rule terms
+        self.tT = np.ascontiguousarray(td.T)  # (ne, 3): element-major, so vertex arrays are contiguous
+        self.vpos = self.tT.ravel()  # element-vertex -> dof, for vertex-rule terms
+        self.Gx = np.ascontiguousarray(self.G[:, :, 0])
 
         self.mass = np.bincount(self.vpos, np.repeat(self.area / 3.0, 3), minlength=n)
-        self.laplace = self._scatter(self.area[:, None, None] * S)
+        self.S_area = self.area[:, None, None] * S  # |K| grad phi_a . grad phi_b
+        self.laplace = self._scatter(self.S_area)
         self._L = self._csr(self.laplace)
-        self.S_area = (self.area[:, None, None] * S)  # reused by the mobility-weighted stiffness
 
         # Outflow facets: endpoints (dofs), length and outward normal x-component.
         f = domain.boundaries.get("outflow", np.zeros(0, int))
@@ -99,6 +101,11 @@ class P1System:
         self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
 
     # -- helpers -------------------------------------------------------------------------------
+    def _work(self) -> np.ndarray:
+        if getattr(self, "_buf", None) is None:
+            self._buf = np.empty((3, self.t.shape[1], 3, 3))
+        return self._buf
+
     def _scatter(self, local: np.ndarray) -> np.ndarray:
         return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
 
@@ -110,9 +117,9 @@ class P1System:
 
     def element_fields(self, h, A):
         """Centroid values and constant gradient of h per element."""
-        he, Ae = h[self.t], A[self.t]  # (3, ne)
-        grad_h = np.einsum("ae,eai->ei", he, self.G)
-        return he, Ae, he.mean(0), Ae.mean(0), grad_h
+        he, Ae = h[self.tT], A[self.tT]  # (ne, 3)
+        grad_h = np.einsum("ea,eai->ei", he, self.G)
+        return he, Ae, he.mean(1), Ae.mean(1), grad_h
 
     # -- the operator --------------------------------------------------------------------------
     def residual(self, u: np.ndarray) -> np.ndarray:
@@ -126,9 +133,9 @@ class P1System:
         g, g_h, g_A = mobility(hc, Ac)
         # s[e, a] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a): transport test weights.
         s = p.alpha * self.area[:, None] * (
-            np.einsum("ei,eai->ea", grad_h, self.G) / p.phi - self.G[:, :, 0])
+            np.einsum("ei,eai->ea", grad_h, self.G) / p.phi - self.Gx)
         hx = grad_h[:, 0]
-        f, f_A, f_h, f_hx = reaction(Ae.T, he.T, hx[:, None], p)  # (ne, 3) vertex values
+        f, f_A, f_h, f_hx = reaction(Ae, he, hx[:, None], p)  # (ne, 3) vertex values
         w3 = (self.area / 3.0)[:, None]
 
         Fh = np.bincount(self.vpos, (g[:, None] * s).ravel(), minlength=self.n)
@@ -141,11 +148,15 @@ class P1System:
         if not jacobian:
             return F, None
 
-        # hh: mobility-weighted stiffness + (d g / d h_b) s_a, with d h_c / d h_b = 1/3.
-        hh = (p.alpha / p.phi) * g[:, None, None] * self.S_area + (s * (g_h / 3.0)[:, None])[:, :, None]
-        hA = np.broadcast_to((s * (g_A / 3.0)[:, None])[:, :, None], hh.shape)
-        Ah = -(w3 * f_hx)[:, :, None] * self.G[:, None, :, 0]
-        d_hh, d_hA, d_Ah = self._scatter(hh), self._scatter(hA), self._scatter(Ah)
+        # Element-local blocks, built in preallocated buffers (no (ne, 3, 3) temporaries):
+        # hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3; hA = (dg/dA_b) s_a;
+        # Ah = -|K|/3 f_hx(a) d_x phi_b (the diagonal f_h part is added below).
+        buf = self._work()
+        np.multiply(self.S_area, ((p.alpha / p.phi) * g)[:, None, None], out=buf[0])
+        buf[0] += (s * (g_h / 3.0)[:, None])[:, :, None]
+        buf[1] = (s * (g_A / 3.0)[:, None])[:, :, None]
+        np.multiply((-w3 * f_hx)[:, :, None], self.Gx[:, None, :], out=buf[2])
+        d_hh, d_hA, d_Ah = (np.bincount(self.pos, b.ravel(), minlength=self.nnz) for b in buf)
         d_Ah[self.diag] -= np.bincount(self.vpos, (w3 * f_h).ravel(), minlength=self.n)
         d_AA = self.laplace.copy()
         d_AA[self.diag] -= np.bincount(self.vpos, (w3 * f_A).ravel(), minlength=self.n)
