@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .mesh import Domain
-from .model import Parameters, mobility, reaction
+from .model import Parameters, mobility, reaction_split
 
 
 @dataclass
@@ -51,35 +51,39 @@ class P1System:
         self.n = n = domain.ndof
         self.t = td = domain.dof[t]  # (3, ne) dof connectivity
 
-        # Element geometry: gradients G[e, a, :] of the barycentric basis, areas.
+        # Everything element-wise is stored vertex-major, (..., ne), so that each kernel below
+        # works on contiguous length-ne vectors.
+        # Element geometry: gradients G[a, i, e] = d phi_a / d x_i on element e, areas.
         a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
-        J = np.stack([b - a, c - a], axis=-1).transpose(1, 0, 2)  # (ne, 2, 2)
-        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-        inv_T = np.stack([np.stack([J[:, 1, 1], -J[:, 1, 0]], -1),
-                          np.stack([-J[:, 0, 1], J[:, 0, 0]], -1)], 1) / det[:, None, None]
+        (j00, j10), (j01, j11) = b - a, c - a  # columns of the element map's Jacobian
+        det = j00 * j11 - j01 * j10
+        inv_T = np.array([[j11, -j10], [-j01, j00]]) / det  # (J^-T)[i, j]
         ref = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
-        self.G = np.einsum("aj,eij->eai", ref, inv_T)  # (ne, 3, 2)
+        self.G = np.einsum("aj,ije->aie", ref, inv_T)  # (3, 2, ne)
         self.area = 0.5 * np.abs(det)
-        S = np.einsum("eai,ebi->eab", self.G, self.G)  # grad phi_a . grad phi_b
+        self.S_area = self.area * np.einsum("aie,bie->abe", self.G, self.G)  # |K| grad phi_a . grad phi_b
 
-        # Sparsity pattern of the dof graph and the scatter map of element-local entries.
-        rows = np.repeat(td.T, 3, axis=1).ravel()
-        cols = np.tile(td.T, (1, 3)).ravel()
+        # Sparsity pattern of the dof graph and the scatter map of element-local entries (a, b, e).
+        ne = td.shape[1]
+        rows = np.broadcast_to(td[:, None, :], (3, 3, ne)).ravel()
+        cols = np.broadcast_to(td[None, :, :], (3, 3, ne)).ravel()
         keys = rows.astype(np.int64) * n + cols
         ukeys = np.unique(keys)
-        self.pos = np.searchsorted(ukeys, keys)  # (ne*9,), row-major local (a, b)
+        self.pos = np.searchsorted(ukeys, keys)
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
         self.diag = np.searchsorted(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
-        self.tT = np.ascontiguousarray(td.T)  # (ne, 3): element-major, so vertex arrays are contiguous
-        self.vpos = self.tT.ravel()  # element-vertex -> dof, for vertex-rule terms
-        self.Gx = np.ascontiguousarray(self.G[:, :, 0])
+        self.rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
+        self.vpos = td.ravel()  # (a, e) -> dof, for vertex-rule terms
 
-        self.mass = np.bincount(self.vpos, np.repeat(self.area / 3.0, 3), minlength=n)
-        self.S_area = self.area[:, None, None] * S  # |K| grad phi_a . grad phi_b
+        self.mass = np.bincount(self.vpos, np.tile(self.area / 3.0, 3), minlength=n)
         self.laplace = self._scatter(self.S_area)
         self._L = self._csr(self.laplace)
+        # Vertex rule of int h_x v: (D_x h)_a = sum_K |K|/3 (h_x)_K. Since f is affine in h_x,
+        # the lumped reaction is exactly m f0(A, h) + q(A) D_x h: nodal, no per-element work.
+        self.Dx = self._csr(self._scatter(np.broadcast_to(
+            (self.area / 3.0) * self.G[None, :, 0, :], (3, 3, ne))))
 
         # Outflow facets: endpoints (dofs), length and outward normal x-component.
         f = domain.boundaries.get("outflow", np.zeros(0, int))
@@ -103,7 +107,7 @@ class P1System:
     # -- helpers -------------------------------------------------------------------------------
     def _work(self) -> np.ndarray:
         if getattr(self, "_buf", None) is None:
-            self._buf = np.empty((3, self.t.shape[1], 3, 3))
+            self._buf = np.empty((2, 3, 3, self.t.shape[1]))
         return self._buf
 
     def _scatter(self, local: np.ndarray) -> np.ndarray:
@@ -116,10 +120,10 @@ class P1System:
         return u[: self.n], u[self.n:]
 
     def element_fields(self, h, A):
-        """Centroid values and constant gradient of h per element."""
-        he, Ae = h[self.tT], A[self.tT]  # (ne, 3)
-        grad_h = np.einsum("ea,eai->ei", he, self.G)
-        return he, Ae, he.mean(1), Ae.mean(1), grad_h
+        """Centroid values of h and A, and the constant gradient of h, per element."""
+        he, Ae, G = h[self.t], A[self.t], self.G
+        grad_h = [he[0] * G[0, i] + he[1] * G[1, i] + he[2] * G[2, i] for i in (0, 1)]
+        return (he[0] + he[1] + he[2]) / 3.0, (Ae[0] + Ae[1] + Ae[2]) / 3.0, grad_h
 
     # -- the operator --------------------------------------------------------------------------
     def residual(self, u: np.ndarray) -> np.ndarray:
@@ -129,17 +133,17 @@ class P1System:
         """F(u) and, if asked, the Blocks of dF/du (before boundary conditions)."""
         p = self.params
         h, A = self.split(u)
-        he, Ae, hc, Ac, grad_h = self.element_fields(h, A)
+        hc, Ac, grad_h = self.element_fields(h, A)
         g, g_h, g_A = mobility(hc, Ac)
-        # s[e, a] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a): transport test weights.
-        s = p.alpha * self.area[:, None] * (
-            np.einsum("ei,eai->ea", grad_h, self.G) / p.phi - self.Gx)
-        hx = grad_h[:, 0]
-        f, f_A, f_h, f_hx = reaction(Ae, he, hx[:, None], p)  # (ne, 3) vertex values
-        w3 = (self.area / 3.0)[:, None]
+        # s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a): transport test weights.
+        G = self.G
+        s = (p.alpha * self.area) * ((grad_h[0] * G[:, 0] + grad_h[1] * G[:, 1]) / p.phi - G[:, 0])
+        f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p)
+        Hx = self.Dx @ h
+        m = self.mass
 
-        Fh = np.bincount(self.vpos, (g[:, None] * s).ravel(), minlength=self.n)
-        FA = self.laplace_matvec(A) - np.bincount(self.vpos, (w3 * f).ravel(), minlength=self.n)
+        Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
+        FA = self._L @ A - (m * f0 + q * Hx)
         if self.out is not None:
             o = self.out
             gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
@@ -148,25 +152,23 @@ class P1System:
         if not jacobian:
             return F, None
 
-        # Element-local blocks, built in preallocated buffers (no (ne, 3, 3) temporaries):
-        # hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3; hA = (dg/dA_b) s_a;
-        # Ah = -|K|/3 f_hx(a) d_x phi_b (the diagonal f_h part is added below).
+        # Transport blocks, element-local in preallocated buffers (no (ne, 3, 3) temporaries):
+        # hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3; hA = (dg/dA_b) s_a.
         buf = self._work()
-        np.multiply(self.S_area, ((p.alpha / p.phi) * g)[:, None, None], out=buf[0])
-        buf[0] += (s * (g_h / 3.0)[:, None])[:, :, None]
-        buf[1] = (s * (g_A / 3.0)[:, None])[:, :, None]
-        np.multiply((-w3 * f_hx)[:, :, None], self.Gx[:, None, :], out=buf[2])
-        d_hh, d_hA, d_Ah = (np.bincount(self.pos, b.ravel(), minlength=self.nnz) for b in buf)
-        d_Ah[self.diag] -= np.bincount(self.vpos, (w3 * f_h).ravel(), minlength=self.n)
+        np.multiply(self.S_area, (p.alpha / p.phi) * g, out=buf[0])
+        buf[0] += (s * (g_h / 3.0))[:, None, :]
+        buf[1] = (s * (g_A / 3.0))[:, None, :]
+        d_hh, d_hA = (np.bincount(self.pos, b.ravel(), minlength=self.nnz) for b in buf)
+        # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
+        # d/dA = diag(m f0_A + q_A D_x h).
+        d_Ah = -q[self.rows] * self.Dx.data
+        d_Ah[self.diag] -= m * f0_h
         d_AA = self.laplace.copy()
-        d_AA[self.diag] -= np.bincount(self.vpos, (w3 * f_A).ravel(), minlength=self.n)
+        d_AA[self.diag] -= m * f0_A + q_A * Hx
         if self.out is not None:  # every local (a, b) entry of a facet is equal: d g_f / d u_b = g'/2
             d_hh += np.bincount(o["pos"], np.repeat(o["w"] * gf_h * 0.5, 4), minlength=self.nnz)
             d_hA += np.bincount(o["pos"], np.repeat(o["w"] * gf_A * 0.5, 4), minlength=self.nnz)
         return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)))
-
-    def laplace_matvec(self, A: np.ndarray) -> np.ndarray:
-        return self._L @ A
 
     def total_mass(self, u: np.ndarray) -> float:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""

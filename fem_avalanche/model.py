@@ -65,16 +65,23 @@ def mobility(h, A):
     return h**3 * Ap, 3.0 * h**2 * Ap, h**3 * (A > 0)
 
 
+def reaction_split(A, h, p: Parameters):
+    """f is affine in h_x: f(A, h, h_x) = f0(A, h) + h_x q(A), with f0 taken at delta = delta0
+    and q = beta (A - 8/(3 pi) A^2). Returns (f0, df0/dA, df0/dh, q, dq/dA)."""
+    lam0 = p.delta0 - 1.0 - math.pi**2 / (4.0 * h**2)
+    c2 = C2_SLOPE * (2.0 - p.delta0)
+    f0 = A * (lam0 + A * (c2 - 0.75 * A))
+    f0_A = lam0 + A * (2.0 * c2 - 2.25 * A)
+    f0_h = (0.5 * math.pi**2) * A / h**3
+    q = p.beta * A * (1.0 - C2_SLOPE * A)
+    q_A = p.beta * (1.0 - 2.0 * C2_SLOPE * A)
+    return f0, f0_A, f0_h, q, q_A
+
+
 def reaction(A, h, hx, p: Parameters):
     """f(A, h, h_x) = lam0 A + c2 A^2 - 3/4 A^3 and its partials (f_A, f_h, f_hx)."""
-    delta = p.delta0 + p.beta * hx
-    lam0 = delta - 1.0 - math.pi**2 / (4.0 * h**2)
-    c2 = C2_SLOPE * (2.0 - delta)
-    f = A * (lam0 + A * (c2 - 0.75 * A))
-    f_A = lam0 + A * (2.0 * c2 - 2.25 * A)
-    f_h = (0.5 * math.pi**2) * A / h**3
-    f_hx = p.beta * A * (1.0 - C2_SLOPE * A)
-    return f, f_A, f_h, f_hx
+    f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p)
+    return f0 + hx * q, f0_A + hx * q_A, f0_h, q
 
 
 def homogeneous_states(h, p: Parameters, hx=0.0):

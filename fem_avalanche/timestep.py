@@ -99,8 +99,7 @@ class BDF2:
         self.M = np.concatenate([S.mass, S.mass])
         d = S.dirichlet
         self.bc = np.concatenate([d, d + S.n])
-        rows = np.repeat(np.arange(S.n), np.diff(S.indptr))
-        self._bc_entries = np.isin(rows, d)  # CSR data entries in Dirichlet rows
+        self._bc_entries = np.isin(S.rows, d)  # CSR data entries in Dirichlet rows
 
     # -- public --------------------------------------------------------------------------------
     def initial_state(self, u0: np.ndarray, t0: float = 0.0) -> State:
