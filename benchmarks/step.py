@@ -49,7 +49,7 @@ def main():
         t_plain = float("nan")
         if sim.system.n <= args.plain_max:
             t_plain, _ = best_of(lambda: reference_evaluate(sim.domain, sim.params, u), repeat=1)
-        st.solver.new_step()
+        st.solver.new_step(0.1)
         t_solve, (du, rep) = best_of(lambda: st.solver.solve(J, -R), repeat=1)  # includes AMG setup
         t0 = time.perf_counter()
         _, report = st.step(state, 0.1)

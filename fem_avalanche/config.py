@@ -36,12 +36,12 @@ SCHEMA = {
              "rtol": 1e-3, "atol": 1e-3, "adaptive": True, "max_growth": 2.0},
     "solver": {"linear": "auto", "direct_max_dofs": 60000, "krylov_rtol": 1e-9,
                "krylov_maxiter": 400, "newton_tol": 1e-6, "newton_max_iter": 12,
-               "clip_negative_A": True},
+               "clip_negative_A": True, "amg_reuse_steps": 10},
     "output": {"interval": 10.0},
 }
 
 # What a restart may change; anything else must match the checkpointed run.
-RESTART_MUTABLE = {"time": {"t_end", "dt_max", "rtol", "atol"}, "output": {"interval"},
+RESTART_MUTABLE = {"time": {"t_end", "dt_min", "dt_max", "rtol", "atol"}, "output": {"interval"},
                    "solver": set(SCHEMA["solver"])}
 
 
@@ -144,7 +144,7 @@ def validate(cfg: dict) -> None:
     _require(s["linear"] in ("auto", "direct", "amg"), "solver.linear", f"must be auto, direct or amg, got {s['linear']!r}")
     for k in ("krylov_rtol", "newton_tol"):
         _require(s[k] > 0, f"solver.{k}", f"must be > 0, got {s[k]}")
-    for k in ("krylov_maxiter", "newton_max_iter", "direct_max_dofs"):
+    for k in ("krylov_maxiter", "newton_max_iter", "direct_max_dofs", "amg_reuse_steps"):
         _require(s[k] >= 1, f"solver.{k}", f"must be >= 1, got {s[k]}")
     _require(o["interval"] > 0, "output.interval", f"must be > 0, got {o['interval']}")
 

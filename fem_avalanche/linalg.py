@@ -6,9 +6,15 @@ sweep whose diagonal blocks are approximated by one classical Ruge-Stueben V-cyc
 
     z_h = AMG(J_hh) r_h,   z_A = AMG(J_AA) (r_A - J_Ah z_h)
 
-The AMG hierarchies are built at the first Newton iteration of a time step and reused for the
-rest of it (the Jacobian changes little within a step). Convergence is judged on the true
-residual ||b - J x|| / ||b|| recomputed after GMRES, never on GMRES's own estimate.
+J_hh is exactly diagonal on the static deposit (A = 0: no transport), so its AMG works on the
+active rows only and the rest is a diagonal solve; that hierarchy is small and built anew every
+time step. J_AA (a screened Laplacian, m (a0/dt - f_A) + L) changes slowly: its preconditioner (one
+symmetric Gauss-Seidel sweep when the block is strongly diagonally dominant, max_i
+sum_j |a_ij| / a_ii < 1.5, as it is for small dt, else an AMG V-cycle) is
+kept for ``reuse_steps`` steps, or until dt has changed by more than a factor 2, a solve
+failed, or the run wrote a checkpoint (so that a restarted run repeats the uninterrupted one).
+Convergence is judged on the true residual ||b - J x|| / ||b|| recomputed after GMRES, never
+on GMRES's own estimate.
 """
 from __future__ import annotations
 
@@ -35,22 +41,30 @@ class LinearSolver:
     """Chooses direct or AMG-GMRES from options (data), keeps the AMG hierarchy for a step."""
 
     def __init__(self, method: str = "auto", direct_max_dofs: int = 60000, rtol: float = 1e-9,
-                 maxiter: int = 400, restart: int = 80):
+                 maxiter: int = 400, restart: int = 80, reuse_steps: int = 10):
         if method not in ("auto", "direct", "amg"):
             raise ValueError(f"solver.linear must be 'auto', 'direct' or 'amg', got {method!r}")
         self.method, self.direct_max_dofs = method, direct_max_dofs
-        self.rtol, self.maxiter, self.restart = rtol, maxiter, restart
-        self._amg = None
+        self.rtol, self.maxiter, self.restart, self.reuse_steps = rtol, maxiter, restart, reuse_steps
+        self.reset()
 
     def choose(self, ndofs: int) -> str:
         if self.method != "auto":
             return self.method
         return "direct" if ndofs <= self.direct_max_dofs else "amg"
 
-    def new_step(self):
-        """Forget the preconditioner: a time step starts from a fresh hierarchy, so that a
-        restarted run repeats the uninterrupted one exactly."""
-        self._amg = None
+    def reset(self):
+        """Forget every hierarchy (called at checkpoints: a restart starts from this state)."""
+        self._amg_A, self._amg_h, self._age, self._dt = None, None, 0, None
+
+    def new_step(self, dt: float):
+        """A new time step (or a retry) of size dt: rebuild what is due."""
+        self._amg_h, self._dt_now = None, dt
+        self._age += 1
+        if self._dt is not None and not (0.5 <= dt / self._dt <= 2.0):
+            self._amg_A = None
+        if self._age > self.reuse_steps:
+            self._amg_A = None
 
     def solve(self, J: Blocks, b: np.ndarray) -> tuple[np.ndarray, LinearReport]:
         method = self.choose(2 * J.n)
@@ -62,17 +76,39 @@ class LinearSolver:
             return x, LinearReport("direct", 1, float(r))
         return self._gmres(J, b)
 
-    def _gmres(self, J: Blocks, b: np.ndarray):
+    def _hierarchies(self, J: Blocks):
         import pyamg
 
+        if self._amg_A is None:
+            K = J.AA
+            d = K.diagonal()
+            rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
+            if 0 < rho < 0.5:  # strongly diagonally dominant (small dt): a symmetric GS sweep does
+                self._amg_A = _SymmetricGaussSeidel(K)
+            else:
+                self._amg_A = pyamg.ruge_stuben_solver(K, max_coarse=500).aspreconditioner(cycle="V")
+            self._age, self._dt = 0, getattr(self, "_dt_now", None)
+        if self._amg_h is None:
+            K = J.hh
+            rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+            active = np.zeros(K.shape[0], bool)
+            active[rows[(K.data != 0.0) & (K.indices != rows)]] = True
+            idx = np.flatnonzero(active)
+            sub = K[idx][:, idx].tocsr() if len(idx) else None
+            ml = pyamg.ruge_stuben_solver(sub, max_coarse=500).aspreconditioner(cycle="V") if len(idx) > 500 else None
+            lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
+            self._amg_h = (idx, ml, lu, K.diagonal())
+        return self._amg_A, self._amg_h
+
+    def _gmres(self, J: Blocks, b: np.ndarray):
         n = J.n
-        if self._amg is None:
-            self._amg = [pyamg.ruge_stuben_solver(K.tocsr(), max_coarse=500) for K in (J.hh, J.AA)]
-        Mh, MA = self._amg
+        MA, (idx, Mh, lu, dh) = self._hierarchies(J)
 
         def precondition(r):
-            zh = Mh.solve(r[:n], maxiter=1, cycle="V", tol=1e-300)
-            zA = MA.solve(r[n:] - J.Ah @ zh, maxiter=1, cycle="V", tol=1e-300)
+            zh = r[:n] / dh  # exact on the static rows
+            if len(idx):
+                zh[idx] = Mh @ r[:n][idx] if Mh is not None else lu.solve(r[:n][idx])
+            zA = MA @ (r[n:] - J.Ah @ zh)
             return np.concatenate([zh, zA])
 
         A = spla.LinearOperator((2 * n, 2 * n), matvec=J.matvec, dtype=float)
@@ -90,7 +126,21 @@ class LinearSolver:
                              callback_type="pr_norm")
         r = float(np.linalg.norm(b - J.matvec(x)) / bnorm)
         if not np.isfinite(r) or r > 10.0 * self.rtol:
-            self._amg = None  # a stale hierarchy may be the cause; the retry rebuilds it
+            self.reset()  # a stale hierarchy may be the cause; the retry rebuilds it
             raise LinearSolveError(f"GMRES did not converge: true relative residual {r:.2e} after"
                                    f" {count[0]} iterations (rtol {self.rtol:.1e}, info {info})")
         return x, LinearReport("amg", count[0], r)
+
+
+class _SymmetricGaussSeidel:
+    """One symmetric Gauss-Seidel sweep from zero: a fixed linear preconditioner."""
+
+    def __init__(self, K):
+        from pyamg.relaxation.relaxation import gauss_seidel
+
+        self.K, self._gs = K, gauss_seidel
+
+    def __matmul__(self, r):
+        x = np.zeros_like(r)
+        self._gs(self.K, x, np.ascontiguousarray(r), iterations=1, sweep="symmetric")
+        return x

@@ -50,7 +50,8 @@ class Simulation:
         self.initial = Initial(**cfg["initial"])
         self.system = S = P1System(self.domain, self.params)
         s, t = cfg["solver"], cfg["time"]
-        solver = LinearSolver(s["linear"], s["direct_max_dofs"], s["krylov_rtol"], s["krylov_maxiter"])
+        solver = LinearSolver(s["linear"], s["direct_max_dofs"], s["krylov_rtol"], s["krylov_maxiter"],
+                              reuse_steps=s["amg_reuse_steps"])
         h_in = cfg["boundary"]["h_in"] or self.initial.h0
         self.stepper = BDF2(S, solver, TimeOptions(**t),
                             NewtonOptions(s["newton_tol"], s["newton_max_iter"], s["clip_negative_A"]),
@@ -88,6 +89,7 @@ class Simulation:
         atomic_text(os.path.join(out_dir, "config.toml"), config_mod.to_toml(self.cfg))
 
         def checkpoint(state, next_output):
+            self.stepper.solver.reset()  # the restarted run starts from fresh hierarchies too
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
                             dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
                             front=tracker.previous if tracker.previous is not None else np.zeros(0),

@@ -223,7 +223,7 @@ class BDF2:
         if u[: S.n].min() <= 0:
             u = state.u.copy()
         u = self.apply_dirichlet_values(u)
-        self.solver.new_step()
+        self.solver.new_step(dt)
         R, J = self._residual(u, hist, a0, dt, True)
         residuals = [float(np.linalg.norm(R))]
         krylov = 0

@@ -90,3 +90,14 @@ def test_restart_refuses_a_different_run(tmp_path, capsys):
     assert "parameters.beta" in capsys.readouterr().err
     assert main(["run", QUICK, "--out", str(tmp_path / "none"), "--restart"] + TINY) == 2
     assert main(["run", QUICK, "--out", out, "--restart"] + TINY + ["--set", "time.t_end=1.5"]) == 0
+
+
+def test_a_failing_run_keeps_its_last_state(tmp_path, capsys):
+    """Newton that can never converge drives dt below dt_min: exit 1, state saved, restartable."""
+    out = str(tmp_path / "run")
+    bad = ["--set", "solver.newton_max_iter=1", "--set", "solver.newton_tol=1e-300", "--set", "time.dt_min=1e-3"]
+    assert main(["run", QUICK, "--out", out] + TINY + bad) == 1
+    err = capsys.readouterr().err
+    assert "dt_min" in err and "--restart" in err and "last Newton failure" in err
+    assert os.path.exists(os.path.join(out, "checkpoint.npz"))
+    assert main(["run", QUICK, "--out", out, "--restart"] + TINY) == 0

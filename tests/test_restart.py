@@ -27,3 +27,20 @@ def test_restart_reproduces_uninterrupted_run(tmp_path):
     np.testing.assert_array_equal(da["step"], db["step"])  # no rows lost or repeated
     np.testing.assert_allclose(da["t"], db["t"], rtol=1e-14)
     assert (tmp_path / "split" / "fields_000002.vtu").exists() and not (tmp_path / "split" / "fields_000003.vtu").exists()
+
+
+def test_restart_with_amg_reproduces_uninterrupted_run(tmp_path):
+    """The AMG path keeps preconditioners across steps; checkpoints reset them, so a restart
+    still repeats the uninterrupted run (to round-off, not just to the Krylov tolerance)."""
+    def cfg(t_end):
+        return small_config(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
+                            output=dict(interval=1.5), time=dict(t_end=t_end, rtol=1e-2, atol=1e-2),
+                            solver=dict(linear="amg", amg_reuse_steps=5))
+    Simulation(cfg(3.0)).run(str(tmp_path / "full"))
+    Simulation(cfg(1.5)).run(str(tmp_path / "split"))
+    Simulation(cfg(3.0)).run(str(tmp_path / "split"), restart=True)
+    a, b = load_checkpoint(str(tmp_path / "full")), load_checkpoint(str(tmp_path / "split"))
+    assert np.abs(a["states"][-1] - b["states"][-1]).max() <= 1e-12 * np.abs(a["states"][-1]).max()
+    d = read_diagnostics(str(tmp_path / "full" / "diagnostics.csv"))
+    assert d["krylov_iterations"].sum() > d["newton_iterations"].sum()  # GMRES really ran
+    assert np.abs(d["mass_drift"]).max() < 1e-10  # inexact Krylov solves do not leak mass

@@ -73,3 +73,19 @@ def test_structured_and_unstructured_meshes_give_the_same_front_speed(tmp_path):
         speeds[kind] = Simulation(cfg).run(str(tmp_path / kind))["front_speed"]
     assert speeds["rectangle"] > 1.0
     assert abs(speeds["unstructured"] / speeds["rectangle"] - 1) < 0.02, speeds
+
+
+def test_open_chute_holds_the_inflow_state(tmp_path):
+    """Inflow rows are u = (h_in, 0) exactly; material leaves through the outflow."""
+    cfg = small_config(mesh=dict(kind="file", file=os.path.join(MESHES, "chute_small.msh")),
+                       initial=dict(x_center=25.0, width=10.0), boundary=dict(h_in=2.5),
+                       time=dict(t_end=8.0, rtol=1e-2, atol=1e-2), output=dict(interval=4.0))
+    sim = Simulation(cfg)
+    sim.run(str(tmp_path))
+    from fem_avalanche.output import load_checkpoint
+    u = load_checkpoint(str(tmp_path))["states"][-1]
+    S = sim.system
+    assert len(S.dirichlet) > 0
+    assert np.all(u[S.dirichlet] == 2.5) and np.all(u[S.n + S.dirichlet] == 0.0)
+    d = read_diagnostics(str(tmp_path / "diagnostics.csv"))
+    assert d["h_min"].min() > 0 and d["A_max"][-1] > 0.1
