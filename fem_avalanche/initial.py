@@ -19,7 +19,7 @@ from .mesh import Domain
 class Initial:
     h0: float = 2.285
     dh: float = 2.0
-    width: float = 6.0
+    width: float = 20.0
     x_center: float = 20.0
     A0: float = 1.0
     edge: float = 1.0

@@ -55,7 +55,7 @@ class LinearSolver:
 
     def reset(self):
         """Forget every hierarchy (called at checkpoints: a restart starts from this state)."""
-        self._amg_A, self._amg_h, self._age, self._dt = None, None, 0, None
+        self._amg_A, self._amg_h, self._age, self._dt, self._dt_now = None, None, 0, None, None
 
     def new_step(self, dt: float):
         """A new time step (or a retry) of size dt: rebuild what is due."""
@@ -87,7 +87,7 @@ class LinearSolver:
                 self._amg_A = _SymmetricGaussSeidel(K)
             else:
                 self._amg_A = pyamg.ruge_stuben_solver(K, max_coarse=500).aspreconditioner(cycle="V")
-            self._age, self._dt = 0, getattr(self, "_dt_now", None)
+            self._age, self._dt = 0, self._dt_now
         if self._amg_h is None:
             K = J.hh
             rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
