@@ -1,0 +1,90 @@
+"""Travelling solitons of the steady co-moving problem (paper Eqs. 7-8)."""
+import numpy as np
+import pytest
+
+from fem_avalanche import linalg, mesh, model, soliton
+from fem_avalanche.assembly import P1System
+from fem_avalanche.timestep import BDF2, TimeOptions
+
+PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
+H0 = 2.285
+
+
+@pytest.fixture(scope="module")
+def base():
+    guess = soliton.relaxed_guess(PARAMS, H0)
+    return soliton.find_soliton(PARAMS, H0, dx=0.5, guess=guess)
+
+
+def _refine(sol, dx, h0=H0):
+    return soliton.find_soliton(PARAMS, h0, dx=dx, guess=(sol.x, sol.h, sol.A, sol.V))
+
+
+def test_newton_converges_to_a_localized_soliton(base):
+    s = _refine(base, 0.25)
+    assert s.residual < 1e-9
+    r = np.array(s.newton_residuals)
+    assert r[-1] < 1e-8 * r[0] or len(r) <= 2
+    assert s.V > 0 and s.m > 0 and s.h_max > H0
+    assert abs(s.h_minus - H0) < 1e-6  # h returns to h0 behind: a true soliton
+    assert s.A[0] < 1e-4 * s.A.max() and abs(s.A[-1]) < 1e-14
+
+
+def test_mesh_convergence_of_V_and_m(base):
+    s = {dx: _refine(base, dx) for dx in (0.5, 0.25, 0.125)}
+    for q in ("V", "m"):
+        a, b, c = (getattr(s[dx], q) for dx in (0.5, 0.25, 0.125))
+        assert abs(b / c - 1) < 0.005, (q, a, b, c)  # the default dx = 0.25 is within 0.5% of dx/2
+        order = np.log2(abs(a - b) / abs(b - c))
+        assert 1.7 < order < 2.3, (q, order)
+
+
+def test_mass_balance_V_m_equals_the_integrated_flux(base):
+    """V m = int alpha h^3 A (1 - h_x/phi) dx, the flux evaluated here with numpy on the cells."""
+    s = _refine(base, 0.25)
+    x, h, A = s.x, s.h, s.A
+    hm, Am, hx = 0.5 * (h[1:] + h[:-1]), 0.5 * (A[1:] + A[:-1]), np.diff(h) / np.diff(x)
+    flux = PARAMS.alpha * hm**3 * np.maximum(Am, 0) * (1 - hx / PARAMS.phi)
+    assert s.V * s.m == pytest.approx(np.sum(flux * np.diff(x)), rel=1e-9)
+
+
+def test_V_increases_with_trapped_mass_along_the_family(base):
+    fam = soliton.family(base, [2.1, 2.2, 2.3, 2.35])
+    assert [round(s.h0, 12) for s in fam] == [2.1, 2.2, H0, 2.3, 2.35]
+    m = np.array([s.m for s in fam])
+    V = np.array([s.V for s in fam])
+    order = np.argsort(m)
+    assert np.all(np.diff(V[order]) > 0), (m, V)
+
+
+def test_prescribed_mass_recovers_the_same_soliton(base):
+    s = _refine(base, 0.25)
+    prob = soliton.SolitonProblem(PARAMS, s.x, s.A[np.argmin(np.abs(s.x))])
+    t = prob.solve(s.h + 0.01, s.A, s.V * 1.02, H0 + 0.02, mass=s.m)
+    assert t.h0 == pytest.approx(H0, rel=1e-8) and t.V == pytest.approx(s.V, rel=1e-8)
+
+
+def test_soliton_is_a_steady_state_of_the_time_stepper(base):
+    """Laid on a quasi-1D periodic strip of the 2D solver, it travels at V and keeps its shape."""
+    s = _refine(base, 0.25)
+    L = s.x[-1] - s.x[0]
+    dom = mesh.rectangle(L, 0.25, 0.25)
+    S = P1System(dom, PARAMS)
+    x = dom.dof_coords[0] + s.x[0]
+    u0 = np.concatenate([np.interp(x, s.x, s.h), np.interp(x, s.x, s.A)])
+    st = BDF2(S, linalg.LinearSolver("direct"), TimeOptions(rtol=1e-4, atol=1e-4, dt_init=1e-3))
+    T = 10.0
+    state = st.advance(st.initial_state(u0), T)
+    k = 2 * np.pi / L
+
+    def centroid(A):
+        return np.angle(np.sum(S.mass * A * np.exp(1j * k * x))) / k
+    shift = np.mod(centroid(state.u[S.n:]) - centroid(u0[S.n:]) + L / 2, L) - L / 2
+    assert shift / T == pytest.approx(s.V, rel=0.01)
+    h_moved = np.interp(np.mod(x - shift - s.x[0], L) + s.x[0], s.x, s.h)
+    assert np.abs(state.u[:S.n] - h_moved).max() < 0.02 * (s.h_max - H0)
+
+
+def test_no_soliton_on_a_too_thin_deposit(base):
+    with pytest.raises(soliton.SolitonError):
+        _refine(base, 0.5, h0=1.2)
