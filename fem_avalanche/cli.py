@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import sys
 import time
 
@@ -46,7 +45,7 @@ class Progress:
             self.stream.write("\n")
 
 
-def _prepare_out(out: str, restart: bool, force: bool):
+def _prepare_out(out: str, restart: bool, force: bool, names=OUTPUT_NAMES):
     if restart:
         if not os.path.exists(os.path.join(out, "checkpoint.npz")):
             raise UsageError(f"--restart: no checkpoint.npz in {out}")
@@ -58,7 +57,7 @@ def _prepare_out(out: str, restart: bool, force: bool):
             raise UsageError(f"output directory {out} is not empty; use --force to replace its results"
                              " or --restart to continue the run")
         for name in os.listdir(out):  # only what a run writes; anything else stays
-            if name in OUTPUT_NAMES or (name.startswith("fields_") and name.endswith(".vtu")):
+            if name in names or (name.startswith("fields_") and name.endswith(".vtu")):
                 os.unlink(os.path.join(out, name))
 
 
@@ -91,6 +90,42 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_soliton(args) -> int:
+    import json
+
+    import numpy as np
+
+    from . import soliton
+    from .model import Parameters
+    from .output import atomic_text
+
+    params = Parameters(alpha=args.alpha, phi=args.phi, delta0=args.delta0, beta=args.beta)
+    if args.dx <= 0:
+        raise UsageError(f"--dx must be > 0, got {args.dx}")
+    if args.h0 is not None and args.h0 <= 0:
+        raise UsageError(f"--h0 must be > 0, got {args.h0}")
+    _prepare_out(args.out, False, args.force, names=("soliton.json", "profile.csv"))
+    try:
+        if args.m is not None:
+            s = soliton.soliton_with_mass(params, args.m, dx=args.dx)
+        else:
+            s = soliton.find_soliton(params, args.h0, dx=args.dx)
+    except soliton.SolitonError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    os.makedirs(args.out, exist_ok=True)
+    info = dict(V=s.V, m=s.m, h0=s.h0, h_max=s.h_max, h_minus=s.h_minus, alpha=params.alpha,
+                delta0=params.delta0, beta=params.beta, phi=params.phi, dx=args.dx, residual=s.residual,
+                newton_residuals=s.newton_residuals)
+    atomic_text(os.path.join(args.out, "soliton.json"), json.dumps(info, indent=2) + "\n")
+    rows = "\n".join(f"{x!r},{h!r},{a!r}" for x, h, a in zip(s.x.tolist(), s.h.tolist(), s.A.tolist()))
+    atomic_text(os.path.join(args.out, "profile.csv"), "x,h,A\n" + rows + "\n")
+    print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
+          f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)\n"
+          f"  written: {os.path.join(args.out, 'soliton.json')}, profile.csv")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fem-avalanche", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -102,6 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--restart", action="store_true", help="continue from DIR/checkpoint.npz")
     run.add_argument("--force", action="store_true", help="replace the results in a non-empty DIR")
     run.set_defaults(func=cmd_run)
+
+    sol = sub.add_parser("soliton", help="steady travelling soliton (co-moving frame, Newton)")
+    for name, default in (("alpha", 0.14), ("delta0", 1.16), ("beta", -2.0), ("phi", 0.5)):
+        sol.add_argument(f"--{name}", type=float, default=default)
+    which = sol.add_mutually_exclusive_group(required=True)
+    which.add_argument("--h0", type=float, help="deposit thickness")
+    which.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
+    sol.add_argument("--dx", type=float, default=0.25)
+    sol.add_argument("--out", required=True)
+    sol.add_argument("--force", action="store_true", help="replace soliton.json/profile.csv in a non-empty DIR")
+    sol.set_defaults(func=cmd_soliton)
     return ap
 
 

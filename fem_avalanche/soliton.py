@@ -227,15 +227,27 @@ def relaxed_guess(params: Parameters, h0: float, dx: float = 0.5, t_relax: float
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
                  x_max: float = 30.0, guess=None) -> Soliton:
-    """The soliton on deposit h0: relax (or take ``guess`` = (x, h, A, V)), then Newton."""
-    xg, hg, Ag, Vg = guess if guess is not None else relaxed_guess(params, h0)
-    x = np.linspace(x_min, x_max, int(round((x_max - x_min) / dx)) + 1)
-    x = x - x[np.argmin(np.abs(x))]  # a node at exactly x = 0
-    h = np.interp(x, xg, hg, left=h0, right=h0)
-    A = np.interp(x, xg, Ag, left=0.0, right=0.0)
-    a_phase = 0.5 * float(np.max(Ag))
-    A[np.argmin(np.abs(x))] = a_phase
-    return SolitonProblem(params, x, a_phase).solve(h, A, Vg, h0)
+    """The soliton on deposit h0: relax (or take ``guess`` = (x, h, A, V)), then Newton.
+
+    Without a guess, Newton starts on the relaxation's spacing (0.5) and the mesh is halved
+    down to ``dx``, each level starting from the one before (a fine mesh is out of Newton's
+    reach from the coarse relaxed profile)."""
+    levels = [dx]
+    if guess is None:
+        guess = relaxed_guess(params, h0, dx=0.5)
+        while levels[0] < 0.5 - 1e-12:
+            levels.insert(0, min(0.5, 2.0 * levels[0]))
+    sol = None
+    for level in levels:
+        xg, hg, Ag, Vg = guess if sol is None else (sol.x, sol.h, sol.A, sol.V)
+        x = np.linspace(x_min, x_max, int(round((x_max - x_min) / level)) + 1)
+        x = x - x[np.argmin(np.abs(x))]  # a node at exactly x = 0
+        h = np.interp(x, xg, hg, left=h0, right=h0)
+        A = np.interp(x, xg, Ag, left=0.0, right=0.0)
+        a_phase = 0.5 * float(np.max(Ag)) if sol is None else sol.A[np.argmin(np.abs(sol.x))]
+        A[np.argmin(np.abs(x))] = a_phase
+        sol = SolitonProblem(params, x, a_phase).solve(h, A, Vg, h0)
+    return sol
 
 
 def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
@@ -270,3 +282,27 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
                 break
             found.append(path[-1])
     return sorted(found, key=lambda s: s.h0)
+
+
+def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx: float = 0.25,
+                      max_halvings: int = 6) -> Soliton:
+    """The soliton of trapped mass m: find the one on h0_guess, then continue in m with h0 free
+    (Newton on (h, A, V, h0)), halving the mass step when Newton fails."""
+    if not m > 0:
+        raise ValueError(f"the trapped mass m must be > 0, got {m}")
+    sol = find_soliton(params, h0_guess, dx=dx)
+    step = 0.1 * (m - sol.m)
+    while abs(m - sol.m) > 1e-9 * m:
+        step = np.sign(m - sol.m) * min(abs(step), abs(m - sol.m))
+        for _ in range(max_halvings + 1):
+            try:
+                prob = SolitonProblem(params, sol.x, sol.A[np.argmin(np.abs(sol.x))])
+                sol = prob.solve(sol.h, sol.A, sol.V, sol.h0, mass=sol.m + step)
+                step *= 1.5
+                break
+            except SolitonError:
+                step *= 0.5
+        else:
+            raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}):"
+                               " past a fold of the family, or no soliton of that mass exists")
+    return sol

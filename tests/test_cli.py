@@ -101,3 +101,26 @@ def test_a_failing_run_keeps_its_last_state(tmp_path, capsys):
     assert "dt_min" in err and "--restart" in err and "last Newton failure" in err
     assert os.path.exists(os.path.join(out, "checkpoint.npz"))
     assert main(["run", QUICK, "--out", out, "--restart"] + TINY) == 0
+
+
+def test_soliton_command_writes_json_and_profile(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "sol"
+    assert main(["soliton", "--h0", "2.285", "--dx", "0.5", "--out", str(out)]) == 0
+    info = json.loads((out / "soliton.json").read_text())
+    for key in ("V", "m", "h0", "h_max", "alpha", "delta0", "beta", "phi", "dx", "residual"):
+        assert key in info
+    assert info["V"] > 0 and info["m"] > 0 and info["residual"] < 1e-8
+    prof = np.genfromtxt(out / "profile.csv", delimiter=",", names=True)
+    assert prof.dtype.names == ("x", "h", "A") and len(prof) > 100
+    assert main(["soliton", "--h0", "2.285", "--dx", "0.5", "--out", str(out)]) == 2  # no overwrite
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--h0", "-1"], "--h0"), (["--h0", "2", "--alpha", "0"], "parameters.alpha"),
+    (["--h0", "2", "--dx", "0"], "--dx"), (["--m", "-5"], "trapped mass"),
+])
+def test_soliton_bad_input_exits_2(args, message, tmp_path, capsys):
+    assert main(["soliton", "--out", str(tmp_path / "s")] + args) == 2
+    assert message in capsys.readouterr().err

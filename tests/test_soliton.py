@@ -12,8 +12,7 @@ H0 = 2.285
 
 @pytest.fixture(scope="module")
 def base():
-    guess = soliton.relaxed_guess(PARAMS, H0)
-    return soliton.find_soliton(PARAMS, H0, dx=0.5, guess=guess)
+    return soliton.find_soliton(PARAMS, H0, dx=0.5)  # from scratch: relaxation, then Newton
 
 
 def _refine(sol, dx, h0=H0):
