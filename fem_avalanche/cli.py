@@ -126,6 +126,53 @@ def cmd_soliton(args) -> int:
     return 0
 
 
+def _range(text: str):
+    try:
+        a, b, n = text.split(":")
+        a, b, n = float(a), float(b), int(n)
+    except ValueError:
+        raise UsageError(f"a range must be a:b:n (e.g. 2.1:2.4:7), got {text!r}") from None
+    if n < 2 or not a < b:
+        raise UsageError(f"a range a:b:n needs a < b and n >= 2, got {text!r}")
+    return a, b, n
+
+
+def cmd_soliton_family(args) -> int:
+    import numpy as np
+
+    from . import soliton
+    from .model import Parameters
+    from .output import atomic_text
+
+    params = Parameters(alpha=args.alpha, phi=args.phi, delta0=args.delta0, beta=args.beta)
+    a, b, n = _range(args.h0_range)
+    if a <= 0:
+        raise UsageError(f"--h0-range must be positive thicknesses, got {args.h0_range!r}")
+    _prepare_out(args.out, False, args.force, names=("family.csv", "family.png"))
+    values = np.linspace(a, b, n)
+    start = None
+    for h0 in values[np.argsort(np.abs(values - values.mean()))]:  # start near the middle
+        try:
+            start = soliton.find_soliton(params, float(h0), dx=args.dx)
+            break
+        except soliton.SolitonError as exc:
+            print(f"  h0 = {h0:.4g}: {exc}", file=sys.stderr)
+    if start is None:
+        print("error: no soliton found for any h0 in the range", file=sys.stderr)
+        return 1
+    fam = soliton.family(start, values)
+    os.makedirs(args.out, exist_ok=True)
+    rows = "\n".join(f"{s.h0!r},{s.m!r},{s.V!r},{s.h_max!r}" for s in fam)
+    atomic_text(os.path.join(args.out, "family.csv"), "h0,m,V,h_max\n" + rows + "\n")
+    soliton.plot_family(fam, os.path.join(args.out, "family.png"))
+    missing = [f"{v:.4g}" for v in values if not any(abs(s.h0 - v) < 1e-9 for s in fam)]
+    print(f"family: {len(fam)} solitons, h0 in [{fam[0].h0:.4g}, {fam[-1].h0:.4g}],"
+          f" m in [{min(s.m for s in fam):.4g}, {max(s.m for s in fam):.4g}]"
+          + (f"; none found at h0 = {', '.join(missing)}" if missing else "")
+          + f"\n  written: {os.path.join(args.out, 'family.csv')}, family.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fem-avalanche", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -148,6 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--out", required=True)
     sol.add_argument("--force", action="store_true", help="replace soliton.json/profile.csv in a non-empty DIR")
     sol.set_defaults(func=cmd_soliton)
+
+    fam = sub.add_parser("soliton-family", help="the soliton family over a range of h0, with a Fig. 1-like plot")
+    for name, default in (("alpha", 0.14), ("delta0", 1.16), ("beta", -2.0), ("phi", 0.5)):
+        fam.add_argument(f"--{name}", type=float, default=default)
+    fam.add_argument("--h0-range", required=True, metavar="A:B:N")
+    fam.add_argument("--dx", type=float, default=0.25)
+    fam.add_argument("--out", required=True)
+    fam.add_argument("--force", action="store_true")
+    fam.set_defaults(func=cmd_soliton_family)
     return ap
 
 

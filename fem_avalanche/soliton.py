@@ -306,3 +306,35 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx:
             raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}):"
                                " past a fold of the family, or no soliton of that mass exists")
     return sol
+
+
+def plot_family(fam: list[Soliton], path: str, members: int = 3) -> None:
+    """Profiles h(x) and A(x) of a few members and, inset, V against m (like the paper's Fig. 1)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_h, ax_A) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
+    pick = np.unique(np.linspace(0, len(fam) - 1, min(members, len(fam))).round().astype(int))
+    for i, style in zip(pick, ("-", "--", "-.", ":")):
+        s = fam[i]
+        label = f"m = {s.m:.1f}, V = {s.V:.2f}"
+        ax_h.plot(s.x, s.h, style, label=label)
+        ax_A.plot(s.x, s.A, style, label=label)
+    ax_h.set_ylabel("h")
+    ax_A.set_ylabel("A")
+    ax_A.set_xlabel("x - x_front")
+    ax_h.legend(loc="lower left", fontsize=8)
+    inset = ax_h.inset_axes([0.1, 0.42, 0.3, 0.5])
+    m = [s.m for s in fam]
+    inset.plot(m, [s.V for s in fam], "o-", ms=3)
+    inset.set_xlabel("m", fontsize=8)
+    inset.set_ylabel("V", fontsize=8)
+    inset.tick_params(labelsize=7)
+    p = fam[0].params
+    fig.suptitle(f"alpha = {p.alpha:g}, delta0 = {p.delta0:g}, beta = {p.beta:g}, phi = {p.phi:g}", fontsize=9)
+    fig.tight_layout()
+    from .output import atomic_write
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    plt.close(fig)

@@ -124,3 +124,15 @@ def test_soliton_command_writes_json_and_profile(tmp_path, capsys):
 def test_soliton_bad_input_exits_2(args, message, tmp_path, capsys):
     assert main(["soliton", "--out", str(tmp_path / "s")] + args) == 2
     assert message in capsys.readouterr().err
+
+
+def test_soliton_family_command(tmp_path, capsys):
+    out = tmp_path / "fam"
+    assert main(["soliton-family", "--h0-range", "2.2:2.35:3", "--dx", "0.5", "--out", str(out)]) == 0
+    fam = np.genfromtxt(out / "family.csv", delimiter=",", names=True)
+    assert len(fam) == 3 and fam.dtype.names == ("h0", "m", "V", "h_max")
+    order = np.argsort(fam["m"])
+    assert np.all(np.diff(fam["V"][order]) > 0)
+    assert (out / "family.png").stat().st_size > 10_000
+    assert main(["soliton-family", "--h0-range", "2.2:2.1:3", "--out", str(tmp_path / "b")]) == 2
+    assert "a < b" in capsys.readouterr().err
