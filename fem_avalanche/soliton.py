@@ -195,8 +195,11 @@ def relaxed_guess(params: Parameters, h0: float, dx: float = 0.5, t_relax: float
     """A first guess from a lab-frame run: a fluidized stripe on a quasi-1D periodic strip
     (the 2D solver, one cell across), run until a soliton has formed. Returns (x, h, A, V)
     with the front (where A falls to half its maximum) moved to x = 0."""
+    import tempfile
+
     from . import config as config_mod
-    from .simulation import Simulation, front_speed
+    from .output import load_checkpoint
+    from .simulation import Simulation
 
     cfg = config_mod.defaults()
     cfg["mesh"].update(Lx=Lx, Ly=dx, dx=dx)
@@ -204,12 +207,9 @@ def relaxed_guess(params: Parameters, h0: float, dx: float = 0.5, t_relax: float
     cfg["initial"].update(h0=h0, width=width, x_center=0.25 * Lx)
     cfg["time"].update(t_end=t_relax, rtol=1e-2, atol=1e-2)
     cfg["output"].update(interval=t_relax)
-    import tempfile
-
     sim = Simulation(cfg)
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp:  # the run's files are not wanted, only its state
         summary = sim.run(tmp)
-        from .output import load_checkpoint
         u = load_checkpoint(tmp)["states"][-1]
     n = sim.system.n
     x = sim.domain.dof_coords[0]
