@@ -104,12 +104,14 @@ def cmd_soliton(args) -> int:
         raise UsageError(f"--dx must be > 0, got {args.dx}")
     if args.h0 is not None and args.h0 <= 0:
         raise UsageError(f"--h0 must be > 0, got {args.h0}")
+    if args.x_min >= -10:
+        raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
     _prepare_out(args.out, False, args.force, names=("soliton.json", "profile.csv"))
     try:
         if args.m is not None:
-            s = soliton.soliton_with_mass(params, args.m, dx=args.dx)
+            s = soliton.soliton_with_mass(params, args.m, dx=args.dx, x_min=args.x_min)
         else:
-            s = soliton.find_soliton(params, args.h0, dx=args.dx)
+            s = soliton.find_soliton(params, args.h0, dx=args.dx, x_min=args.x_min)
     except soliton.SolitonError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -192,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--h0", type=float, help="deposit thickness")
     which.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
     sol.add_argument("--dx", type=float, default=0.25)
+    sol.add_argument("--x-min", type=float, default=-120.0,
+                     help="rear end of the line (front at 0); large m needs a longer tail")
     sol.add_argument("--out", required=True)
     sol.add_argument("--force", action="store_true", help="replace soliton.json/profile.csv in a non-empty DIR")
     sol.set_defaults(func=cmd_soliton)

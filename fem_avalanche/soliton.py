@@ -285,12 +285,14 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
 
 
 def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx: float = 0.25,
-                      max_halvings: int = 6) -> Soliton:
-    """The soliton of trapped mass m: find the one on h0_guess, then continue in m with h0 free
-    (Newton on (h, A, V, h0)), halving the mass step when Newton fails."""
+                      x_min: float = -120.0, max_halvings: int = 6, start: Soliton | None = None) -> Soliton:
+    """The soliton of trapped mass m: find the one on h0_guess (or take ``start``), then
+    continue in m with h0 free (Newton on (h, A, V, h0)), halving the mass step when Newton
+    fails. m is the good parameter: this passes the fold of h0(m) where continuation in h0
+    stops."""
     if not m > 0:
         raise ValueError(f"the trapped mass m must be > 0, got {m}")
-    sol = find_soliton(params, h0_guess, dx=dx)
+    sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min)
     step = 0.1 * (m - sol.m)
     while abs(m - sol.m) > 1e-9 * m:
         step = np.sign(m - sol.m) * min(abs(step), abs(m - sol.m))

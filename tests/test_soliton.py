@@ -56,6 +56,16 @@ def test_V_increases_with_trapped_mass_along_the_family(base):
     assert np.all(np.diff(V[order]) > 0), (m, V)
 
 
+def test_continuation_in_mass_passes_the_fold_of_h0(base):
+    """h0(m) has a minimum (a fold): below it no soliton exists, and continuation in h0 stops
+    there, while continuation in m (h0 free) goes through; V keeps rising with m."""
+    fam = [soliton.soliton_with_mass(PARAMS, m, start=base) for m in (40.0, 60.0, 80.0)]
+    h0 = [s.h0 for s in fam]
+    assert h0[1] < h0[0] and h0[1] < h0[2], h0
+    assert fam[0].V < fam[1].V < fam[2].V
+    assert [s.m for s in fam] == pytest.approx([40.0, 60.0, 80.0], rel=1e-9)
+
+
 def test_prescribed_mass_recovers_the_same_soliton(base):
     s = _refine(base, 0.25)
     prob = soliton.SolitonProblem(PARAMS, s.x, s.A[np.argmin(np.abs(s.x))])
