@@ -340,3 +340,26 @@ def plot_family(fam: list[Soliton], path: str, members: int = 3) -> None:
     from .output import atomic_write
     atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     plt.close(fig)
+
+
+def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12) -> Soliton:
+    """Homotopy in (alpha, phi, delta0, beta) from ``sol.params`` to ``target`` at the fixed
+    trapped mass of ``sol`` (h0 free): the route to parameter sets where no first guess is at
+    hand. The step grows by 1.5 after a success and halves after a failure."""
+    p0, m = sol.params, sol.m
+    names = ("alpha", "phi", "delta0", "beta")
+    s, ds = 0.0, 0.1
+    halvings = 0
+    while s < 1.0 - 1e-12:
+        ds = min(ds, 1.0 - s)
+        q = Parameters(**{k: (1 - s - ds) * getattr(p0, k) + (s + ds) * getattr(target, k) for k in names})
+        try:
+            prob = SolitonProblem(q, sol.x, sol.A[np.argmin(np.abs(sol.x))])
+            sol = prob.solve(sol.h, sol.A, sol.V, sol.h0, mass=m)
+            s, ds, halvings = s + ds, 1.5 * ds, 0
+        except SolitonError:
+            ds, halvings = 0.5 * ds, halvings + 1
+            if halvings > max_halvings:
+                raise SolitonError(f"parameter continuation stalled at {s:.3f} of the way from {p0} to {target}"
+                                   f" (m = {m:.4g})") from None
+    return sol

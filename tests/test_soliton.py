@@ -66,6 +66,20 @@ def test_continuation_in_mass_passes_the_fold_of_h0(base):
     assert [s.m for s in fam] == pytest.approx([40.0, 60.0, 80.0], rel=1e-9)
 
 
+def test_parameter_continuation_agrees_with_a_direct_solve(base):
+    """Reaching alpha = 0.13 by homotopy at fixed m gives the soliton found directly
+    at those parameters (relaxation there, then continuation in m)."""
+    target = model.Parameters(alpha=0.13, phi=0.5, delta0=1.16, beta=-2.0)
+    s = soliton.soliton_with_mass(PARAMS, 45.0, start=base)
+    via = soliton.continue_parameters(s, target)
+    direct = soliton.soliton_with_mass(target, 45.0, h0_guess=H0, dx=0.5)
+    assert via.params == target
+    # the two differ only by where the phase condition pins the profile on the grid, an O(dx^2)
+    # effect (1e-5 here); the parameter change itself moves V by 0.6%, h0 by more
+    assert via.V == pytest.approx(direct.V, rel=1e-4) and via.h0 == pytest.approx(direct.h0, rel=1e-4)
+    assert abs(via.V / s.V - 1) > 0.003
+
+
 def test_prescribed_mass_recovers_the_same_soliton(base):
     s = _refine(base, 0.25)
     prob = soliton.SolitonProblem(PARAMS, s.x, s.A[np.argmin(np.abs(s.x))])

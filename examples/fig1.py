@@ -1,0 +1,43 @@
+"""The paper's Fig. 1 pairs (m, V) against our solitons, for several phi (the paper gives none).
+
+    python examples/fig1.py [--phi 0.4 0.5 0.6] [--dx 0.5] [--x-min -300]
+
+Paper (its beta = 2 is our beta = -2, see README): delta0 = 1, alpha = 0.08: (m, V) = (147.7,
+2.72) and (211, 3.12); delta0 = 1.15, alpha = 0.025: (62, 0.86). h0 is not given, so each case
+prescribes m (h0 free). Route: the Fig. 3-parameter soliton on h0 = 2.285, continued in m to 60
+(past the fold of h0(m)), then in the parameters at fixed m (``continue_parameters``), then in m
+to the paper's value. Prints one row per (phi, case).
+"""
+import argparse
+
+from fem_avalanche import model, soliton
+
+CASES = [(1.0, 0.08, 147.7, 2.72), (1.0, 0.08, 211.0, 3.12), (1.15, 0.025, 62.0, 0.86)]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--phi", type=float, nargs="+", default=[0.4, 0.5, 0.6])
+    ap.add_argument("--dx", type=float, default=0.5)
+    ap.add_argument("--x-min", type=float, default=-300.0)
+    args = ap.parse_args()
+    start = soliton.soliton_with_mass(model.Parameters(), 60.0, dx=args.dx, x_min=args.x_min)
+    print(f"{'phi':>5} {'delta0':>6} {'alpha':>6} {'m':>7} {'V paper':>8} {'V ours':>8} {'rel.diff':>8}"
+          f" {'h0':>7} {'h_max':>7} {'(h_max-h0)/h0':>13}", flush=True)
+    for phi in args.phi:
+        reached = {}
+        for delta0, alpha, m, V_paper in CASES:
+            target = model.Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=-2.0)
+            try:
+                s = reached.get((delta0, alpha)) or soliton.continue_parameters(start, target)
+                s = soliton.soliton_with_mass(target, m, start=s)
+                reached[(delta0, alpha)] = s
+                print(f"{phi:>5g} {delta0:>6g} {alpha:>6g} {m:>7g} {V_paper:>8.3g} {s.V:>8.4g}"
+                      f" {s.V / V_paper - 1:>+8.1%} {s.h0:>7.4g} {s.h_max:>7.4g} {(s.h_max - s.h0) / s.h0:>13.2f}",
+                      flush=True)
+            except soliton.SolitonError as exc:
+                print(f"{phi:>5g} {delta0:>6g} {alpha:>6g} {m:>7g} {V_paper:>8.3g}   none: {str(exc)[:80]}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
