@@ -116,7 +116,8 @@ def cmd_soliton(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     os.makedirs(args.out, exist_ok=True)
-    info = dict(V=s.V, m=s.m, h0=s.h0, h_max=s.h_max, h_minus=s.h_minus, alpha=params.alpha,
+    info = dict(V=s.V, m=s.m, h0=s.h0, h_max=s.h_max, h_minus=s.h_minus, front_width=s.front_width,
+                alpha=params.alpha,
                 delta0=params.delta0, beta=params.beta, phi=params.phi, dx=args.dx, residual=s.residual,
                 newton_residuals=s.newton_residuals)
     atomic_text(os.path.join(args.out, "soliton.json"), json.dumps(info, indent=2) + "\n")
@@ -164,8 +165,10 @@ def cmd_soliton_family(args) -> int:
         return 1
     fam = soliton.family(start, values)
     os.makedirs(args.out, exist_ok=True)
-    rows = "\n".join(f"{s.h0!r},{s.m!r},{s.V!r},{s.h_max!r}" for s in fam)
-    atomic_text(os.path.join(args.out, "family.csv"), "h0,m,V,h_max\n" + rows + "\n")
+    V_m = soliton.velocity_slope(fam)
+    rows = "\n".join(f"{s.h0!r},{s.m!r},{s.V!r},{s.h_max!r},{s.h_minus!r},{s.front_width!r},{float(v)!r}"
+                     for s, v in zip(fam, V_m))
+    atomic_text(os.path.join(args.out, "family.csv"), "h0,m,V,h_max,h_minus,front_width,V_m\n" + rows + "\n")
     soliton.plot_family(fam, os.path.join(args.out, "family.png"))
     missing = [f"{v:.4g}" for v in values if not any(abs(s.h0 - v) < 1e-9 for s in fam)]
     print(f"family: {len(fam)} solitons, h0 in [{fam[0].h0:.4g}, {fam[-1].h0:.4g}],"

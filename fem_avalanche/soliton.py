@@ -60,6 +60,13 @@ class Soliton:
         """Height far behind the front (at x_min)."""
         return float(self.h[0])
 
+    @property
+    def front_width(self) -> float:
+        """Distance over which h - h0 falls from 90% to 10% of h_max - h0 ahead of the crest."""
+        k = int(np.argmax(self.h))
+        x, d = self.x[k:], (self.h[k:] - self.h0) / (self.h_max - self.h0)
+        return float(np.interp(0.1, d[::-1], x[::-1]) - np.interp(0.9, d[::-1], x[::-1]))
+
 
 def _flux_forms(p: Parameters):
     """The flux of Eq. (7), alpha g (1 - h_x/phi), g = h^3 A+, and its derivatives."""
@@ -308,6 +315,18 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx:
             raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}):"
                                " past a fold of the family, or no soliton of that mass exists")
     return sol
+
+
+def velocity_slope(fam: list[Soliton]) -> np.ndarray:
+    """V_m = dV/dm along a family (second-order differences in m; the members sorted by m)."""
+    m = np.array([s.m for s in fam])
+    V = np.array([s.V for s in fam])
+    if len(fam) < 2:
+        return np.full(len(fam), np.nan)
+    o = np.argsort(m)
+    out = np.empty(len(fam))
+    out[o] = np.gradient(V[o], m[o])
+    return out
 
 
 def plot_family(fam: list[Soliton], path: str, members: int = 3) -> None:

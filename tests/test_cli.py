@@ -130,9 +130,11 @@ def test_soliton_family_command(tmp_path, capsys):
     out = tmp_path / "fam"
     assert main(["soliton-family", "--h0-range", "2.2:2.35:3", "--dx", "0.5", "--out", str(out)]) == 0
     fam = np.genfromtxt(out / "family.csv", delimiter=",", names=True)
-    assert len(fam) == 3 and fam.dtype.names == ("h0", "m", "V", "h_max")
+    assert len(fam) == 3 and fam.dtype.names == ("h0", "m", "V", "h_max", "h_minus", "front_width", "V_m")
     order = np.argsort(fam["m"])
-    assert np.all(np.diff(fam["V"][order]) > 0)
+    assert np.all(np.diff(fam["V"][order]) > 0) and np.all(fam["V_m"] > 0)
+    np.testing.assert_allclose(fam["h_minus"], fam["h0"], rtol=1e-6)
+    assert np.all((fam["front_width"] > 0.5) & (fam["front_width"] < 20))
     assert (out / "family.png").stat().st_size > 10_000
     assert main(["soliton-family", "--h0-range", "2.2:2.1:3", "--out", str(tmp_path / "b")]) == 2
     assert "a < b" in capsys.readouterr().err

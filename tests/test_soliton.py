@@ -111,3 +111,24 @@ def test_soliton_is_a_steady_state_of_the_time_stepper(base):
 def test_no_soliton_on_a_too_thin_deposit(base):
     with pytest.raises(soliton.SolitonError):
         _refine(base, 0.5, h0=1.2)
+
+
+def test_V_m_agrees_with_a_finite_difference_of_two_close_solitons(base):
+    fam = [soliton.soliton_with_mass(PARAMS, m, start=base) for m in (34.0, 36.0, 38.0)]
+    V_m = soliton.velocity_slope(fam)
+    close = [soliton.soliton_with_mass(PARAMS, m, start=fam[1]) for m in (35.99, 36.01)]
+    assert V_m[1] == pytest.approx((close[1].V - close[0].V) / 0.02, rel=1e-2)
+
+
+@pytest.mark.slow
+def test_fig1_shapes_shock_like_at_large_alpha_flatter_at_small_alpha():
+    """Paper: alpha = 0.08 is shock-like (h_max several h0), alpha = 0.025 nearly rectangular.
+    With beta = -2 we get h_max = 2.5 h0 and (h_max - h0)/h0 = 0.45 (README table)."""
+    start = soliton.soliton_with_mass(PARAMS, 60.0, dx=0.5, x_min=-300.0)
+    big = soliton.continue_parameters(start, model.Parameters(alpha=0.08, phi=0.5, delta0=1.0, beta=-2.0))
+    big = soliton.soliton_with_mass(big.params, 147.7, start=big)
+    small = soliton.continue_parameters(start, model.Parameters(alpha=0.025, phi=0.5, delta0=1.15, beta=-2.0))
+    small = soliton.soliton_with_mass(small.params, 62.0, start=small)
+    assert big.h_max > 2.0 * big.h0
+    assert (small.h_max - small.h0) / small.h0 < 0.6
+    assert big.V == pytest.approx(2.72, rel=0.05) and small.V == pytest.approx(0.86, rel=0.05)
