@@ -84,18 +84,6 @@ def reaction(A, h, hx, p: Parameters):
     return f0 + hx * q, f0_A + hx * q_A, f0_h, q
 
 
-def homogeneous_states(h, p: Parameters, hx=0.0):
-    """Roots A >= 0 of f(A, h, hx) = 0: always 0, plus the fluidized branch where it exists."""
-    delta = p.delta0 + p.beta * hx
-    lam0 = delta - 1.0 - math.pi**2 / (4.0 * h**2)
-    c2 = C2_SLOPE * (2.0 - delta)
-    disc = c2**2 + 3.0 * lam0
-    roots = [0.0]
-    if disc >= 0:
-        roots += [r for r in ((c2 - math.sqrt(disc)) / 1.5, (c2 + math.sqrt(disc)) / 1.5) if r > 0]
-    return roots
-
-
 # --- weak forms (scikit-fem). These are the definition of the discretization; the fast P1
 # kernels in assembly.py compute the same integrals and are tested against these.
 
