@@ -96,10 +96,9 @@ def cmd_soliton(args) -> int:
     import numpy as np
 
     from . import soliton
-    from .model import Parameters
     from .output import atomic_text
 
-    params = Parameters(alpha=args.alpha, phi=args.phi, delta0=args.delta0, beta=args.beta)
+    params = _parameters(args)
     if args.dx <= 0:
         raise UsageError(f"--dx must be > 0, got {args.dx}")
     if args.h0 is not None and args.h0 <= 0:
@@ -144,10 +143,9 @@ def cmd_soliton_family(args) -> int:
     import numpy as np
 
     from . import soliton
-    from .model import Parameters
     from .output import atomic_text
 
-    params = Parameters(alpha=args.alpha, phi=args.phi, delta0=args.delta0, beta=args.beta)
+    params = _parameters(args)
     a, b, n = _range(args.h0_range)
     if a <= 0:
         raise UsageError(f"--h0-range must be positive thicknesses, got {args.h0_range!r}")
@@ -178,6 +176,20 @@ def cmd_soliton_family(args) -> int:
     return 0
 
 
+def _parameter_flags(parser):
+    """--alpha --delta0 --beta --phi, defaulting to the model's Parameters."""
+    from dataclasses import fields
+
+    from .model import Parameters
+    for f in fields(Parameters):
+        parser.add_argument(f"--{f.name}", type=float, default=f.default)
+
+
+def _parameters(args):
+    from .model import Parameters
+    return Parameters(alpha=args.alpha, phi=args.phi, delta0=args.delta0, beta=args.beta)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fem-avalanche", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -191,8 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
 
     sol = sub.add_parser("soliton", help="steady travelling soliton (co-moving frame, Newton)")
-    for name, default in (("alpha", 0.14), ("delta0", 1.16), ("beta", -2.0), ("phi", 0.5)):
-        sol.add_argument(f"--{name}", type=float, default=default)
+    _parameter_flags(sol)
     which = sol.add_mutually_exclusive_group(required=True)
     which.add_argument("--h0", type=float, help="deposit thickness")
     which.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
@@ -204,8 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     sol.set_defaults(func=cmd_soliton)
 
     fam = sub.add_parser("soliton-family", help="the soliton family over a range of h0, with a Fig. 1-like plot")
-    for name, default in (("alpha", 0.14), ("delta0", 1.16), ("beta", -2.0), ("phi", 0.5)):
-        fam.add_argument(f"--{name}", type=float, default=default)
+    _parameter_flags(fam)
     fam.add_argument("--h0-range", required=True, metavar="A:B:N")
     fam.add_argument("--dx", type=float, default=0.25)
     fam.add_argument("--out", required=True)

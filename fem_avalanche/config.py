@@ -114,7 +114,7 @@ def _require(cond, key, msg):
 
 def validate(cfg: dict) -> None:
     """Range checks that need no mesh: each failure names its key."""
-    m, p, i, t, s, o = (cfg[k] for k in ("mesh", "parameters", "initial", "time", "solver", "output"))
+    m, t, s, o = (cfg[k] for k in ("mesh", "time", "solver", "output"))
     _require(m["kind"] in MESH_KINDS, "mesh.kind", f"must be one of {MESH_KINDS}, got {m['kind']!r}")
     if m["kind"] == "file":
         _require(m["file"], "mesh.file", "must name a mesh file when mesh.kind = 'file'")
@@ -125,14 +125,14 @@ def validate(cfg: dict) -> None:
         _require(m["dy"] >= 0, "mesh.dy", f"must be >= 0 (0 means dx), got {m['dy']}")
         for side in ("left", "right", "bottom", "top"):
             _require(m[side] in SIDE_VALUES, f"mesh.{side}", f"must be one of {SIDE_VALUES}, got {m[side]!r}")
-    _require(p["alpha"] > 0, "parameters.alpha", f"must be > 0, got {p['alpha']}")
-    _require(p["phi"] > 0, "parameters.phi", f"must be > 0, got {p['phi']}")
-    _require(i["h0"] > 0, "initial.h0", f"must be > 0 (a thickness), got {i['h0']}")
-    _require(i["h0"] + i["dh"] > 0, "initial.dh", f"makes the stripe thickness h0 + dh = {i['h0'] + i['dh']} <= 0")
-    _require(i["width"] > 0, "initial.width", f"must be > 0, got {i['width']}")
-    _require(i["edge"] > 0, "initial.edge", f"must be > 0, got {i['edge']}")
-    _require(i["A0"] >= 0, "initial.A0", f"must be >= 0, got {i['A0']}")
-    _require(0 <= i["noise"] < 1, "initial.noise", f"must be in [0, 1), got {i['noise']}")
+    # parameters and the initial state validate themselves (messages name section.key)
+    from .initial import Initial
+    from .model import Parameters
+    for section, cls in (("parameters", Parameters), ("initial", Initial)):
+        try:
+            cls(**cfg[section])
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     _require(cfg["boundary"]["h_in"] >= 0, "boundary.h_in", f"must be >= 0 (0 means initial.h0), got {cfg['boundary']['h_in']}")
     _require(t["t_end"] > 0, "time.t_end", f"must be > 0, got {t['t_end']}")
     for k in ("dt_init", "dt_min", "dt_max", "rtol", "atol"):

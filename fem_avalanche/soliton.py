@@ -197,6 +197,15 @@ class SolitonProblem:
         return sol
 
 
+def resolve(sol: Soliton, params: Parameters | None = None, h0: float | None = None,
+            mass: float | None = None, guess=None) -> Soliton:
+    """Newton from a neighbouring soliton ``sol`` (same mesh and phase) for changed parameters,
+    h0 or prescribed mass; ``guess`` = (h, A, V) overrides sol's profile as the start."""
+    h, A, V = guess if guess is not None else (sol.h, sol.A, sol.V)
+    prob = SolitonProblem(params or sol.params, sol.x, sol.A[np.argmin(np.abs(sol.x))])
+    return prob.solve(h, A, V, sol.h0 if h0 is None else h0, mass=mass)
+
+
 def relaxed_guess(params: Parameters, h0: float, dx: float = 0.5, t_relax: float = 40.0,
                   Lx: float = 200.0, width: float = 20.0):
     """A first guess from a lab-frame run: a fluidized stripe on a quasi-1D periodic strip
@@ -278,8 +287,7 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
                         w = step / (prev.h0 - q.h0)
                         h, A, V = h + w * (h - q.h), A + w * (A - q.A), V + w * (V - q.V)
                     try:
-                        prob = SolitonProblem(prev.params, prev.x, prev.A[np.argmin(np.abs(prev.x))])
-                        path.append(prob.solve(np.maximum(h, 1e-6), A, V, prev.h0 + step))
+                        path.append(resolve(prev, h0=prev.h0 + step, guess=(np.maximum(h, 1e-6), A, V)))
                         break
                     except SolitonError:
                         step *= 0.5
@@ -305,8 +313,7 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx:
         step = np.sign(m - sol.m) * min(abs(step), abs(m - sol.m))
         for _ in range(max_halvings + 1):
             try:
-                prob = SolitonProblem(params, sol.x, sol.A[np.argmin(np.abs(sol.x))])
-                sol = prob.solve(sol.h, sol.A, sol.V, sol.h0, mass=sol.m + step)
+                sol = resolve(sol, params, mass=sol.m + step)
                 step *= 1.5
                 break
             except SolitonError:
@@ -373,8 +380,7 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
         ds = min(ds, 1.0 - s)
         q = Parameters(**{k: (1 - s - ds) * getattr(p0, k) + (s + ds) * getattr(target, k) for k in names})
         try:
-            prob = SolitonProblem(q, sol.x, sol.A[np.argmin(np.abs(sol.x))])
-            sol = prob.solve(sol.h, sol.A, sol.V, sol.h0, mass=m)
+            sol = resolve(sol, q, mass=m)
             s, ds, halvings = s + ds, 1.5 * ds, 0
         except SolitonError:
             ds, halvings = 0.5 * ds, halvings + 1

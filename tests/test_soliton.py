@@ -82,8 +82,7 @@ def test_parameter_continuation_agrees_with_a_direct_solve(base):
 
 def test_prescribed_mass_recovers_the_same_soliton(base):
     s = _refine(base, 0.25)
-    prob = soliton.SolitonProblem(PARAMS, s.x, s.A[np.argmin(np.abs(s.x))])
-    t = prob.solve(s.h + 0.01, s.A, s.V * 1.02, H0 + 0.02, mass=s.m)
+    t = soliton.resolve(s, h0=H0 + 0.02, mass=s.m, guess=(s.h + 0.01, s.A, s.V * 1.02))
     assert t.h0 == pytest.approx(H0, rel=1e-8) and t.V == pytest.approx(s.V, rel=1e-8)
 
 
