@@ -44,8 +44,13 @@ class Blocks:
 class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
-    def __init__(self, domain: Domain, params: Parameters):
+    def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
+                 frame_diffusion: float = 0.0):
         self.domain, self.params = domain, params
+        # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
+        # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
+        # from the outflow; eps = V dx / 2 (upwinding) damps it. Used only to relax to a soliton.
+        self.frame_velocity, self.frame_diffusion = frame_velocity, frame_diffusion
         mesh = domain.mesh
         p, t = mesh.p, mesh.t
         self.n = n = domain.ndof
@@ -148,6 +153,10 @@ class P1System:
             o = self.out
             gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
             Fh += np.bincount(o["e"].ravel(), np.tile(o["w"] * gf, 2), minlength=self.n)
+        V, eps = self.frame_velocity, self.frame_diffusion
+        if V:
+            Fh += eps * (self._L @ h) - V * (self.Dx @ h)
+            FA += eps * (self._L @ A) - V * (self.Dx @ A)
         F = np.concatenate([Fh, FA])
         if not jacobian:
             return F, None
@@ -168,6 +177,9 @@ class P1System:
         if self.out is not None:  # every local (a, b) entry of a facet is equal: d g_f / d u_b = g'/2
             d_hh += np.bincount(o["pos"], np.repeat(o["w"] * gf_h * 0.5, 4), minlength=self.nnz)
             d_hA += np.bincount(o["pos"], np.repeat(o["w"] * gf_A * 0.5, 4), minlength=self.nnz)
+        if V:  # Dx and K share the node-graph pattern
+            d_hh += eps * self.laplace - V * self.Dx.data
+            d_AA += eps * self.laplace - V * self.Dx.data
         return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)))
 
     def total_mass(self, u: np.ndarray) -> float:

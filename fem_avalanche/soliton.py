@@ -206,64 +206,128 @@ def resolve(sol: Soliton, params: Parameters | None = None, h0: float | None = N
     return prob.solve(h, A, V, sol.h0 if h0 is None else h0, mass=mass)
 
 
-def relaxed_guess(params: Parameters, h0: float, dx: float = 0.5, t_relax: float = 40.0,
-                  Lx: float = 200.0, width: float = 20.0):
-    """A first guess from a lab-frame run: a fluidized stripe on a quasi-1D periodic strip
-    (the 2D solver, one cell across), run until a soliton has formed. Returns (x, h, A, V)
-    with the front (where A falls to half its maximum) moved to x = 0."""
-    import tempfile
+def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0, x_max: float = 30.0,
+          t_relax: float = 60.0, width: float = 20.0, window: float = 2.0, tau: float = 10.0,
+          start: Soliton | None = None, upwind: bool = True, log: list | None = None):
+    """A first guess by relaxation in the co-moving frame: the model's time-dependent equations
+    with the frame term, u_t = V u_x + (V dx/2) u_xx - (model operator) (upwinded: a first guess
+    only, the steady problem is solved without it), on a quasi-1D strip (the 2D solver, one
+    cell across) from x_min (free outflow behind) to x_max (h = h0 and A = 0 held ahead),
+    started from a fluidized stripe just behind x = 0 (or from the soliton ``start``). Every ``window`` time units the frame
+    velocity is corrected by the front's drift and pulled back to x = 0 over ``tau``:
+    V <- V + dx_f/dt + x_f/tau, with x_f where A falls to half its maximum ahead of the crest.
+    Returns (x, h, A, V); ``log`` collects (t, x_f, V, m, h behind) per window. Raises SolitonError when the avalanche dies, when it leaves the layer
+    behind fluidized (A reaches the rear end), or when the front runs out of the domain."""
+    from .assembly import P1System
+    from .initial import Initial
+    from .linalg import LinearSolver
+    from .mesh import rectangle
+    from .timestep import BDF2, TimeOptions, TimeStepError
 
-    from . import config as config_mod
-    from .output import load_checkpoint
-    from .simulation import Simulation
+    dom = rectangle(x_max - x_min, dx, dx, left="outflow", right="inflow")
+    S = P1System(dom, params)
+    stepper = BDF2(S, LinearSolver("direct"), TimeOptions(t_end=t_relax, rtol=1e-2, atol=1e-2, dt_max=1.0),
+                   u_dirichlet=np.concatenate([np.full(S.n, h0), np.zeros(S.n)]))
+    row = np.flatnonzero(np.abs(dom.dof_coords[1]) < 1e-9)
+    row = row[np.argsort(dom.dof_coords[0][row])]
+    x = dom.dof_coords[0][row] + x_min
+    if start is None:
+        u0 = Initial(h0=h0, width=width, x_center=-x_min - 0.5 * width)(dom)
+    else:
+        xd = dom.dof_coords[0] + x_min
+        u0 = np.concatenate([np.interp(xd, start.x, start.h, left=start.h[0], right=h0),
+                             np.interp(xd, start.x, start.A, left=0.0, right=0.0)])
+        S.frame_velocity = start.V
+        S.frame_diffusion = 0.5 * start.V * dx if upwind else 0.0
+    state = stepper.initial_state(u0)
 
-    cfg = config_mod.defaults()
-    cfg["mesh"].update(Lx=Lx, Ly=dx, dx=dx)
-    cfg["parameters"].update(alpha=params.alpha, phi=params.phi, delta0=params.delta0, beta=params.beta)
-    cfg["initial"].update(h0=h0, width=width, x_center=0.25 * Lx)
-    cfg["time"].update(t_end=t_relax, rtol=1e-2, atol=1e-2)
-    cfg["output"].update(interval=t_relax)
-    sim = Simulation(cfg)
-    with tempfile.TemporaryDirectory() as tmp:  # the run's files are not wanted, only its state
-        summary = sim.run(tmp)
-        u = load_checkpoint(tmp)["states"][-1]
-    n = sim.system.n
-    x = sim.domain.dof_coords[0]
-    order = np.argsort(x)
-    x, h, A = x[order], u[:n][order], u[n:][order]
-    if A.max() < 1e-3:
-        raise SolitonError(f"no soliton: the initial stripe died out by t = {t_relax:g} (h0 = {h0:g})")
-    k = int(np.argmax(A))
-    ahead = np.flatnonzero(np.roll(A, -k) < 0.5 * A.max())
-    front = x[(k + ahead[0]) % len(x)] if len(ahead) else x[k]
-    xs = np.mod(x - front + 0.5 * Lx, Lx) - 0.5 * Lx  # front at 0, periodic roll
-    o = np.argsort(xs)
-    return xs[o], h[o], A[o], summary["front_speed"]
+    def front(A):
+        k = int(np.argmax(A))
+        ahead = np.flatnonzero(A[k:] < 0.5 * A[k])
+        if not len(ahead):
+            return x[-1]
+        j = k + ahead[0]  # A[j-1] >= A_max/2 > A[j]: interpolate the crossing
+        return x[j - 1] + (A[j - 1] - 0.5 * A[k]) / (A[j - 1] - A[j]) * (x[j] - x[j - 1])
+
+    xf = front(state.u[S.n:][row])
+    while state.t < t_relax - 1e-9:
+        try:
+            state = stepper.advance(state, min(t_relax, state.t + window))
+        except TimeStepError as exc:
+            raise SolitonError(f"relaxation failed at t = {state.t:.4g} (h0 = {h0:g}): {exc}") from None
+        h, A = state.u[: S.n][row], state.u[S.n:][row]
+        if A.max() < 1e-3:
+            raise SolitonError(f"no soliton: the avalanche died (max A = {A.max():.2g} at t = {state.t:.4g},"
+                               f" h0 = {h0:g})")
+        if A[x < x_min + 0.1 * (x_max - x_min)].max() > 0.05 * A.max():
+            raise SolitonError(f"no localized soliton: the layer behind the front stays fluidized (A reaches"
+                               f" the rear end x = {x_min:g} by t = {state.t:.4g}, h0 = {h0:g})")
+        x_new = front(A)
+        if x_new > x_max - 10.0 or x_new < x_min + 0.4 * (x_max - x_min):
+            raise SolitonError(f"relaxation lost the front (x_f = {x_new:.4g} at t = {state.t:.4g}, h0 = {h0:g})")
+        S.frame_velocity += (x_new - xf) / window + x_new / tau
+        S.frame_diffusion = 0.5 * abs(S.frame_velocity) * dx if upwind else 0.0
+        if log is not None:
+            log.append((state.t, x_new, S.frame_velocity, float(np.trapezoid(h - h0, x)), float(h[0])))
+        xf = x_new
+    if S.frame_velocity <= 0:
+        raise SolitonError(f"relaxation ended with frame velocity {S.frame_velocity:.3g} <= 0 (h0 = {h0:g})")
+    return x - xf, h, A, S.frame_velocity
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
-                 x_max: float = 30.0, guess=None) -> Soliton:
-    """The soliton on deposit h0: relax (or take ``guess`` = (x, h, A, V)), then Newton.
+                 x_max: float = 30.0, guess=None, t_relax: float = 20.0) -> Soliton:
+    """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
+    then Newton on the steady problem.
 
-    Without a guess, Newton starts on the relaxation's spacing (0.5) and the mesh is halved
-    down to ``dx``, each level starting from the one before (a fine mesh is out of Newton's
-    reach from the coarse relaxed profile)."""
+    The relaxation is short (``t_relax``): long enough for the stripe to take a soliton's shape,
+    not for the slow selection of the trapped mass (relaxation time ~10^3), so the relaxed
+    profile is still transient (h behind != h0). Newton at fixed h0 often stalls from it; with
+    the trapped mass prescribed and h0 free it converges (on both branches of h0(m)), and
+    continuation in h0 then brings that soliton to the requested h0. The member found is the
+    one connected to the stripe's mass (40): at h0 = 2.285 the small-m member (m = 29), below
+    the fold of h0(m). The large-m member of the same h0, the one a long run selects, is reached
+    by ``soliton_with_mass``.
+
+    Newton starts on the guess's spacing (the relaxation's is 0.5) and the mesh is halved down
+    to ``dx``, each level starting from the one before (a fine mesh is out of Newton's reach
+    from a coarse profile); a given guess is solved at fixed h0 directly."""
+    relaxed = guess is None
+    if relaxed:
+        guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
     levels = [dx]
-    if guess is None:
-        guess = relaxed_guess(params, h0, dx=0.5)
-        while levels[0] < 0.5 - 1e-12:
-            levels.insert(0, min(0.5, 2.0 * levels[0]))
+    coarse = float(np.median(np.diff(guess[0])))
+    while levels[0] < coarse - 1e-12:
+        levels.insert(0, min(coarse, 2.0 * levels[0]))
     sol = None
     for level in levels:
         xg, hg, Ag, Vg = guess if sol is None else (sol.x, sol.h, sol.A, sol.V)
         x = np.linspace(x_min, x_max, int(round((x_max - x_min) / level)) + 1)
         x = x - x[np.argmin(np.abs(x))]  # a node at exactly x = 0
-        h = np.interp(x, xg, hg, left=h0, right=h0)
+        h = np.interp(x, xg, hg, left=hg[0], right=h0)
         A = np.interp(x, xg, Ag, left=0.0, right=0.0)
         a_phase = 0.5 * float(np.max(Ag)) if sol is None else sol.A[np.argmin(np.abs(sol.x))]
         A[np.argmin(np.abs(x))] = a_phase
-        sol = SolitonProblem(params, x, a_phase).solve(h, A, Vg, h0)
+        problem = SolitonProblem(params, x, a_phase)
+        if sol is None and relaxed:
+            sol = continue_h0(problem.solve(h, A, Vg, h0, mass=float(np.trapezoid(h - h0, x))), h0)
+        else:
+            sol = problem.solve(h, A, Vg, h0)
     return sol
+
+
+def continue_h0(sol: Soliton, h0: float) -> Soliton:
+    """The soliton on deposit h0 connected to ``sol`` by continuation in h0 (see ``family``)."""
+    if abs(sol.h0 - h0) <= 1e-12 * h0:
+        return sol
+    fam = family(sol, [h0])
+    hit = [s for s in fam if abs(s.h0 - h0) <= 1e-12 * h0]
+    if not hit:
+        reach = min(fam, key=lambda s: abs(s.h0 - h0))
+        raise SolitonError(f"no soliton on h0 = {h0:g} connected to the one at h0 = {sol.h0:.4g} (m = {sol.m:.4g}):"
+                           f" continuation in h0 stopped at h0 = {reach.h0:.4g} (a fold of h0(m), or the end"
+                           " of the family)")
+    return hit[0]
 
 
 def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:

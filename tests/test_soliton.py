@@ -131,3 +131,25 @@ def test_fig1_shapes_shock_like_at_large_alpha_flatter_at_small_alpha():
     assert big.h_max > 2.0 * big.h0
     assert (small.h_max - small.h0) / small.h0 < 0.6
     assert big.V == pytest.approx(2.72, rel=0.05) and small.V == pytest.approx(0.86, rel=0.05)
+
+
+def test_co_moving_relaxation_holds_a_stable_soliton_in_place(base):
+    """The relaxation's frame controller keeps the front of a large-m (stable) soliton at x = 0
+    and settles on its speed; the upwinded frame term (V dx/2 u_xx, a first guess only) makes
+    the relaxed V 2% fast at dx = 0.5. Mass selection is slow: m moves by < 1% in 60 units."""
+    s = soliton.soliton_with_mass(PARAMS, 100.0, start=base)
+    log = []
+    soliton.relax(PARAMS, s.h0, dx=0.5, t_relax=60.0, start=s, log=log)
+    t, xf, V, m, h_behind = log[-1]
+    assert abs(xf) < 0.2 and abs(log[-2][1]) < 0.2
+    assert V == pytest.approx(s.V, rel=0.03)
+    assert m == pytest.approx(100.0, rel=0.01)
+
+
+@pytest.mark.parametrize("params, h0, why", [
+    (PARAMS, 1.5, "died"),
+    (model.Parameters(alpha=0.14, phi=0.5, delta0=1.5, beta=-2.0), H0, "stays fluidized"),
+])
+def test_relaxation_fails_loudly_when_there_is_no_soliton(params, h0, why):
+    with pytest.raises(soliton.SolitonError, match=why):
+        soliton.relax(params, h0, t_relax=80.0)
