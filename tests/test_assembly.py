@@ -35,9 +35,11 @@ def test_fast_assembly_equals_skfem_forms(domain, rng):
     np.testing.assert_allclose(S.mass, assembly.reference_mass(domain), rtol=1e-13)
 
 
-def test_jacobian_matches_finite_differences(domain, rng):
-    """Central differences of F along random directions; error must shrink like eps^2."""
-    S = assembly.P1System(domain, PARAMS)
+@pytest.mark.parametrize("frame", [(0.0, 0.0), (1.7, 0.4)], ids=["lab frame", "co-moving frame"])
+def test_jacobian_matches_finite_differences(domain, rng, frame):
+    """Central differences of F along random directions; error must shrink like eps^2. Also
+    in a moving frame (F - V D_x u + eps K u, the soliton relaxation's operator)."""
+    S = assembly.P1System(domain, PARAMS, *frame)
     u = random_state(S.n, rng, A_shift=0.05)  # keep A away from the kink of max(A, 0)
     _, J = S.evaluate(u)
     d = rng.standard_normal(2 * S.n)
