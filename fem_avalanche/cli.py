@@ -99,18 +99,10 @@ def cmd_soliton(args) -> int:
     from .output import atomic_text
 
     params = _parameters(args)
-    if args.dx <= 0:
-        raise UsageError(f"--dx must be > 0, got {args.dx}")
-    if args.h0 is not None and args.h0 <= 0:
-        raise UsageError(f"--h0 must be > 0, got {args.h0}")
-    if args.x_min >= -10:
-        raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
+    _check_soliton_args(args)
     _prepare_out(args.out, False, args.force, names=("soliton.json", "profile.csv"))
     try:
-        if args.m is not None:
-            s = soliton.soliton_with_mass(params, args.m, dx=args.dx, x_min=args.x_min)
-        else:
-            s = soliton.find_soliton(params, args.h0, dx=args.dx, x_min=args.x_min)
+        s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min)
     except soliton.SolitonError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -126,6 +118,17 @@ def cmd_soliton(args) -> int:
           f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)\n"
           f"  written: {os.path.join(args.out, 'soliton.json')}, profile.csv")
     return 0
+
+
+def _check_soliton_args(args):
+    if args.dx <= 0:
+        raise UsageError(f"--dx must be > 0, got {args.dx}")
+    for name in ("h0", "m"):
+        value = getattr(args, name, None)
+        if value is not None and value <= 0:
+            raise UsageError(f"--{name} must be > 0, got {value}")
+    if args.x_min >= -10:
+        raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
 
 
 def _range(text: str):
@@ -176,6 +179,81 @@ def cmd_soliton_family(args) -> int:
     return 0
 
 
+STABILITY_NAMES = ("stability.json", "dispersion.csv", "dispersion.png")
+SCAN_NAMES = ("scan.csv", "scan.json", "scan.png")
+
+
+def cmd_stability(args) -> int:
+    import json
+
+    import numpy as np
+
+    from . import soliton, stability
+    from .output import atomic_text
+
+    params = _parameters(args)
+    _check_soliton_args(args)
+    a, b, n = _range(args.q)
+    if a < 0:
+        raise UsageError(f"--q must be wavenumbers >= 0, got {args.q!r}")
+    _prepare_out(args.out, False, args.force, names=STABILITY_NAMES)
+    qs = np.linspace(a, b, n)
+    try:
+        s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min)
+        res = stability.analyze(s, qs)
+    except (soliton.SolitonError, stability.StabilityError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    os.makedirs(args.out, exist_ok=True)
+    info = dict(res.summary(), dx=args.dx, x_min=args.x_min)
+    atomic_text(os.path.join(args.out, "stability.json"), json.dumps(info, indent=2) + "\n")
+    atomic_text(os.path.join(args.out, "dispersion.csv"), res.csv())
+    stability.plot_dispersion(res, os.path.join(args.out, "dispersion.png"))
+    print(f"stability of the soliton m = {s.m:.5g}, h0 = {s.h0:.5g}, V = {s.V:.5g}:\n"
+          f"  q* = {res.q_star:.5g}, lambda* = {res.lambda_star:.5g}; translation mode lambda(0) = {res.goldstone:.1e}\n"
+          f"  reduced theory: zeta1 = {res.reduced.zeta1:.4g}, zeta2 = {res.reduced.zeta2:.4g}, tau = {res.reduced.tau:.4g},"
+          f" V_m = {res.reduced.V_m:.4g}; 2 V_h zeta1 / V = {res.reduced.criterion:.3g}"
+          f" ({'unstable' if res.reduced.criterion > 1 else 'stable'} by Eq. 14)\n"
+          f"  written: {os.path.join(args.out, 'stability.json')}, dispersion.csv, dispersion.png")
+    return 0
+
+
+def cmd_stability_scan(args) -> int:
+    import json
+
+    import numpy as np
+
+    from . import soliton, stability
+    from .output import atomic_text
+
+    params = _parameters(args)
+    _check_soliton_args(args)
+    a, b, n = _range(args.alpha_range)
+    if a <= 0:
+        raise UsageError(f"--alpha-range must be positive, got {args.alpha_range!r}")
+    qa, qb, qn = _range(args.q)
+    _prepare_out(args.out, False, args.force, names=SCAN_NAMES)
+    try:
+        scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, np.linspace(qa, qb, qn),
+                                    dx=args.dx, x_min=args.x_min,
+                                    progress=lambda row: print(f"  alpha = {row['alpha']:.4g}: q* = {row['q_star']:.4g},"
+                                                               f" lambda* = {row['lambda_star']:.3g}", file=sys.stderr))
+    except (soliton.SolitonError, stability.StabilityError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    os.makedirs(args.out, exist_ok=True)
+    cols = list(scan["rows"][0])
+    text = ",".join(cols) + "\n" + "\n".join(",".join(repr(float(r[c])) for c in cols) for r in scan["rows"]) + "\n"
+    atomic_text(os.path.join(args.out, "scan.csv"), text)
+    meta = {k: v for k, v in scan.items() if k != "rows"}
+    atomic_text(os.path.join(args.out, "scan.json"), json.dumps(meta, indent=2) + "\n")
+    stability.plot_scan(scan, os.path.join(args.out, "scan.png"))
+    print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan['alpha_c']} (numerical, where lambda ~ c q^2 changes sign),"
+          f" {scan['alpha_c_reduced']} (reduced criterion 2 V_h zeta1 / V = 1)\n"
+          f"  written: {os.path.join(args.out, 'scan.csv')}, scan.json, scan.png")
+    return 0
+
+
 def _parameter_flags(parser):
     """--alpha --delta0 --beta --phi, defaulting to the model's Parameters."""
     from dataclasses import fields
@@ -221,6 +299,28 @@ def build_parser() -> argparse.ArgumentParser:
     fam.add_argument("--out", required=True)
     fam.add_argument("--force", action="store_true")
     fam.set_defaults(func=cmd_soliton_family)
+    stab = sub.add_parser("stability", help="transverse growth rate lambda(q) of a soliton (paper Fig. 2)")
+    _parameter_flags(stab)
+    which = stab.add_mutually_exclusive_group(required=True)
+    which.add_argument("--h0", type=float, help="deposit thickness")
+    which.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
+    stab.add_argument("--q", default="0:0.3:61", metavar="A:B:N", help="wavenumbers (default 0:0.3:61)")
+    stab.add_argument("--dx", type=float, default=0.25)
+    stab.add_argument("--x-min", type=float, default=-200.0)
+    stab.add_argument("--out", required=True)
+    stab.add_argument("--force", action="store_true")
+    stab.set_defaults(func=cmd_stability)
+
+    scan = sub.add_parser("stability-scan", help="optimal wavenumber q*(alpha) and alpha_c at fixed m (Fig. 2 inset)")
+    _parameter_flags(scan)
+    scan.add_argument("--alpha-range", required=True, metavar="A:B:N")
+    scan.add_argument("--m", type=float, default=102.0, help="trapped mass, held fixed (default 102)")
+    scan.add_argument("--q", default="0:0.2:41", metavar="A:B:N")
+    scan.add_argument("--dx", type=float, default=0.25)
+    scan.add_argument("--x-min", type=float, default=-200.0)
+    scan.add_argument("--out", required=True)
+    scan.add_argument("--force", action="store_true")
+    scan.set_defaults(func=cmd_stability_scan)
     return ap
 
 

@@ -276,7 +276,7 @@ def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0,
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
-                 x_max: float = 30.0, guess=None, t_relax: float = 20.0) -> Soliton:
+                 x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None) -> Soliton:
     """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
     then Newton on the steady problem.
 
@@ -291,7 +291,8 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
 
     Newton starts on the guess's spacing (the relaxation's is 0.5) and the mesh is halved down
     to ``dx``, each level starting from the one before (a fine mesh is out of Newton's reach
-    from a coarse profile); a given guess is solved at fixed h0 directly."""
+    from a coarse profile); a given guess is solved at fixed h0 directly, or at the trapped mass
+    ``mass`` (h0 free, starting from h0) if that is given (more robust near a fold)."""
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -312,7 +313,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
         if sol is None and relaxed:
             sol = continue_h0(problem.solve(h, A, Vg, h0, mass=float(np.trapezoid(h - h0, x))), h0)
         else:
-            sol = problem.solve(h, A, Vg, h0)
+            sol = problem.solve(h, A, Vg, h0 if sol is None else sol.h0, mass=mass)
     return sol
 
 
@@ -451,4 +452,32 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
             if halvings > max_halvings:
                 raise SolitonError(f"parameter continuation stalled at {s:.3f} of the way from {p0} to {target}"
                                    f" (m = {m:.4g})") from None
+    return sol
+
+
+def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
+          x_min: float = -120.0) -> Soliton:
+    """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that
+    works: directly (relaxation at these parameters); else from the Fig. 3-parameter soliton
+    continued in m (to m, or 60 past the fold), then in the parameters at fixed m
+    (``continue_parameters``), then in h0 if h0 is asked for. Routes run at dx = 0.5; the
+    result is then refined to ``dx`` by mesh sequencing."""
+    if (h0 is None) == (m is None):
+        raise ValueError("give exactly one of h0 and m")
+    coarse = max(dx, 0.5)
+    errors = []
+    try:
+        sol = (find_soliton(params, h0, dx=coarse, x_min=x_min) if m is None else
+               soliton_with_mass(params, m, h0_guess=2.285, dx=coarse, x_min=x_min))
+    except SolitonError as exc:
+        errors.append(f"directly: {exc}")
+        try:
+            sol = soliton_with_mass(Parameters(), m if m is not None else 60.0, dx=coarse, x_min=x_min)
+            sol = continue_parameters(sol, params)
+            sol = continue_h0(sol, h0) if m is None else sol
+        except SolitonError as exc2:
+            errors.append(f"via the Fig. 3 parameters: {exc2}")
+            raise SolitonError("no soliton reached. " + " | ".join(errors)) from None
+    if dx < coarse:
+        sol = find_soliton(params, sol.h0, dx=dx, x_min=x_min, guess=(sol.x, sol.h, sol.A, sol.V), mass=m)
     return sol
