@@ -1,6 +1,6 @@
 """The paper's Fig. 1 pairs (m, V) against our solitons, for several phi (the paper gives none).
 
-    python examples/fig1.py [--phi 0.4 0.5 0.6] [--dx 0.5] [--x-min -300]
+    python examples/fig1.py [--phi 0.4 0.5 0.6] [--dx 0.5] [--x-min -300] [--beta -2]
 
 Paper (its beta = 2 is our beta = -2, see README): delta0 = 1, alpha = 0.08: (m, V) = (147.7,
 2.72) and (211, 3.12); delta0 = 1.15, alpha = 0.025: (62, 0.86). h0 is not given, so each case
@@ -20,6 +20,7 @@ def main():
     ap.add_argument("--phi", type=float, nargs="+", default=[0.4, 0.5, 0.6])
     ap.add_argument("--dx", type=float, default=0.5)
     ap.add_argument("--x-min", type=float, default=-300.0)
+    ap.add_argument("--beta", type=float, default=-2.0, help="our beta (-2: the README's convention)")
     args = ap.parse_args()
     start = soliton.soliton_with_mass(model.Parameters(), 60.0, dx=args.dx, x_min=args.x_min)
     print(f"{'phi':>5} {'delta0':>6} {'alpha':>6} {'m':>7} {'V paper':>8} {'V ours':>8} {'rel.diff':>8}"
@@ -27,7 +28,7 @@ def main():
     for phi in args.phi:
         reached = {}
         for delta0, alpha, m, V_paper in CASES:
-            target = model.Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=-2.0)
+            target = model.Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=args.beta)
             try:
                 s = reached.get((delta0, alpha)) or soliton.continue_parameters(start, target)
                 s = soliton.soliton_with_mass(target, m, start=s)

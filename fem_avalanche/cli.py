@@ -102,14 +102,15 @@ def cmd_soliton(args) -> int:
     _check_soliton_args(args)
     _prepare_out(args.out, False, args.force, names=("soliton.json", "profile.csv"))
     try:
-        s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min)
+        s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front)
     except soliton.SolitonError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     os.makedirs(args.out, exist_ok=True)
     info = dict(V=s.V, m=s.m, h0=s.h0, h_max=s.h_max, h_minus=s.h_minus, front_width=s.front_width,
                 alpha=params.alpha,
-                delta0=params.delta0, beta=params.beta, phi=params.phi, dx=args.dx, residual=s.residual,
+                delta0=params.delta0, beta=params.beta, phi=params.phi, dx=args.dx, dx_front=args.dx_front,
+                residual=s.residual,
                 newton_residuals=s.newton_residuals)
     atomic_text(os.path.join(args.out, "soliton.json"), json.dumps(info, indent=2) + "\n")
     rows = "\n".join(f"{x!r},{h!r},{a!r}" for x, h, a in zip(s.x.tolist(), s.h.tolist(), s.A.tolist()))
@@ -123,6 +124,8 @@ def cmd_soliton(args) -> int:
 def _check_soliton_args(args):
     if args.dx <= 0:
         raise UsageError(f"--dx must be > 0, got {args.dx}")
+    if args.dx_front is not None and not 0 < args.dx_front <= args.dx:
+        raise UsageError(f"--dx-front must be in (0, dx], got {args.dx_front}")
     for name in ("h0", "m"):
         value = getattr(args, name, None)
         if value is not None and value <= 0:
@@ -199,7 +202,7 @@ def cmd_stability(args) -> int:
     _prepare_out(args.out, False, args.force, names=STABILITY_NAMES)
     qs = np.linspace(a, b, n)
     try:
-        s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min)
+        s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front)
         res = stability.analyze(s, qs)
     except (soliton.SolitonError, stability.StabilityError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -235,7 +238,7 @@ def cmd_stability_scan(args) -> int:
     _prepare_out(args.out, False, args.force, names=SCAN_NAMES)
     try:
         scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, np.linspace(qa, qb, qn),
-                                    dx=args.dx, x_min=args.x_min,
+                                    dx=args.dx, x_min=args.x_min, dx_front=args.dx_front,
                                     progress=lambda row: print(f"  alpha = {row['alpha']:.4g}: q* = {row['q_star']:.4g},"
                                                                f" lambda* = {row['lambda_star']:.3g}", file=sys.stderr))
     except (soliton.SolitonError, stability.StabilityError) as exc:
@@ -288,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--dx", type=float, default=0.25)
     sol.add_argument("--x-min", type=float, default=-120.0,
                      help="rear end of the line (front at 0); large m needs a longer tail")
+    sol.add_argument("--dx-front", type=float, default=None,
+                     help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
     sol.add_argument("--out", required=True)
     sol.add_argument("--force", action="store_true", help="replace soliton.json/profile.csv in a non-empty DIR")
     sol.set_defaults(func=cmd_soliton)
@@ -307,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     stab.add_argument("--q", default="0:0.3:61", metavar="A:B:N", help="wavenumbers (default 0:0.3:61)")
     stab.add_argument("--dx", type=float, default=0.25)
     stab.add_argument("--x-min", type=float, default=-200.0)
+    stab.add_argument("--dx-front", type=float, default=None, help="finer spacing around the front")
     stab.add_argument("--out", required=True)
     stab.add_argument("--force", action="store_true")
     stab.set_defaults(func=cmd_stability)
@@ -318,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     scan.add_argument("--q", default="0:0.2:41", metavar="A:B:N")
     scan.add_argument("--dx", type=float, default=0.25)
     scan.add_argument("--x-min", type=float, default=-200.0)
+    scan.add_argument("--dx-front", type=float, default=None, help="finer spacing around the front")
     scan.add_argument("--out", required=True)
     scan.add_argument("--force", action="store_true")
     scan.set_defaults(func=cmd_stability_scan)

@@ -276,7 +276,8 @@ def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0,
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
-                 x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None) -> Soliton:
+                 x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None,
+                 dx_front: float | None = None) -> Soliton:
     """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
     then Newton on the steady problem.
 
@@ -292,7 +293,8 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     Newton starts on the guess's spacing (the relaxation's is 0.5) and the mesh is halved down
     to ``dx``, each level starting from the one before (a fine mesh is out of Newton's reach
     from a coarse profile); a given guess is solved at fixed h0 directly, or at the trapped mass
-    ``mass`` (h0 free, starting from h0) if that is given (more robust near a fold)."""
+    ``mass`` (h0 free, starting from h0) if that is given (more robust near a fold).
+    ``dx_front``: finer spacing in the band around the front (``line_mesh``), reached by halving."""
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -300,11 +302,17 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     coarse = float(np.median(np.diff(guess[0])))
     while levels[0] < coarse - 1e-12:
         levels.insert(0, min(coarse, 2.0 * levels[0]))
+    fronts = [None] * len(levels)
+    if dx_front is not None and dx_front < dx:  # then refine the front band, halving its spacing
+        f = dx
+        while f > dx_front * (1 + 1e-12):
+            f = max(dx_front, 0.5 * f)
+            levels.append(dx)
+            fronts.append(f)
     sol = None
-    for level in levels:
+    for level, front in zip(levels, fronts):
         xg, hg, Ag, Vg = guess if sol is None else (sol.x, sol.h, sol.A, sol.V)
-        x = np.linspace(x_min, x_max, int(round((x_max - x_min) / level)) + 1)
-        x = x - x[np.argmin(np.abs(x))]  # a node at exactly x = 0
+        x = line_mesh(x_min, x_max, level, front)
         h = np.interp(x, xg, hg, left=hg[0], right=h0)
         A = np.interp(x, xg, Ag, left=0.0, right=0.0)
         a_phase = 0.5 * float(np.max(Ag)) if sol is None else sol.A[np.argmin(np.abs(sol.x))]
@@ -315,6 +323,28 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
         else:
             sol = problem.solve(h, A, Vg, h0 if sol is None else sol.h0, mass=mass)
     return sol
+
+
+FRONT_BAND = (-10.0, 5.0)
+
+
+def line_mesh(x_min: float, x_max: float, dx: float, dx_front: float | None = None,
+              band=FRONT_BAND, growth: float = 1.1) -> np.ndarray:
+    """Nodes on [x_min, x_max] with a node at x = 0: spacing dx, or dx_front inside ``band``
+    around the front, growing from there by at most ``growth`` per cell up to dx."""
+    if dx_front is None or dx_front >= dx:
+        x = np.linspace(x_min, x_max, int(round((x_max - x_min) / dx)) + 1)
+        return x - x[np.argmin(np.abs(x))]
+    sides = []
+    for end, edge in ((x_max, band[1]), (-x_min, -band[0])):
+        pts, step, pos = [0.0], dx_front, 0.0
+        while pos < end - 1e-9:
+            step = dx_front if pos < edge else min(dx, step * growth)
+            pos = min(pos + step, end) if end - pos - step > 0.3 * step else end
+            pts.append(pos)
+        sides.append(np.array(pts))
+    right, left = sides
+    return np.concatenate([-left[:0:-1], right])
 
 
 def continue_h0(sol: Soliton, h0: float) -> Soliton:
@@ -456,12 +486,12 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
 
 
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
-          x_min: float = -120.0) -> Soliton:
+          x_min: float = -120.0, dx_front: float | None = None) -> Soliton:
     """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that
     works: directly (relaxation at these parameters); else from the Fig. 3-parameter soliton
     continued in m (to m, or 60 past the fold), then in the parameters at fixed m
     (``continue_parameters``), then in h0 if h0 is asked for. Routes run at dx = 0.5; the
-    result is then refined to ``dx`` by mesh sequencing."""
+    result is then refined to ``dx`` (and ``dx_front`` at the front) by mesh sequencing."""
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
     coarse = max(dx, 0.5)
@@ -478,6 +508,7 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
         except SolitonError as exc2:
             errors.append(f"via the Fig. 3 parameters: {exc2}")
             raise SolitonError("no soliton reached. " + " | ".join(errors)) from None
-    if dx < coarse:
-        sol = find_soliton(params, sol.h0, dx=dx, x_min=x_min, guess=(sol.x, sol.h, sol.A, sol.V), mass=m)
+    if dx < coarse or dx_front is not None:
+        sol = find_soliton(params, sol.h0, dx=dx, x_min=x_min, guess=(sol.x, sol.h, sol.A, sol.V), mass=m,
+                           dx_front=dx_front)
     return sol

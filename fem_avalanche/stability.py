@@ -302,7 +302,8 @@ def _zero_crossing(x, y):
     return None
 
 
-def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float = -200.0, progress=None) -> dict:
+def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float = -200.0,
+               dx_front: float | None = None, progress=None) -> dict:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m (the other parameters from ``params``),
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory)."""
@@ -313,7 +314,8 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float = -2
     rows, sol = [], None
     for alpha in sorted(alphas, reverse=True):  # continuation from large alpha (shock-like, robust) down
         target = replace(params, alpha=float(alpha))
-        sol = reach(target, m=m, dx=dx, x_min=x_min) if sol is None else continue_parameters(sol, target)
+        sol = (reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front) if sol is None
+               else continue_parameters(sol, target))
         res = analyze(sol, qs)
         row = dict(alpha=float(alpha), h0=sol.h0, V=sol.V, q_star=res.q_star if res.lambda_star > 0 else 0.0,
                    lambda_star=max(res.lambda_star, 0.0), small_q_coefficient=res.small_q,
@@ -327,7 +329,7 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float = -2
     c = np.array([r["small_q_coefficient"] for r in rows])[o]
     crit = np.array([r["criterion"] for r in rows])[o] - 1.0
     p = params
-    return dict(rows=rows, m=m, delta0=p.delta0, beta=p.beta, phi=p.phi, dx=dx,
+    return dict(rows=rows, m=m, delta0=p.delta0, beta=p.beta, phi=p.phi, dx=dx, dx_front=dx_front,
                 alpha_c=_zero_crossing(a[o], c), alpha_c_reduced=_zero_crossing(a[o], crit))
 
 
@@ -377,3 +379,67 @@ def plot_scan(scan: dict, path: str) -> None:
     fig.tight_layout()
     atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     plt.close(fig)
+
+
+def measure_2d_growth(sol: Soliton, q: float, t_end: float = 200.0, dx: float = 0.5, ny: int = 16,
+                      eps: float = 0.05, rtol: float = 1e-3, window: float = 2.0, fit_after: float = 0.5,
+                      progress=None):
+    """The growth rate of a transverse modulation in the 2D solver, as an independent check of
+    lambda(q). The soliton is extruded in y on a structured strip [x_min, x_max] x [0, 2 pi/q]
+    (periodic in y, deposit h0 held at x_max, free outflow at x_min) and its front shifted by
+    eps cos(q y); the 2D solver (lab frame, BDF2) runs it. A moving window keeps the soliton in
+    the strip: whenever the front has advanced k whole cells, every stored state is shifted back
+    by k columns of nodes, with deposit (h0, A = 0) entering at x_max. On this mesh a shift by
+    whole cells is exact (a symmetry of the discretization). Every ``window`` the front x0(y)
+    (the A-centroid of each row of nodes) is projected on exp(i q y); the rate is the
+    least-squares slope of log |x0_hat| over the last (1 - fit_after) of the run.
+    Returns (rate, times, amplitudes, steps)."""
+    from .analysis import FrontTracker
+    from .assembly import P1System
+    from .linalg import LinearSolver
+    from .mesh import rectangle
+    from .timestep import BDF2, TimeOptions
+
+    x_min, x_max = float(sol.x[0]), float(sol.x[-1])
+    Ly = 2.0 * np.pi / q
+    dom = rectangle(x_max - x_min, Ly, dx, Ly / ny, left="outflow", right="inflow")
+    S = P1System(dom, sol.params)
+    x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
+    xs = x - eps * np.cos(q * y)
+    u0 = np.concatenate([np.interp(xs, sol.x, sol.h), np.interp(xs, sol.x, sol.A)])
+    stepper = BDF2(S, LinearSolver("direct"), TimeOptions(t_end=t_end, rtol=rtol, atol=rtol, dt_max=window),
+                   u_dirichlet=np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)]))
+    ix = np.rint((x - x_min) / dx).astype(int)
+    iy = np.rint(y / (Ly / ny)).astype(int)
+    nx = ix.max()
+    where = {(a, b): d for d, (a, b) in enumerate(zip(ix.tolist(), iy.tolist()))}
+
+    def shifted(u, k):
+        src = np.array([where.get((a + k, b), -1) for a, b in zip(ix.tolist(), iy.tolist())])
+        out = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
+        ok = src >= 0
+        out[: S.n][ok], out[S.n:][ok] = u[: S.n][src[ok]], u[S.n:][src[ok]]
+        return out
+
+    tracker = FrontTracker(dom, S.mass, strips=ny)
+    rows = np.arange(ny) * (Ly / ny)
+    state = stepper.initial_state(u0)
+    home = np.nanmean(tracker.positions(u0[S.n:]))
+    times, amps = [], []
+    while state.t < t_end - 1e-9:
+        state = stepper.advance(state, min(t_end, state.t + window))
+        x0 = tracker.positions(state.u[S.n:])
+        times.append(state.t)
+        amps.append(abs(2.0 / ny * np.sum(x0 * np.exp(-1j * q * rows))))
+        k = int((np.nanmean(x0) - home) // dx)
+        if k >= 1:
+            if k >= nx // 4:
+                raise StabilityError(f"the front moved {k} cells in one window; shorten the window")
+            state.states = [shifted(u, k) for u in state.states]
+            tracker.previous = None
+        if progress is not None:
+            progress(state, amps[-1])
+    t, a = np.array(times), np.array(amps)
+    fit = t >= fit_after * t_end
+    rate = float(np.polyfit(t[fit], np.log(a[fit]), 1)[0])
+    return rate, t, a, state.steps

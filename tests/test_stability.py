@@ -147,3 +147,17 @@ def test_q_star_falls_with_alpha_and_vanishes_at_alpha_c():
     unstable = [r for r in rows if r["lambda_star"] > 0]
     assert np.all(np.diff([r["q_star"] for r in unstable]) > 0)
     assert q[0] == 0.0 and scan["alpha_c"] is not None and rows[0]["alpha"] < scan["alpha_c"] < rows[-1]["alpha"]
+
+
+def test_a_graded_front_mesh_matches_the_uniform_fine_mesh(default):
+    """dx = 0.25 with dx_front = 0.125 near the front gives the soliton and the growth rate of
+    the uniform dx = 0.125 mesh (the error is made at the front), on a non-uniform mesh that
+    keeps the soliton an exact steady state (translation mode at 0)."""
+    guess = (default.x, default.h, default.A, default.V)
+    graded = soliton.find_soliton(FIG2, default.h0, dx=0.25, x_min=-200.0, guess=guess, mass=M, dx_front=0.125)
+    uniform = soliton.find_soliton(FIG2, default.h0, dx=0.125, x_min=-200.0, guess=guess, mass=M)
+    assert len(graded.x) < 0.7 * len(uniform.x) and np.ptp(np.diff(graded.x)) > 0.1
+    assert graded.V == pytest.approx(uniform.V, rel=2e-4) and graded.h0 == pytest.approx(uniform.h0, rel=2e-4)
+    lam = [stability.TransverseStability(s).leading(0.06).lam.real for s in (default, graded, uniform)]
+    assert abs(lam[1] / lam[2] - 1) < 0.25 * abs(lam[0] / lam[2] - 1), lam
+    assert abs(stability.TransverseStability(graded).leading(0.0).lam) < 1e-7
