@@ -119,7 +119,7 @@ def test_soliton_command_writes_json_and_profile(tmp_path, capsys):
 
 @pytest.mark.parametrize("args, message", [
     (["--h0", "-1"], "--h0"), (["--h0", "2", "--alpha", "0"], "parameters.alpha"),
-    (["--h0", "2", "--dx", "0"], "--dx"), (["--m", "-5"], "trapped mass"),
+    (["--h0", "2", "--dx", "0"], "--dx"), (["--m", "-5"], "--m must be > 0"),
 ])
 def test_soliton_bad_input_exits_2(args, message, tmp_path, capsys):
     assert main(["soliton", "--out", str(tmp_path / "s")] + args) == 2

@@ -131,6 +131,7 @@ def test_cli_stability_writes_its_results(tmp_path, capsys):
 @pytest.mark.parametrize("argv, bad", [
     (["--m", "-3"], "--m"), (["--h0", "2.3", "--q", "0:0.1"], "a:b:n"), (["--h0", "2.3", "--dx", "0"], "--dx"),
     (["--m", "50", "--q=-1:0.1:5"], "--q"), (["--m", "50", "--alpha", "-1"], "alpha"),
+    (["--m", "50", "--dx-front", "0.5"], "--dx-front"),
 ])
 def test_cli_stability_refuses_bad_input(tmp_path, capsys, argv, bad):
     assert cli.main(["stability", *argv, "--out", str(tmp_path / "x")]) == 2
@@ -141,7 +142,7 @@ def test_cli_stability_refuses_bad_input(tmp_path, capsys, argv, bad):
 def test_q_star_falls_with_alpha_and_vanishes_at_alpha_c():
     """Fig. 2 inset (delta0 = 1.15, m = 102): q* decreases as alpha decreases, and the long-wave
     coefficient of lambda ~ c q^2 changes sign at alpha_c, below which there is no instability."""
-    scan = stability.scan_alpha(FIG2, [0.12, 0.08, 0.05, 0.03, 0.02], M, np.linspace(0, 0.16, 17), dx=0.5)
+    scan = stability.scan_alpha(FIG2, [0.12, 0.08, 0.05, 0.03, 0.02, 0.01], M, np.linspace(0, 0.16, 17), dx=0.5)
     rows = sorted(scan["rows"], key=lambda r: r["alpha"])
     q = [r["q_star"] for r in rows]
     unstable = [r for r in rows if r["lambda_star"] > 0]
@@ -161,3 +162,26 @@ def test_a_graded_front_mesh_matches_the_uniform_fine_mesh(default):
     lam = [stability.TransverseStability(s).leading(0.06).lam.real for s in (default, graded, uniform)]
     assert abs(lam[1] / lam[2] - 1) < 0.25 * abs(lam[0] / lam[2] - 1), lam
     assert abs(stability.TransverseStability(graded).leading(0.0).lam) < 1e-7
+
+
+@pytest.mark.slow
+def test_beta_plus_two_is_unstable_too_once_its_front_is_resolved():
+    """The printed-sign soliton (beta = +2) is a shock-like wedge (front ~0.25 wide). With the
+    front band refined, lambda(q) converges (dx_front 0.05 -> 0.025: q* within 3%, lambda*
+    within 10%) and has a band of instability as well."""
+    p = model.Parameters(alpha=0.08, phi=0.5, delta0=1.15, beta=2.0)
+    s = soliton.reach(p, m=M, dx=0.25, x_min=-200.0, dx_front=0.05)
+    finer = soliton.find_soliton(p, s.h0, dx=0.25, x_min=-200.0, guess=(s.x, s.h, s.A, s.V), mass=M,
+                                 dx_front=0.025)
+    assert s.h_max > 4 * s.h0 and s.front_width < 0.4
+    qs = np.linspace(0.0, 0.2, 21)
+    out = []
+    for sol in (s, finer):
+        T = stability.TransverseStability(sol)
+        assert abs(T.leading(0.0).lam) < 1e-5
+        modes = T.dispersion(qs)
+        assert modes[-1].lam.real < 0
+        out.append(T.optimum(qs, modes))
+    (q1, l1), (q2, l2) = out
+    assert l2 > 0 and 0 < q2 < 0.2
+    assert abs(q1 / q2 - 1) < 0.03 and abs(l1 / l2 - 1) < 0.1, out
