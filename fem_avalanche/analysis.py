@@ -52,3 +52,142 @@ class FrontTracker:
         if len(x0) == 0:
             return float("nan"), float("nan")
         return float(x0.mean()), float(np.sqrt(np.mean((x0 - x0.mean()) ** 2)))
+
+
+def sampling_matrix(mesh, pts: np.ndarray):
+    """Sparse matrix taking nodal values of a P1 field on ``mesh`` to its values at the points
+    (2, n): each point located by matplotlib's trapezoid-map TriFinder, then barycentric weights."""
+    import scipy.sparse as sp
+    from matplotlib.tri import Triangulation
+
+    p, t = mesh.p, mesh.t
+    elem = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
+    if np.any(elem < 0):
+        bad = pts[:, np.flatnonzero(elem < 0)[0]]
+        raise ValueError(f"sample point ({bad[0]:g}, {bad[1]:g}) is outside the mesh")
+    a, b, c = (p[:, t[k, elem]] for k in range(3))
+    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
+    l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
+    l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
+    w = np.array([1.0 - l1 - l2, l1, l2])
+    rows = np.tile(np.arange(pts.shape[1]), 3)
+    return sp.csr_matrix((w.ravel(), (rows, t[:, elem].ravel())), shape=(pts.shape[1], p.shape[1]))
+
+
+class FrontAnalysis:
+    """The leading edge x0(y) of the avalanche and what is measured on it (paper Fig. 3).
+
+    The P1 fields are sampled along ``lines`` horizontal lines y_j = y0 + j Ly/lines (shifted by
+    half a spacing when y is not periodic) at spacing ``spacing`` (default: half the mesh size; on a
+    structured mesh whose node rows are the lines, at the nodes). Along each line the front is
+    the first point downhill of the line's maximum where the field falls below ``threshold``
+    (field "A": A itself; field "h": h - h0), located by linear interpolation between samples
+    (exact for a field linear between samples) and searched cyclically when x is periodic. x0 is
+    unwrapped across the periodic boundary: each line's value is taken within Lx/2 of the
+    previous call's (or of the lines' circular mean).
+    """
+
+    def __init__(self, domain: Domain, threshold: float = 0.1, field: str = "A", h0: float | None = None,
+                 lines: int | None = None, spacing: float | None = None):
+        if field not in ("A", "h"):
+            raise ValueError(f"front field must be 'A' or 'h', got {field!r}")
+        if field == "h" and h0 is None:
+            raise ValueError("a front in h needs the deposit depth h0")
+        self.threshold, self.field, self.h0 = threshold, field, h0
+        x0, x1, y0, y1 = domain.bbox
+        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        self.lines = lines or max(1, int(round((y1 - y0) / size)))
+        self.Ly = y1 - y0
+        # lines at y0 + j Ly/lines: the node rows of a structured mesh periodic in y
+        self.y = y0 + (np.arange(self.lines) + (0.0 if "y" in domain.periodic else 0.5)) * self.Ly / self.lines
+        spacing = spacing or 0.5 * size
+        self.periodic = "x" in domain.periodic
+        self.Lx = x1 - x0
+        nxs = int(round(self.Lx / spacing))
+        self.xs = np.linspace(x0, x1, nxs + 1)[: nxs if self.periodic else None]
+        X, Y = np.meshgrid(self.xs, self.y)
+        # keep the sample points strictly inside the mesh (probes need an element)
+        pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * self.Lx, x1 - 1e-12 * self.Lx), Y.ravel()])
+        self.sample = sampling_matrix(domain.mesh, pts)
+        self.domain, self.previous = domain, None
+
+    def _lines(self, nodal: np.ndarray) -> np.ndarray:
+        return (self.sample @ nodal).reshape(self.lines, len(self.xs))
+
+    def positions(self, h_nodes: np.ndarray, A_nodes: np.ndarray) -> np.ndarray:
+        """x0 on each line (nan where nothing exceeds the threshold), from nodal values on the
+        unfolded mesh (``u[dof]``, or a VTU file's point data)."""
+        f = self._lines(A_nodes if self.field == "A" else h_nodes - self.h0) - self.threshold
+        n = f.shape[1]
+        x0 = np.full(self.lines, np.nan)
+        for j, row in enumerate(f):
+            k = int(np.argmax(row))
+            if row[k] <= 0:
+                continue
+            order = (k + np.arange(n)) % n if self.periodic else np.arange(k, n)
+            below = np.flatnonzero(row[order] <= 0)
+            if not len(below):
+                continue  # the whole line is above threshold (or the front left the domain)
+            i1 = order[below[0]]
+            i0 = order[below[0] - 1]
+            xa, xb = self.xs[i0], self.xs[i1]
+            if self.periodic and xb < xa:
+                xb += self.Lx
+            x0[j] = xa + row[i0] / (row[i0] - row[i1]) * (xb - xa)
+        return self._unwrap(x0)
+
+    def _unwrap(self, x0):
+        if not self.periodic:
+            return x0
+        ok = np.isfinite(x0)
+        if self.previous is not None and np.isfinite(self.previous).any():
+            ref = np.where(np.isfinite(self.previous), self.previous, np.nanmean(self.previous))
+        else:
+            k = 2 * np.pi / self.Lx
+            mean = np.angle(np.mean(np.exp(1j * k * x0[ok]))) / k if ok.any() else 0.0
+            ref = np.full_like(x0, self.xs[0] + np.mod(mean - self.xs[0], self.Lx))
+        x0 = x0 + self.Lx * np.round((ref - x0) / self.Lx)
+        self.previous = np.where(ok, x0, self.previous if self.previous is not None else np.nan)
+        return x0
+
+    def spectrum(self, x0: np.ndarray):
+        """(q, |x0_hat(q)|) for q = 2 pi k / Ly, k = 1 .. lines/2; x0_hat the Fourier amplitude
+        of x0 - mean (a front x0 = X + a cos(q y) gives a at that q)."""
+        d = x0 - np.nanmean(x0)
+        d = np.where(np.isfinite(d), d, 0.0)
+        Ly = self.Ly
+        c = np.fft.rfft(d)[1: self.lines // 2 + 1] * 2.0 / self.lines
+        if self.lines % 2 == 0 and len(c):
+            c[-1] *= 0.5  # the Nyquist mode is counted once
+        k = np.arange(1, len(c) + 1)
+        return 2 * np.pi * k / Ly, np.abs(c)
+
+    def dominant_wavenumber(self, x0: np.ndarray) -> float:
+        q, a = self.spectrum(x0)
+        return float(q[np.argmax(a)]) if len(q) else float("nan")
+
+    def fingers(self, x0: np.ndarray, prominence: float = 1.0) -> int:
+        """Number of tips: maxima of the (periodic in y) x0 standing out by ``prominence``."""
+        from scipy.signal import find_peaks
+        d = np.where(np.isfinite(x0), x0, np.nanmin(x0))
+        n = len(d)
+        peaks, _ = find_peaks(np.tile(d, 3), prominence=prominence)
+        return int(np.sum((peaks >= n) & (peaks < 2 * n)))
+
+    def mass_per_width(self, h_nodes: np.ndarray, h0: float) -> np.ndarray:
+        """m(y) = int (h - h0) dx along each line (trapezoid over the samples)."""
+        f = self._lines(h_nodes) - h0
+        if self.periodic:
+            return f.sum(1) * (self.Lx / len(self.xs))
+        return np.trapezoid(f, self.xs, axis=1)
+
+    def measure(self, h_nodes, A_nodes, h0: float) -> tuple[dict, np.ndarray]:
+        """(row, x0): mean and rms of x0, dominant q, fingers, mean and spread of m(y)."""
+        x0 = self.positions(h_nodes, A_nodes)
+        ok = np.isfinite(x0)
+        m = self.mass_per_width(h_nodes, h0)
+        mean = float(np.mean(x0[ok])) if ok.any() else float("nan")
+        rms = float(np.sqrt(np.mean((x0[ok] - mean) ** 2))) if ok.any() else float("nan")
+        return dict(x0_mean=mean, x0_rms=rms, x0_q_dominant=self.dominant_wavenumber(x0) if ok.any() else float("nan"),
+                    fingers=self.fingers(x0) if ok.all() else 0, m_mean=float(m.mean()),
+                    m_rms=float(m.std())), x0

@@ -257,6 +257,49 @@ def cmd_stability_scan(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    from . import render
+
+    if not os.path.isdir(args.dir):
+        raise UsageError(f"no run directory {args.dir}")
+    try:
+        out = render.analyze(args.dir, args.threshold, args.field)
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    rows = out["rows"]
+    last = rows[-1]
+    rate = render.growth_rate([r["t"] for r in rows], [r["x0_rms"] for r in rows])
+    print(f"analyzed {len(rows)} frames (t = {rows[0]['t']:g} .. {last['t']:g}): at the end x0 mean {last['x0_mean']:.5g},"
+          f" rms {last['x0_rms']:.3g}, dominant q {last['x0_q_dominant']:.4g}, {int(last['fingers'])} fingers;"
+          f" rms growth rate over the second half {rate:.3g}\n"
+          f"  written: {os.path.join(args.dir, 'front_frames.csv')}, front_frames.npz")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from . import render
+
+    if not os.path.isdir(args.dir):
+        raise UsageError(f"no run directory {args.dir}")
+    try:
+        times = [float(t) for t in args.times.split(",")] if args.times else []
+    except ValueError:
+        raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
+    try:
+        entries = render.series(args.dir)
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    if not times:
+        times = [entries[0][0], entries[len(entries) // 2][0], entries[-1][0]]
+    written = render.frames(args.dir, times)
+    plots = render.front_plots(args.dir)
+    written.append(plots["path"])
+    if args.gif:
+        written.append(render.animation(args.dir))
+    print("written: " + ", ".join(written) + f"\n  rms growth rate over the second half: {plots['growth_rate']:.3g}")
+    return 0
+
+
 def _parameter_flags(parser):
     """--alpha --delta0 --beta --phi, defaulting to the model's Parameters."""
     from dataclasses import fields
@@ -328,6 +371,17 @@ def build_parser() -> argparse.ArgumentParser:
     scan.add_argument("--out", required=True)
     scan.add_argument("--force", action="store_true")
     scan.set_defaults(func=cmd_stability_scan)
+    an = sub.add_parser("analyze", help="front analysis of every saved frame of a run (front_frames.csv/.npz)")
+    an.add_argument("dir", help="run directory (fields.pvd, config.toml)")
+    an.add_argument("--threshold", type=float, default=None, help="front threshold (default: the run's)")
+    an.add_argument("--field", choices=("A", "h"), default=None, help="front in A or in h - h0 (default: the run's)")
+    an.set_defaults(func=cmd_analyze)
+
+    rd = sub.add_parser("render", help="pictures of a run: grey-coded h frames, front plots, optional GIF")
+    rd.add_argument("dir", help="run directory")
+    rd.add_argument("--times", default="", help="comma-separated times (nearest saved frames), e.g. 170,300,500")
+    rd.add_argument("--gif", action="store_true", help="also write h.gif of all frames")
+    rd.set_defaults(func=cmd_render)
     return ap
 
 

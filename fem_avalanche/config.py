@@ -38,6 +38,8 @@ SCHEMA = {
                "krylov_maxiter": 400, "newton_tol": 1e-6, "newton_max_iter": 12,
                "clip_negative_A": True, "amg_reuse_steps": 10},
     "output": {"interval": 10.0},
+    # the leading edge x0(y): where A (or h - h0) falls below the threshold; lines 0 = automatic
+    "analysis": {"front_field": "A", "front_threshold": 0.1, "lines": 0},
 }
 
 # What a restart may change; anything else must match the checkpointed run.
@@ -147,6 +149,10 @@ def validate(cfg: dict) -> None:
     for k in ("krylov_maxiter", "newton_max_iter", "direct_max_dofs", "amg_reuse_steps"):
         _require(s[k] >= 1, f"solver.{k}", f"must be >= 1, got {s[k]}")
     _require(o["interval"] > 0, "output.interval", f"must be > 0, got {o['interval']}")
+    a = cfg["analysis"]
+    _require(a["front_field"] in ("A", "h"), "analysis.front_field", f"must be 'A' or 'h', got {a['front_field']!r}")
+    _require(a["front_threshold"] > 0, "analysis.front_threshold", f"must be > 0, got {a['front_threshold']}")
+    _require(a["lines"] >= 0, "analysis.lines", f"must be >= 0 (0: automatic), got {a['lines']}")
 
 
 def restart_differences(old: dict, new: dict) -> list[str]:

@@ -92,18 +92,33 @@ class Domain:
 
 # --- building domains -------------------------------------------------------------------------
 
-def rectangle(Lx: float, Ly: float, dx: float, dy: float | None = None, **sides) -> Domain:
+def rectangle(Lx: float, Ly: float, dx: float, dy: float | None = None, diagonals: str = "parallel",
+              **sides) -> Domain:
     """Structured rectangle [0, Lx] x [0, Ly] of right triangles (non-obtuse for any dx, dy).
 
+    ``diagonals``: "parallel" (every cell cut the same way) or "checker" (alternating like a
+    checkerboard: the mesh is then symmetric under y -> -y for an even number of rows, which
+    matters on very elongated cells, where parallel diagonals make transverse modes drift in y).
     ``sides``: left/right/bottom/top = "periodic" (default) | "wall" | "inflow" | "outflow".
     """
     dy = dx if dy is None else dy
     for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", dx), ("dy", dy)):
         if not val > 0:
             raise MeshError(f"mesh.{name} must be > 0, got {val}")
+    if diagonals not in ("parallel", "checker"):
+        raise MeshError(f"mesh diagonals must be 'parallel' or 'checker', got {diagonals!r}")
     nx, ny = max(1, round(Lx / dx)), max(1, round(Ly / dy))
     mesh = MeshTri.init_tensor(np.linspace(0, Lx, nx + 1), np.linspace(0, Ly, ny + 1))
-    return _domain_from_sides(mesh, _sides(sides), f"structured {nx}x{ny} rectangle {Lx:g}x{Ly:g}")
+    if diagonals == "checker":
+        gx, gy = np.meshgrid(np.linspace(0, Lx, nx + 1), np.linspace(0, Ly, ny + 1), indexing="ij")
+        node = np.arange((nx + 1) * (ny + 1)).reshape(nx + 1, ny + 1)
+        i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+        a, b, c, d = node[i, j], node[i + 1, j], node[i + 1, j + 1], node[i, j + 1]
+        up = (i + j) % 2 == 0  # cut along a-c, else along b-d
+        t = np.concatenate([np.where(up, [a, b, c], [a, b, d]), np.where(up, [a, c, d], [b, c, d])], axis=1)
+        mesh = MeshTri(np.array([gx.ravel(), gy.ravel()]), t)
+    kind = "structured" if diagonals == "parallel" else "structured checkerboard"
+    return _domain_from_sides(mesh, _sides(sides), f"{kind} {nx}x{ny} rectangle {Lx:g}x{Ly:g}")
 
 
 def gmsh_rectangle(Lx: float, Ly: float, size: float, path: str | None = None, **sides) -> Domain:

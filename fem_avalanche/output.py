@@ -17,6 +17,7 @@ import numpy as np
 from .mesh import Domain
 
 CHECKPOINT = "checkpoint.npz"
+FRONT = "front.npz"
 DIAGNOSTICS = "diagnostics.csv"
 PVD = "fields.pvd"
 
@@ -28,6 +29,9 @@ def atomic_write(path: str, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; results are ordinary files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -121,4 +125,17 @@ def load_checkpoint(out_dir: str) -> dict:
     if not os.path.exists(path):
         raise FileNotFoundError(f"no checkpoint to restart from: {path}")
     with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def save_front(out_dir: str, t, y, x0) -> None:
+    """front.npz: t (nt,), y (lines,), x0 (nt, lines), the leading edge at every accepted step."""
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, t=np.asarray(t, float), y=np.asarray(y, float), x0=np.asarray(x0, float).reshape(len(t), len(y)))
+    atomic_write(os.path.join(out_dir, FRONT), write)
+
+
+def load_front(out_dir: str) -> dict:
+    with np.load(os.path.join(out_dir, FRONT), allow_pickle=False) as z:
         return {k: z[k] for k in z.files}

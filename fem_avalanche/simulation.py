@@ -15,17 +15,18 @@ import numpy as np
 
 from . import config as config_mod
 from . import mesh as mesh_mod
-from .analysis import FrontTracker
+from .analysis import FrontAnalysis, FrontTracker
 from .assembly import P1System
 from .initial import Initial
 from .linalg import LinearSolver
 from .model import Parameters
-from .output import (DIAGNOSTICS, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
-                     read_diagnostics, save_checkpoint)
+from .output import (DIAGNOSTICS, FRONT, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
+                     load_front, read_diagnostics, save_checkpoint, save_front)
 from .timestep import BDF2, NewtonOptions, State, TimeOptions, TimeStepError
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "h_min", "h_max", "A_max", "A_min_raw",
-           "front_x_mean", "front_x_rms", "newton_iterations", "krylov_iterations", "residual",
+           "front_x_mean", "front_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
+           "newton_iterations", "krylov_iterations", "residual",
            "error_estimate", "rejected", "wall_seconds"]
 
 
@@ -57,6 +58,10 @@ class Simulation:
                             NewtonOptions(s["newton_tol"], s["newton_max_iter"], s["clip_negative_A"]),
                             u_dirichlet=np.concatenate([np.full(S.n, h_in), np.zeros(S.n)]))
 
+    def front_analysis(self) -> FrontAnalysis:
+        a = self.cfg["analysis"]
+        return FrontAnalysis(self.domain, a["front_threshold"], a["front_field"], self.initial.h0, a["lines"] or None)
+
     def output_times(self, start_index: int) -> list[tuple[int, float]]:
         dt, t_end = self.cfg["output"]["interval"], self.cfg["time"]["t_end"]
         out, k = [], start_index
@@ -69,6 +74,8 @@ class Simulation:
         S, dom = self.system, self.domain
         os.makedirs(out_dir, exist_ok=True)
         tracker = FrontTracker(dom, S.mass)
+        edge = self.front_analysis()
+        front_t, front_x0 = [], []
         wall0 = time.perf_counter()
         if restart:
             ck = load_checkpoint(out_dir)
@@ -77,6 +84,11 @@ class Simulation:
             if state.u.shape != (2 * S.n,):
                 raise RunError(f"checkpoint in {out_dir} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}")
             tracker.previous = ck["front"] if ck["front"].size else None
+            edge.previous = ck["edge"] if ck["edge"].size else None
+            if os.path.exists(os.path.join(out_dir, FRONT)):
+                fr = load_front(out_dir)
+                keep = fr["t"] <= state.t * (1 + 1e-12)
+                front_t, front_x0 = list(fr["t"][keep]), list(fr["x0"][keep])
             writer = SeriesWriter(out_dir, dom, list(zip(ck["entry_t"].tolist(), ck["entry_file"].tolist())))
             mass0, next_out, wall_before = float(ck["mass0"]), int(ck["next_output"]), float(ck["wall"])
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS, keep_rows=state.steps)
@@ -86,13 +98,17 @@ class Simulation:
             mass0, next_out, wall_before = S.total_mass(state.u), 0, 0.0
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS)
             tracker.summary(state.u[S.n:])
+            x0 = edge.positions(state.u[: S.n][dom.dof], state.u[S.n:][dom.dof])
+            front_t, front_x0 = [state.t], [x0]
         atomic_text(os.path.join(out_dir, "config.toml"), config_mod.to_toml(self.cfg))
 
         def checkpoint(state, next_output):
+            save_front(out_dir, front_t, edge.y, front_x0)
             self.stepper.solver.reset()  # the restarted run starts from fresh hierarchies too
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
                             dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
                             front=tracker.previous if tracker.previous is not None else np.zeros(0),
+                            edge=edge.previous if edge.previous is not None else np.zeros(0),
                             entry_t=np.array([e[0] for e in writer.entries]),
                             entry_file=np.array([e[1] for e in writer.entries]),
                             mass0=mass0, next_output=next_output,
@@ -102,7 +118,10 @@ class Simulation:
             h, A = state.u[: S.n], state.u[S.n:]
             mass = S.total_mass(state.u)
             xm, xr = tracker.summary(A)
-            row = dict(step=state.steps, t=state.t, dt=rep.dt, mass=mass, mass_drift=mass / mass0 - 1.0,
+            measured, x0 = edge.measure(h[dom.dof], A[dom.dof], self.initial.h0)
+            front_t.append(state.t)
+            front_x0.append(x0)
+            row = dict(**measured, step=state.steps, t=state.t, dt=rep.dt, mass=mass, mass_drift=mass / mass0 - 1.0,
                        h_min=float(h.min()), h_max=float(h.max()), A_max=float(A.max()), A_min_raw=rep.A_min_raw,
                        front_x_mean=xm, front_x_rms=xr, newton_iterations=rep.newton_iterations,
                        krylov_iterations=rep.krylov_iterations, residual=rep.residuals[-1],

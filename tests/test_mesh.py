@@ -116,3 +116,19 @@ def test_refuses_wrong_element_type_and_unknown_tags(tmp_path):
 def test_sides_must_pair_periodic():
     with pytest.raises(mesh.MeshError, match="both be periodic"):
         mesh.rectangle(4, 4, 1.0, left="wall")
+
+
+def test_checkerboard_rectangle_is_non_obtuse_and_symmetric_in_y():
+    """Alternating diagonals: right triangles only, and y -> Ly - y maps the mesh onto itself
+    (parallel diagonals do not), so elongated cells do not drift transverse modes in y."""
+    for diagonals, symmetric in (("checker", True), ("parallel", False)):
+        dom = mesh.rectangle(8.0, 6.0, 1.0, 1.5, diagonals=diagonals)
+        q = dom.quality()
+        assert q["obtuse"] == 0 and q["max_angle"] == pytest.approx(90.0)
+        p, t = dom.mesh.p, dom.mesh.t
+
+        def triangles(x, y):
+            return {frozenset((round(x[v], 9), round(y[v], 9)) for v in tri) for tri in t.T}
+        assert (triangles(p[0], p[1]) == triangles(p[0], 6.0 - p[1])) is symmetric
+    with pytest.raises(mesh.MeshError, match="diagonals"):
+        mesh.rectangle(8.0, 6.0, 1.0, diagonals="zigzag")

@@ -2,7 +2,7 @@
 import numpy as np
 
 from conftest import small_config
-from fem_avalanche.output import load_checkpoint, read_diagnostics
+from fem_avalanche.output import load_checkpoint, load_front, read_diagnostics
 from fem_avalanche.simulation import Simulation
 
 
@@ -27,6 +27,11 @@ def test_restart_reproduces_uninterrupted_run(tmp_path):
     np.testing.assert_array_equal(da["step"], db["step"])  # no rows lost or repeated
     np.testing.assert_allclose(da["t"], db["t"], rtol=1e-14)
     assert (tmp_path / "split" / "fields_000002.vtu").exists() and not (tmp_path / "split" / "fields_000003.vtu").exists()
+    fa, fb = load_front(str(tmp_path / "full")), load_front(str(tmp_path / "split"))
+    np.testing.assert_allclose(fa["t"], fb["t"], rtol=1e-14)  # x0(y, t) at every step, none repeated
+    np.testing.assert_allclose(fa["x0"], fb["x0"], rtol=1e-10)
+    assert len(fa["t"]) == len(da["t"]) + 1  # the initial state, then every step
+    np.testing.assert_allclose(fa["x0"][1:].mean(1), da["x0_mean"], rtol=1e-12)
 
 
 def test_restart_with_amg_reproduces_uninterrupted_run(tmp_path):

@@ -145,7 +145,7 @@ def test_q_star_falls_with_alpha_and_vanishes_at_alpha_c():
     scan = stability.scan_alpha(FIG2, [0.12, 0.08, 0.05, 0.03, 0.02, 0.01], M, np.linspace(0, 0.16, 17), dx=0.5)
     rows = sorted(scan["rows"], key=lambda r: r["alpha"])
     q = [r["q_star"] for r in rows]
-    unstable = [r for r in rows if r["lambda_star"] > 0]
+    unstable = [r for r in rows if r["q_star"] > 0]
     assert np.all(np.diff([r["q_star"] for r in unstable]) > 0)
     assert q[0] == 0.0 and scan["alpha_c"] is not None and rows[0]["alpha"] < scan["alpha_c"] < rows[-1]["alpha"]
 

@@ -1,0 +1,111 @@
+"""Front analysis on synthetic fields with known answers."""
+import numpy as np
+import pytest
+
+from fem_avalanche import mesh
+from fem_avalanche.analysis import FrontAnalysis
+
+LX, LY, DX = 60.0, 30.0, 0.5
+
+
+def ramp(dom, front, width=8.0):
+    """A = 1 behind x0(y), falling linearly to 0 over ``width`` around it (periodic in x); 0.1 is crossed 3.2 ahead."""
+    x, y = dom.mesh.p
+    d = np.mod(x - front(y) + LX / 2, LX) - LX / 2  # distance ahead of the front, wrapped
+    return np.clip(0.5 - d / width, 0.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def dom():
+    return mesh.rectangle(LX, LY, DX)
+
+
+def test_sinusoidal_front_is_located_exactly(dom):
+    """Threshold 0.1 sits at x0(y) + 3.2 on the ramp; lines on node rows make it exact."""
+    front = lambda y: 30.0 + 2.5 * np.cos(2 * np.pi * 3 * y / LY)
+    fa = FrontAnalysis(dom, threshold=0.1, lines=60)
+    A = ramp(dom, front)
+    x0 = fa.positions(np.full_like(A, 2.0), A)
+    np.testing.assert_allclose(x0, front(fa.y) + 3.2, atol=1e-9)
+    q, amp = fa.spectrum(x0)
+    assert fa.dominant_wavenumber(x0) == pytest.approx(2 * np.pi * 3 / LY)
+    assert amp.max() == pytest.approx(2.5, rel=1e-9) and np.sort(amp)[-2] < 1e-9
+    assert fa.fingers(x0) == 3
+
+
+def test_front_crossing_the_periodic_boundary_is_unwrapped(dom):
+    """Front at x = 59 +- 3: part of it lies past x = Lx, i.e. near x = 0..2."""
+    front = lambda y: 58.0 + 3.0 * np.sin(2 * np.pi * y / LY)
+    fa = FrontAnalysis(dom, threshold=0.1, lines=60)
+    A = ramp(dom, front)
+    x0 = fa.positions(np.full_like(A, 2.0), A)
+    target = front(fa.y) + 3.2
+    np.testing.assert_allclose(x0, target + LX * np.round((x0 - target) / LX), atol=1e-9)
+    assert np.ptp(x0) == pytest.approx(6.0, abs=1e-6)  # one continuous front, not split at x = Lx
+    # and in time: moved on by 4, the front keeps increasing instead of jumping back by Lx
+    moved = fa.positions(np.full_like(A, 2.0), ramp(dom, lambda y: front(y) + 4.0))
+    np.testing.assert_allclose(moved - x0, 4.0, atol=1e-9)
+
+
+def test_front_in_h_and_mass_per_width(dom):
+    """Front where h - h0 crosses the threshold; m(y) = int (h - h0) dx exactly for P1 data."""
+    front = lambda y: 20.0 + 1.5 * np.cos(2 * np.pi * y / LY)
+    A = ramp(dom, front)
+    h = 2.0 + 3.0 * A
+    fa = FrontAnalysis(dom, threshold=0.3, field="h", h0=2.0, lines=60)
+    np.testing.assert_allclose(fa.positions(h, A), front(fa.y) + 3.2, atol=1e-9)  # h - h0 = 3 A
+    m = fa.mass_per_width(h, 2.0)
+    x, _ = dom.mesh.p
+    # on each node row the sampled h is the P1 interpolant, so m is the trapezoid of the row
+    rows = [np.isclose(dom.mesh.p[1], yj) for yj in fa.y]
+    for j in (0, 17, 40):
+        xr, hr = x[rows[j]], h[rows[j]]
+        o = np.argsort(xr)
+        assert m[j] == pytest.approx(np.trapezoid(hr[o] - 2.0, xr[o]), rel=1e-9)
+
+
+def test_no_front_gives_nan(dom):
+    fa = FrontAnalysis(dom, threshold=0.1, lines=10)
+    x0 = fa.positions(np.full(dom.mesh.p.shape[1], 2.0), np.zeros(dom.mesh.p.shape[1]))
+    assert np.all(np.isnan(x0))
+
+
+def test_unstructured_mesh_front_within_interpolation_error():
+    dom = mesh.gmsh_rectangle(LX, LY, 0.5)
+    front = lambda y: 30.0 + 2.0 * np.cos(2 * np.pi * 2 * y / LY)
+    fa = FrontAnalysis(dom, threshold=0.1, lines=40)
+    A = ramp(dom, front)
+    x0 = fa.positions(np.full_like(A, 2.0), A)
+    assert np.abs(x0 - front(fa.y) - 3.2).max() < 0.02  # P1 interpolation of the curved front
+    assert fa.dominant_wavenumber(x0) == pytest.approx(2 * np.pi * 2 / LY)
+
+
+def test_analyze_and_render_a_run(tmp_path, capsys):
+    """A short 2D run with a modulated stripe: the run's own front columns, the offline analysis of
+    its frames, and the pictures. The offline x0 of the last frame equals the in-run one."""
+    from conftest import small_config
+    from fem_avalanche import cli, render
+    from fem_avalanche.output import load_front, read_diagnostics
+    from fem_avalanche.simulation import Simulation
+
+    cfg = small_config(mesh=dict(Lx=40.0, Ly=12.0, dx=0.5), initial=dict(x_center=12.0, noise=0.02),
+                       time=dict(t_end=4.0, rtol=1e-2, atol=1e-2), output=dict(interval=2.0))
+    out = tmp_path / "run"
+    Simulation(cfg).run(str(out))
+    d = read_diagnostics(str(out / "diagnostics.csv"))
+    fr = load_front(str(out))
+    assert np.all(np.isfinite(d["x0_mean"])) and np.all(d["x0_rms"] > 0)
+    assert fr["x0"].shape == (len(d["t"]) + 1, len(fr["y"]))
+    assert cli.main(["analyze", str(out)]) == 0
+    frames = np.genfromtxt(out / "front_frames.csv", delimiter=",", names=True)
+    np.testing.assert_allclose(frames["t"], [0.0, 2.0, 4.0])
+    np.testing.assert_allclose(np.load(out / "front_frames.npz")["x0"][-1], fr["x0"][-1], rtol=1e-12)
+    assert cli.main(["render", str(out), "--times", "0,4", "--gif"]) == 0
+    for name in ("h_t0.png", "h_t4.png", "front.png", "h.gif"):
+        assert (out / name).stat().st_size > 1000, name
+    t = np.arange(8.0)
+    assert render.growth_rate(t, np.exp(0.5 * t)) == pytest.approx(0.5)
+    capsys.readouterr()
+    assert cli.main(["analyze", str(tmp_path / "nothing")]) == 2
+    assert cli.main(["render", str(out), "--times", "a,b"]) == 2
+    assert "--times" in capsys.readouterr().err
