@@ -235,6 +235,8 @@ def cmd_stability_scan(args) -> int:
     if a <= 0:
         raise UsageError(f"--alpha-range must be positive, got {args.alpha_range!r}")
     qa, qb, qn = _range(args.q)
+    if qa < 0:
+        raise UsageError(f"--q must be wavenumbers >= 0, got {args.q!r}")
     _prepare_out(args.out, False, args.force, names=SCAN_NAMES)
     try:
         scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, np.linspace(qa, qb, qn),
@@ -314,6 +316,22 @@ def _parameters(args):
     return Parameters(alpha=args.alpha, phi=args.phi, delta0=args.delta0, beta=args.beta)
 
 
+def _soliton_flags(parser, which: bool = True, x_min: float = -200.0):
+    """The model parameters, (--h0 | --m), the line mesh, and --out/--force."""
+    _parameter_flags(parser)
+    if which:
+        group = parser.add_mutually_exclusive_group(required=True)
+        group.add_argument("--h0", type=float, help="deposit thickness")
+        group.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
+    parser.add_argument("--dx", type=float, default=0.25)
+    parser.add_argument("--x-min", type=float, default=x_min,
+                        help="rear end of the line (front at 0); large m needs a longer tail")
+    parser.add_argument("--dx-front", type=float, default=None,
+                        help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fem-avalanche", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -327,17 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
 
     sol = sub.add_parser("soliton", help="steady travelling soliton (co-moving frame, Newton)")
-    _parameter_flags(sol)
-    which = sol.add_mutually_exclusive_group(required=True)
-    which.add_argument("--h0", type=float, help="deposit thickness")
-    which.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
-    sol.add_argument("--dx", type=float, default=0.25)
-    sol.add_argument("--x-min", type=float, default=-120.0,
-                     help="rear end of the line (front at 0); large m needs a longer tail")
-    sol.add_argument("--dx-front", type=float, default=None,
-                     help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
-    sol.add_argument("--out", required=True)
-    sol.add_argument("--force", action="store_true", help="replace soliton.json/profile.csv in a non-empty DIR")
+    _soliton_flags(sol, x_min=-120.0)
     sol.set_defaults(func=cmd_soliton)
 
     fam = sub.add_parser("soliton-family", help="the soliton family over a range of h0, with a Fig. 1-like plot")
@@ -348,28 +356,15 @@ def build_parser() -> argparse.ArgumentParser:
     fam.add_argument("--force", action="store_true")
     fam.set_defaults(func=cmd_soliton_family)
     stab = sub.add_parser("stability", help="transverse growth rate lambda(q) of a soliton (paper Fig. 2)")
-    _parameter_flags(stab)
-    which = stab.add_mutually_exclusive_group(required=True)
-    which.add_argument("--h0", type=float, help="deposit thickness")
-    which.add_argument("--m", type=float, help="trapped mass (h0 is then found)")
+    _soliton_flags(stab)
     stab.add_argument("--q", default="0:0.3:61", metavar="A:B:N", help="wavenumbers (default 0:0.3:61)")
-    stab.add_argument("--dx", type=float, default=0.25)
-    stab.add_argument("--x-min", type=float, default=-200.0)
-    stab.add_argument("--dx-front", type=float, default=None, help="finer spacing around the front")
-    stab.add_argument("--out", required=True)
-    stab.add_argument("--force", action="store_true")
     stab.set_defaults(func=cmd_stability)
 
     scan = sub.add_parser("stability-scan", help="optimal wavenumber q*(alpha) and alpha_c at fixed m (Fig. 2 inset)")
-    _parameter_flags(scan)
+    _soliton_flags(scan, which=False)
     scan.add_argument("--alpha-range", required=True, metavar="A:B:N")
     scan.add_argument("--m", type=float, default=102.0, help="trapped mass, held fixed (default 102)")
     scan.add_argument("--q", default="0:0.2:41", metavar="A:B:N")
-    scan.add_argument("--dx", type=float, default=0.25)
-    scan.add_argument("--x-min", type=float, default=-200.0)
-    scan.add_argument("--dx-front", type=float, default=None, help="finer spacing around the front")
-    scan.add_argument("--out", required=True)
-    scan.add_argument("--force", action="store_true")
     scan.set_defaults(func=cmd_stability_scan)
     an = sub.add_parser("analyze", help="front analysis of every saved frame of a run (front_frames.csv/.npz)")
     an.add_argument("dir", help="run directory (fields.pvd, config.toml)")
