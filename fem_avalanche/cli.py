@@ -13,7 +13,9 @@ import time
 from . import config as config_mod
 from .mesh import MeshError
 
-OUTPUT_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz")
+OUTPUT_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz", "front.npz",
+                # what analyze/render derived from the old run would be stale
+                "front_frames.csv", "front_frames.npz", "front.png", "h.gif")
 
 
 class UsageError(Exception):
@@ -57,7 +59,9 @@ def _prepare_out(out: str, restart: bool, force: bool, names=OUTPUT_NAMES):
             raise UsageError(f"output directory {out} is not empty; use --force to replace its results"
                              " or --restart to continue the run")
         for name in os.listdir(out):  # only what a run writes; anything else stays
-            if name in names or (name.startswith("fields_") and name.endswith(".vtu")):
+            frame = (name.startswith("fields_") and name.endswith(".vtu")
+                     or name.startswith("h_t") and name.endswith(".png"))
+            if name in names or (names is OUTPUT_NAMES and frame):
                 os.unlink(os.path.join(out, name))
 
 

@@ -84,7 +84,7 @@ class Simulation:
             if state.u.shape != (2 * S.n,):
                 raise RunError(f"checkpoint in {out_dir} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}")
             tracker.previous = ck["front"] if ck["front"].size else None
-            edge.previous = ck["edge"] if ck["edge"].size else None
+            edge.previous = ck["edge"] if ck.get("edge", np.zeros(0)).size else None  # older checkpoints lack it
             if os.path.exists(os.path.join(out_dir, FRONT)):
                 fr = load_front(out_dir)
                 keep = fr["t"] <= state.t * (1 + 1e-12)
