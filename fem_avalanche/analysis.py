@@ -24,7 +24,8 @@ class FrontTracker:
             h = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
             strips = max(1, int((y1 - y0) / (2.0 * h)))
         self.strips = strips
-        self.strip = np.minimum(((y - y0) / (y1 - y0) * strips).astype(int), strips - 1)
+        # + 1e-9: a node on a strip boundary (y = j Ly/strips, up to round-off) belongs to strip j
+        self.strip = np.minimum(np.floor((y - y0) / (y1 - y0) * strips + 1e-9).astype(int), strips - 1)
         self.mass = mass
         self.previous: np.ndarray | None = None  # unwrapped x0 of the last call
 
