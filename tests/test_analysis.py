@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fem_avalanche import mesh
+from fem_avalanche import mesh, model
 from fem_avalanche.analysis import FrontAnalysis
 
 LX, LY, DX = 60.0, 30.0, 0.5
@@ -109,3 +109,14 @@ def test_analyze_and_render_a_run(tmp_path, capsys):
     assert cli.main(["analyze", str(tmp_path / "nothing")]) == 2
     assert cli.main(["render", str(out), "--times", "a,b"]) == 2
     assert "--times" in capsys.readouterr().err
+
+
+def test_front_tracker_puts_every_node_row_in_its_own_strip():
+    """With one strip per row of nodes (rows at j Ly/ny up to round-off), no strip is empty."""
+    from fem_avalanche.analysis import FrontTracker
+    from fem_avalanche.assembly import P1System
+
+    dom = mesh.rectangle(20.0, 2 * np.pi / 0.1, 0.5, 2 * np.pi / 0.1 / 32)
+    tracker = FrontTracker(dom, P1System(dom, model.Parameters()).mass, strips=32)
+    counts = np.bincount(tracker.strip, minlength=32)
+    assert np.all(counts == counts[0])
