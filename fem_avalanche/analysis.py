@@ -110,7 +110,7 @@ class FrontAnalysis:
         # keep the sample points strictly inside the mesh (probes need an element)
         pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * self.Lx, x1 - 1e-12 * self.Lx), Y.ravel()])
         self.sample = sampling_matrix(domain.mesh, pts)
-        self.domain, self.previous = domain, None
+        self.previous = None
 
     def _lines(self, nodal: np.ndarray) -> np.ndarray:
         return (self.sample @ nodal).reshape(self.lines, len(self.xs))

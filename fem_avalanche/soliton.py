@@ -209,15 +209,19 @@ def resolve(sol: Soliton, params: Parameters | None = None, h0: float | None = N
 def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0, x_max: float = 30.0,
           t_relax: float = 60.0, width: float = 20.0, window: float = 2.0, tau: float = 10.0,
           start: Soliton | None = None, upwind: bool = True, log: list | None = None):
-    """A first guess by relaxation in the co-moving frame: the model's time-dependent equations
-    with the frame term, u_t = V u_x + (V dx/2) u_xx - (model operator) (upwinded: a first guess
-    only, the steady problem is solved without it), on a quasi-1D strip (the 2D solver, one
-    cell across) from x_min (free outflow behind) to x_max (h = h0 and A = 0 held ahead),
-    started from a fluidized stripe just behind x = 0 (or from the soliton ``start``). Every ``window`` time units the frame
-    velocity is corrected by the front's drift and pulled back to x = 0 over ``tau``:
+    """A first guess by relaxation in the co-moving frame.
+
+    The model's time-dependent equations plus the frame term, u_t = V u_x + (V dx/2) u_xx -
+    (model operator), upwinded because this is a first guess only (the steady problem is solved
+    without it), on a quasi-1D strip (the 2D solver, one cell across) from x_min (free outflow
+    behind) to x_max (h = h0 and A = 0 held ahead), started from a fluidized stripe just behind
+    x = 0 or from the soliton ``start``. Every ``window`` time units the frame velocity is
+    corrected by the front's drift and pulled back to x = 0 over ``tau``:
     V <- V + dx_f/dt + x_f/tau, with x_f where A falls to half its maximum ahead of the crest.
-    Returns (x, h, A, V); ``log`` collects (t, x_f, V, m, h behind) per window. Raises SolitonError when the avalanche dies, when it leaves the layer
-    behind fluidized (A reaches the rear end), or when the front runs out of the domain."""
+
+    Returns (x, h, A, V); ``log`` collects (t, x_f, V, m, h behind) per window. Raises
+    SolitonError when the avalanche dies, when it leaves the layer behind fluidized (A reaches
+    the rear end), or when the front runs out of the domain."""
     from .assembly import P1System
     from .initial import Initial
     from .linalg import LinearSolver

@@ -283,7 +283,7 @@ def analyze(sol: Soliton, qs) -> StabilityResult:
     qs = np.asarray(qs, float)
     modes = T.dispersion(qs)
     q_star, lam_star = T.optimum(qs, modes)
-    g = T.leading(0.0)
+    g = modes[0] if qs[0] == 0.0 else T.leading(0.0)  # the translation mode
     hx, Ax = translation_mode(sol)
     v, w = np.r_[hx, Ax], np.r_[g.h, g.A]
     alignment = float(abs(np.vdot(v, w)) / (np.linalg.norm(v) * np.linalg.norm(w)))
