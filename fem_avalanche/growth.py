@@ -1,0 +1,178 @@
+"""The growth rate of a transverse modulation of a soliton, measured with the 2D solver: an
+independent check of the linear theory lambda(q) of ``stability.py``.
+
+The soliton is extruded in y on a strip [x_min, x_max] x [0, 2 pi / q] (periodic in y, so it
+holds exactly one wavelength), its front shifted by s cos(q y), and the 2D solver (its own
+Galerkin operator, BDF2, Newton) runs it in the lab frame: deposit h = h0, A = 0 held at the
+inflow x_max, free outflow at x_min. A moving window keeps the soliton in the strip: whenever
+the front has advanced an even number k of cells, every stored state is shifted back by k
+columns of nodes and fresh deposit enters at x_max. On the checkerboard mesh
+(``mesh.rectangle(diagonals="checker")``, symmetric under y -> -y) a shift by an even number of
+cells is a symmetry of the discretization, so the window changes nothing but the bookkeeping.
+
+The measured quantity is the cos(q y) Fourier coefficient of the front position x0(y) (the
+A-centroid of each row of nodes, ``analysis.FrontTracker``); the rate is the slope of its log.
+
+Why not the co-moving frame, where the soliton is steady and dt could be large: there the
+static deposit becomes pure advection u_t = V u_x, which central (Galerkin) differences carry
+undamped and with reversed group velocity for short waves; at the front tip these sawtooth
+waves grew and swamped the mode. In the lab frame the deposit does not move and has no waves.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assembly import P1System
+from .linalg import LinearSolver
+from .mesh import rectangle
+from .soliton import Soliton
+from .timestep import BDF2, TimeOptions
+
+
+class GrowthError(RuntimeError):
+    pass
+
+
+@dataclass
+class GrowthMeasurement:
+    q: float
+    rate: float  # fitted d log |x0_hat(q)| / dt
+    rate_early: float  # the same fit on the first and second half of the fit window,
+    rate_late: float   # to show the growth has become exponential
+    times: np.ndarray
+    amplitudes: np.ndarray
+    sin_ratio: float  # largest |sin(q y) part| / |cos(q y) part|: 0 on the y-symmetric mesh
+    V: float  # mean front speed over the run
+    nodes: int
+    dx: float
+    dy: float
+    steps: int
+    newton_iterations: int
+    seconds: float
+
+    def row(self) -> dict:
+        return dict(q=self.q, rate_2d=self.rate, rate_early=self.rate_early, rate_late=self.rate_late,
+                    sin_ratio=self.sin_ratio, V=self.V,
+                    nodes=self.nodes, dx=self.dx, dy=self.dy, steps=self.steps,
+                    newton_iterations=self.newton_iterations, seconds=self.seconds)
+
+
+class MovingWindow:
+    """Shift a state on the structured strip back by k columns of nodes: node (i, j) takes the
+    value of node (i + k, j), and the columns freed at x_max take the deposit u_D. For even k
+    this is a symmetry of the checkerboard discretization (tested)."""
+
+    def __init__(self, dom, dx: float, dy: float, u_D: np.ndarray):
+        x, y = dom.dof_coords
+        self.i, self.j = np.rint(x / dx).astype(int), np.rint(y / dy).astype(int)
+        self.nx, self.u_D, self.n = int(self.i.max()), u_D, dom.ndof
+        self.node = np.full((self.nx + 1, self.j.max() + 1), -1)
+        self.node[self.i, self.j] = np.arange(self.n)
+
+    def shift(self, u: np.ndarray, k: int) -> np.ndarray:
+        if k % 2:
+            raise GrowthError(f"the window moves by an even number of cells, got {k}")
+        n, out = self.n, self.u_D.copy()
+        ok = self.i + k <= self.nx
+        src = self.node[self.i[ok] + k, self.j[ok]]
+        out[:n][ok], out[n:][ok] = u[:n][src], u[n:][src]
+        return out
+
+
+def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
+            x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
+            start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
+            dt: float = 0.1, solver: str = "auto", progress=None) -> GrowthMeasurement:
+    """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
+    (the error controller would follow the front across every node) and fit the growth rate of
+    the cos(q y) part of x0(y) over t >= fit_from t_end.
+
+    ``start``: "shift" moves the front by ``shift`` cos(q y); it excites every mode of
+    wavenumber q, and the slower decaying ones take t ~ 50 to fade. "mode" adds the leading
+    eigenvector of ``stability.TransverseStability`` instead (scaled to a front displacement of
+    about ``shift``), so the exponential sets in at once; the rate is still the 2D solver's."""
+    from .analysis import FrontTracker
+
+    for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
+        if not val > 0:
+            raise GrowthError(f"{name} must be > 0, got {val}")
+    Ly = 2 * np.pi / q
+    ny = max(2, 2 * round(Ly / (dx if dy is None else dy) / 2))  # even: the checkerboard's period
+    dy = Ly / ny
+    x_min = float(sol.x[0]) if x_min is None else x_min
+    x_max = float(sol.x[-1]) if x_max is None else x_max
+    nx = round((x_max - x_min) / dx)
+    dom = rectangle(nx * dx, Ly, dx, dy, diagonals="checker", left="outflow", right="inflow")
+    S = P1System(dom, sol.params)
+    n = S.n
+    x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
+    if start == "shift":
+        xs = x - shift * np.cos(q * y)
+        u0 = np.concatenate([np.interp(xs, sol.x, sol.h), np.interp(xs, sol.x, sol.A)])
+    elif start == "mode":
+        from .stability import TransverseStability
+
+        e = TransverseStability(sol).leading(q)
+        eh, eA = e.h, e.A
+        rot = np.conj(eA[np.argmax(np.abs(eA))]) / np.abs(eA).max()
+        scale = shift * np.abs(np.gradient(sol.A, sol.x)).max()
+        eh, eA = (scale * (v * rot).real for v in (eh, eA))
+        c = np.cos(q * y)
+        u0 = np.concatenate([np.interp(x, sol.x, sol.h) + c * np.interp(x, sol.x, eh),
+                             np.maximum(np.interp(x, sol.x, sol.A) + c * np.interp(x, sol.x, eA), 0.0)])
+    else:
+        raise GrowthError(f"start must be 'shift' or 'mode', got {start!r}")
+    u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
+    stepper = BDF2(S, LinearSolver(solver),
+                   TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), u_dirichlet=u_D)
+
+    window = MovingWindow(dom, dx, dy, u_D)
+    tracker = FrontTracker(dom, S.mass, strips=ny)
+    rows = np.arange(ny) * dy
+    proj = np.exp(-1j * q * rows) * (2.0 / ny)
+    state = stepper.initial_state(u0)
+    home = float(np.mean(tracker.positions(u0[n:])))
+    newton = 0
+
+    def count(_, report):
+        nonlocal newton
+        newton += report.newton_iterations
+
+    t0 = time.perf_counter()
+    times, coef, offset = [], [], 0.0
+    while state.t < t_end - 1e-9:
+        state = stepper.advance(state, min(t_end, state.t + every), on_step=count)
+        x0 = tracker.positions(state.u[n:])
+        if not np.all(np.isfinite(x0)):
+            raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
+        times.append(state.t)
+        coef.append(complex(proj @ x0))
+        k = 2 * int((np.mean(x0) - home) // (2 * dx))
+        if k >= nx // 4:  # the window must stay well inside the strip
+            raise GrowthError(f"the front moved {k} cells in one window; lower 'every'")
+        if k > 0:
+            state.states = [window.shift(u, k) for u in state.states]
+            tracker.previous = None
+            offset += k * dx
+        if progress is not None:
+            progress(state, abs(coef[-1]))
+    t, c = np.array(times), np.array(coef)
+    a = np.abs(c)
+    fit = t >= fit_from * t_end
+    if fit.sum() < 4:
+        raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
+    half = np.flatnonzero(fit)[fit.sum() // 2]
+
+    def slope(sel):
+        return float(np.polyfit(t[sel], np.log(a[sel]), 1)[0])
+
+    idx = np.arange(len(t))
+    V = float((np.mean(x0) + offset - home) / t_end)
+    return GrowthMeasurement(q=q, rate=slope(fit), rate_early=slope(fit & (idx <= half)),
+                             rate_late=slope(fit & (idx >= half)), times=t, amplitudes=a,
+                             sin_ratio=float(np.max(np.abs(c.imag) / a)), V=V, nodes=n, dx=dx,
+                             dy=dy, steps=state.steps, newton_iterations=newton,
+                             seconds=time.perf_counter() - t0)

@@ -1,0 +1,68 @@
+"""The 2D check of the linear theory (growth.py): the moving window and the measured rates."""
+import numpy as np
+import pytest
+
+from fem_avalanche import growth, model, soliton, stability
+from fem_avalanche.assembly import P1System
+from fem_avalanche.mesh import rectangle
+
+
+def test_moving_window_is_a_symmetry_of_the_discretization(rng):
+    """F(shift(u, k)) = shift(F(u), k) away from the columns that enter at x_max, for even k on
+    the checkerboard strip; an odd k (which would swap the two kinds of node) is refused."""
+    dx, dy = 0.5, 0.7
+    dom = rectangle(20.0, 8 * dy, dx, dy, diagonals="checker", left="outflow", right="inflow")
+    S = P1System(dom, model.Parameters())
+    n = S.n
+    x = dom.dof_coords[0]
+    u_D = np.concatenate([np.full(n, 2.3), np.zeros(n)])
+    u = np.concatenate([2.3 + rng.uniform(0, 2, n), rng.uniform(0.1, 1, n)])
+    W = growth.MovingWindow(dom, dx, dy, u_D)
+    k = 4
+    inner = np.flatnonzero(x < 20.0 - (k + 1) * dx)
+    inner = inner[x[inner] > 0]  # the outflow column has its own boundary rows
+    lhs = S.residual(W.shift(u, k))
+    rhs = W.shift(S.residual(u), k)
+    for part in (0, 1):
+        np.testing.assert_allclose(lhs[part * n + inner], rhs[part * n + inner], rtol=1e-12, atol=1e-12)
+    with pytest.raises(growth.GrowthError, match="even"):
+        W.shift(u, 3)
+
+
+def test_growth_rejects_bad_input():
+    sol = soliton.Soliton(x=np.linspace(-10, 5, 31), h=np.full(31, 2.3), A=np.zeros(31), V=1.0, h0=2.3,
+                          params=model.Parameters(), residual=0.0, newton_residuals=[])
+    with pytest.raises(growth.GrowthError, match="q must be > 0, got -0.1"):
+        growth.measure(sol, -0.1)
+    with pytest.raises(growth.GrowthError, match="start must be"):
+        growth.measure(sol, 0.1, start="noise")
+
+
+def test_modulation_decays_below_alpha_c_and_mass_is_exact():
+    """alpha = 0.005, far below alpha_c (between 0.01 and 0.02 at delta0 = 1.15, README): a
+    stripe whose position is modulated by cos(q y) straightens out in the 2D solver (periodic
+    domain, checkerboard mesh), while the total mass stays exact."""
+    from fem_avalanche.analysis import FrontTracker
+    from fem_avalanche.initial import Initial
+    from fem_avalanche.linalg import LinearSolver
+    from fem_avalanche.timestep import BDF2, TimeOptions
+
+    q, Lx = 0.1, 60.0
+    Ly = 2 * np.pi / q
+    dom = rectangle(Lx, Ly, 1.0, Ly / 62, diagonals="checker")
+    S = P1System(dom, model.Parameters(alpha=0.005, delta0=1.15))
+    x, y = dom.dof_coords
+    s = Initial(width=10.0, x_center=15.0).stripe(x - np.cos(q * y), Lx)
+    u0 = np.concatenate([2.285 + 2.0 * s, s])
+    stepper = BDF2(S, LinearSolver("direct"), TimeOptions(rtol=1e-3, atol=1e-3, dt_max=1.0))
+    state = stepper.initial_state(u0)
+    tracker = FrontTracker(dom, S.mass, strips=62)
+    proj = np.exp(-1j * q * np.arange(62) * Ly / 62) * (2.0 / 62)
+    amp = [abs(proj @ tracker.positions(s))]
+    for t in range(10, 61, 10):
+        state = stepper.advance(state, float(t))
+        amp.append(abs(proj @ tracker.positions(state.u[S.n:])))
+        assert abs(S.total_mass(state.u) / S.total_mass(u0) - 1) < 1e-10
+    assert state.u[S.n:].max() > 0.5  # still an avalanche, not a dying stripe
+    assert np.all(np.diff(amp) < 0), amp
+    assert amp[-1] < 0.92 * amp[0], amp
