@@ -66,3 +66,27 @@ def test_modulation_decays_below_alpha_c_and_mass_is_exact():
     assert state.u[S.n:].max() > 0.5  # still an avalanche, not a dying stripe
     assert np.all(np.diff(amp) < 0), amp
     assert amp[-1] < 0.92 * amp[0], amp
+
+
+@pytest.fixture(scope="module")
+def soliton_alpha008():
+    p = model.Parameters(alpha=0.08, delta0=1.15)
+    sol = soliton.reach(p, m=102.0, dx=0.25, x_min=-200.0)
+    return sol, stability.TransverseStability(sol)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("q", [0.1, 0.15])
+def test_2d_growth_rate_follows_the_linear_theory(soliton_alpha008, q):
+    """The 2D solver (square cells, dx = 0.5) on a strip one wavelength wide: the cos(q y) mode
+    grows (q = 0.1, inside the band) or decays (q = 0.15, outside) exponentially, stays a pure
+    cosine, and its rate has the sign of lambda(q) and is within 30% of it. README: at this dx
+    the 2D rate is 6% above lambda at q = 0.06 and 25% at q = 0.1; 5% needs finer meshes."""
+    sol, theory = soliton_alpha008
+    lam = theory.leading(q).lam.real
+    g = growth.measure(sol, q, dx=0.5, x_min=-150.0, x_max=12.0, dt=0.1, t_end=20.0, start="mode",
+                       every=0.5, fit_from=0.25)
+    assert g.sin_ratio < 1e-8
+    assert abs(g.rate_early - g.rate_late) < 0.05 * abs(g.rate)  # exponential
+    assert np.sign(g.rate) == np.sign(lam)
+    assert abs(g.rate / lam - 1) < 0.3, (g.rate, lam)
