@@ -30,6 +30,7 @@ def main(argv=None):
     ap.add_argument("--dt", type=float, default=0.1)
     ap.add_argument("--t-end", type=float, default=40.0)
     ap.add_argument("--start", choices=("mode", "shift"), default="mode")
+    ap.add_argument("--half", action="store_true", help="walled half-strip [0, pi/q]: same mode, half the cost")
     ap.add_argument("--out", default="growth_rate.csv")
     args = ap.parse_args(argv)
     if os.path.exists(args.out):
@@ -45,7 +46,8 @@ def main(argv=None):
     for q in args.q:
         lam = theory.leading(q).lam.real
         g = growth.measure(sol, q, dx=args.dx, x_min=args.x_min, x_max=12.0, dt=args.dt,
-                           t_end=args.t_end, start=args.start, every=0.5, fit_from=0.25)
+                           t_end=args.t_end, start=args.start, every=0.5, fit_from=0.25,
+                           half=args.half)
         row = dict(q=q, lambda_1d=lam, rate_2d=g.rate, rel_diff=g.rate / lam - 1.0,
                    rate_early=g.rate_early, rate_late=g.rate_late, nodes=g.nodes, steps=g.steps,
                    seconds=round(g.seconds))

@@ -85,7 +85,8 @@ class MovingWindow:
 def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
             start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
-            dt: float = 0.1, solver: str = "auto", progress=None) -> GrowthMeasurement:
+            dt: float = 0.1, half: bool = False, solver: str = "auto",
+            progress=None) -> GrowthMeasurement:
     """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
     (the error controller would follow the front across every node) and fit the growth rate of
     the cos(q y) part of x0(y) over t >= fit_from t_end.
@@ -93,7 +94,11 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     ``start``: "shift" moves the front by ``shift`` cos(q y); it excites every mode of
     wavenumber q, and the slower decaying ones take t ~ 50 to fade. "mode" adds the leading
     eigenvector of ``stability.TransverseStability`` instead (scaled to a front displacement of
-    about ``shift``), so the exponential sets in at once; the rate is still the 2D solver's."""
+    about ``shift``), so the exponential sets in at once; the rate is still the 2D solver's.
+
+    ``half``: run on [0, pi/q] with walls (no flux) at y = 0 and pi/q instead. Both are mirror
+    lines of the y-periodic checkerboard mesh (ny even), so the walled half-strip holds the
+    cos(q y) mode exactly, at half the cost (tested); the sin part is then not measured."""
     from .analysis import FrontTracker
 
     for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
@@ -105,7 +110,9 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
     nx = round((x_max - x_min) / dx)
-    dom = rectangle(nx * dx, Ly, dx, dy, diagonals="checker", left="outflow", right="inflow")
+    walls = dict(bottom="wall", top="wall") if half else {}
+    dom = rectangle(nx * dx, Ly / 2 if half else Ly, dx, dy, diagonals="checker", left="outflow",
+                    right="inflow", **walls)
     S = P1System(dom, sol.params)
     n = S.n
     x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
@@ -130,9 +137,17 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
                    TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), u_dirichlet=u_D)
 
     window = MovingWindow(dom, dx, dy, u_D)
-    tracker = FrontTracker(dom, S.mass, strips=ny)
-    rows = np.arange(ny) * dy
-    proj = np.exp(-1j * q * rows) * (2.0 / ny)
+    # x0_hat(q) = (2/ny) sum_j x0_j exp(-i q y_j) over the ny rows of a period; on the
+    # half-strip, for x0 even in y, the same sum is (4/ny) sum_j w_j x0_j cos(q y_j) over its
+    # ny/2 + 1 rows, with weight 1/2 on the two wall rows.
+    rows = np.arange(ny // 2 + 1 if half else ny) * dy
+    tracker = FrontTracker(dom, S.mass, strips=len(rows))
+    if half:
+        w = np.ones(len(rows))
+        w[[0, -1]] = 0.5
+        proj = (4.0 / ny) * w * np.cos(q * rows) + 0j
+    else:
+        proj = np.exp(-1j * q * rows) * (2.0 / ny)
     state = stepper.initial_state(u0)
     home = float(np.mean(tracker.positions(u0[n:])))
     newton = 0

@@ -90,3 +90,15 @@ def test_2d_growth_rate_follows_the_linear_theory(soliton_alpha008, q):
     assert abs(g.rate_early - g.rate_late) < 0.05 * abs(g.rate)  # exponential
     assert np.sign(g.rate) == np.sign(lam)
     assert abs(g.rate / lam - 1) < 0.3, (g.rate, lam)
+
+
+def test_walled_half_strip_holds_the_cosine_mode_exactly(soliton_alpha008):
+    """y = 0 and y = pi/q are mirror lines of the y-periodic checkerboard strip: the walled
+    half-strip gives the same amplitude history as the full one, to solver tolerance."""
+    sol, _ = soliton_alpha008
+    kw = dict(dx=1.0, x_min=-60.0, x_max=10.0, dt=0.2, t_end=2.0, every=0.5, fit_from=0.0, solver="direct")
+    full = growth.measure(sol, 0.3, **kw)
+    half = growth.measure(sol, 0.3, half=True, **kw)
+    assert half.nodes < 0.6 * full.nodes
+    np.testing.assert_allclose(half.amplitudes, full.amplitudes, rtol=1e-6)
+    assert full.amplitudes[-1] != full.amplitudes[0]  # something happened
