@@ -53,12 +53,6 @@ class GrowthMeasurement:
     newton_iterations: int
     seconds: float
 
-    def row(self) -> dict:
-        return dict(q=self.q, rate_2d=self.rate, rate_early=self.rate_early, rate_late=self.rate_late,
-                    sin_ratio=self.sin_ratio, V=self.V,
-                    nodes=self.nodes, dx=self.dx, dy=self.dy, steps=self.steps,
-                    newton_iterations=self.newton_iterations, seconds=self.seconds)
-
 
 class MovingWindow:
     """Shift a state on the structured strip back by k columns of nodes: node (i, j) takes the
@@ -179,15 +173,15 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     fit = t >= fit_from * t_end
     if fit.sum() < 4:
         raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
-    half = np.flatnonzero(fit)[fit.sum() // 2]
+    mid = np.flatnonzero(fit)[fit.sum() // 2]
 
     def slope(sel):
         return float(np.polyfit(t[sel], np.log(a[sel]), 1)[0])
 
     idx = np.arange(len(t))
     V = float((np.mean(x0) + offset - home) / t_end)
-    return GrowthMeasurement(q=q, rate=slope(fit), rate_early=slope(fit & (idx <= half)),
-                             rate_late=slope(fit & (idx >= half)), times=t, amplitudes=a,
+    return GrowthMeasurement(q=q, rate=slope(fit), rate_early=slope(fit & (idx <= mid)),
+                             rate_late=slope(fit & (idx >= mid)), times=t, amplitudes=a,
                              sin_ratio=float(np.max(np.abs(c.imag) / a)), V=V, nodes=n, dx=dx,
                              dy=dy, steps=state.steps, newton_iterations=newton,
                              seconds=time.perf_counter() - t0)
