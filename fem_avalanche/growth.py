@@ -25,10 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .analysis import FrontTracker
 from .assembly import P1System
 from .linalg import LinearSolver
 from .mesh import rectangle
 from .soliton import Soliton
+from .stability import TransverseStability
 from .timestep import BDF2, TimeOptions
 
 
@@ -93,8 +95,6 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     ``half``: run on [0, pi/q] with walls (no flux) at y = 0 and pi/q instead. Both are mirror
     lines of the y-periodic checkerboard mesh (ny even), so the walled half-strip holds the
     cos(q y) mode exactly, at half the cost (tested); the sin part is then not measured."""
-    from .analysis import FrontTracker
-
     for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
@@ -114,8 +114,6 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
         xs = x - shift * np.cos(q * y)
         u0 = np.concatenate([np.interp(xs, sol.x, sol.h), np.interp(xs, sol.x, sol.A)])
     elif start == "mode":
-        from .stability import TransverseStability
-
         e = TransverseStability(sol).leading(q)
         eh, eA = e.h, e.A
         rot = np.conj(eA[np.argmax(np.abs(eA))]) / np.abs(eA).max()
