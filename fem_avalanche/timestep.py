@@ -2,11 +2,11 @@
 
 Each step solves, for u = (h, A) at t_{n+1} = t_n + k, with omega = k / k_{n-1},
 
-    M (a0 u + a1 u_n + a2 u_{n-1}) / k + F(u) = 0,
+    M (a0 u + a1 u_n + a2 u_{n-1}) / k + F(u) = b(t_{n+1}),
     a0 = (1 + 2 omega) / (1 + omega),  a1 = -(1 + omega),  a2 = omega^2 / (1 + omega),
 
 (the first step: backward Euler, a0 = 1, a1 = -1, a2 = 0), with inflow rows replaced by
-u = u_D. Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
+u = u_D. The load b(t) is zero unless a ``source`` is given (manufactured solutions). Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
 grows, and stops when the weighted update ||du / (atol + rtol |u|)||_inf <= newton_tol.
 
 Local error (Milne device): with the quadratic extrapolant u_p through the last three states,
@@ -18,6 +18,7 @@ zero-stability bound for increasing steps).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,6 +94,7 @@ class BDF2:
     time: TimeOptions = field(default_factory=TimeOptions)
     newton: NewtonOptions = field(default_factory=NewtonOptions)
     u_dirichlet: np.ndarray | None = None  # full-length vector; only its Dirichlet entries matter
+    source: Callable[[float], np.ndarray] | None = None  # t -> load vector b(t), length 2n
 
     def __post_init__(self):
         S = self.system
@@ -198,9 +200,9 @@ class BDF2:
     def _residual(self, u, hist, a0, dt, jacobian):
         S = self.system
         F, B = S.evaluate(u, jacobian=jacobian)
-        un, back = hist
+        un, back, load = hist
         # a0 u + a1 u_n + a2 u_{n-1} written with a1 = -(a0 + a2): a still state has R = 0 exactly
-        R = self.M * (a0 * (u - un) + back) / dt + F
+        R = self.M * (a0 * (u - un) + back) / dt + F - load
         if len(self.bc):
             R[self.bc] = u[self.bc] - self.u_dirichlet[self.bc]
         if B is not None:
@@ -217,7 +219,8 @@ class BDF2:
     def _solve_step(self, state: State, dt: float):
         S, opts = self.system, self.newton
         a0, _, a2 = self.coefficients(state, dt)
-        hist = (state.u, a2 * (state.states[-2] - state.u) if a2 else 0.0)
+        hist = (state.u, a2 * (state.states[-2] - state.u) if a2 else 0.0,
+                self.source(state.t + dt) if self.source is not None else 0.0)
         u = self._predictor(state, dt)
         u[S.n:] = np.maximum(u[S.n:], 0.0)
         if u[: S.n].min() <= 0:
