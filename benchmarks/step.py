@@ -45,7 +45,7 @@ def main():
         st = sim.stepper
         state = st.initial_state(sim.initial(sim.domain))
         u = state.u
-        t_asm, (R, J) = best_of(lambda: st._residual(u, (u, 0.0), 1.0, 0.1, True))
+        t_asm, (R, J) = best_of(lambda: st._residual(u, (u, 0.0, 0.0), 1.0, 0.1, True))
         t_plain = float("nan")
         if sim.system.n <= args.plain_max:
             t_plain, _ = best_of(lambda: reference_evaluate(sim.domain, sim.params, u), repeat=1)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .assembly import Blocks
 
@@ -46,6 +47,7 @@ class LinearSolver:
             raise ValueError(f"solver.linear must be 'auto', 'direct' or 'amg', got {method!r}")
         self.method, self.direct_max_dofs = method, direct_max_dofs
         self.rtol, self.maxiter, self.restart, self.reuse_steps = rtol, maxiter, restart, reuse_steps
+        self._order = None  # (pattern key, fill-reducing permutation) for the direct solver
         self.reset()
 
     def choose(self, ndofs: int) -> str:
@@ -69,12 +71,25 @@ class LinearSolver:
     def solve(self, J: Blocks, b: np.ndarray) -> tuple[np.ndarray, LinearReport]:
         method = self.choose(2 * J.n)
         if method == "direct":
-            x = spla.spsolve(J.full().tocsc(), b, permc_spec="MMD_AT_PLUS_A")  # 2x faster than COLAMD here
+            x = self._direct(J, b)
             r = np.linalg.norm(b - J.matvec(x)) / max(np.linalg.norm(b), 1e-300)
             if not np.all(np.isfinite(x)):
                 raise LinearSolveError("direct solve produced non-finite values (singular Jacobian?)")
             return x, LinearReport("direct", 1, float(r))
         return self._gmres(J, b)
+
+    def _direct(self, J: Blocks, b: np.ndarray) -> np.ndarray:
+        # SuperLU's minimum-degree ordering depends on the node numbering: on gmsh's numbering it
+        # fills in 4x more (10x slower) than on a bandwidth-reducing one, so renumber first
+        # (reverse Cuthill-McKee of the node graph, which all four blocks share).
+        key = (J.n, J.hh.nnz, hash(J.hh.indices.tobytes()))
+        if self._order is None or self._order[0] != key:
+            r = reverse_cuthill_mckee(J.hh.tocsr(), symmetric_mode=True)
+            self._order = (key, np.concatenate([r, r + J.n]))
+        p = self._order[1]
+        x = np.empty_like(b)
+        x[p] = spla.spsolve(J.full()[p][:, p].tocsc(), b[p], permc_spec="MMD_AT_PLUS_A")
+        return x
 
     def _hierarchies(self, J: Blocks):
         import pyamg

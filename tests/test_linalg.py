@@ -15,7 +15,7 @@ def newton_system():
     state = st.initial_state(sim.initial(sim.domain))
     for _ in range(3):
         state, _ = st.step(state, 0.05)
-    R, J = st._residual(state.u, (state.states[-2], 0.0), 1.0, 0.05, True)
+    R, J = st._residual(state.u, (state.states[-2], 0.0, 0.0), 1.0, 0.05, True)
     return J, -R
 
 
@@ -32,3 +32,22 @@ def test_unconverged_krylov_solve_is_an_error(newton_system):
     J, b = newton_system
     with pytest.raises(LinearSolveError, match="true relative residual"):
         LinearSolver("amg", rtol=1e-14, maxiter=2, restart=2).solve(J, b)
+
+
+def test_direct_solve_is_independent_of_the_node_numbering(newton_system):
+    """The direct solver renumbers (reverse Cuthill-McKee) before SuperLU; a shuffled numbering
+    of the same system gives the same solution, permuted."""
+    import scipy.sparse as sp
+
+    from fem_avalanche.assembly import Blocks
+
+    J, b = newton_system
+    n = J.n
+    perm = np.random.default_rng(3).permutation(n)
+    P = sp.eye(n, format="csr")[perm]
+    Jp = Blocks(*((P @ K @ P.T).tocsr() for K in (J.hh, J.hA, J.Ah, J.AA)))
+    bp = np.concatenate([b[:n][perm], b[n:][perm]])
+    x, rep = LinearSolver("direct").solve(J, b)
+    xp, rep_p = LinearSolver("direct").solve(Jp, bp)
+    assert rep.residual < 1e-12 and rep_p.residual < 1e-12
+    assert np.allclose(xp, np.concatenate([x[:n][perm], x[n:][perm]]), rtol=0, atol=1e-10 * np.abs(x).max())
