@@ -168,6 +168,26 @@ def gmsh_rectangle(Lx: float, Ly: float, size: float, path: str | None = None, *
     return dom
 
 
+def refined(domain: Domain, times: int = 1) -> Domain:
+    """Uniform refinement (every triangle into four), keeping the periodic sides and the tags.
+
+    A refined family is nested and keeps the angles of the coarse mesh, which is what an
+    observed order of convergence on an unstructured mesh needs.
+    """
+    source = f"{domain.source}, refined {times}x"
+    for _ in range(times):
+        mesh = domain.mesh
+        n = mesh.p.shape[1]
+        fine = MeshTri(mesh.p, mesh.t).refined()  # nodes: the old ones, then one per facet midpoint
+        tagged = {}
+        for tag, facets in domain.boundaries.items():
+            if len(facets):
+                e, mid = mesh.facets[:, facets], n + np.asarray(facets)
+                tagged[tag] = np.hstack([np.stack([e[0], mid]), np.stack([mid, e[1]])]).T
+        domain = _make_domain(fine, tagged, domain.periodic, source)
+    return domain
+
+
 def load(path: str, periodic: str = "") -> Domain:
     """Read a triangle mesh (any meshio format; gmsh physical names give the boundary tags).
 

@@ -132,3 +132,24 @@ def test_checkerboard_rectangle_is_non_obtuse_and_symmetric_in_y():
         assert (triangles(p[0], p[1]) == triangles(p[0], 6.0 - p[1])) is symmetric
     with pytest.raises(mesh.MeshError, match="diagonals"):
         mesh.rectangle(8.0, 6.0, 1.0, diagonals="zigzag")
+
+
+def test_refined_domain_keeps_periodicity_and_tags():
+    """Uniform refinement of a tagged structured rectangle is the rectangle at half the size;
+    a refined gmsh mesh stays periodic (the images match) and keeps its area."""
+    coarse = mesh.rectangle(8.0, 4.0, 1.0, left="inflow", right="outflow")
+    fine, direct = mesh.refined(coarse), mesh.rectangle(8.0, 4.0, 0.5, left="inflow", right="outflow")
+    assert fine.ndof == direct.ndof and fine.periodic == "y"
+    for tag in ("inflow", "outflow", "wall"):
+        assert len(fine.boundaries[tag]) == len(direct.boundaries[tag]) == 2 * len(coarse.boundaries[tag])
+        assert np.allclose(np.sort(fine.mesh.p[0, fine.boundary_nodes(tag)]),
+                           np.sort(direct.mesh.p[0, direct.boundary_nodes(tag)]))
+    g = mesh.refined(mesh.gmsh_rectangle(6.0, 3.0, 1.0), 2)
+    assert g.periodic == "xy"
+    x, y = g.mesh.p
+    for axis, L in ((x, 6.0), (y, 3.0)):
+        lo, hi = np.flatnonzero(np.isclose(axis, 0)), np.flatnonzero(np.isclose(axis, L))
+        assert len(lo) == len(hi) and set(g.dof[lo]) == set(g.dof[hi])
+    from fem_avalanche.assembly import P1System
+    from fem_avalanche.model import Parameters
+    assert np.isclose(P1System(g, Parameters()).mass.sum(), 18.0)
