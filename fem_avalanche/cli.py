@@ -336,6 +336,51 @@ def _soliton_flags(parser, which: bool = True, x_min: float = -200.0):
     parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
 
 
+CONVERGENCE_NAMES = ("convergence.csv", "convergence.png")
+
+
+def _levels(text: str, kind):
+    try:
+        vals = [kind(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--levels must be comma-separated {kind.__name__}s, got {text!r}") from None
+    if len(vals) < 2 or any(v <= 0 for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
+        raise UsageError(f"--levels needs at least two increasing positive values, got {text!r}")
+    return vals
+
+
+def cmd_convergence(args) -> int:
+    from . import verification as V
+
+    progress = lambda row: print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                                  for k, v in row.items() if k in ("quantity", "size", "dt", "dofs",
+                                                                                   "L2_h", "L2_A", "value", "seconds")),
+                                 file=sys.stderr)
+    if args.study == "self":
+        if args.levels or args.mesh:
+            raise UsageError("--levels and --mesh apply to --study space|time, not self")
+    else:
+        levels = _levels(args.levels, int) if args.levels else None
+        if args.study == "space" and (args.mesh or "structured") == "unstructured" and levels:
+            bad = [n for n in levels if n < 8 or n & (n - 1)]
+            if bad:
+                raise UsageError(f"--mesh unstructured: levels must be 8 times a power of 2 (8,16,32,...), got {bad}")
+    _prepare_out(args.out, False, args.force, names=CONVERGENCE_NAMES)
+    kind = args.mesh or "structured"
+    if args.study == "space":
+        st = V.space_study(kind, **({"levels": levels} if levels else {}), progress=progress)
+    elif args.study == "time":
+        st = V.time_study(**({"steps": levels} if levels else {}), kind=kind, progress=progress)
+    else:
+        st = V.self_study(progress=progress)
+    os.makedirs(args.out, exist_ok=True)
+    V.write_csv(st, os.path.join(args.out, "convergence.csv"))
+    V.plot(st, os.path.join(args.out, "convergence.png"))
+    print(st.table())
+    print(f"  written: {os.path.join(args.out, 'convergence.csv')}, convergence.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fem-avalanche", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -381,6 +426,17 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--times", default="", help="comma-separated times (nearest saved frames), e.g. 170,300,500")
     rd.add_argument("--gif", action="store_true", help="also write h.gif of all frames")
     rd.set_defaults(func=cmd_render)
+
+    cv = sub.add_parser("convergence", help="verification: observed orders of convergence (manufactured solution,"
+                                           " or self-convergence)")
+    cv.add_argument("--study", choices=("space", "time", "self"), required=True)
+    cv.add_argument("--mesh", choices=("structured", "unstructured", "walled"), default=None,
+                    help="space/time: periodic structured (default), periodic gmsh (refined uniformly), four walls")
+    cv.add_argument("--levels", default="", help="space: cells per side (default 8,16,32,64);"
+                                                 " time: steps to t = 1 (default 4,8,16,32)")
+    cv.add_argument("--out", required=True)
+    cv.add_argument("--force", action="store_true")
+    cv.set_defaults(func=cmd_convergence)
     return ap
 
 
