@@ -138,3 +138,28 @@ def test_soliton_family_command(tmp_path, capsys):
     assert (out / "family.png").stat().st_size > 10_000
     assert main(["soliton-family", "--h0-range", "2.2:2.1:3", "--out", str(tmp_path / "b")]) == 2
     assert "a < b" in capsys.readouterr().err
+
+
+def test_convergence_command_writes_table_csv_and_plot(tmp_path, capsys):
+    out = str(tmp_path / "cv")
+    assert main(["convergence", "--study", "space", "--levels", "4,8,16", "--out", out]) == 0
+    text = capsys.readouterr().out
+    assert "finest pair: L2_h order" in text
+    rows = np.genfromtxt(os.path.join(out, "convergence.csv"), delimiter=",", names=True)
+    assert list(rows["size"]) == [2.0, 1.0, 0.5] and np.all(np.diff(rows["L2_h"]) < 0)
+    assert os.path.getsize(os.path.join(out, "convergence.png")) > 1000
+    # never overwritten without --force
+    assert main(["convergence", "--study", "space", "--levels", "4,8", "--out", out]) == 2
+    assert "not empty" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--study", "space", "--levels", "8,x"], "--levels must be comma-separated"),
+    (["--study", "space", "--levels", "16,8"], "increasing"),
+    (["--study", "space", "--mesh", "unstructured", "--levels", "8,12"], "power of 2"),
+    (["--study", "self", "--mesh", "walled"], "not self"),
+])
+def test_convergence_bad_input_exits_2(args, message, tmp_path, capsys):
+    assert main(["convergence"] + args + ["--out", str(tmp_path / "cv")]) == 2
+    assert message in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "cv")
