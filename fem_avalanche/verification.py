@@ -229,10 +229,15 @@ class Study:
         self.columns = self.columns + [f"p_{c}" for c in self.expected]
 
     def table(self) -> str:
-        head = " ".join(f"{c:>11}" for c in self.columns)
-        fmt = lambda v: f"{v:>11d}" if isinstance(v, (int, np.integer)) else (
-            f"{v:>11}" if isinstance(v, str) else f"{v:>11.4g}")
-        lines = [self.name, head] + [" ".join(fmt(r[c]) for c in self.columns) for r in self.rows]
+        wide = ("quantity", "value", "richardson")  # values are read to many digits; quantities are names
+        width = {c: 16 if c in wide else 11 for c in self.columns}
+        head = " ".join(f"{c:>{width[c]}}" for c in self.columns)
+
+        def fmt(c, v):
+            if isinstance(v, (int, np.integer)):
+                return f"{v:>{width[c]}d}"
+            return f"{v:>{width[c]}}" if isinstance(v, str) else f"{v:>{width[c]}.{10 if c in wide else 4}g}"
+        lines = [self.name, head] + [" ".join(fmt(c, r[c]) for c in self.columns) for r in self.rows]
         if self.expected:
             lines.append("finest pair: " + ", ".join(f"{c} order {p:.3f} (theory {self.expected[c]})"
                                                      for c, p in self.finest_orders().items()))

@@ -78,3 +78,12 @@ def test_self_convergence_of_the_soliton_speed():
     assert abs(last["order"] - 2.0) < 0.15
     # the extrapolated speed lies beyond the finest value, closer to it than the last difference
     assert abs(last["richardson"] - last["value"]) < abs(last["diff"])
+
+
+@pytest.mark.slow
+def test_self_convergence_of_a_short_2d_run():
+    """X_A after a 2D run from a bent soliton converges at about second order (measured 1.81)."""
+    rows = V.run_centroid((0.5, 0.25, 0.125))
+    last = rows[-1]
+    assert 1.6 < last["order"] < 2.4
+    assert abs(last["richardson"] - last["value"]) < abs(last["diff"])
