@@ -45,7 +45,8 @@ class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
-                 frame_diffusion: float = 0.0):
+                 frame_diffusion: float = 0.0, fields: dict | None = None):
+        """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py)."""
         self.domain, self.params = domain, params
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
         # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
@@ -67,6 +68,10 @@ class P1System:
         self.G = np.einsum("aj,ije->aie", ref, inv_T)  # (3, 2, ne)
         self.area = 0.5 * np.abs(det)
         self.S_area = self.area * np.einsum("aie,bie->abe", self.G, self.G)  # |K| grad phi_a . grad phi_b
+        fields = fields or {}
+        # 1/phi at the centroid (mean of the nodal values of phi), and delta0 at the dofs
+        self.inv_phi = (1.0 / fields["phi"][td].mean(0)) if "phi" in fields else 1.0 / params.phi
+        self.delta0 = fields.get("delta0")
 
         # Sparsity pattern of the dof graph and the scatter map of element-local entries (a, b, e).
         ne = td.shape[1]
@@ -142,8 +147,8 @@ class P1System:
         g, g_h, g_A = mobility(hc, Ac)
         # s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a): transport test weights.
         G = self.G
-        s = (p.alpha * self.area) * ((grad_h[0] * G[:, 0] + grad_h[1] * G[:, 1]) / p.phi - G[:, 0])
-        f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p)
+        s = (p.alpha * self.area) * ((grad_h[0] * G[:, 0] + grad_h[1] * G[:, 1]) * self.inv_phi - G[:, 0])
+        f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
         Hx = self.Dx @ h
         m = self.mass
 
@@ -164,7 +169,7 @@ class P1System:
         # Transport blocks, element-local in preallocated buffers (no (ne, 3, 3) temporaries):
         # hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3; hA = (dg/dA_b) s_a.
         buf = self._work()
-        np.multiply(self.S_area, (p.alpha / p.phi) * g, out=buf[0])
+        np.multiply(self.S_area, (p.alpha * self.inv_phi) * g, out=buf[0])
         buf[0] += (s * (g_h / 3.0))[:, None, :]
         buf[1] = (s * (g_A / 3.0))[:, None, :]
         d_hh, d_hA = (np.bincount(self.pos, b.ravel(), minlength=self.nnz) for b in buf)
@@ -182,13 +187,29 @@ class P1System:
             d_AA += eps * self.laplace - V * self.Dx.data
         return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)))
 
+    def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
+        """Mass rates (inflow, outflow) at the state u, both >= 0 for material passing downhill.
+
+        inflow = sum of the h-rows of F over the inflow (Dirichlet) dofs: the flux those held
+        values feed in; outflow = <alpha h^3 A+ n_x, 1>_outflow. Since the transport rows sum to
+        zero, d/dt int h = inflow - outflow holds for the discrete system up to the Newton residual.
+        """
+        F = self.evaluate(u, jacobian=False)[0][: self.n]
+        inflow = float(F[self.dirichlet].sum())
+        outflow = 0.0
+        if self.out is not None:
+            o, (h, A) = self.out, self.split(u)
+            outflow = float(np.sum(2.0 * o["w"] * mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))[0]))
+        return inflow, outflow
+
     def total_mass(self, u: np.ndarray) -> float:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
         return float(self.mass @ u[: self.n])
 
 
 
-def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True):
+def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
+                       fields: dict | None = None):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
     unfolded mesh, then restricted to periodic dofs, ``P^T K P``. Slow; for tests and benchmarks."""
     from skfem import CellBasis, ElementTriP1, FacetBasis, asm
@@ -202,6 +223,8 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
     bv = CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE)
     wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
     wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
+    for name, values in (fields or {}).items():  # P1 fields: at the centroid, their mean
+        wc[name], wv[name] = bc.interpolate(P @ values), bv.interpolate(P @ values)
     Fh = asm(forms["transport"], bc, **wc)
     FA = asm(forms["reaction_A"], bv, **wv)
     out = domain.boundaries.get("outflow", [])

@@ -29,6 +29,8 @@ SCHEMA = {
         "periodic": "",  # kind = "file": directions whose bounding-box sides are identified
     },
     "parameters": {"alpha": 0.14, "phi": 0.5, "delta0": 1.16, "beta": -2.0},
+    # a varying inclination: expressions of x, y that replace parameters.phi / delta0 ("" = constant)
+    "fields": {"phi": "", "delta0": ""},
     "initial": {"h0": 2.285, "dh": 2.0, "width": 20.0, "x_center": 20.0, "A0": 1.0, "edge": 1.0,
                 "noise": 0.0, "seed": 0},
     "boundary": {"h_in": 0.0},  # inflow thickness; 0 means initial.h0
@@ -135,6 +137,13 @@ def validate(cfg: dict) -> None:
             cls(**cfg[section])
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
+    from .fields import FieldError, compile_expression
+    for name, text in cfg["fields"].items():
+        if text:
+            try:
+                compile_expression(text, f"fields.{name}")
+            except FieldError as exc:
+                raise ConfigError(str(exc)) from None
     _require(cfg["boundary"]["h_in"] >= 0, "boundary.h_in", f"must be >= 0 (0 means initial.h0), got {cfg['boundary']['h_in']}")
     _require(t["t_end"] > 0, "time.t_end", f"must be > 0, got {t['t_end']}")
     for k in ("dt_init", "dt_min", "dt_max", "rtol", "atol"):

@@ -65,11 +65,13 @@ def mobility(h, A):
     return h**3 * Ap, 3.0 * h**2 * Ap, h**3 * (A > 0)
 
 
-def reaction_split(A, h, p: Parameters):
+def reaction_split(A, h, p: Parameters, delta0=None):
     """f is affine in h_x: f(A, h, h_x) = f0(A, h) + h_x q(A), with f0 taken at delta = delta0
-    and q = beta (A - 8/(3 pi) A^2). Returns (f0, df0/dA, df0/dh, q, dq/dA)."""
-    lam0 = p.delta0 - 1.0 - math.pi**2 / (4.0 * h**2)
-    c2 = C2_SLOPE * (2.0 - p.delta0)
+    and q = beta (A - 8/(3 pi) A^2). Returns (f0, df0/dA, df0/dh, q, dq/dA).
+    ``delta0``: values at the points of A and h (a varying inclination), default p.delta0."""
+    d0 = p.delta0 if delta0 is None else delta0
+    lam0 = d0 - 1.0 - math.pi**2 / (4.0 * h**2)
+    c2 = C2_SLOPE * (2.0 - d0)
     f0 = A * (lam0 + A * (c2 - 0.75 * A))
     f0_A = lam0 + A * (2.0 * c2 - 2.25 * A)
     f0_h = (0.5 * math.pi**2) * A / h**3
@@ -78,9 +80,9 @@ def reaction_split(A, h, p: Parameters):
     return f0, f0_A, f0_h, q, q_A
 
 
-def reaction(A, h, hx, p: Parameters):
+def reaction(A, h, hx, p: Parameters, delta0=None):
     """f(A, h, h_x) = lam0 A + c2 A^2 - 3/4 A^3 and its partials (f_A, f_h, f_hx)."""
-    f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p)
+    f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, delta0)
     return f0 + hx * q, f0_A + hx * q_A, f0_h, q
 
 
@@ -90,25 +92,28 @@ def reaction(A, h, hx, p: Parameters):
 def weak_forms(p: Parameters):
     """Weak forms of F and of its Jacobian blocks dF/du, as scikit-fem forms.
 
-    Fields passed as ``h``, ``A`` (DiscreteFields of the current state). Use the centroid
-    rule for ``transport*`` and the vertex rule for ``reaction*``/``diffusion_A``/``mass``.
+    Fields passed as ``h``, ``A`` (DiscreteFields of the current state), and optionally ``phi``
+    and ``delta0`` (a varying inclination; else the constants of p). Use the centroid rule for
+    ``transport*`` and the vertex rule for ``reaction*``/``diffusion_A``/``mass``.
     """
+    phi = lambda w: w["phi"] if "phi" in w else p.phi
+    d0 = lambda w: w["delta0"] if "delta0" in w else None
 
     @LinearForm
     def transport(v, w):
         g, _, _ = mobility(w.h, w.A)
-        return p.alpha * g * (dot(grad(w.h), grad(v)) / p.phi - grad(v)[0])
+        return p.alpha * g * (dot(grad(w.h), grad(v)) / phi(w) - grad(v)[0])
 
     @BilinearForm
     def transport_dh(u, v, w):
         g, g_h, _ = mobility(w.h, w.A)
-        return p.alpha * (g * dot(grad(u), grad(v)) / p.phi
-                          + g_h * u * (dot(grad(w.h), grad(v)) / p.phi - grad(v)[0]))
+        return p.alpha * (g * dot(grad(u), grad(v)) / phi(w)
+                          + g_h * u * (dot(grad(w.h), grad(v)) / phi(w) - grad(v)[0]))
 
     @BilinearForm
     def transport_dA(u, v, w):
         _, _, g_A = mobility(w.h, w.A)
-        return p.alpha * g_A * u * (dot(grad(w.h), grad(v)) / p.phi - grad(v)[0])
+        return p.alpha * g_A * u * (dot(grad(w.h), grad(v)) / phi(w) - grad(v)[0])
 
     @LinearForm
     def outflow(v, w):
@@ -127,17 +132,17 @@ def weak_forms(p: Parameters):
 
     @LinearForm
     def reaction_A(v, w):
-        f, _, _, _ = reaction(w.A, w.h, grad(w.h)[0], p)
+        f, _, _, _ = reaction(w.A, w.h, grad(w.h)[0], p, d0(w))
         return dot(grad(w.A), grad(v)) - f * v
 
     @BilinearForm
     def reaction_dA(u, v, w):
-        _, f_A, _, _ = reaction(w.A, w.h, grad(w.h)[0], p)
+        _, f_A, _, _ = reaction(w.A, w.h, grad(w.h)[0], p, d0(w))
         return dot(grad(u), grad(v)) - f_A * u * v
 
     @BilinearForm
     def reaction_dh(u, v, w):
-        _, _, f_h, f_hx = reaction(w.A, w.h, grad(w.h)[0], p)
+        _, _, f_h, f_hx = reaction(w.A, w.h, grad(w.h)[0], p, d0(w))
         return -(f_h * u + f_hx * grad(u)[0]) * v
 
     @BilinearForm

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from . import config as config_mod
+from . import fields as fields_mod
 from . import mesh as mesh_mod
 from .analysis import FrontAnalysis, FrontTracker
 from .assembly import P1System
@@ -22,9 +23,9 @@ from .linalg import LinearSolver
 from .model import Parameters
 from .output import (DIAGNOSTICS, FRONT, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
                      load_front, read_diagnostics, save_checkpoint, save_front)
-from .timestep import BDF2, NewtonOptions, State, TimeOptions, TimeStepError
+from .timestep import BDF2, NewtonOptions, State, TimeOptions, TimeStepError, bdf_coefficients
 
-COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "h_min", "h_max", "A_max", "A_min_raw",
+COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance", "h_min", "h_max", "A_max", "A_min_raw",
            "front_x_mean", "front_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
            "newton_iterations", "krylov_iterations", "residual",
            "error_estimate", "rejected", "wall_seconds"]
@@ -49,7 +50,8 @@ class Simulation:
         self.domain = build_domain(cfg["mesh"])
         self.params = Parameters(**cfg["parameters"])
         self.initial = Initial(**cfg["initial"])
-        self.system = S = P1System(self.domain, self.params)
+        self.fields = fields_mod.evaluate(cfg["fields"], self.domain.dof_coords)
+        self.system = S = P1System(self.domain, self.params, fields=self.fields)
         s, t = cfg["solver"], cfg["time"]
         solver = LinearSolver(s["linear"], s["direct_max_dofs"], s["krylov_rtol"], s["krylov_maxiter"],
                               reuse_steps=s["amg_reuse_steps"])
@@ -91,11 +93,13 @@ class Simulation:
                 front_t, front_x0 = list(fr["t"][keep]), list(fr["x0"][keep])
             writer = SeriesWriter(out_dir, dom, list(zip(ck["entry_t"].tolist(), ck["entry_file"].tolist())))
             mass0, next_out, wall_before = float(ck["mass0"]), int(ck["next_output"]), float(ck["wall"])
+            discharge = list(ck["discharge"]) if "discharge" in ck else [0.0, 0.0]  # older checkpoints lack it
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS, keep_rows=state.steps)
         else:
             state = self.stepper.initial_state(self.initial(dom))
             writer = SeriesWriter(out_dir, dom)
             mass0, next_out, wall_before = S.total_mass(state.u), 0, 0.0
+            discharge = [0.0, 0.0]
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS)
             tracker.summary(state.u[S.n:])
             x0 = edge.positions(state.u[: S.n][dom.dof], state.u[S.n:][dom.dof])
@@ -111,17 +115,23 @@ class Simulation:
                             edge=edge.previous if edge.previous is not None else np.zeros(0),
                             entry_t=np.array([e[0] for e in writer.entries]),
                             entry_file=np.array([e[1] for e in writer.entries]),
-                            mass0=mass0, next_output=next_output,
+                            mass0=mass0, next_output=next_output, discharge=np.array(discharge),
                             wall=wall_before + time.perf_counter() - wall0)
 
         def on_step(state, rep):
             h, A = state.u[: S.n], state.u[S.n:]
             mass = S.total_mass(state.u)
+            # Net discharge Q, integrated by the same BDF2 formula as the mass, so that
+            # mass - mass0 - Q is the accumulated Newton residual of the balance, not a quadrature error.
+            flux_in, flux_out = S.boundary_fluxes(state.u)
+            a0, a1, a2 = bdf_coefficients(state.times)
+            discharge[:] = [discharge[1], (rep.dt * (flux_in - flux_out) - a1 * discharge[1] - a2 * discharge[0]) / a0]
             xm, xr = tracker.summary(A)
             measured, x0 = edge.measure(h[dom.dof], A[dom.dof], self.initial.h0)
             front_t.append(state.t)
             front_x0.append(x0)
             row = dict(**measured, step=state.steps, t=state.t, dt=rep.dt, mass=mass, mass_drift=mass / mass0 - 1.0,
+                       flux_in=flux_in, flux_out=flux_out, mass_balance=(mass - mass0 - discharge[1]) / mass0,
                        h_min=float(h.min()), h_max=float(h.max()), A_max=float(A.max()), A_min_raw=rep.A_min_raw,
                        front_x_mean=xm, front_x_rms=xr, newton_iterations=rep.newton_iterations,
                        krylov_iterations=rep.krylov_iterations, residual=rep.residuals[-1],

@@ -22,11 +22,20 @@ def domain(request):
     return DOMAINS[request.param]()
 
 
-def test_fast_assembly_equals_skfem_forms(domain, rng):
-    S = assembly.P1System(domain, PARAMS)
+def varying_inclination(domain):
+    """phi and delta0 that vary in x and y (a chute flattening downhill)."""
+    from fem_avalanche import fields
+    return fields.evaluate(dict(phi="0.5 - 0.2 * tanh((x - 6) / 2) + 0.05 * sin(y)",
+                                delta0="1.16 - 0.3 / (1 + exp(-(x - 8)))"), domain.dof_coords)
+
+
+@pytest.mark.parametrize("varying", [False, True], ids=["constant", "varying phi, delta0"])
+def test_fast_assembly_equals_skfem_forms(domain, rng, varying):
+    f = varying_inclination(domain) if varying else None
+    S = assembly.P1System(domain, PARAMS, fields=f)
     u = random_state(S.n, rng)
     F, J = S.evaluate(u)
-    F_ref, J_ref = assembly.reference_evaluate(domain, PARAMS, u)
+    F_ref, J_ref = assembly.reference_evaluate(domain, PARAMS, u, fields=f)
     scale = np.abs(F_ref).max()
     assert np.abs(F - F_ref).max() <= 1e-12 * scale
     for name in ("hh", "hA", "Ah", "AA"):
@@ -35,11 +44,12 @@ def test_fast_assembly_equals_skfem_forms(domain, rng):
     np.testing.assert_allclose(S.mass, assembly.reference_mass(domain), rtol=1e-13)
 
 
-@pytest.mark.parametrize("frame", [(0.0, 0.0), (1.7, 0.4)], ids=["lab frame", "co-moving frame"])
+@pytest.mark.parametrize("frame", [(0.0, 0.0, False), (1.7, 0.4, False), (0.0, 0.0, True)],
+                         ids=["lab frame", "co-moving frame", "varying phi, delta0"])
 def test_jacobian_matches_finite_differences(domain, rng, frame):
     """Central differences of F along random directions; error must shrink like eps^2. Also
     in a moving frame (F - V D_x u + eps K u, the soliton relaxation's operator)."""
-    S = assembly.P1System(domain, PARAMS, *frame)
+    S = assembly.P1System(domain, PARAMS, *frame[:2], fields=varying_inclination(domain) if frame[2] else None)
     u = random_state(S.n, rng, A_shift=0.05)  # keep A away from the kink of max(A, 0)
     _, J = S.evaluate(u)
     d = rng.standard_normal(2 * S.n)
