@@ -55,24 +55,27 @@ class FrontTracker:
         return float(x0.mean()), float(np.sqrt(np.mean((x0 - x0.mean()) ** 2)))
 
 
-def sampling_matrix(mesh, pts: np.ndarray):
+def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
     """Sparse matrix taking nodal values of a P1 field on ``mesh`` to its values at the points
-    (2, n): each point located by matplotlib's trapezoid-map TriFinder, then barycentric weights."""
+    (2, n): each point located by matplotlib's trapezoid-map TriFinder, then barycentric weights.
+    A point outside the mesh is an error, or (``outside="zero"``) gets a zero row."""
     import scipy.sparse as sp
     from matplotlib.tri import Triangulation
 
     p, t = mesh.p, mesh.t
     elem = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
-    if np.any(elem < 0):
+    if np.any(elem < 0) and outside == "error":
         bad = pts[:, np.flatnonzero(elem < 0)[0]]
         raise ValueError(f"sample point ({bad[0]:g}, {bad[1]:g}) is outside the mesh")
+    inside = elem >= 0
+    pts, elem = pts[:, inside], elem[inside]
     a, b, c = (p[:, t[k, elem]] for k in range(3))
     det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
     l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
     l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
     w = np.array([1.0 - l1 - l2, l1, l2])
-    rows = np.tile(np.arange(pts.shape[1]), 3)
-    return sp.csr_matrix((w.ravel(), (rows, t[:, elem].ravel())), shape=(pts.shape[1], p.shape[1]))
+    rows = np.tile(np.flatnonzero(inside), 3)
+    return sp.csr_matrix((w.ravel(), (rows, t[:, elem].ravel())), shape=(len(inside), p.shape[1]))
 
 
 class FrontAnalysis:
@@ -109,7 +112,10 @@ class FrontAnalysis:
         X, Y = np.meshgrid(self.xs, self.y)
         # keep the sample points strictly inside the mesh (probes need an element)
         pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * self.Lx, x1 - 1e-12 * self.Lx), Y.ravel()])
-        self.sample = sampling_matrix(domain.mesh, pts)
+        # lines may cross holes (obstacles) or leave a curved or converging chute: there the
+        # fields sample as 0 (no avalanche) and m(y) skips the points
+        self.sample = sampling_matrix(domain.mesh, pts, outside="zero")
+        self.inside = (np.asarray(abs(self.sample).sum(1)).ravel() > 0).reshape(self.lines, len(self.xs))
         self.previous = None
 
     def _lines(self, nodal: np.ndarray) -> np.ndarray:
@@ -177,7 +183,7 @@ class FrontAnalysis:
 
     def mass_per_width(self, h_nodes: np.ndarray, h0: float) -> np.ndarray:
         """m(y) = int (h - h0) dx along each line (trapezoid over the samples)."""
-        f = self._lines(h_nodes) - h0
+        f = np.where(self.inside, self._lines(h_nodes) - h0, 0.0)
         if self.periodic:
             return f.sum(1) * (self.Lx / len(self.xs))
         return np.trapezoid(f, self.xs, axis=1)

@@ -147,6 +147,8 @@ def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> di
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     if fr is not None and len(fr["t"]):
         for k in np.unique(np.linspace(0, len(fr["t"]) - 1, curves).round().astype(int)):
+            if not np.isfinite(fr["x0"][k]).any():
+                continue  # no front (the avalanche stopped, or left the domain)
             axes[0].plot(fr["y"], fr["x0"][k] - np.nanmean(fr["x0"][k]), label=f"t = {fr['t'][k]:.4g}")
         axes[0].legend(fontsize=7)
     axes[0].set_xlabel("y")

@@ -27,6 +27,14 @@ from .assembly import P1System
 from .linalg import LinearSolveError, LinearSolver
 
 
+def bdf_coefficients(times) -> tuple[float, float, float]:
+    """(a0, a1, a2) of the step that ends at times[-1]: backward Euler if it is the first."""
+    if len(times) < 3:
+        return 1.0, -1.0, 0.0
+    w = (times[-1] - times[-2]) / (times[-2] - times[-3])
+    return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
+
+
 class NewtonError(RuntimeError):
     pass
 
@@ -168,10 +176,7 @@ class BDF2:
     # -- internals -----------------------------------------------------------------------------
     def coefficients(self, state: State, dt: float):
         """BDF coefficients (a0, a1, a2) for a step of size dt from this history."""
-        if len(state.times) < 2:
-            return 1.0, -1.0, 0.0
-        w = dt / (state.times[-1] - state.times[-2])
-        return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
+        return bdf_coefficients(state.times[-2:] + [state.t + dt])
 
     def _predictor(self, state: State, dt: float):
         """Extrapolation of the history to t + dt (quadratic if three states are known)."""
