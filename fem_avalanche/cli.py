@@ -336,6 +336,29 @@ def _soliton_flags(parser, which: bool = True, x_min: float = -200.0):
     parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
 
 
+def cmd_mesh(args) -> int:
+    from . import chutes
+
+    if args.name not in chutes.CHUTES:
+        raise UsageError(f"unknown chute {args.name!r}; available: {', '.join(chutes.CHUTES)}")
+    if not args.out.endswith(".msh"):
+        raise UsageError(f"--out must be a .msh file, got {args.out!r}")
+    if os.path.exists(args.out) and not args.force:
+        raise UsageError(f"{args.out} exists; use --force to replace it")
+    dims = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        try:
+            dims[key] = float(value)
+        except ValueError:
+            raise UsageError(f"--set expects name=number, got {item!r}") from None
+        if not sep:
+            raise UsageError(f"--set expects name=number, got {item!r}")
+    dom = chutes.build(args.name, args.size, path=args.out, **dims)
+    print(f"{dom.describe()}\n  written: {args.out}")
+    return 0
+
+
 CONVERGENCE_NAMES = ("convergence.csv", "convergence.png")
 
 
@@ -426,6 +449,15 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--times", default="", help="comma-separated times (nearest saved frames), e.g. 170,300,500")
     rd.add_argument("--gif", action="store_true", help="also write h.gif of all frames")
     rd.set_defaults(func=cmd_render)
+
+    ms = sub.add_parser("mesh", help="mesh a chute geometry with gmsh (straight, converging, cylinder, wedge, curved)")
+    ms.add_argument("name", help="chute: straight, converging, cylinder, wedge, curved")
+    ms.add_argument("--size", type=float, default=1.0, help="element size (refined to size/3 near obstacles)")
+    ms.add_argument("--set", action="append", default=[], metavar="DIM=VALUE",
+                    help="change a dimension, e.g. L=200 or r=8 (repeatable)")
+    ms.add_argument("--out", required=True, help="output .msh file")
+    ms.add_argument("--force", action="store_true", help="replace an existing file")
+    ms.set_defaults(func=cmd_mesh)
 
     cv = sub.add_parser("convergence", help="verification: observed orders of convergence (manufactured solution,"
                                            " or self-convergence)")

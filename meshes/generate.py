@@ -1,7 +1,11 @@
-"""Regenerate the shipped meshes (gmsh through fem_avalanche.mesh): python meshes/generate.py"""
+"""Regenerate the shipped meshes (gmsh through fem_avalanche): python meshes/generate.py
+
+The chute library (fem_avalanche/chutes.py) at element size 1.5, refined to 0.5 near
+obstacles; change a dimension with ``fem-avalanche mesh NAME --size S --set L=200 --out F.msh``.
+"""
 import os
 
-from fem_avalanche import mesh
+from fem_avalanche import chutes, mesh
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -14,3 +18,5 @@ if __name__ == "__main__":
     d = mesh.gmsh_rectangle(40.0, 10.0, 1.0, path=os.path.join(HERE, "strip_walled.msh"),
                             bottom="wall", top="wall")
     print(d.describe())
+    for name in chutes.CHUTES:
+        print(chutes.build(name, 1.5, path=os.path.join(HERE, f"chute_{name}.msh")).describe())
