@@ -137,6 +137,8 @@ class FrontAnalysis:
                 continue  # the whole line is above threshold (or the front left the domain)
             i1 = order[below[0]]
             i0 = order[below[0] - 1]
+            if not self.inside[j, i1]:
+                continue  # the avalanche reaches a bank or an obstacle here: no free front on this line
             xa, xb = self.xs[i0], self.xs[i1]
             if self.periodic and xb < xa:
                 xb += self.Lx

@@ -163,3 +163,19 @@ def test_runout_example_stops(tmp_path):
     front = x[h[-1] > cfg["initial"]["h0"] + 0.1].max()
     assert 70.0 < front < 100.0  # the deposit reaches into the runout zone and ends before the outflow
     assert np.abs(d["mass_balance"]).max() < 1e-8
+
+
+@pytest.mark.slow
+def test_obstacle_example_splits_and_notches_the_front(tmp_path):
+    """examples/obstacle.toml (about 2 min): the front passes the cylinder on both sides and,
+    at t = 30, lags behind it (measured: 3.3 grains)."""
+    from fem_avalanche import config
+    cfg = config.load(os.path.join(EXAMPLES, "obstacle.toml"))
+    summary, d, out = _run(tmp_path, cfg)
+    fr = np.load(os.path.join(out, "front.npz"))
+    y, x0 = fr["y"], fr["x0"][-1]
+    assert np.all(np.isfinite(x0)) and x0.mean() > 80.0  # past the cylinder (x = 55-65) on every line
+    behind = np.abs(y - 20.0) < 2.0
+    walls = (y < 5.0) | (y > 35.0)
+    assert x0[walls].mean() - x0[behind].mean() > 1.5
+    assert np.abs(d["mass_balance"]).max() < 1e-8
