@@ -92,6 +92,21 @@ def test_2d_growth_rate_follows_the_linear_theory(soliton_alpha008, q):
     assert abs(g.rate / lam - 1) < 0.3, (g.rate, lam)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("q, t_end", [(0.06, 12.0), (0.07, 20.0), (0.08, 20.0)])
+def test_2d_growth_rate_within_5_percent_at_dx_025(soliton_alpha008, q, t_end):
+    """Issue 5's target: at dx = 0.25, dt = 0.05 (walled half-strip, 100-140k nodes, 15-25 min
+    each) the 2D rate is within 5% of lambda(q) at three q of the unstable band, lambda taken
+    on the line mesh dx = 0.125 (converged to 0.7%). Measured: +1.9%, +2.2%, +3.0%."""
+    sol, _ = soliton_alpha008
+    fine = soliton.reach(sol.params, m=102.0, dx=0.125, x_min=-200.0)
+    lam = stability.TransverseStability(fine).leading(q).lam.real
+    g = growth.measure(sol, q, dx=0.25, x_min=-150.0, x_max=12.0, dt=0.05, t_end=t_end, start="mode",
+                       every=0.5, fit_from=0.25, half=True)
+    assert lam > 0 and abs(g.rate_early - g.rate_late) < 0.05 * g.rate
+    assert abs(g.rate / lam - 1) < 0.05, (g.rate, lam)
+
+
 def test_walled_half_strip_holds_the_cosine_mode_exactly(soliton_alpha008):
     """y = 0 and y = pi/q are mirror lines of the y-periodic checkerboard strip: the walled
     half-strip gives the same amplitude history as the full one, to solver tolerance."""
