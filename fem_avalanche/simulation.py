@@ -51,6 +51,7 @@ class Simulation:
         self.params = Parameters(**cfg["parameters"])
         self.initial = Initial(**cfg["initial"])
         self.fields = fields_mod.evaluate(cfg["fields"], self.domain.dof_coords)
+        self.point_fields = {k: v[self.domain.dof] for k, v in self.fields.items()}  # written with h and A
         self.system = S = P1System(self.domain, self.params, fields=self.fields)
         s, t = cfg["solver"], cfg["time"]
         solver = LinearSolver(s["linear"], s["direct_max_dofs"], s["krylov_rtol"], s["krylov_maxiter"],
@@ -146,10 +147,10 @@ class Simulation:
                 if t_out > state.t + 1e-12 * max(1.0, t_out):
                     state = self.stepper.advance(state, t_out, on_step)
                 if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
-                    writer.write(state.t, state.u)
+                    writer.write(state.t, state.u, self.point_fields)
                 checkpoint(state, k + 1)
         except (TimeStepError, KeyboardInterrupt) as exc:
-            writer.write(state.t, state.u)
+            writer.write(state.t, state.u, self.point_fields)
             checkpoint(state, k)
             log.close()
             why = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)

@@ -160,6 +160,7 @@ def test_runout_example_stops(tmp_path):
     h = [f.point_data["h"] for f in m]
     assert np.abs(h[-1] - h[-2]).max() < 1e-5 and np.abs(h[-1] - h[0]).max() < 1e-4
     x = m[-1].points[:, 0]
+    assert np.allclose(m[-1].point_data["phi"], 0.5 - 0.25 / (1 + np.exp(-(x - 70) / 4)))  # for ParaView
     front = x[h[-1] > cfg["initial"]["h0"] + 0.1].max()
     assert 70.0 < front < 100.0  # the deposit reaches into the runout zone and ends before the outflow
     assert np.abs(d["mass_balance"]).max() < 1e-8
