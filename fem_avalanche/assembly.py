@@ -194,8 +194,9 @@ class P1System:
         values feed in; outflow = <alpha h^3 A+ n_x, 1>_outflow. Since the transport rows sum to
         zero, d/dt int h = inflow - outflow holds for the discrete system up to the Newton residual.
         """
-        F = self.evaluate(u, jacobian=False)[0][: self.n]
-        inflow = float(F[self.dirichlet].sum())
+        inflow = 0.0
+        if len(self.dirichlet):  # one residual evaluation; skipped on walled and periodic domains
+            inflow = float(self.evaluate(u, jacobian=False)[0][self.dirichlet].sum())
         outflow = 0.0
         if self.out is not None:
             o, (h, A) = self.out, self.split(u)

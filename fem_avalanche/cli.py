@@ -347,13 +347,11 @@ def cmd_mesh(args) -> int:
         raise UsageError(f"{args.out} exists; use --force to replace it")
     dims = {}
     for item in args.set:
-        key, sep, value = item.partition("=")
+        key, _, value = item.partition("=")
         try:
             dims[key] = float(value)
-        except ValueError:
+        except ValueError:  # also a missing "=" (empty value)
             raise UsageError(f"--set expects name=number, got {item!r}") from None
-        if not sep:
-            raise UsageError(f"--set expects name=number, got {item!r}")
     dom = chutes.build(args.name, args.size, path=args.out, **dims)
     print(f"{dom.describe()}\n  written: {args.out}")
     return 0

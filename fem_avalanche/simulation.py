@@ -25,7 +25,8 @@ from .output import (DIAGNOSTICS, FRONT, DiagnosticsLog, SeriesWriter, atomic_te
                      load_front, read_diagnostics, save_checkpoint, save_front)
 from .timestep import BDF2, NewtonOptions, State, TimeOptions, TimeStepError, bdf_coefficients
 
-COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance", "h_min", "h_max", "A_max", "A_min_raw",
+COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
+           "h_min", "h_max", "A_max", "A_min_raw",
            "front_x_mean", "front_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
            "newton_iterations", "krylov_iterations", "residual",
            "error_estimate", "rejected", "wall_seconds"]

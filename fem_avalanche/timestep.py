@@ -6,7 +6,8 @@ Each step solves, for u = (h, A) at t_{n+1} = t_n + k, with omega = k / k_{n-1},
     a0 = (1 + 2 omega) / (1 + omega),  a1 = -(1 + omega),  a2 = omega^2 / (1 + omega),
 
 (the first step: backward Euler, a0 = 1, a1 = -1, a2 = 0), with inflow rows replaced by
-u = u_D. The load b(t) is zero unless a ``source`` is given (manufactured solutions). Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
+u = u_D. The load b(t) is zero unless a ``source`` is given (manufactured solutions).
+Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
 grows, and stops when the weighted update ||du / (atol + rtol |u|)||_inf <= newton_tol.
 
 Local error (Milne device): with the quadratic extrapolant u_p through the last three states,
