@@ -41,7 +41,6 @@ from .model import Parameters
 from .timestep import BDF2, NewtonOptions, TimeOptions
 
 MESH_KINDS = ("structured", "unstructured", "walled")
-STUDIES = ("space", "time", "self")
 
 
 class VerificationError(RuntimeError):

@@ -94,14 +94,13 @@ def test_mass_balance_through_inflow_and_outflow(tmp_path, linear):
     cfg = small_config(mesh=dict(kind="file", file=os.path.join(MESHES, "chute_small.msh")),
                        initial=dict(x_center=25.0, width=10.0), time=dict(t_end=8.0),
                        solver=dict(linear=linear), output=dict(interval=8.0))
-    sim = Simulation(cfg)
     summary, d, out = _run(tmp_path, cfg)
     assert summary["mass_drift"] < -0.05  # a real loss through the outflow ...
     assert np.abs(d["mass_balance"]).max() < 1e-8  # ... that the fluxes account for
     assert d["flux_out"].max() > 1.0
     m = meshio.read(sorted(glob.glob(os.path.join(out, "fields_*.vtu")))[-1])
     at_inflow = np.isclose(m.points[:, 0], 0.0)
-    assert np.all(m.point_data["h"][at_inflow] == sim.initial.h0) and np.all(m.point_data["A"][at_inflow] == 0.0)
+    assert np.all(m.point_data["h"][at_inflow] == cfg["initial"]["h0"]) and np.all(m.point_data["A"][at_inflow] == 0.0)
 
 
 def test_mass_is_conserved_between_walls(tmp_path):
