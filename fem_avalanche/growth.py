@@ -81,7 +81,7 @@ class MovingWindow:
 def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
             start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
-            dt: float = 0.1, half: bool = False, solver: str = "auto",
+            dt: float = 0.1, half: bool = False, solver: str = "auto", diagonals: str = "checker",
             progress=None) -> GrowthMeasurement:
     """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
     (the error controller would follow the front across every node) and fit the growth rate of
@@ -94,10 +94,15 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
 
     ``half``: run on [0, pi/q] with walls (no flux) at y = 0 and pi/q instead. Both are mirror
     lines of the y-periodic checkerboard mesh (ny even), so the walled half-strip holds the
-    cos(q y) mode exactly, at half the cost (tested); the sin part is then not measured."""
+    cos(q y) mode exactly, at half the cost (tested); the sin part is then not measured.
+
+    ``diagonals``: "checker" (default) or "parallel", the cut of the cells
+    (``mesh.rectangle``); the parallel mesh has no mirror lines, so not with ``half``."""
     for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
+    if half and diagonals != "checker":
+        raise GrowthError(f"the walled half-strip needs the checkerboard mesh, got diagonals={diagonals!r}")
     Ly = 2 * np.pi / q
     ny = max(2, 2 * round(Ly / (dx if dy is None else dy) / 2))  # even: the checkerboard's period
     dy = Ly / ny
@@ -105,7 +110,7 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     x_max = float(sol.x[-1]) if x_max is None else x_max
     nx = round((x_max - x_min) / dx)
     walls = dict(bottom="wall", top="wall") if half else {}
-    dom = rectangle(nx * dx, Ly / 2 if half else Ly, dx, dy, diagonals="checker", left="outflow",
+    dom = rectangle(nx * dx, Ly / 2 if half else Ly, dx, dy, diagonals=diagonals, left="outflow",
                     right="inflow", **walls)
     S = P1System(dom, sol.params)
     n = S.n

@@ -36,6 +36,8 @@ def test_growth_rejects_bad_input():
         growth.measure(sol, -0.1)
     with pytest.raises(growth.GrowthError, match="start must be"):
         growth.measure(sol, 0.1, start="noise")
+    with pytest.raises(growth.GrowthError, match="needs the checkerboard mesh, got diagonals='parallel'"):
+        growth.measure(sol, 0.1, half=True, diagonals="parallel")
 
 
 def test_modulation_decays_below_alpha_c_and_mass_is_exact():
