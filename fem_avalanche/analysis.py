@@ -176,7 +176,8 @@ class FrontAnalysis:
         return float(q[np.argmax(a)]) if len(q) else float("nan")
 
     def fingers(self, x0: np.ndarray, prominence: float = 1.0) -> int:
-        """Number of tips: maxima of the (periodic in y) x0 standing out by ``prominence``."""
+        """Number of tips: maxima of the (periodic in y) x0 standing out by ``prominence``. Lines
+        without a front (the front broke there, or a bank) count as its deepest trough."""
         from scipy.signal import find_peaks
         d = np.where(np.isfinite(x0), x0, np.nanmin(x0))
         n = len(d)
@@ -198,5 +199,5 @@ class FrontAnalysis:
         mean = float(np.mean(x0[ok])) if ok.any() else float("nan")
         rms = float(np.sqrt(np.mean((x0[ok] - mean) ** 2))) if ok.any() else float("nan")
         return dict(x0_mean=mean, x0_rms=rms, x0_q_dominant=self.dominant_wavenumber(x0) if ok.any() else float("nan"),
-                    fingers=self.fingers(x0) if ok.all() else 0, m_mean=float(m.mean()),
+                    fingers=self.fingers(x0) if ok.any() else 0, m_mean=float(m.mean()),
                     m_rms=float(m.std())), x0

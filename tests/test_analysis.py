@@ -33,6 +33,18 @@ def test_sinusoidal_front_is_located_exactly(dom):
     assert fa.fingers(x0) == 3
 
 
+def test_fingers_of_a_broken_front_are_counted(dom):
+    """Three tips, and between two of them no avalanche at all (A = 0 on those lines)."""
+    front = lambda y: 30.0 + 2.5 * np.cos(2 * np.pi * 3 * y / LY)
+    fa = FrontAnalysis(dom, threshold=0.1, lines=60)
+    A = ramp(dom, front)
+    y = dom.mesh.p[1]
+    A[np.abs(y - LY / 2) < 2.0] = 0.0  # a trough where the front broke
+    row, x0 = fa.measure(np.full_like(A, 2.0), A, 2.0)
+    assert np.isnan(x0).sum() > 0 and np.isfinite(row["x0_mean"])
+    assert row["fingers"] == 3
+
+
 def test_front_crossing_the_periodic_boundary_is_unwrapped(dom):
     """Front at x = 59 +- 3: part of it lies past x = Lx, i.e. near x = 0..2."""
     front = lambda y: 58.0 + 3.0 * np.sin(2 * np.pi * y / LY)
