@@ -5,8 +5,10 @@
 
 Prints the mesh size, the steps taken, the average dt, Newton iterations per step, Krylov
 iterations per Newton iteration, the wall time, and the wall time extrapolated to t = 500 at the
-average cost per unit of simulated time of the part run (the step size is set by the front
-crossing mesh nodes, so it stays roughly constant through a run).
+average cost per unit of simulated time of the part run. The step size is set first by the
+front crossing mesh nodes, later also by the growing avalanche and its fingers (in the dx = 2
+run it fell from 0.25 to 0.08), so a part run underestimates the whole. Measured runs, and the
+resolution they would need: README, "The paper's Fig. 3".
 """
 import argparse
 import csv
