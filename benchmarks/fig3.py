@@ -28,12 +28,12 @@ def summarize(run_dir: str, t_full: float = 500.0) -> dict:
     if not rows:
         raise SystemExit(f"{run_dir}: diagnostics.csv has no steps")
     cfg = config.load(os.path.join(run_dir, "config.toml"))
-    m = cfg["mesh"]
+    m = cfg.mesh
     t, wall = float(rows[-1]["t"]), float(rows[-1]["wall_seconds"])
     newton = sum(int(r["newton_iterations"]) for r in rows)
     krylov = sum(int(r["krylov_iterations"]) for r in rows)
-    nodes = round(m["Lx"] / m["dx"]) * round(m["Ly"] / (m["dy"] or m["dx"]))
-    return dict(dx=m["dx"], nodes=nodes, dofs=2 * nodes, t=t, steps=len(rows), dt_mean=t / len(rows),
+    nodes = round(m.Lx / m.dx) * round(m.Ly / (m.dy or m.dx))
+    return dict(dx=m.dx, nodes=nodes, dofs=2 * nodes, t=t, steps=len(rows), dt_mean=t / len(rows),
                 newton_per_step=newton / len(rows), krylov_per_newton=krylov / max(newton, 1),
                 wall_min=wall / 60, wall_min_t500=wall / t * t_full / 60)
 

@@ -37,20 +37,19 @@ def main():
     for n in args.nodes:
         ny = int(np.sqrt(n / 1.25))
         nx = int(round(n / ny))
-        cfg = config.defaults()
-        cfg["mesh"].update(Lx=float(nx), Ly=float(ny), dx=1.0)
-        cfg["initial"].update(x_center=nx / 4.0, noise=0.01)
-        cfg["solver"].update(linear="amg")
+        cfg = config.defaults().updated(mesh=dict(Lx=float(nx), Ly=float(ny), dx=1.0),
+                                        initial=dict(x_center=nx / 4.0, noise=0.01), solver=dict(linear="amg"))
         sim = Simulation(cfg)
         st = sim.stepper
         state = st.initial_state(sim.initial(sim.domain))
         u = state.u
-        t_asm, (R, J) = best_of(lambda: st._residual(u, (u, 0.0, 0.0), 1.0, 0.1, True))
+        a0, hist = st.history(state, 0.1)
+        t_asm, (R, J) = best_of(lambda: st.residual(u, hist, a0, 0.1))
         t_plain = float("nan")
         if sim.system.n <= args.plain_max:
             t_plain, _ = best_of(lambda: reference_evaluate(sim.domain, sim.params, u), repeat=1)
-        st.solver.new_step(0.1)
-        t_solve, (du, rep) = best_of(lambda: st.solver.solve(J, -R), repeat=1)  # includes AMG setup
+        st.linear.new_step(0.1)
+        t_solve, (du, rep) = best_of(lambda: st.linear.solve(J, -R), repeat=1)  # includes AMG setup
         t0 = time.perf_counter()
         _, report = st.step(state, 0.1)
         t_step = time.perf_counter() - t0

@@ -45,7 +45,7 @@ if __name__ == "__main__":
     cli(["render", args.out, "--times", TIMES[args.name]])
     if args.name == "runout":
         from fem_avalanche import config
-        h0 = config.load(os.path.join(args.out, "config.toml"))["initial"]["h0"]
+        h0 = config.load(os.path.join(args.out, "config.toml")).initial.h0
         xb, hb = deposit(args.out, h0)
         atomic_text(os.path.join(args.out, "deposit.csv"),
                     "x,h_mean\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(xb, hb)))

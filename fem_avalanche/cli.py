@@ -72,7 +72,7 @@ def cmd_run(args) -> int:
     _prepare_out(args.out, args.restart, args.force)
     if args.restart:
         saved = config_mod.load(os.path.join(args.out, "config.toml"))
-        diff = config_mod.restart_differences(saved, cfg)
+        diff = saved.restart_differences(cfg)
         if diff:
             raise UsageError("--restart with a config that changes the run: " + "; ".join(diff))
     sim = Simulation(cfg)

@@ -15,6 +15,7 @@ import ast
 import math
 
 import numpy as np
+from .errors import InputError
 
 FUNCTIONS = {name: getattr(np, name) for name in (
     "exp", "log", "sqrt", "sin", "cos", "tan", "tanh", "arctan", "abs", "minimum", "maximum", "where", "clip")}
@@ -25,7 +26,7 @@ _NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.Call, ast.Nam
           ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.BoolOp, ast.And, ast.Or)
 
 
-class FieldError(ValueError):
+class FieldError(InputError):
     pass
 
 

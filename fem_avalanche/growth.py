@@ -25,16 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import SolveError
 from .analysis import FrontTracker
 from .assembly import P1System
-from .linalg import LinearSolver
 from .mesh import rectangle
 from .soliton import Soliton
 from .stability import TransverseStability
-from .timestep import BDF2, TimeOptions
+from .settings import SolverOptions, TimeOptions
+from .timestep import BDF2
 
 
-class GrowthError(RuntimeError):
+class GrowthError(SolveError):
     pass
 
 
@@ -130,8 +131,8 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     else:
         raise GrowthError(f"start must be 'shift' or 'mode', got {start!r}")
     u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
-    stepper = BDF2(S, LinearSolver(solver),
-                   TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), u_dirichlet=u_D)
+    stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), SolverOptions(linear=solver),
+                   u_dirichlet=u_D)
 
     window = MovingWindow(dom, dx, dy, u_D)
     # x0_hat(q) = (2/ny) sum_j x0_j exp(-i q y_j) over the ny rows of a period; on the

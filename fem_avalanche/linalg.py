@@ -24,10 +24,11 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
+from .errors import SolveError
 from .assembly import Blocks
 
 
-class LinearSolveError(RuntimeError):
+class LinearSolveError(SolveError):
     pass
 
 
@@ -49,6 +50,11 @@ class LinearSolver:
         self.rtol, self.maxiter, self.restart, self.reuse_steps = rtol, maxiter, restart, reuse_steps
         self._order = None  # (pattern key, fill-reducing permutation) for the direct solver
         self.reset()
+
+    @classmethod
+    def from_options(cls, s) -> LinearSolver:
+        """From the ``[solver]`` section (settings.SolverOptions)."""
+        return cls(s.linear, s.direct_max_dofs, s.krylov_rtol, s.krylov_maxiter, reuse_steps=s.amg_reuse_steps)
 
     def choose(self, ndofs: int) -> str:
         if self.method != "auto":

@@ -21,11 +21,13 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 from skfem import MeshTri
 
+from .errors import InputError
+
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")
 
 
-class MeshError(ValueError):
+class MeshError(InputError):
     """A mesh that cannot be used: bad tags, non-matching periodic sides, bad elements."""
 
 
@@ -238,6 +240,16 @@ def load(path: str, periodic: str = "") -> Domain:
 
 
 # --- internals --------------------------------------------------------------------------------
+
+def from_settings(m) -> Domain:
+    """The domain a ``[mesh]`` section (settings.MeshSettings) describes."""
+    sides = {s: getattr(m, s) for s in SIDES}
+    if m.kind == "rectangle":
+        return rectangle(m.Lx, m.Ly, m.dx, m.dy or None, **sides)
+    if m.kind == "unstructured":
+        return gmsh_rectangle(m.Lx, m.Ly, m.dx, **sides)
+    return load(m.file, periodic=m.periodic)
+
 
 def _sides(sides: dict) -> dict:
     out = {s: sides.pop(s, "periodic") for s in SIDES}

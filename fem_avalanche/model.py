@@ -9,7 +9,7 @@ Strong form (x downhill, y across, units of grain size and order-parameter time)
 
 with A+ = max(A, 0) in the mobility, so that the diffusion of h is degenerate where A = 0 and a
 round-off-negative A can never make it anti-diffusive. ``beta`` is used exactly as printed in the
-paper (no hidden sign flip); the README discusses its sign.
+paper (no hidden sign flip); docs/paper.md discusses its sign.
 
 Spatial operator ``F(u)`` (u = (h, A), P1 test function v), written so that the semi-discrete
 system reads ``M du/dt + F(u) = 0`` with the lumped mass ``M``::
@@ -25,38 +25,13 @@ M-matrix, so A stays non-negative and the static deposit (A = 0) stays exactly s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-
 import numpy as np
 from skfem import BilinearForm, LinearForm
 from skfem.helpers import dot, grad
 
+from .settings import Parameters
+
 C2_SLOPE = 8.0 / (3.0 * math.pi)  # c2 = C2_SLOPE * (2 - delta)
-
-
-@dataclass(frozen=True)
-class Parameters:
-    """Model parameters. Defaults: the paper's Fig. 3 (delta0 = 1.16, alpha = 0.14, |beta| = 2).
-
-    phi = tan(chute angle) is not given by the paper; 0.5 (about 26.6 degrees) is our default.
-    beta is signed and used as printed, delta = delta0 + beta h_x; the default -2 is the sign that
-    reproduces the paper's transverse instability (see README, "The sign of beta").
-    """
-
-    alpha: float = 0.14
-    phi: float = 0.5
-    delta0: float = 1.16
-    beta: float = -2.0
-
-    def __post_init__(self):
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ValueError(f"parameters.{f.name} must be a finite number, got {value!r}")
-        if self.alpha <= 0:
-            raise ValueError(f"parameters.alpha must be > 0, got {self.alpha}")
-        if self.phi <= 0:
-            raise ValueError(f"parameters.phi must be > 0 (it is tan of the chute angle), got {self.phi}")
 
 
 def mobility(h, A):

@@ -30,7 +30,7 @@ def series(run_dir: str) -> list[tuple[float, str]]:
     return [(float(d.get("timestep")), os.path.join(run_dir, d.get("file"))) for d in root.iter("DataSet")]
 
 
-def _run_config(run_dir: str) -> dict:
+def _run_config(run_dir: str):
     return config_mod.load(os.path.join(run_dir, "config.toml"))
 
 
@@ -39,13 +39,13 @@ def analyze(run_dir: str, threshold: float | None = None, field: str | None = No
     import meshio
 
     from .analysis import FrontAnalysis
-    from .simulation import build_domain
+    from .mesh import from_settings
 
     cfg = _run_config(run_dir)
-    a = cfg["analysis"]
-    h0 = cfg["initial"]["h0"]
-    fa = FrontAnalysis(build_domain(cfg["mesh"]), threshold or a["front_threshold"], field or a["front_field"], h0,
-                       a["lines"] or None)
+    a = cfg.analysis
+    h0 = cfg.initial.h0
+    fa = FrontAnalysis(from_settings(cfg.mesh), threshold or a.front_threshold, field or a.front_field, h0,
+                       a.lines or None)
     rows, x0s = [], []
     for t, path in series(run_dir):
         m = meshio.read(path)

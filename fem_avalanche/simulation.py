@@ -13,17 +13,16 @@ import time
 
 import numpy as np
 
+from .errors import SolveError
 from . import config as config_mod
+from .config import Config
 from . import fields as fields_mod
 from . import mesh as mesh_mod
 from .analysis import FrontAnalysis, FrontTracker
 from .assembly import P1System
-from .initial import Initial
-from .linalg import LinearSolver
-from .model import Parameters
 from .output import (DIAGNOSTICS, FRONT, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
                      load_front, read_diagnostics, save_checkpoint, save_front)
-from .timestep import BDF2, NewtonOptions, State, TimeOptions, TimeStepError, bdf_coefficients
+from .timestep import BDF2, State, TimeStepError, bdf_coefficients
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
            "h_min", "h_max", "A_max", "A_min_raw",
@@ -32,42 +31,45 @@ COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass
            "error_estimate", "rejected", "wall_seconds"]
 
 
-class RunError(RuntimeError):
+class RunError(SolveError):
     """The run stopped; its last state is saved (message says where)."""
 
 
-def build_domain(m: dict) -> mesh_mod.Domain:
-    sides = {s: m[s] for s in mesh_mod.SIDES}
-    if m["kind"] == "rectangle":
-        return mesh_mod.rectangle(m["Lx"], m["Ly"], m["dx"], m["dy"] or None, **sides)
-    if m["kind"] == "unstructured":
-        return mesh_mod.gmsh_rectangle(m["Lx"], m["Ly"], m["dx"], **sides)
-    return mesh_mod.load(m["file"], periodic=m["periodic"])
-
-
 class Simulation:
-    def __init__(self, cfg: dict):
+    """A run: ``Simulation(cfg).run(out_dir)``; afterwards ``state`` holds the final state.
+
+    ``cfg``: a ``config.Config`` (or a path to a TOML file). ``h`` and ``A`` give the current
+    fields on the dofs; ``domain.dof`` maps them to the mesh's nodes.
+    """
+
+    def __init__(self, cfg: Config | str):
+        if isinstance(cfg, str):
+            cfg = config_mod.load(cfg)
         self.cfg = cfg
-        self.domain = build_domain(cfg["mesh"])
-        self.params = Parameters(**cfg["parameters"])
-        self.initial = Initial(**cfg["initial"])
-        self.fields = fields_mod.evaluate(cfg["fields"], self.domain.dof_coords)
+        self.domain = mesh_mod.from_settings(cfg.mesh)
+        self.params = cfg.parameters
+        self.initial = cfg.initial
+        self.fields = fields_mod.evaluate(cfg.fields.expressions(), self.domain.dof_coords)
         self.point_fields = {k: v[self.domain.dof] for k, v in self.fields.items()}  # written with h and A
         self.system = S = P1System(self.domain, self.params, fields=self.fields)
-        s, t = cfg["solver"], cfg["time"]
-        solver = LinearSolver(s["linear"], s["direct_max_dofs"], s["krylov_rtol"], s["krylov_maxiter"],
-                              reuse_steps=s["amg_reuse_steps"])
-        h_in = cfg["boundary"]["h_in"] or self.initial.h0
-        self.stepper = BDF2(S, solver, TimeOptions(**t),
-                            NewtonOptions(s["newton_tol"], s["newton_max_iter"], s["clip_negative_A"]),
-                            u_dirichlet=np.concatenate([np.full(S.n, h_in), np.zeros(S.n)]))
+        h_in = cfg.boundary.h_in or self.initial.h0
+        self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
+        self.state: State | None = None
+
+    @property
+    def h(self) -> np.ndarray:
+        return self.state.u[: self.system.n]
+
+    @property
+    def A(self) -> np.ndarray:
+        return self.state.u[self.system.n:]
 
     def front_analysis(self) -> FrontAnalysis:
-        a = self.cfg["analysis"]
-        return FrontAnalysis(self.domain, a["front_threshold"], a["front_field"], self.initial.h0, a["lines"] or None)
+        a = self.cfg.analysis
+        return FrontAnalysis(self.domain, a.front_threshold, a.front_field, self.initial.h0, a.lines or None)
 
     def output_times(self, start_index: int) -> list[tuple[int, float]]:
-        dt, t_end = self.cfg["output"]["interval"], self.cfg["time"]["t_end"]
+        dt, t_end = self.cfg.output.interval, self.cfg.time.t_end
         out, k = [], start_index
         while k * dt < t_end - 1e-9 * dt:
             out.append((k, k * dt))
@@ -106,11 +108,11 @@ class Simulation:
             tracker.summary(state.u[S.n:])
             x0 = edge.positions(state.u[: S.n][dom.dof], state.u[S.n:][dom.dof])
             front_t, front_x0 = [state.t], [x0]
-        atomic_text(os.path.join(out_dir, "config.toml"), config_mod.to_toml(self.cfg))
+        atomic_text(os.path.join(out_dir, "config.toml"), self.cfg.to_toml())
 
         def checkpoint(state, next_output):
             save_front(out_dir, front_t, edge.y, front_x0)
-            self.stepper.solver.reset()  # the restarted run starts from fresh hierarchies too
+            self.stepper.linear.reset()  # the restarted run starts from fresh hierarchies too
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
                             dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
                             front=tracker.previous if tracker.previous is not None else np.zeros(0),
@@ -141,7 +143,7 @@ class Simulation:
                        wall_seconds=wall_before + time.perf_counter() - wall0)
             log.append(row)
             if progress is not None:
-                progress(row, self.cfg["time"]["t_end"])
+                progress(row, self.cfg.time.t_end)
 
         try:
             for k, t_out in self.output_times(next_out):
@@ -154,12 +156,14 @@ class Simulation:
             writer.write(state.t, state.u, self.point_fields)
             checkpoint(state, k)
             log.close()
+            self.state = state
             why = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)
             detail = getattr(self.stepper, "last_failure", "")
             raise RunError(f"{why}{'; last Newton failure: ' + detail if detail else ''}."
                            f" The last accepted state (t = {state.t:.6g}) is saved in {out_dir};"
                            " continue with --restart") from exc
         log.close()
+        self.state = state
         return self.summary(out_dir, state, mass0)
 
     def summary(self, out_dir: str, state: State, mass0: float) -> dict:

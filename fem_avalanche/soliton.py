@@ -25,13 +25,14 @@ import scipy.sparse.linalg as spla
 from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, asm
 from skfem.helpers import grad
 
+from .errors import SolveError
 from .model import Parameters, mobility, weak_forms
 
 LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
 LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
 
 
-class SolitonError(RuntimeError):
+class SolitonError(SolveError):
     """No soliton: Newton failed, or the avalanche died (A -> 0) or fluidized everything."""
 
 
@@ -223,15 +224,14 @@ def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0,
     SolitonError when the avalanche dies, when it leaves the layer behind fluidized (A reaches
     the rear end), or when the front runs out of the domain."""
     from .assembly import P1System
-    from .initial import Initial
-    from .linalg import LinearSolver
     from .mesh import rectangle
-    from .timestep import BDF2, TimeOptions, TimeStepError
+    from .settings import Initial, SolverOptions, TimeOptions
+    from .timestep import BDF2, TimeStepError
 
     dom = rectangle(x_max - x_min, dx, dx, left="outflow", right="inflow")
     S = P1System(dom, params)
-    stepper = BDF2(S, LinearSolver("direct"), TimeOptions(t_end=t_relax, rtol=1e-2, atol=1e-2, dt_max=1.0),
-                   u_dirichlet=np.concatenate([np.full(S.n, h0), np.zeros(S.n)]))
+    stepper = BDF2(S, TimeOptions(t_end=t_relax, rtol=1e-2, atol=1e-2, dt_max=1.0), SolverOptions(linear="direct"),
+                   u_dirichlet=(h0, 0.0))
     row = np.flatnonzero(np.abs(dom.dof_coords[1]) < 1e-9)
     row = row[np.argsort(dom.dof_coords[0][row])]
     x = dom.dof_coords[0][row] + x_min

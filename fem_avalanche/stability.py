@@ -38,11 +38,12 @@ import scipy.sparse.linalg as spla
 from skfem import CellBasis, ElementLineP0, ElementLineP1, MeshLine, asm
 from skfem.element.discrete_field import DiscreteField
 
+from .errors import SolveError
 from .model import weak_forms
 from .soliton import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
 
 
-class StabilityError(RuntimeError):
+class StabilityError(SolveError):
     """The eigenvalue solver failed, or its answer did not pass the checks."""
 
 

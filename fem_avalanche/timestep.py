@@ -24,8 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import SolveError
 from .assembly import P1System
 from .linalg import LinearSolveError, LinearSolver
+from .settings import SolverOptions, TimeOptions
 
 
 def bdf_coefficients(times) -> tuple[float, float, float]:
@@ -36,31 +38,12 @@ def bdf_coefficients(times) -> tuple[float, float, float]:
     return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
 
 
-class NewtonError(RuntimeError):
+class NewtonError(SolveError):
     pass
 
 
-class TimeStepError(RuntimeError):
+class TimeStepError(SolveError):
     """The step size fell below dt_min: the run cannot continue (the last good state is kept)."""
-
-
-@dataclass
-class TimeOptions:
-    t_end: float = 100.0
-    dt_init: float = 1e-2
-    dt_min: float = 1e-7
-    dt_max: float = 5.0
-    rtol: float = 1e-3
-    atol: float = 1e-3
-    adaptive: bool = True
-    max_growth: float = 2.0
-
-
-@dataclass
-class NewtonOptions:
-    tol: float = 1e-6
-    max_iter: int = 12
-    clip_negative_A: bool = True
 
 
 @dataclass
@@ -98,12 +81,18 @@ class State:
 
 @dataclass
 class BDF2:
+    """The stepper. ``linear`` defaults to the LinearSolver that ``solver`` describes.
+
+    ``u_dirichlet``: the values held at the inflow nodes, as a full-length vector (only its
+    Dirichlet entries are read) or a pair (h_in, A_in); a domain with an inflow needs it.
+    """
+
     system: P1System
-    solver: LinearSolver
     time: TimeOptions = field(default_factory=TimeOptions)
-    newton: NewtonOptions = field(default_factory=NewtonOptions)
-    u_dirichlet: np.ndarray | None = None  # full-length vector; only its Dirichlet entries matter
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    u_dirichlet: np.ndarray | tuple | None = None
     source: Callable[[float], np.ndarray] | None = None  # t -> load vector b(t), length 2n
+    linear: LinearSolver | None = None
 
     def __post_init__(self):
         S = self.system
@@ -111,6 +100,17 @@ class BDF2:
         d = S.dirichlet
         self.bc = np.concatenate([d, d + S.n])
         self._bc_entries = np.isin(S.rows, d)  # CSR data entries in Dirichlet rows
+        if self.linear is None:
+            self.linear = LinearSolver.from_options(self.solver)
+        if len(d):
+            if self.u_dirichlet is None:
+                raise ValueError(f"BDF2: the domain holds {len(d)} inflow nodes; give u_dirichlet, the values"
+                                 " held there (a full vector or a pair (h_in, A_in))")
+            if isinstance(self.u_dirichlet, tuple):
+                h_in, A_in = self.u_dirichlet
+                self.u_dirichlet = np.concatenate([np.full(S.n, float(h_in)), np.full(S.n, float(A_in))])
+            if np.shape(self.u_dirichlet) != (2 * S.n,):
+                raise ValueError(f"BDF2: u_dirichlet must have length 2n = {2 * S.n}")
 
     # -- public --------------------------------------------------------------------------------
     def initial_state(self, u0: np.ndarray, t0: float = 0.0) -> State:
@@ -122,8 +122,11 @@ class BDF2:
             u[self.bc] = self.u_dirichlet[self.bc]
         return u
 
-    def advance(self, state: State, t_target: float, on_step=None) -> State:
-        """Step until t_target (hit exactly), calling on_step(state, report) after each step."""
+    def advance(self, state: State, t_target: float | None = None, on_step=None) -> State:
+        """Step until t_target (default ``time.t_end``; hit exactly), calling on_step(state, report)
+        after each step."""
+        if t_target is None:
+            t_target = self.time.t_end
         while t_target - state.t > 1e-12 * max(1.0, abs(t_target)):
             remaining = t_target - state.t
             dt = state.dt_next
@@ -145,7 +148,7 @@ class BDF2:
             if dt < opts.dt_min:
                 raise TimeStepError(f"time step {dt:.3e} fell below time.dt_min = {opts.dt_min:.1e} at t = {state.t:.6g}")
             try:
-                u, rep = self._solve_step(state, dt)
+                u, rep = self.solve_step(state, dt)
             except (NewtonError, LinearSolveError) as exc:
                 rejected += 1
                 self.last_failure = str(exc)
@@ -164,7 +167,7 @@ class BDF2:
             dt_next = dt * min(opts.max_growth, max(0.2, 0.9 * e ** (-0.7 / 3.0) * max(state.error, 1e-10) ** (0.4 / 3.0)))
         dt_next = min(dt_next, opts.dt_max, opts.max_growth * dt)
         a_min = float(u[self.system.n:].min())
-        if self.newton.clip_negative_A:
+        if self.solver.clip_negative_A:
             np.maximum(u[self.system.n:], 0.0, out=u[self.system.n:])
         new = State(times=(state.times + [state.t + dt])[-3:], states=(state.states + [u])[-3:],
                     dt_next=dt_next, steps=state.steps + 1, rejected=state.rejected + rejected,
@@ -203,7 +206,15 @@ class BDF2:
     def weighted_norm(self, du, u) -> float:
         return float(np.max(np.abs(du) / (self.time.atol + self.time.rtol * np.abs(u))))
 
-    def _residual(self, u, hist, a0, dt, jacobian):
+    def history(self, state: State, dt: float):
+        """What the residual of a step of size dt from this state needs: (a0, (u_n, back, load))."""
+        a0, _, a2 = self.coefficients(state, dt)
+        return a0, (state.u, a2 * (state.states[-2] - state.u) if a2 else 0.0,
+                    self.source(state.t + dt) if self.source is not None else 0.0)
+
+    def residual(self, u, hist, a0, dt, jacobian=True):
+        """R(u) = M (a0 (u - u_n) + back) / dt + F(u) - load (inflow rows: u - u_D), and its
+        Jacobian blocks if asked; ``hist`` and ``a0`` come from ``history``."""
         S = self.system
         F, B = S.evaluate(u, jacobian=jacobian)
         un, back, load = hist
@@ -222,22 +233,21 @@ class BDF2:
                 B.AA.data[S.diag[S.dirichlet]] = 1.0
         return R, B
 
-    def _solve_step(self, state: State, dt: float):
-        S, opts = self.system, self.newton
-        a0, _, a2 = self.coefficients(state, dt)
-        hist = (state.u, a2 * (state.states[-2] - state.u) if a2 else 0.0,
-                self.source(state.t + dt) if self.source is not None else 0.0)
+    def solve_step(self, state: State, dt: float):
+        """Newton for one step of size dt (no error control): (u, counts and residuals)."""
+        S, opts = self.system, self.solver
+        a0, hist = self.history(state, dt)
         u = self._predictor(state, dt)
         u[S.n:] = np.maximum(u[S.n:], 0.0)
         if u[: S.n].min() <= 0:
             u = state.u.copy()
         u = self.apply_dirichlet_values(u)
-        self.solver.new_step(dt)
-        R, J = self._residual(u, hist, a0, dt, True)
+        self.linear.new_step(dt)
+        R, J = self.residual(u, hist, a0, dt, True)
         residuals = [float(np.linalg.norm(R))]
         krylov = 0
-        for it in range(1, opts.max_iter + 1):
-            du, lin = self.solver.solve(J, -R)
+        for it in range(1, opts.newton_max_iter + 1):
+            du, lin = self.linear.solve(J, -R)
             krylov += lin.iterations
             if S.closed:
                 # Make the correction satisfy the linearized mass balance exactly
@@ -249,8 +259,8 @@ class BDF2:
                 trial = u + s * du
                 ok = np.all(np.isfinite(trial)) and trial[: S.n].min() > 0
                 if ok:
-                    converged = s == 1.0 and self.weighted_norm(du, trial) <= opts.tol
-                    R_t, J_t = self._residual(trial, hist, a0, dt, not converged)
+                    converged = s == 1.0 and self.weighted_norm(du, trial) <= opts.newton_tol
+                    R_t, J_t = self.residual(trial, hist, a0, dt, not converged)
                     r_t = float(np.linalg.norm(R_t))
                     if r_t < rnorm or converged or s < 1.0 / 8.0:
                         break
@@ -261,4 +271,4 @@ class BDF2:
             residuals.append(r_t)
             if converged:
                 return u, dict(newton=it, krylov=krylov, residuals=residuals)
-        raise NewtonError(f"Newton did not converge in {opts.max_iter} iterations; residuals {residuals}")
+        raise NewtonError(f"Newton did not converge in {opts.newton_max_iter} iterations; residuals {residuals}")

@@ -34,16 +34,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import SolveError
 from . import mesh as mesh_mod
 from .assembly import P1System
-from .linalg import LinearSolver
 from .model import Parameters
-from .timestep import BDF2, NewtonOptions, TimeOptions
+from .settings import SolverOptions, TimeOptions
+from .timestep import BDF2
 
 MESH_KINDS = ("structured", "unstructured", "walled")
 
 
-class VerificationError(RuntimeError):
+class VerificationError(SolveError):
     pass
 
 
@@ -154,8 +155,8 @@ class FixedStepRun:
 def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=None) -> FixedStepRun:
     """BDF2 with ``steps`` equal steps from u0 at t = 0 to t = T (no adaptivity, direct or AMG)."""
     dt = T / steps
-    stepper = BDF2(S, LinearSolver("auto"), TimeOptions(t_end=T, dt_init=dt, dt_max=dt, adaptive=False),
-                   NewtonOptions(tol=1e-9, max_iter=20, clip_negative_A=source is None), source=source)
+    stepper = BDF2(S, TimeOptions(t_end=T, dt_init=dt, dt_max=dt, adaptive=False),
+                   SolverOptions(newton_tol=1e-9, newton_max_iter=20, clip_negative_A=source is None), source=source)
     state = stepper.initial_state(u0)
     stats = dict(newton=0, residual=0.0)
 

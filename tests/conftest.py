@@ -12,11 +12,7 @@ EXAMPLES = os.path.join(ROOT, "examples")
 
 def small_config(**sections):
     """Defaults plus overrides: small_config(mesh=dict(Lx=40), time=dict(t_end=5))."""
-    cfg = config.defaults()
-    for section, entries in sections.items():
-        cfg[section].update(entries)
-    config.validate(cfg)
-    return cfg
+    return config.defaults().updated(**sections)
 
 
 @pytest.fixture

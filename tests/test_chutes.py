@@ -100,7 +100,7 @@ def test_mass_balance_through_inflow_and_outflow(tmp_path, linear):
     assert d["flux_out"].max() > 1.0
     m = meshio.read(sorted(glob.glob(os.path.join(out, "fields_*.vtu")))[-1])
     at_inflow = np.isclose(m.points[:, 0], 0.0)
-    assert np.all(m.point_data["h"][at_inflow] == cfg["initial"]["h0"]) and np.all(m.point_data["A"][at_inflow] == 0.0)
+    assert np.all(m.point_data["h"][at_inflow] == cfg.initial.h0) and np.all(m.point_data["A"][at_inflow] == 0.0)
 
 
 def test_mass_is_conserved_between_walls(tmp_path):
@@ -160,7 +160,7 @@ def test_runout_example_stops(tmp_path):
     assert np.abs(h[-1] - h[-2]).max() < 1e-5 and np.abs(h[-1] - h[0]).max() < 1e-4
     x = m[-1].points[:, 0]
     assert np.allclose(m[-1].point_data["phi"], 0.5 - 0.25 / (1 + np.exp(-(x - 70) / 4)))  # for ParaView
-    front = x[h[-1] > cfg["initial"]["h0"] + 0.1].max()
+    front = x[h[-1] > cfg.initial.h0 + 0.1].max()
     assert 70.0 < front < 100.0  # the deposit reaches into the runout zone and ends before the outflow
     assert np.abs(d["mass_balance"]).max() < 1e-8
 

@@ -45,9 +45,8 @@ def test_modulation_decays_below_alpha_c_and_mass_is_exact():
     stripe whose position is modulated by cos(q y) straightens out in the 2D solver (periodic
     domain, checkerboard mesh), while the total mass stays exact."""
     from fem_avalanche.analysis import FrontTracker
-    from fem_avalanche.initial import Initial
-    from fem_avalanche.linalg import LinearSolver
-    from fem_avalanche.timestep import BDF2, TimeOptions
+    from fem_avalanche.settings import Initial, SolverOptions, TimeOptions
+    from fem_avalanche.timestep import BDF2
 
     q, Lx = 0.1, 60.0
     Ly = 2 * np.pi / q
@@ -56,7 +55,7 @@ def test_modulation_decays_below_alpha_c_and_mass_is_exact():
     x, y = dom.dof_coords
     s = Initial(width=10.0, x_center=15.0).stripe(x - np.cos(q * y), Lx)
     u0 = np.concatenate([2.285 + 2.0 * s, s])
-    stepper = BDF2(S, LinearSolver("direct"), TimeOptions(rtol=1e-3, atol=1e-3, dt_max=1.0))
+    stepper = BDF2(S, TimeOptions(rtol=1e-3, atol=1e-3, dt_max=1.0), SolverOptions(linear="direct"))
     state = stepper.initial_state(u0)
     tracker = FrontTracker(dom, S.mass, strips=62)
     proj = np.exp(-1j * q * np.arange(62) * Ly / 62) * (2.0 / 62)

@@ -15,7 +15,8 @@ def newton_system():
     state = st.initial_state(sim.initial(sim.domain))
     for _ in range(3):
         state, _ = st.step(state, 0.05)
-    R, J = st._residual(state.u, (state.states[-2], 0.0, 0.0), 1.0, 0.05, True)
+    a0, hist = st.history(state, 0.05)
+    R, J = st.residual(state.u, hist, a0, 0.05)
     return J, -R
 
 

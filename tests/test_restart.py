@@ -9,15 +9,11 @@ from fem_avalanche.simulation import Simulation
 def test_restart_reproduces_uninterrupted_run(tmp_path):
     base = dict(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
                 output=dict(interval=3.0), time=dict(rtol=1e-2, atol=1e-2))
-    full = small_config(time=dict(t_end=6.0), **{k: v for k, v in base.items() if k != "time"})
-    full["time"].update(base["time"])
+    full = small_config(**base).updated(time=dict(t_end=6.0))
     Simulation(full).run(str(tmp_path / "full"))
 
-    half = small_config(**base)
-    half["time"]["t_end"] = 3.0
-    Simulation(half).run(str(tmp_path / "split"))
-    half["time"]["t_end"] = 6.0
-    Simulation(half).run(str(tmp_path / "split"), restart=True)
+    Simulation(full.updated(time=dict(t_end=3.0))).run(str(tmp_path / "split"))
+    Simulation(full).run(str(tmp_path / "split"), restart=True)
 
     a, b = load_checkpoint(str(tmp_path / "full")), load_checkpoint(str(tmp_path / "split"))
     assert a["states"][-1].shape == b["states"][-1].shape

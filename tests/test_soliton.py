@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from fem_avalanche import linalg, mesh, model, soliton
+from fem_avalanche import mesh, model, soliton
 from fem_avalanche.assembly import P1System
-from fem_avalanche.timestep import BDF2, TimeOptions
+from fem_avalanche.settings import SolverOptions, TimeOptions
+from fem_avalanche.timestep import BDF2
 
 PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
 H0 = 2.285
@@ -94,7 +95,7 @@ def test_soliton_is_a_steady_state_of_the_time_stepper(base):
     S = P1System(dom, PARAMS)
     x = dom.dof_coords[0] + s.x[0]
     u0 = np.concatenate([np.interp(x, s.x, s.h), np.interp(x, s.x, s.A)])
-    st = BDF2(S, linalg.LinearSolver("direct"), TimeOptions(rtol=1e-4, atol=1e-4, dt_init=1e-3))
+    st = BDF2(S, TimeOptions(rtol=1e-4, atol=1e-4, dt_init=1e-3), SolverOptions(linear="direct"))
     T = 10.0
     state = st.advance(st.initial_state(u0), T)
     k = 2 * np.pi / L

@@ -41,13 +41,13 @@ def test_static_deposit_stays_exactly_still(dh, tmp_path):
 
 
 def test_newton_converges_quadratically():
-    cfg = small_config(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02))
+    cfg = small_config(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
+                       solver=dict(newton_tol=1e-10))
     sim = Simulation(cfg)
     st = sim.stepper
-    st.newton.tol = 1e-10
     state = st.initial_state(sim.initial(sim.domain))
     state, _ = st.step(state, 0.05)
-    _, rep = st._solve_step(state, 0.5)  # a large step: many iterations from a poor guess
+    _, rep = st.solve_step(state, 0.5)  # a large step: many iterations from a poor guess
     r = np.array(rep["residuals"])
     assert len(r) >= 4, r
     above = r[r > 1e-9 * r[0]]  # above round-off

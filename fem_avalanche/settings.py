@@ -1,0 +1,262 @@
+"""The run's settings: one frozen dataclass per config section, the single source of truth.
+
+Each field carries its default and a one-line ``doc`` (the configuration reference in
+``docs/user-guide.md`` is generated from them, and a test checks that it is). Each class checks
+its own ranges in ``__post_init__``; a failure is a ``ConfigError`` naming ``section.key``.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import MISSING, dataclass, field, fields
+
+import numpy as np
+
+from .errors import ConfigError
+
+MESH_KINDS = ("rectangle", "unstructured", "file")
+SIDE_VALUES = ("periodic", "wall", "inflow", "outflow")
+
+
+def doc(default, text: str):
+    """A dataclass field with its default and its line in the configuration reference."""
+    return field(default=default, metadata={"doc": text})
+
+
+def _require(cond, key, msg):
+    if not cond:
+        raise ConfigError(f"{key} {msg}")
+
+
+class _Section:
+    """Type checks shared by every section: each value has the type of its default, and is finite."""
+
+    section = ""
+
+    def _check_types(self):
+        for f in fields(self):
+            value, default, key = getattr(self, f.name), f.default, f"{self.section}.{f.name}"
+            if isinstance(default, bool):
+                ok = isinstance(value, bool)
+            elif isinstance(default, int):
+                ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+            elif isinstance(default, float):
+                ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+                if ok:
+                    object.__setattr__(self, f.name, float(value))
+                    _require(math.isfinite(value), key, f"must be finite, got {value!r}")
+            else:
+                ok = isinstance(value, str)
+            _require(ok, key, f"must be of type {type(default).__name__}, got {value!r}")
+
+    def __post_init__(self):
+        self._check_types()
+        self.check()
+
+    def check(self):
+        pass
+
+
+@dataclass(frozen=True)
+class MeshSettings(_Section):
+    section = "mesh"
+    kind: str = doc("rectangle", "`rectangle` (structured right triangles, non-obtuse), `unstructured`"
+                                 " (gmsh Frontal-Delaunay), `file`")
+    Lx: float = doc(200.0, "rectangle length (downhill)")
+    Ly: float = doc(10.0, "rectangle width (across)")
+    dx: float = doc(0.5, "element size; for `unstructured`, the gmsh size")
+    dy: float = doc(0.0, "rectangle y spacing (0 means `dx`)")
+    left: str = doc("periodic", "rectangle side x = 0: `periodic` (in pairs), `wall`, `inflow`, `outflow`")
+    right: str = doc("periodic", "side x = Lx (as `left`)")
+    bottom: str = doc("periodic", "side y = 0 (as `left`)")
+    top: str = doc("periodic", "side y = Ly (as `left`)")
+    file: str = doc("", "`kind = \"file\"`: any mesh meshio reads, relative to the config; gmsh physical"
+                        " names `wall`, `inflow`, `outflow` tag the boundary")
+    periodic: str = doc("", "`kind = \"file\"`: directions (`\"x\"`, `\"y\"`, `\"xy\"`) in which the"
+                            " bounding-box sides are identified (nodes matched geometrically)")
+
+    def check(self):
+        _require(self.kind in MESH_KINDS, "mesh.kind", f"must be one of {MESH_KINDS}, got {self.kind!r}")
+        if self.kind == "file":
+            _require(self.file, "mesh.file", "must name a mesh file when mesh.kind = 'file'")
+            _require(os.path.isfile(self.file), "mesh.file", f"not found: {self.file}")
+            return
+        for k in ("Lx", "Ly", "dx"):
+            _require(getattr(self, k) > 0, f"mesh.{k}", f"must be > 0, got {getattr(self, k)}")
+        _require(self.dy >= 0, "mesh.dy", f"must be >= 0 (0 means dx), got {self.dy}")
+        for side in ("left", "right", "bottom", "top"):
+            value = getattr(self, side)
+            _require(value in SIDE_VALUES, f"mesh.{side}", f"must be one of {SIDE_VALUES}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Parameters(_Section):
+    """Model parameters. Defaults: the paper's Fig. 3 (delta0 = 1.16, alpha = 0.14, |beta| = 2).
+
+    phi = tan(chute angle) is not given by the paper; 0.5 (about 26.6 degrees) is our default.
+    beta is signed and used as printed, delta = delta0 + beta h_x (docs/paper.md, the sign of beta).
+    """
+
+    section = "parameters"
+    alpha: float = doc(0.14, "transport coefficient (> 0)")
+    phi: float = doc(0.5, "tan of the chute angle (> 0); the paper gives no value (docs/paper.md)")
+    delta0: float = doc(1.16, "control parameter")
+    beta: float = doc(-2.0, "slope correction, used exactly as printed: delta = delta0 + beta h_x"
+                            " (sign: docs/paper.md)")
+
+    def check(self):
+        _require(self.alpha > 0, "parameters.alpha", f"must be > 0, got {self.alpha}")
+        _require(self.phi > 0, "parameters.phi", f"must be > 0 (it is tan of the chute angle), got {self.phi}")
+
+
+@dataclass(frozen=True)
+class FieldSettings(_Section):
+    section = "fields"
+    phi: str = doc("", "a varying inclination: numpy expression of x, y replacing `parameters.phi`"
+                       " (docs/chutes.md)")
+    delta0: str = doc("", "likewise for `parameters.delta0`")
+
+    def check(self):
+        from .fields import FieldError, compile_expression
+        for f in fields(self):
+            text = getattr(self, f.name)
+            if text:
+                try:
+                    compile_expression(text, f"fields.{f.name}")
+                except FieldError as exc:
+                    raise ConfigError(str(exc)) from None
+
+    def expressions(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class Initial(_Section):
+    """A flat deposit h0 with a stripe of extra height dh along y, fluidized:
+
+        s(x) = (tanh((x - xc + w/2) / e) - tanh((x - xc - w/2) / e)) / 2     (smoothed box)
+        h    = (h0 + dh s(x)) (1 + noise xi_h),    A = A0 s(x) (1 + noise xi_A)
+
+    with xi uniform in [-1, 1], drawn per dof from ``seed``. On a periodic x-axis the box is
+    wrapped (the distance to the stripe centre is taken modulo Lx).
+    """
+
+    section = "initial"
+    h0: float = doc(2.285, "deposit thickness")
+    dh: float = doc(2.0, "extra height of the stripe")
+    width: float = doc(20.0, "stripe width w")
+    x_center: float = doc(20.0, "stripe centre (from the mesh's left end)")
+    A0: float = doc(1.0, "A in the stripe (0 outside)")
+    edge: float = doc(1.0, "width of the stripe's tanh edges")
+    noise: float = doc(0.0, "relative uniform noise on h and A at every dof")
+    seed: int = doc(0, "seed of the noise")
+
+    def check(self):
+        _require(self.h0 > 0, "initial.h0", f"must be > 0 (layer thickness), got {self.h0}")
+        _require(self.h0 + min(self.dh, 0.0) > 0, "initial.dh",
+                 f"= {self.dh} makes the stripe thickness h0 + dh <= 0")
+        for name in ("width", "edge"):
+            _require(getattr(self, name) > 0, f"initial.{name}", f"must be > 0, got {getattr(self, name)}")
+        _require(self.A0 >= 0, "initial.A0", f"must be >= 0, got {self.A0}")
+        _require(0 <= self.noise < 1, "initial.noise", f"must be in [0, 1), got {self.noise}")
+
+    def stripe(self, x: np.ndarray, Lx: float | None) -> np.ndarray:
+        d = x - self.x_center
+        if Lx is not None:
+            d = (d + 0.5 * Lx) % Lx - 0.5 * Lx
+        return 0.5 * (np.tanh((d + 0.5 * self.width) / self.edge) - np.tanh((d - 0.5 * self.width) / self.edge))
+
+    def __call__(self, domain) -> np.ndarray:
+        """u0 = (h, A) on the dofs of a ``mesh.Domain``."""
+        x = domain.dof_coords[0]
+        x0, x1, _, _ = domain.bbox
+        s = self.stripe(x - x0, (x1 - x0) if "x" in domain.periodic else None)
+        rng = np.random.default_rng(self.seed)
+        xi = rng.uniform(-1.0, 1.0, size=(2, len(x)))
+        h = (self.h0 + self.dh * s) * (1.0 + self.noise * xi[0])
+        A = self.A0 * s * (1.0 + self.noise * xi[1])
+        return np.concatenate([h, A])
+
+
+@dataclass(frozen=True)
+class BoundarySettings(_Section):
+    section = "boundary"
+    h_in: float = doc(0.0, "thickness held at `inflow` (0 means `initial.h0`); A = 0 is held there too")
+
+    def check(self):
+        _require(self.h_in >= 0, "boundary.h_in", f"must be >= 0 (0 means initial.h0), got {self.h_in}")
+
+
+@dataclass(frozen=True)
+class TimeOptions(_Section):
+    section = "time"
+    t_end: float = doc(100.0, "end time")
+    dt_init: float = doc(1e-2, "first step")
+    dt_min: float = doc(1e-7, "smallest step: below it the run stops (exit 1, restartable)")
+    dt_max: float = doc(5.0, "largest step")
+    rtol: float = doc(1e-3, "relative local error tolerance (weighted max norm)")
+    atol: float = doc(1e-3, "absolute local error tolerance")
+    adaptive: bool = doc(True, "false: fixed steps of `dt_init` (for time-convergence studies)")
+    max_growth: float = doc(2.0, "largest step ratio (BDF2 needs < 1 + sqrt 2)")
+
+    def check(self):
+        _require(self.t_end > 0, "time.t_end", f"must be > 0, got {self.t_end}")
+        for k in ("dt_init", "dt_min", "dt_max", "rtol", "atol"):
+            _require(getattr(self, k) > 0, f"time.{k}", f"must be > 0, got {getattr(self, k)}")
+        _require(self.dt_min <= self.dt_init <= self.dt_max, "time.dt_init",
+                 f"must lie in [dt_min, dt_max] = [{self.dt_min}, {self.dt_max}], got {self.dt_init}")
+        _require(1.0 < self.max_growth < 1.0 + math.sqrt(2.0), "time.max_growth",
+                 f"must be in (1, 1 + sqrt 2) for BDF2 stability, got {self.max_growth}")
+
+
+@dataclass(frozen=True)
+class SolverOptions(_Section):
+    section = "solver"
+    linear: str = doc("auto", "`direct` (SuperLU), `amg` (GMRES + Ruge-Stüben AMG), `auto`: direct up to"
+                              " `direct_max_dofs` unknowns")
+    direct_max_dofs: int = doc(60000, "largest system `auto` solves directly")
+    krylov_rtol: float = doc(1e-9, "GMRES tolerance on the true relative residual")
+    krylov_maxiter: int = doc(400, "GMRES iteration limit")
+    newton_tol: float = doc(1e-6, "Newton stops when the weighted update is below this")
+    newton_max_iter: int = doc(12, "Newton iteration limit (then the step is retried smaller)")
+    clip_negative_A: bool = doc(True, "set A = max(A, 0) after each step (the amount is logged as"
+                                      " `A_min_raw`)")
+    amg_reuse_steps: int = doc(10, "steps for which the J_AA preconditioner is kept")
+
+    def check(self):
+        _require(self.linear in ("auto", "direct", "amg"), "solver.linear",
+                 f"must be auto, direct or amg, got {self.linear!r}")
+        for k in ("krylov_rtol", "newton_tol"):
+            _require(getattr(self, k) > 0, f"solver.{k}", f"must be > 0, got {getattr(self, k)}")
+        for k in ("krylov_maxiter", "newton_max_iter", "direct_max_dofs", "amg_reuse_steps"):
+            _require(getattr(self, k) >= 1, f"solver.{k}", f"must be >= 1, got {getattr(self, k)}")
+
+
+@dataclass(frozen=True)
+class OutputSettings(_Section):
+    section = "output"
+    interval: float = doc(10.0, "time between VTU outputs and checkpoints")
+
+    def check(self):
+        _require(self.interval > 0, "output.interval", f"must be > 0, got {self.interval}")
+
+
+@dataclass(frozen=True)
+class AnalysisSettings(_Section):
+    section = "analysis"
+    front_field: str = doc("A", "the leading edge x0(y) is where `A` (or `h` - h0) falls below the threshold")
+    front_threshold: float = doc(0.1, "that threshold (> 0)")
+    lines: int = doc(0, "sampling lines across the slope (0: automatic, the node rows of a structured mesh)")
+
+    def check(self):
+        _require(self.front_field in ("A", "h"), "analysis.front_field",
+                 f"must be 'A' or 'h', got {self.front_field!r}")
+        _require(self.front_threshold > 0, "analysis.front_threshold", f"must be > 0, got {self.front_threshold}")
+        _require(self.lines >= 0, "analysis.lines", f"must be >= 0 (0: automatic), got {self.lines}")
+
+
+SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,
+                                          TimeOptions, SolverOptions, OutputSettings, AnalysisSettings)}
+# the defaults, derived from the dataclasses
+SCHEMA = {name: {f.name: f.default for f in fields(cls)} for name, cls in SECTIONS.items()}
+assert all(f.default is not MISSING for cls in SECTIONS.values() for f in fields(cls))
