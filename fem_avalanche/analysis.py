@@ -4,8 +4,9 @@ x0(y): in each strip of y (width about two mesh sizes) the centroid of the fluid
     x0 = int x A+ dx / int A+ dx,
 taken on the circle (argument of int A+ exp(2 pi i x / Lx)) when x is periodic, and unwrapped in
 time so that x0 keeps increasing as the avalanche passes through the periodic domain again and
-again. front_x_mean / front_x_rms are the mean over y and the rms deviation from it: a straight
-front has rms 0, a bulging one a growing rms.
+again. centroid_x_mean / centroid_x_rms are the mean over y and the rms deviation from it: a
+straight front has rms 0, a bulging one a growing rms. ``FrontAnalysis`` locates the leading edge
+(a threshold contour, x0_* in diagnostics.csv) instead.
 """
 from __future__ import annotations
 
@@ -14,7 +15,27 @@ import numpy as np
 from .mesh import Domain
 
 
+def fit_slope(t, y, log: bool = False, t_from: float | None = None, t_to: float | None = None,
+              min_points: int = 2) -> float:
+    """Least-squares slope of y (of log y if ``log``) against t over [t_from, t_to] (default: the
+    second half of t); nan if fewer than ``min_points`` finite samples."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    if len(t) == 0:
+        return float("nan")
+    t_from = t[0] + 0.5 * (t[-1] - t[0]) if t_from is None else t_from
+    t_to = t[-1] if t_to is None else t_to
+    ok = (t >= t_from) & (t <= t_to) & np.isfinite(y)
+    if log:
+        ok &= y > 0
+    if ok.sum() < min_points:
+        return float("nan")
+    return float(np.polyfit(t[ok], np.log(y[ok]) if log else y[ok], 1)[0])
+
+
 class FrontTracker:
+    """The centroid of A+ per strip of y (the module's docstring)."""
+
+
     def __init__(self, domain: Domain, mass: np.ndarray, strips: int | None = None):
         x, y = domain.dof_coords
         x0, x1, y0, y1 = domain.bbox
@@ -191,7 +212,7 @@ class FrontAnalysis:
             return f.sum(1) * (self.Lx / len(self.xs))
         return np.trapezoid(f, self.xs, axis=1)
 
-    def measure(self, h_nodes, A_nodes, h0: float) -> tuple[dict, np.ndarray]:
+    def observe(self, h_nodes, A_nodes, h0: float) -> tuple[dict, np.ndarray]:
         """(row, x0): mean and rms of x0, dominant q, fingers, mean and spread of m(y)."""
         x0 = self.positions(h_nodes, A_nodes)
         ok = np.isfinite(x0)

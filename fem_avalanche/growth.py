@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SolveError
-from .analysis import FrontTracker
+from .analysis import FrontTracker, fit_slope
 from .assembly import P1System
 from .mesh import rectangle
-from .soliton import Soliton
+from .steady import Soliton
 from .stability import TransverseStability
 from .settings import SolverOptions, TimeOptions
 from .timestep import BDF2
@@ -180,7 +180,7 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     mid = np.flatnonzero(fit)[fit.sum() // 2]
 
     def slope(sel):
-        return float(np.polyfit(t[sel], np.log(a[sel]), 1)[0])
+        return fit_slope(t[sel], a[sel], log=True, t_from=-np.inf)
 
     idx = np.arange(len(t))
     V = float((np.mean(x0) + offset - home) / t_end)

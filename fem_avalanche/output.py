@@ -46,6 +46,30 @@ def atomic_text(path: str, text: str) -> None:
     atomic_write(path, write)
 
 
+def _cell(v) -> str:
+    """A CSV cell: strings as they are, integers exactly, floats to round-trip precision."""
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (bool, np.bool_)):
+        return str(int(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return repr(float(v))
+
+
+def write_csv(path: str, rows, columns=None) -> None:
+    """Rows (dicts) as CSV, atomically; ``columns`` default to the first row's keys."""
+    rows = list(rows)
+    columns = list(columns or (rows[0] if rows else []))
+    atomic_text(path, "".join(",".join(_cell(v) for v in line) + "\n"
+                              for line in [columns] + [[r[c] for c in columns] for r in rows]))
+
+
+def write_json(path: str, data: dict) -> None:
+    import json
+    atomic_text(path, json.dumps(data, indent=2) + "\n")
+
+
 class SeriesWriter:
     """fields_NNNNNN.vtu files with point data h and A, indexed by fields.pvd."""
 
@@ -94,17 +118,11 @@ class DiagnosticsLog:
         self._csv = csv.writer(self._file)
 
     def append(self, row: dict):
-        self._csv.writerow([_fmt(row[c]) for c in self.columns])
+        self._csv.writerow([_cell(row[c]) for c in self.columns])
         self._file.flush()
 
     def close(self):
         self._file.close()
-
-
-def _fmt(v):
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    return v
 
 
 def read_diagnostics(path: str) -> dict:

@@ -1,6 +1,6 @@
 """Pictures and offline analysis of a finished (or running) run directory.
 
-* ``analyze(run_dir)``: the front analysis (``analysis.FrontAnalysis``) of every saved frame of
+* ``analyze_run(run_dir)``: the front analysis (``analysis.FrontAnalysis``) of every saved frame of
   fields.pvd, written to ``front_frames.csv`` and ``front_frames.npz``.
 * ``frames(run_dir, times)``: grey-coded h (white = thick) like the paper's Fig. 3, with pyvista
   off-screen, one PNG per requested time (the nearest saved frame); ``animation`` makes a GIF.
@@ -16,7 +16,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from . import config as config_mod
-from .output import FRONT, PVD, atomic_text, atomic_write, load_front
+from .analysis import fit_slope
+from .output import FRONT, PVD, atomic_write, load_front, write_csv
 
 FRAME_COLUMNS = ["t", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms"]
 
@@ -34,7 +35,7 @@ def _run_config(run_dir: str):
     return config_mod.load(os.path.join(run_dir, "config.toml"))
 
 
-def analyze(run_dir: str, threshold: float | None = None, field: str | None = None) -> dict:
+def analyze_run(run_dir: str, threshold: float | None = None, field: str | None = None) -> dict:
     """Front analysis of each saved frame; writes front_frames.csv and front_frames.npz."""
     import meshio
 
@@ -49,29 +50,16 @@ def analyze(run_dir: str, threshold: float | None = None, field: str | None = No
     rows, x0s = [], []
     for t, path in series(run_dir):
         m = meshio.read(path)
-        row, x0 = fa.measure(m.point_data["h"], m.point_data["A"], h0)
+        row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], h0)
         rows.append(dict(t=t, **row))
         x0s.append(x0)
-    text = ",".join(FRAME_COLUMNS) + "\n" + "\n".join(",".join(repr(float(r[c])) for c in FRAME_COLUMNS)
-                                                      for r in rows) + "\n"
-    atomic_text(os.path.join(run_dir, "front_frames.csv"), text)
+    write_csv(os.path.join(run_dir, "front_frames.csv"), rows, FRAME_COLUMNS)
 
     def write(tmp):
         with open(tmp, "wb") as f:
             np.savez(f, t=np.array([r["t"] for r in rows]), y=fa.y, x0=np.array(x0s))
     atomic_write(os.path.join(run_dir, "front_frames.npz"), write)
     return dict(rows=rows, y=fa.y, x0=np.array(x0s))
-
-
-def growth_rate(t, rms, t_from=None, t_to=None) -> float:
-    """Least-squares slope of log rms over [t_from, t_to] (default: the second half)."""
-    t, rms = np.asarray(t), np.asarray(rms)
-    t_from = t[0] + 0.5 * (t[-1] - t[0]) if t_from is None else t_from
-    t_to = t[-1] if t_to is None else t_to
-    ok = (t >= t_from) & (t <= t_to) & np.isfinite(rms) & (rms > 0)
-    if ok.sum() < 3:
-        return float("nan")
-    return float(np.polyfit(t[ok], np.log(rms[ok]), 1)[0])
 
 
 def _nearest(entries, t):
@@ -133,41 +121,12 @@ def animation(run_dir: str, path: str | None = None, size=(800, 600), fps: int =
 
 
 def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> dict:
-    """x0(y) at a few times, rms(t) (log) with the fitted rate, dominant wavelength vs t."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """front.png: x0(y) at a few times, rms(t) (log) with the fitted rate, dominant wavelength vs t."""
+    from . import plots
     from .output import read_diagnostics
 
-    out_dir = out_dir or run_dir
     fr = load_front(run_dir) if os.path.exists(os.path.join(run_dir, FRONT)) else None
     d = read_diagnostics(os.path.join(run_dir, "diagnostics.csv"))
-    rate = growth_rate(d["t"], d["x0_rms"])
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    if fr is not None and len(fr["t"]):
-        for k in np.unique(np.linspace(0, len(fr["t"]) - 1, curves).round().astype(int)):
-            if not np.isfinite(fr["x0"][k]).any():
-                continue  # no front (the avalanche stopped, or left the domain)
-            axes[0].plot(fr["y"], fr["x0"][k] - np.nanmean(fr["x0"][k]), label=f"t = {fr['t'][k]:.4g}")
-        axes[0].legend(fontsize=7)
-    axes[0].set_xlabel("y")
-    axes[0].set_ylabel("x0(y) - mean")
-    axes[1].semilogy(d["t"], d["x0_rms"], "-")
-    if np.isfinite(rate):
-        t2 = d["t"][d["t"] >= d["t"][0] + 0.5 * (d["t"][-1] - d["t"][0])]
-        ok = np.isfinite(d["x0_rms"]) & (d["x0_rms"] > 0) & (d["t"] >= t2[0])
-        c = np.polyfit(d["t"][ok], np.log(d["x0_rms"][ok]), 1)
-        axes[1].semilogy(t2, np.exp(np.polyval(c, t2)), "--", label=f"rate {rate:.3g}")
-        axes[1].legend(fontsize=8)
-    axes[1].set_xlabel("t")
-    axes[1].set_ylabel("rms of x0")
-    with np.errstate(divide="ignore"):
-        axes[2].plot(d["t"], 2 * np.pi / d["x0_q_dominant"], "-")
-    axes[2].set_xlabel("t")
-    axes[2].set_ylabel("dominant wavelength 2 pi / q")
-    fig.tight_layout()
-    path = os.path.join(out_dir, "front.png")
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    rate = fit_slope(d["t"], d["x0_rms"], log=True, min_points=3)
+    path = plots.front_history(fr, d, rate, os.path.join(out_dir or run_dir, "front.png"), curves)
     return dict(path=path, growth_rate=rate)

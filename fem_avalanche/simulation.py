@@ -18,7 +18,7 @@ from . import config as config_mod
 from .config import Config
 from . import fields as fields_mod
 from . import mesh as mesh_mod
-from .analysis import FrontAnalysis, FrontTracker
+from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .output import (DIAGNOSTICS, FRONT, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
                      load_front, read_diagnostics, save_checkpoint, save_front)
@@ -26,7 +26,7 @@ from .timestep import BDF2, State, TimeStepError, bdf_coefficients
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
            "h_min", "h_max", "A_max", "A_min_raw",
-           "front_x_mean", "front_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
+           "centroid_x_mean", "centroid_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
            "newton_iterations", "krylov_iterations", "residual",
            "error_estimate", "rejected", "wall_seconds"]
 
@@ -131,13 +131,13 @@ class Simulation:
             a0, a1, a2 = bdf_coefficients(state.times)
             discharge[:] = [discharge[1], (rep.dt * (flux_in - flux_out) - a1 * discharge[1] - a2 * discharge[0]) / a0]
             xm, xr = tracker.summary(A)
-            measured, x0 = edge.measure(h[dom.dof], A[dom.dof], self.initial.h0)
+            measured, x0 = edge.observe(h[dom.dof], A[dom.dof], self.initial.h0)
             front_t.append(state.t)
             front_x0.append(x0)
             row = dict(**measured, step=state.steps, t=state.t, dt=rep.dt, mass=mass, mass_drift=mass / mass0 - 1.0,
                        flux_in=flux_in, flux_out=flux_out, mass_balance=(mass - mass0 - discharge[1]) / mass0,
                        h_min=float(h.min()), h_max=float(h.max()), A_max=float(A.max()), A_min_raw=rep.A_min_raw,
-                       front_x_mean=xm, front_x_rms=xr, newton_iterations=rep.newton_iterations,
+                       centroid_x_mean=xm, centroid_x_rms=xr, newton_iterations=rep.newton_iterations,
                        krylov_iterations=rep.krylov_iterations, residual=rep.residuals[-1],
                        error_estimate=rep.error, rejected=rep.rejected,
                        wall_seconds=wall_before + time.perf_counter() - wall0)
@@ -170,7 +170,7 @@ class Simulation:
         S = self.system
         d = read_diagnostics(os.path.join(out_dir, DIAGNOSTICS))
         h, A = state.u[: S.n], state.u[S.n:]
-        speed = front_speed(d["t"], d["front_x_mean"]) if len(d["t"]) > 2 else float("nan")
+        speed = fit_slope(d["t"], d["centroid_x_mean"]) if len(d["t"]) > 2 else float("nan")
         return dict(t=state.t, steps=state.steps, rejected=state.rejected,
                     mass_drift=S.total_mass(state.u) / mass0 - 1.0, h_min=float(h.min()),
                     h_max=float(h.max()), A_max=float(A.max()),
@@ -180,11 +180,3 @@ class Simulation:
                     krylov_per_step=float(np.mean(d["krylov_iterations"])) if len(d["t"]) else 0.0,
                     wall_seconds=float(d["wall_seconds"][-1]) if len(d["t"]) else 0.0,
                     mesh=self.domain.describe(), out_dir=out_dir)
-
-
-def front_speed(t: np.ndarray, x: np.ndarray, after: float = 0.5) -> float:
-    """Least-squares slope of the front position over the last (1 - after) of the run."""
-    ok = np.isfinite(x) & (t >= t[0] + after * (t[-1] - t[0]))
-    if ok.sum() < 2:
-        return float("nan")
-    return float(np.polyfit(t[ok], x[ok], 1)[0])

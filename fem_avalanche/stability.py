@@ -7,7 +7,7 @@ u* = (h*, A*)(x): u = u* + Re[u_hat(x) exp(lambda t + i q y)]. In that frame
     A_t = V A_x + f(A, h, h_x) + lap A,
 
 and the soliton is E = 0 (Eq. 7) with the steady A-equation (Eq. 8). The discretization is the
-soliton's own (``soliton.SolitonProblem``), so that the discrete soliton is an exact steady state:
+soliton's own (``steady.SolitonProblem``), so that the discrete soliton is an exact steady state:
 
 * h: a box scheme on each cell [x_c, x_c+1], with e = E-rows / lumped mass at the nodes,
       l_c (h_c' + h_c+1')/2 = e_c+1 - e_c - (transverse term),   h held at x_max (deposit ahead).
@@ -40,7 +40,7 @@ from skfem.element.discrete_field import DiscreteField
 
 from .errors import SolveError
 from .model import weak_forms
-from .soliton import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
+from .steady import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
 
 
 class StabilityError(SolveError):
@@ -270,11 +270,11 @@ class StabilityResult:
                     translation_alignment=self.alignment, small_q_coefficient=self.small_q,
                     small_q_coefficient_reduced=r.small_q_coefficient, soliton_residual=s.residual)
 
-    def csv(self) -> str:
+    def rows(self) -> list[dict]:
+        """One row per q: the numerical lambda (real, imaginary) and the reduced theory's."""
         red = self.reduced.growth_rate(self.qs)
-        rows = [f"{float(q)!r},{float(m.lam.real)!r},{float(m.lam.imag)!r},{float(lr)!r}"
-                for q, m, lr in zip(self.qs, self.modes, red)]
-        return "q,lambda_numeric,lambda_numeric_imag,lambda_reduced\n" + "\n".join(rows) + "\n"
+        return [dict(q=float(q), lambda_numeric=float(m.lam.real), lambda_numeric_imag=float(m.lam.imag),
+                     lambda_reduced=float(lr)) for q, m, lr in zip(self.qs, self.modes, red)]
 
 
 def analyze(sol: Soliton, qs) -> StabilityResult:
@@ -332,52 +332,3 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float = -2
     p = params
     return dict(rows=rows, m=m, delta0=p.delta0, beta=p.beta, phi=p.phi, dx=dx, dx_front=dx_front,
                 alpha_c=_zero_crossing(a[o], c), alpha_c_reduced=_zero_crossing(a[o], crit))
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def plot_dispersion(res: StabilityResult, path: str) -> None:
-    """lambda(q): numerical (solid) and the reduced Eq. (l0) (dashed), like the paper's Fig. 2."""
-    from .output import atomic_write
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(res.qs, res.lam.real, "-", label="numerical (linearized 2D equations)")
-    ax.plot(res.qs, res.reduced.growth_rate(res.qs), "--", label="reduced theory, Eq. (l0)")
-    ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.plot([res.q_star], [res.lambda_star], "o", ms=4, label=f"q* = {res.q_star:.4g}, lambda* = {res.lambda_star:.3g}")
-    lo = min(res.lam.real.min(), 0.0)
-    ax.set_ylim(max(lo, -3 * max(abs(res.lambda_star), 1e-3)), 1.6 * max(res.lambda_star, 1e-3))
-    ax.set_xlabel("q")
-    ax.set_ylabel("lambda")
-    p, s = res.sol.params, res.sol
-    ax.set_title(f"alpha = {p.alpha:g}, delta0 = {p.delta0:g}, beta = {p.beta:g}, phi = {p.phi:g}, m = {s.m:.4g}",
-                 fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
-    plt.close(fig)
-
-
-def plot_scan(scan: dict, path: str) -> None:
-    """q* against alpha (the paper's Fig. 2 inset)."""
-    from .output import atomic_write
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    a = [r["alpha"] for r in scan["rows"]]
-    ax.plot(a, [r["q_star"] for r in scan["rows"]], "o-", ms=3)
-    if scan["alpha_c"] is not None:
-        ax.axvline(scan["alpha_c"], ls=":", color="0.4", label=f"alpha_c = {scan['alpha_c']:.4g}")
-        ax.legend(fontsize=8)
-    ax.set_xlabel("alpha")
-    ax.set_ylabel("q*")
-    ax.set_title(f"delta0 = {scan['delta0']:g}, beta = {scan['beta']:g}, phi = {scan['phi']:g}, m = {scan['m']:g}",
-                 fontsize=9)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
-    plt.close(fig)
-

@@ -40,7 +40,7 @@ def test_fingers_of_a_broken_front_are_counted(dom):
     A = ramp(dom, front)
     y = dom.mesh.p[1]
     A[np.abs(y - LY / 2) < 2.0] = 0.0  # a trough where the front broke
-    row, x0 = fa.measure(np.full_like(A, 2.0), A, 2.0)
+    row, x0 = fa.observe(np.full_like(A, 2.0), A, 2.0)
     assert np.isnan(x0).sum() > 0 and np.isfinite(row["x0_mean"])
     assert row["fingers"] == 3
 
@@ -96,7 +96,7 @@ def test_analyze_and_render_a_run(tmp_path, capsys):
     """A short 2D run with a modulated stripe: the run's own front columns, the offline analysis of
     its frames, and the pictures. The offline x0 of the last frame equals the in-run one."""
     from conftest import small_config
-    from fem_avalanche import cli, render
+    from fem_avalanche import analysis, cli
     from fem_avalanche.output import load_front, read_diagnostics
     from fem_avalanche.simulation import Simulation
 
@@ -116,7 +116,7 @@ def test_analyze_and_render_a_run(tmp_path, capsys):
     for name in ("h_t0.png", "h_t4.png", "front.png", "h.gif"):
         assert (out / name).stat().st_size > 1000, name
     t = np.arange(8.0)
-    assert render.growth_rate(t, np.exp(0.5 * t)) == pytest.approx(0.5)
+    assert analysis.fit_slope(t, np.exp(0.5 * t), log=True) == pytest.approx(0.5)
     capsys.readouterr()
     assert cli.main(["analyze", str(tmp_path / "nothing")]) == 2
     assert cli.main(["render", str(out), "--times", "a,b"]) == 2

@@ -37,7 +37,7 @@ def test_run_writes_a_paraview_series(tmp_path, capsys):
     for name in ("diagnostics.csv", "config.toml", "checkpoint.npz"):
         assert os.path.exists(os.path.join(out, name))
     header = open(os.path.join(out, "diagnostics.csv")).readline().strip().split(",")
-    for col in ("t", "dt", "mass", "h_max", "A_max", "front_x_mean", "front_x_rms",
+    for col in ("t", "dt", "mass", "h_max", "A_max", "centroid_x_mean", "centroid_x_rms",
                 "newton_iterations", "krylov_iterations"):
         assert col in header
 

@@ -62,7 +62,7 @@ def test_positivity_and_mass_over_the_quickstart(tmp_path):
     assert d["h_min"].min() > 0
     assert d["A_min_raw"].min() >= 0.0  # A never went negative: nothing was clipped
     assert np.abs(d["mass_drift"]).max() < 1e-10
-    assert d["front_x_mean"][-1] - d["front_x_mean"][0] > 20  # it travelled
+    assert d["centroid_x_mean"][-1] - d["centroid_x_mean"][0] > 20  # it travelled
 
 
 def test_structured_and_unstructured_meshes_give_the_same_front_speed(tmp_path):

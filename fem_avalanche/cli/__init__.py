@@ -1,0 +1,75 @@
+"""Command line: ``fem-avalanche run CONFIG.toml --out DIR [--set section.key=value ...]`` and tools.
+
+Exit codes: 0 success; 1 a computation that stopped or failed (a run's last state is saved:
+continue with --restart); 2 bad input (config, mesh, file, argument; the one-line message names
+it); 3 an internal error (a bug: please report it; ``--debug`` shows the traceback).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from ..errors import AvalancheError
+from . import run, solitons
+from .common import UsageError
+
+__all__ = ["main", "build_parser", "UsageError"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one line on stderr (exit 2), not the usage text."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def finite(text: str) -> float:
+    """An argparse type: a finite number (nan and inf are refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="fem-avalanche", description=__doc__.splitlines()[0])
+    ap.add_argument("--debug", action="store_true", help="show the Python traceback of an error")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run.register(sub, finite)
+    solitons.register(sub, finite)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except AvalancheError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except OSError as exc:  # an unwritable, missing or full output location
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("error: interrupted", file=sys.stderr)
+        return 1
+    except Exception as exc:
+        if args.debug:
+            raise
+        print(f"internal error: {type(exc).__name__}: {exc} (a bug; rerun with --debug for the traceback)",
+              file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""What the commands share: the output-directory rule, progress lines, argument parsing helpers."""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+
+from ..errors import InputError
+
+
+class UsageError(InputError):
+    """A bad command-line argument (exit 2)."""
+
+
+class Progress:
+    """One status line on stderr: simulated time, dt, Newton and Krylov iterations."""
+
+    def __init__(self, stream=sys.stderr):
+        self.stream, self.tty = stream, stream.isatty()
+        self.last = 0.0
+
+    def __call__(self, row: dict, t_end: float):
+        now = time.perf_counter()
+        if now - self.last < (0.2 if self.tty else 10.0) and row["t"] < t_end:
+            return
+        self.last = now
+        frac = min(1.0, row["t"] / t_end)
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        line = (f"[{bar}] t={row['t']:.4g}/{t_end:g} dt={row['dt']:.2e} step={row['step']}"
+                f" newton={row['newton_iterations']} krylov={row['krylov_iterations']}"
+                f" mass_drift={row['mass_drift']:+.1e}")
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        self.stream.flush()
+
+    def close(self):
+        if self.tty:
+            self.stream.write("\n")
+
+
+def log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def prepare_out(out: str, restart: bool, force: bool, names, frames: bool = False) -> None:
+    """Refuse a non-empty ``out`` unless ``force`` (then remove only ``names``, and the numbered
+    frames if ``frames``) or ``restart`` (then it must hold a checkpoint)."""
+    if restart:
+        if not os.path.exists(os.path.join(out, "checkpoint.npz")):
+            raise UsageError(f"--restart: no checkpoint.npz in {out}")
+        return
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"--out {out} exists and is not a directory")
+    if os.path.isdir(out) and os.listdir(out):
+        if not force:
+            hint = " or --restart to continue the run" if frames else ""
+            raise UsageError(f"output directory {out} is not empty; use --force to replace its results{hint}")
+        for name in os.listdir(out):  # only what the command writes; anything else stays
+            frame = (name.startswith("fields_") and name.endswith(".vtu")
+                     or name.startswith("h_t") and name.endswith(".png"))
+            if name in names or (frames and frame):
+                os.unlink(os.path.join(out, name))
+
+
+def parse_range(text: str, flag: str):
+    """``a:b:n`` -> (a, b, n), finite with a < b and n >= 2."""
+    try:
+        a, b, n = text.split(":")
+        a, b, n = float(a), float(b), int(n)
+    except ValueError:
+        raise UsageError(f"{flag}: a range must be a:b:n (e.g. 2.1:2.4:7), got {text!r}") from None
+    if n < 2 or not a < b or not (math.isfinite(a) and math.isfinite(b)):
+        raise UsageError(f"{flag}: a range a:b:n needs finite a < b and n >= 2, got {text!r}")
+    return a, b, n
+
+
+def parse_levels(text: str, kind):
+    try:
+        vals = [kind(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--levels must be comma-separated {kind.__name__}s, got {text!r}") from None
+    if len(vals) < 2 or any(v <= 0 for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
+        raise UsageError(f"--levels needs at least two increasing positive values, got {text!r}")
+    return vals

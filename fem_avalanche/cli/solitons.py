@@ -1,0 +1,194 @@
+"""``soliton``, ``soliton-family``, ``stability`` and ``stability-scan``: thin commands."""
+from __future__ import annotations
+
+import os
+from dataclasses import fields
+
+from ..output import write_csv, write_json
+from ..settings import Parameters
+from .common import UsageError, log, parse_range, prepare_out
+
+SOLITON_NAMES = ("soliton.json", "profile.csv")
+FAMILY_NAMES = ("family.csv", "family.png")
+STABILITY_NAMES = ("stability.json", "dispersion.csv", "dispersion.png")
+SCAN_NAMES = ("scan.csv", "scan.json", "scan.png")
+
+
+def _parameters(args) -> Parameters:
+    return Parameters(**{f.name: getattr(args, f.name) for f in fields(Parameters)})
+
+
+def _check_soliton_args(args):
+    if args.dx <= 0:
+        raise UsageError(f"--dx must be > 0, got {args.dx}")
+    if args.dx_front is not None and not 0 < args.dx_front <= args.dx:
+        raise UsageError(f"--dx-front must be in (0, dx], got {args.dx_front}")
+    for name in ("h0", "m"):
+        value = getattr(args, name, None)
+        if value is not None and value <= 0:
+            raise UsageError(f"--{name} must be > 0, got {value}")
+    if args.x_min >= -10:
+        raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
+
+
+def _reach(args, params):
+    from .. import soliton
+    return soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front)
+
+
+def cmd_soliton(args) -> int:
+    params = _parameters(args)
+    _check_soliton_args(args)
+    prepare_out(args.out, False, args.force, SOLITON_NAMES)
+    s = _reach(args, params)
+    os.makedirs(args.out, exist_ok=True)
+    write_json(os.path.join(args.out, "soliton.json"),
+               dict(s.summary(), dx=args.dx, dx_front=args.dx_front))
+    write_csv(os.path.join(args.out, "profile.csv"), s.profile_rows(), ("x", "h", "A"))
+    print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
+          f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)\n"
+          f"  written: {os.path.join(args.out, 'soliton.json')}, profile.csv")
+    return 0
+
+
+def cmd_soliton_family(args) -> int:
+    import numpy as np
+
+    from .. import plots, soliton
+
+    params = _parameters(args)
+    a, b, n = parse_range(args.h0_range, "--h0-range")
+    if a <= 0:
+        raise UsageError(f"--h0-range must be positive thicknesses, got {args.h0_range!r}")
+    if args.dx <= 0:
+        raise UsageError(f"--dx must be > 0, got {args.dx}")
+    prepare_out(args.out, False, args.force, FAMILY_NAMES)
+    values = np.linspace(a, b, n)
+    start = None
+    for h0 in values[np.argsort(np.abs(values - values.mean()))]:  # start near the middle
+        try:
+            start = soliton.find_soliton(params, float(h0), dx=args.dx)
+            break
+        except soliton.SolitonError as exc:
+            log(f"  h0 = {h0:.4g}: {exc}")
+    if start is None:
+        raise soliton.SolitonError("no soliton found for any h0 in the range")
+    fam = soliton.family(start, values)
+    os.makedirs(args.out, exist_ok=True)
+    V_m = soliton.velocity_slope(fam)
+    write_csv(os.path.join(args.out, "family.csv"),
+              [dict(h0=s.h0, m=s.m, V=s.V, h_max=s.h_max, h_minus=s.h_minus, front_width=s.front_width, V_m=v)
+               for s, v in zip(fam, V_m)])
+    plots.family(fam, os.path.join(args.out, "family.png"))
+    missing = [f"{v:.4g}" for v in values if not any(abs(s.h0 - v) < 1e-9 for s in fam)]
+    print(f"family: {len(fam)} solitons, h0 in [{fam[0].h0:.4g}, {fam[-1].h0:.4g}],"
+          f" m in [{min(s.m for s in fam):.4g}, {max(s.m for s in fam):.4g}]"
+          + (f"; none found at h0 = {', '.join(missing)}" if missing else "")
+          + f"\n  written: {os.path.join(args.out, 'family.csv')}, family.png")
+    return 0
+
+
+def _wavenumbers(text: str):
+    import numpy as np
+
+    a, b, n = parse_range(text, "--q")
+    if a < 0:
+        raise UsageError(f"--q must be wavenumbers >= 0, got {text!r}")
+    return np.linspace(a, b, n)
+
+
+def cmd_stability(args) -> int:
+    from .. import plots, stability
+
+    params = _parameters(args)
+    _check_soliton_args(args)
+    qs = _wavenumbers(args.q)
+    prepare_out(args.out, False, args.force, STABILITY_NAMES)
+    s = _reach(args, params)
+    res = stability.analyze(s, qs)
+    os.makedirs(args.out, exist_ok=True)
+    write_json(os.path.join(args.out, "stability.json"), dict(res.summary(), dx=args.dx, x_min=args.x_min))
+    write_csv(os.path.join(args.out, "dispersion.csv"), res.rows())
+    plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
+    r = res.reduced
+    print(f"stability of the soliton m = {s.m:.5g}, h0 = {s.h0:.5g}, V = {s.V:.5g}:\n"
+          f"  q* = {res.q_star:.5g}, lambda* = {res.lambda_star:.5g}; translation mode lambda(0) = {res.goldstone:.1e}\n"
+          f"  reduced theory: zeta1 = {r.zeta1:.4g}, zeta2 = {r.zeta2:.4g}, tau = {r.tau:.4g},"
+          f" V_m = {r.V_m:.4g}; 2 V_h zeta1 / V = {r.criterion:.3g}"
+          f" ({'unstable' if r.criterion > 1 else 'stable'} by Eq. 14)\n"
+          f"  written: {os.path.join(args.out, 'stability.json')}, dispersion.csv, dispersion.png")
+    return 0
+
+
+def cmd_stability_scan(args) -> int:
+    import numpy as np
+
+    from .. import plots, stability
+
+    params = _parameters(args)
+    _check_soliton_args(args)
+    a, b, n = parse_range(args.alpha_range, "--alpha-range")
+    if a <= 0:
+        raise UsageError(f"--alpha-range must be positive, got {args.alpha_range!r}")
+    qs = _wavenumbers(args.q)
+    prepare_out(args.out, False, args.force, SCAN_NAMES)
+    scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, qs,
+                                dx=args.dx, x_min=args.x_min, dx_front=args.dx_front,
+                                progress=lambda row: log(f"  alpha = {row['alpha']:.4g}: q* = {row['q_star']:.4g},"
+                                                         f" lambda* = {row['lambda_star']:.3g}"))
+    os.makedirs(args.out, exist_ok=True)
+    write_csv(os.path.join(args.out, "scan.csv"), [{k: float(v) for k, v in r.items()} for r in scan["rows"]])
+    write_json(os.path.join(args.out, "scan.json"), {k: v for k, v in scan.items() if k != "rows"})
+    plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
+    print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan['alpha_c']} (numerical, where lambda ~ c q^2 changes sign),"
+          f" {scan['alpha_c_reduced']} (reduced criterion 2 V_h zeta1 / V = 1)\n"
+          f"  written: {os.path.join(args.out, 'scan.csv')}, scan.json, scan.png")
+    return 0
+
+
+def _parameter_flags(parser, finite):
+    """--alpha --delta0 --beta --phi, defaulting to the model's Parameters."""
+    for f in fields(Parameters):
+        parser.add_argument(f"--{f.name}", type=finite, default=f.default, help=f.metadata["doc"])
+
+
+def _soliton_flags(parser, finite, which: bool = True, x_min: float = -200.0):
+    """The model parameters, (--h0 | --m), the line mesh, and --out/--force."""
+    _parameter_flags(parser, finite)
+    if which:
+        group = parser.add_mutually_exclusive_group(required=True)
+        group.add_argument("--h0", type=finite, help="deposit thickness")
+        group.add_argument("--m", type=finite, help="trapped mass (h0 is then found)")
+    parser.add_argument("--dx", type=finite, default=0.25)
+    parser.add_argument("--x-min", type=finite, default=x_min,
+                        help="rear end of the line (front at 0); large m needs a longer tail")
+    parser.add_argument("--dx-front", type=finite, default=None,
+                        help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
+
+
+def register(sub, finite) -> None:
+    sol = sub.add_parser("soliton", help="steady travelling soliton (co-moving frame, Newton)")
+    _soliton_flags(sol, finite, x_min=-120.0)
+    sol.set_defaults(func=cmd_soliton)
+
+    fam = sub.add_parser("soliton-family", help="the soliton family over a range of h0, with a Fig. 1-like plot")
+    _parameter_flags(fam, finite)
+    fam.add_argument("--h0-range", required=True, metavar="A:B:N")
+    fam.add_argument("--dx", type=finite, default=0.25)
+    fam.add_argument("--out", required=True)
+    fam.add_argument("--force", action="store_true")
+    fam.set_defaults(func=cmd_soliton_family)
+
+    stab = sub.add_parser("stability", help="transverse growth rate lambda(q) of a soliton (paper Fig. 2)")
+    _soliton_flags(stab, finite)
+    stab.add_argument("--q", default="0:0.3:61", metavar="A:B:N", help="wavenumbers (default 0:0.3:61)")
+    stab.set_defaults(func=cmd_stability)
+
+    scan = sub.add_parser("stability-scan", help="optimal wavenumber q*(alpha) and alpha_c at fixed m (Fig. 2 inset)")
+    _soliton_flags(scan, finite, which=False)
+    scan.add_argument("--alpha-range", required=True, metavar="A:B:N")
+    scan.add_argument("--m", type=finite, default=102.0, help="trapped mass, held fixed (default 102)")
+    scan.add_argument("--q", default="0:0.2:41", metavar="A:B:N")
+    scan.set_defaults(func=cmd_stability_scan)

@@ -1,0 +1,140 @@
+"""Every matplotlib figure of the package (off-screen, saved atomically as PNG).
+
+The numerics return data (solitons, spectra, studies, run files); these functions only draw it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .output import atomic_write
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: str, dpi: int = 120) -> str:
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    _pyplot().close(fig)
+    return path
+
+
+def _title(p, **extra) -> str:
+    items = [f"alpha = {p.alpha:g}", f"delta0 = {p.delta0:g}", f"beta = {p.beta:g}", f"phi = {p.phi:g}"]
+    return ", ".join(items + [f"{k} = {v:.4g}" for k, v in extra.items()])
+
+
+def family(fam, path: str, members: int = 3) -> str:
+    """Profiles h(x) and A(x) of a few solitons and, inset, V against m (like the paper's Fig. 1)."""
+    fig, (ax_h, ax_A) = _pyplot().subplots(2, 1, figsize=(6, 6), sharex=True)
+    pick = np.unique(np.linspace(0, len(fam) - 1, min(members, len(fam))).round().astype(int))
+    for i, style in zip(pick, ("-", "--", "-.", ":")):
+        s = fam[i]
+        label = f"m = {s.m:.1f}, V = {s.V:.2f}"
+        ax_h.plot(s.x, s.h, style, label=label)
+        ax_A.plot(s.x, s.A, style, label=label)
+    ax_h.set_ylabel("h")
+    ax_A.set_ylabel("A")
+    ax_A.set_xlabel("x - x_front")
+    ax_h.legend(loc="lower left", fontsize=8)
+    inset = ax_h.inset_axes([0.1, 0.42, 0.3, 0.5])
+    inset.plot([s.m for s in fam], [s.V for s in fam], "o-", ms=3)
+    inset.set_xlabel("m", fontsize=8)
+    inset.set_ylabel("V", fontsize=8)
+    inset.tick_params(labelsize=7)
+    fig.suptitle(_title(fam[0].params), fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def dispersion(res, path: str) -> str:
+    """lambda(q): numerical (solid) and the reduced Eq. (l0) (dashed), like the paper's Fig. 2."""
+    fig, ax = _pyplot().subplots(figsize=(6, 4))
+    ax.plot(res.qs, res.lam.real, "-", label="numerical (linearized 2D equations)")
+    ax.plot(res.qs, res.reduced.growth_rate(res.qs), "--", label="reduced theory, Eq. (l0)")
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.plot([res.q_star], [res.lambda_star], "o", ms=4, label=f"q* = {res.q_star:.4g}, lambda* = {res.lambda_star:.3g}")
+    lo = min(res.lam.real.min(), 0.0)
+    ax.set_ylim(max(lo, -3 * max(abs(res.lambda_star), 1e-3)), 1.6 * max(res.lambda_star, 1e-3))
+    ax.set_xlabel("q")
+    ax.set_ylabel("lambda")
+    ax.set_title(_title(res.sol.params, m=res.sol.m), fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def alpha_scan(scan: dict, path: str) -> str:
+    """q* against alpha (the paper's Fig. 2 inset)."""
+    fig, ax = _pyplot().subplots(figsize=(5, 3.5))
+    a = [r["alpha"] for r in scan["rows"]]
+    ax.plot(a, [r["q_star"] for r in scan["rows"]], "o-", ms=3)
+    if scan["alpha_c"] is not None:
+        ax.axvline(scan["alpha_c"], ls=":", color="0.4", label=f"alpha_c = {scan['alpha_c']:.4g}")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("q*")
+    ax.set_title(f"delta0 = {scan['delta0']:g}, beta = {scan['beta']:g}, phi = {scan['phi']:g}, m = {scan['m']:g}",
+                 fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def convergence(study, path: str) -> str:
+    """Log-log plot of a study's errors (or of |successive differences|) with reference slopes."""
+    fig, ax = _pyplot().subplots(figsize=(5.5, 4.2))
+    if study.expected:
+        s = np.array([r[study.x] for r in study.rows])
+        for c in study.expected:
+            e = np.array([r[c] for r in study.rows])
+            ax.loglog(s, e, "o-", label=f"{c} (order {study.rows[-1]['p_' + c]:.2f})")
+        for p in sorted(set(study.expected.values())):
+            e0 = 0.5 * min(r[c] for r in study.rows for c in study.expected if study.expected[c] == p)
+            ax.loglog(s, e0 * (s / s[-1]) ** p, "k:", lw=0.8)
+            ax.annotate(f"slope {p}", (s[0], e0 * (s[0] / s[-1]) ** p), fontsize=8)
+        ax.set_xlabel("dt" if study.x == "dt" else "mesh size h = L / n")
+        ax.set_ylabel("error")
+    else:
+        for q in dict.fromkeys(r["quantity"] for r in study.rows):
+            rr = [r for r in study.rows if r["quantity"] == q and np.isfinite(r["diff"])]
+            ax.loglog([r["size"] for r in rr], [abs(r["diff"]) for r in rr], "o-", label=f"|diff| {q}")
+        ax.set_xlabel("mesh size")
+        ax.set_ylabel("|value(h) - value(2h)|")
+    ax.set_title(study.name.split("(")[0], fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def front_history(front: dict | None, diag: dict, rate: float, path: str, curves: int = 6) -> str:
+    """x0(y) at a few times, rms of x0 (log) with the fitted rate ``rate`` over the second half,
+    and the dominant wavelength against t (coarsening). ``front``: front.npz; ``diag``: diagnostics."""
+    fig, axes = _pyplot().subplots(1, 3, figsize=(14, 4))
+    if front is not None and len(front["t"]):
+        for k in np.unique(np.linspace(0, len(front["t"]) - 1, curves).round().astype(int)):
+            if not np.isfinite(front["x0"][k]).any():
+                continue  # no front (the avalanche stopped, or left the domain)
+            axes[0].plot(front["y"], front["x0"][k] - np.nanmean(front["x0"][k]), label=f"t = {front['t'][k]:.4g}")
+        axes[0].legend(fontsize=7)
+    axes[0].set_xlabel("y")
+    axes[0].set_ylabel("x0(y) - mean")
+    t, rms = diag["t"], diag["x0_rms"]
+    axes[1].semilogy(t, rms, "-")
+    if np.isfinite(rate):
+        t2 = t[t >= t[0] + 0.5 * (t[-1] - t[0])]
+        ok = np.isfinite(rms) & (rms > 0) & (t >= t2[0])
+        c = np.polyfit(t[ok], np.log(rms[ok]), 1)
+        axes[1].semilogy(t2, np.exp(np.polyval(c, t2)), "--", label=f"rate {rate:.3g}")
+        axes[1].legend(fontsize=8)
+    axes[1].set_xlabel("t")
+    axes[1].set_ylabel("rms of x0")
+    with np.errstate(divide="ignore"):
+        axes[2].plot(t, 2 * np.pi / diag["x0_q_dominant"], "-")
+    axes[2].set_xlabel("t")
+    axes[2].set_ylabel("dominant wavelength 2 pi / q")
+    fig.tight_layout()
+    return _save(fig, path, dpi=110)
