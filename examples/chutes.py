@@ -7,7 +7,8 @@
 Each runs ``examples/NAME.toml`` (ParaView: DIR/fields.pvd), draws h at three times
 (DIR/h_t*.png, grey: white = thick) and the front plots. The runout example also writes its
 deposit, h averaged across the chute against x, to DIR/deposit.csv, and prints where the
-deposit ends and when the avalanche stopped (A_max < 1e-3).
+deposit ends and when the avalanche stopped (A_max < 1e-3). ``--short`` (the test's mode) runs
+to t = 2 only.
 """
 import argparse
 import glob
@@ -18,7 +19,7 @@ import meshio
 import numpy as np
 
 from fem_avalanche.cli import main as cli
-from fem_avalanche.output import atomic_text, read_diagnostics
+from fem_avalanche.output import read_diagnostics, write_csv
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TIMES = {"obstacle": "0,16,30", "runout": "0,20,80", "converging": "0,14,30"}
@@ -38,19 +39,21 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("name", choices=sorted(TIMES))
     ap.add_argument("--out", required=True)
+    ap.add_argument("--short", action="store_true", help="to t = 2 only (the test's mode)")
     args = ap.parse_args()
-    rc = cli(["run", os.path.join(HERE, f"{args.name}.toml"), "--out", args.out])
+    short = ["--set", "time.t_end=2.0", "--set", "output.interval=1.0"] if args.short else []
+    rc = cli(["run", os.path.join(HERE, f"{args.name}.toml"), "--out", args.out] + short)
     if rc:
         sys.exit(rc)
-    cli(["render", args.out, "--times", TIMES[args.name]])
+    cli(["render", args.out, "--times", "0,1,2" if args.short else TIMES[args.name]])
     if args.name == "runout":
         from fem_avalanche import config
         h0 = config.load(os.path.join(args.out, "config.toml")).initial.h0
         xb, hb = deposit(args.out, h0)
-        atomic_text(os.path.join(args.out, "deposit.csv"),
-                    "x,h_mean\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(xb, hb)))
+        write_csv(os.path.join(args.out, "deposit.csv"), [dict(x=a, h_mean=b) for a, b in zip(xb, hb)])
         d = read_diagnostics(os.path.join(args.out, "diagnostics.csv"))
         stopped = d["t"][np.flatnonzero(d["A_max"] < 1e-3)[0]] if (d["A_max"] < 1e-3).any() else float("nan")
-        print(f"runout: deposit (h > h0 + 0.1) ends at x = {xb[hb > h0 + 0.1].max():.1f},"
+        thick = xb[hb > h0 + 0.1]
+        print(f"runout: deposit (h > h0 + 0.1) ends at x = {thick.max() if len(thick) else float('nan'):.1f},"
               f" peak h = {hb.max():.3f} at x = {xb[np.argmax(hb)]:.1f}; A_max < 1e-3 from t = {stopped:.1f};"
               f" A_max at the end {d['A_max'][-1]:.1e}\n  written: {os.path.join(args.out, 'deposit.csv')}")

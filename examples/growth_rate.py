@@ -1,13 +1,14 @@
 """The linear theory checked by the 2D solver: growth rates of transverse modulations of a soliton.
 
-    python examples/growth_rate.py [--q 0.06 0.08 0.1 0.15] [--dx 0.5] [--out growth_rate.csv]
+    python examples/growth_rate.py [--q 0.06 0.08 0.1 0.15] [--dx 0.5] [--out growth_rate.csv] [--short]
 
 For each q the soliton (delta0 1.15, alpha 0.08, beta -2, phi 0.5, trapped mass m = 102, the
-case of README's stability section) is extruded on a periodic strip one wavelength 2 pi/q wide,
+case of docs/stability.md) is extruded on a periodic strip one wavelength 2 pi/q wide,
 perturbed at that wavenumber and run by the 2D solver (growth.measure: lab frame, moving
 window, fixed BDF2 steps). The table compares the fitted rate with lambda(q) from
 stability.py on the line mesh; rate_early / rate_late are the fits on the two halves of the fit
 window (equal when the growth is exponential). About 10-30 minutes per q at dx = 0.5.
+``--short`` (the test's mode, seconds): q = 0.15 on a coarse half-strip to t = 4, a smoke test only.
 """
 import argparse
 import csv
@@ -32,7 +33,10 @@ def main(argv=None):
     ap.add_argument("--start", choices=("mode", "shift"), default="mode")
     ap.add_argument("--half", action="store_true", help="walled half-strip [0, pi/q]: same mode, half the cost")
     ap.add_argument("--out", default="growth_rate.csv")
+    ap.add_argument("--short", action="store_true", help="one q, coarse and brief (the test's mode)")
     args = ap.parse_args(argv)
+    if args.short:
+        args.q, args.dx, args.dx_1d, args.x_min, args.dt, args.t_end, args.half = [0.15], 1.0, 0.5, -60.0, 0.2, 4.0, True
     if os.path.exists(args.out):
         ap.error(f"--out {args.out} exists; choose another file (earlier results are kept)")
 

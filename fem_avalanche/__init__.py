@@ -1,2 +1,49 @@
-"""fem_avalanche: finite elements for the partial-fluidization model of granular avalanches."""
+"""fem_avalanche: finite elements for the partial-fluidization model of granular avalanches.
+
+The public API (everything in ``__all__``), in the order data flows::
+
+    cfg = load_config("examples/quickstart.toml", {"time.t_end": 20.0})   # config
+    sim = Simulation(cfg)                 # mesh -> model (P1System) -> stepper (BDF2)
+    summary = sim.run("runs/demo")        # output: fields.pvd, diagnostics.csv, checkpoint.npz
+    sim.h, sim.A                          # the final state on the dofs
+
+or piece by piece: ``rectangle`` / ``load_mesh`` / ``chutes.build`` -> ``P1System(domain,
+Parameters())`` -> ``BDF2(system, TimeOptions(), SolverOptions())`` -> ``advance``. Solitons:
+``find_soliton``, ``soliton_with_mass``, ``reach``; their stability: ``analyze_stability``.
+"""
+from . import chutes, plots
+from .analysis import FrontAnalysis, FrontTracker, fit_slope
+from .assembly import P1System
+from .config import Config
+from .config import load as load_config
+from .errors import AvalancheError, ConfigError, InputError, SolveError
+from .mesh import Domain, MeshError, from_settings, rectangle, refined
+from .mesh import load as load_mesh
+from .settings import (AnalysisSettings, BoundarySettings, FieldSettings, Initial, MeshSettings, OutputSettings,
+                       Parameters, SolverOptions, TimeOptions)
+from .simulation import RunError, Simulation
+from .soliton import (Soliton, SolitonError, continue_parameters, family, find_soliton, reach, soliton_with_mass,
+                      velocity_slope)
+from .stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
+from .stability import analyze as analyze_stability
+from .timestep import BDF2, State, StepReport, TimeStepError
+
 __version__ = "0.1.0"
+
+__all__ = [
+    # config
+    "Config", "load_config", "MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings",
+    "TimeOptions", "SolverOptions", "OutputSettings", "AnalysisSettings",
+    # meshes
+    "Domain", "rectangle", "load_mesh", "refined", "from_settings", "chutes",
+    # model, stepper, run
+    "P1System", "BDF2", "State", "StepReport", "Simulation",
+    # analysis and pictures
+    "FrontAnalysis", "FrontTracker", "fit_slope", "plots",
+    # solitons and their stability
+    "Soliton", "find_soliton", "soliton_with_mass", "reach", "family", "continue_parameters", "velocity_slope",
+    "TransverseStability", "StabilityResult", "analyze_stability", "reduced_theory", "scan_alpha",
+    # errors
+    "AvalancheError", "InputError", "ConfigError", "SolveError", "MeshError", "RunError", "TimeStepError",
+    "SolitonError",
+]

@@ -1,0 +1,71 @@
+"""Every example runs, in its short mode, as a user would start it (so no example rots)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES
+from fem_avalanche import config
+from fem_avalanche.output import read_diagnostics
+from fem_avalanche.simulation import Simulation
+
+
+def run_example(script, *args, cwd):
+    proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, script), *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    return proc.stdout
+
+
+def test_script_runs_from_python_and_keeps_the_final_state(tmp_path):
+    out = run_example("script.py", "--short", "--out", str(tmp_path / "run"), cwd=tmp_path)
+    assert "t = 5: front speed" in out
+    d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
+    # the state the script read from memory is the one the run saved: same mass to print precision
+    mass = float(out.split("mass ")[1].split()[0])
+    assert mass == pytest.approx(d["mass"][-1], rel=1e-6)
+
+
+def test_fig1_short(tmp_path):
+    out = run_example("fig1.py", "--short", cwd=tmp_path)
+    row = out.strip().splitlines()[-1].split()
+    assert row[:4] == ["0.5", "1.15", "0.025", "62"]
+    assert abs(float(row[5]) / 0.86 - 1) < 0.05  # V within 5% of the paper's 0.86 (docs/solitons.md: -2.5%)
+
+
+def test_growth_rate_short(tmp_path):
+    out = run_example("growth_rate.py", "--short", "--out", str(tmp_path / "g.csv"), cwd=tmp_path)
+    assert (tmp_path / "g.csv").exists() and "wrote" in out
+    rows = np.genfromtxt(tmp_path / "g.csv", delimiter=",", names=True)
+    assert rows["lambda_1d"] < 0 and rows["rate_2d"] < 0  # q = 0.15 lies outside the unstable band
+
+
+@pytest.mark.parametrize("name", ["obstacle", "runout", "converging"])
+def test_chute_examples_short(name, tmp_path):
+    out = str(tmp_path / name)
+    run_example("chutes.py", name, "--short", "--out", out, cwd=tmp_path)
+    assert os.path.exists(os.path.join(out, "front.png")) and os.path.exists(os.path.join(out, "h_t2.png"))
+    if name == "runout":
+        assert os.path.exists(os.path.join(out, "deposit.csv"))
+
+
+# The TOML examples too small to need a script: each shortened (and shrunk where its mesh is
+# large), run through the library, with mass exact.
+SHRINK = {"fig3.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "mesh.dx": 1.0},
+          "beta_sign.toml": {"mesh.Ly": 6.0}}
+
+
+@pytest.mark.parametrize("name", sorted(f for f in os.listdir(EXAMPLES) if f.endswith(".toml")))
+def test_toml_examples_load_and_run_shortened(name, tmp_path):
+    cfg = config.load(os.path.join(EXAMPLES, name))
+    if cfg.mesh.kind != "file" and cfg.mesh.Lx * cfg.mesh.Ly / cfg.mesh.dx ** 2 > 20000:
+        assert name in SHRINK, f"{name}: large mesh; give it a shrunk version in SHRINK"
+    short = dict(SHRINK.get(name, {}), **{"time.t_end": 0.5, "output.interval": 0.5})
+    cfg = config.load(os.path.join(EXAMPLES, name), short)
+    summary = Simulation(cfg).run(str(tmp_path / "run"))
+    assert summary["t"] == 0.5 and summary["steps"] > 0
+    d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
+    assert np.abs(d["mass_balance"]).max() < 1e-10
