@@ -19,11 +19,28 @@ from .config import load as load_config
 from .errors import AvalancheError, ConfigError, InputError, SolveError
 from .mesh import Domain, MeshError, from_settings, rectangle, refined
 from .mesh import load as load_mesh
-from .settings import (AnalysisSettings, BoundarySettings, FieldSettings, Initial, MeshSettings, OutputSettings,
-                       Parameters, SolverOptions, TimeOptions)
+from .settings import (
+                       AnalysisSettings,
+                       BoundarySettings,
+                       FieldSettings,
+                       Initial,
+                       MeshSettings,
+                       OutputSettings,
+                       Parameters,
+                       SolverOptions,
+                       TimeOptions,
+)
 from .simulation import RunError, Simulation
-from .soliton import (Soliton, SolitonError, continue_parameters, family, find_soliton, reach, soliton_with_mass,
-                      velocity_slope)
+from .soliton import (
+                       Soliton,
+                       SolitonError,
+                       continue_parameters,
+                       family,
+                       find_soliton,
+                       reach,
+                       soliton_with_mass,
+                       velocity_slope,
+)
 from .stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
 from .stability import analyze as analyze_stability
 from .timestep import BDF2, State, StepReport, TimeStepError

@@ -50,7 +50,8 @@ def _outline(name: str, d: dict):
         xo, dd, b = d["xo"], d["d"], d["b"]
         if not (0 < xo and xo + dd < L and 0 < b < W / 2):
             raise MeshError(f"wedge must fit inside the chute (0 < xo, xo + d < L, 0 < b < W/2), got {d}")
-        return [(0, 0), (L, 0), (L, W), (0, W)], [("polygon", [(xo, W / 2), (xo + dd, W / 2 - b), (xo + dd, W / 2 + b)])]
+        tip = [(xo, W / 2), (xo + dd, W / 2 - b), (xo + dd, W / 2 + b)]
+        return [(0, 0), (L, 0), (L, W), (0, W)], [("polygon", tip)]
     if name == "curved":
         a, lam = d["a"], d["wavelength"]
         if not (0 <= a < W / 2 and lam > 0):
@@ -111,7 +112,8 @@ def build(name: str, size: float = 1.0, path: str | None = None, **dims) -> mesh
             if kind == "circle":
                 xc, yc, r = shape
                 c = g.addPoint(xc, yc, 0)
-                q = [g.addPoint(xc + r * math.cos(a), yc + r * math.sin(a), 0) for a in (0, math.pi / 2, math.pi, 1.5 * math.pi)]
+                q = [g.addPoint(xc + r * math.cos(a), yc + r * math.sin(a), 0)
+                     for a in (0, math.pi / 2, math.pi, 1.5 * math.pi)]
                 arcs = [g.addCircleArc(q[i], c, q[(i + 1) % 4]) for i in range(4)]
             else:
                 q = [g.addPoint(x, y, 0) for x, y in shape]

@@ -12,8 +12,19 @@ import tomllib
 from dataclasses import dataclass, field, fields
 
 from .errors import ConfigError
-from .settings import (SCHEMA, SECTIONS, AnalysisSettings, BoundarySettings, FieldSettings, Initial, MeshSettings,
-                       OutputSettings, Parameters, SolverOptions, TimeOptions)
+from .settings import (
+    SCHEMA,
+    SECTIONS,
+    AnalysisSettings,
+    BoundarySettings,
+    FieldSettings,
+    Initial,
+    MeshSettings,
+    OutputSettings,
+    Parameters,
+    SolverOptions,
+    TimeOptions,
+)
 
 __all__ = ["Config", "ConfigError", "load", "defaults", "reference_table", "SCHEMA"]
 

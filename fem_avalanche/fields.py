@@ -15,6 +15,7 @@ import ast
 import math
 
 import numpy as np
+
 from .errors import InputError
 
 FUNCTIONS = {name: getattr(np, name) for name in (

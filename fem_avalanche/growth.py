@@ -25,13 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SolveError
 from .analysis import FrontTracker, fit_slope
 from .assembly import P1System
+from .errors import SolveError
 from .mesh import rectangle
-from .steady import Soliton
-from .stability import TransverseStability
 from .settings import SolverOptions, TimeOptions
+from .stability import TransverseStability
+from .steady import Soliton
 from .timestep import BDF2
 
 

@@ -24,8 +24,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-from .errors import SolveError
 from .assembly import Blocks
+from .errors import SolveError
 
 
 class LinearSolveError(SolveError):

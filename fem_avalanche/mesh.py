@@ -289,10 +289,12 @@ def _oriented_mesh(p: np.ndarray, t: np.ndarray, where: str) -> MeshTri:
     degenerate = np.abs(area) <= 1e-10 * scale
     if degenerate.any():
         k = int(np.flatnonzero(degenerate)[0])
-        raise MeshError(f"{where}: {degenerate.sum()} degenerate triangle(s) (zero area), first is element {k} at {a[k]}")
+        raise MeshError(f"{where}: {degenerate.sum()} degenerate triangle(s) (zero area),"
+                        f" first is element {k} at {a[k]}")
     if (area < 0).any() and (area > 0).any():
         k = int(np.flatnonzero(area < 0 if (area < 0).sum() < (area > 0).sum() else area > 0)[0])
-        raise MeshError(f"{where}: inverted triangle(s) (orientation differs from its neighbours), first is element {k} at {a[k]}")
+        raise MeshError(f"{where}: inverted triangle(s) (orientation differs from its neighbours),"
+                        f" first is element {k} at {a[k]}")
     return MeshTri(np.ascontiguousarray(p.T, dtype=float), np.ascontiguousarray(t.T))
 
 

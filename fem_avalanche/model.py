@@ -25,6 +25,7 @@ M-matrix, so A stays non-negative and the static deposit (A = 0) stays exactly s
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from skfem import BilinearForm, LinearForm
 from skfem.helpers import dot, grad

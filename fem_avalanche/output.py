@@ -150,7 +150,8 @@ def save_front(out_dir: str, t, y, x0) -> None:
     """front.npz: t (nt,), y (lines,), x0 (nt, lines), the leading edge at every accepted step."""
     def write(tmp):
         with open(tmp, "wb") as f:
-            np.savez(f, t=np.asarray(t, float), y=np.asarray(y, float), x0=np.asarray(x0, float).reshape(len(t), len(y)))
+            np.savez(f, t=np.asarray(t, float), y=np.asarray(y, float),
+                     x0=np.asarray(x0, float).reshape(len(t), len(y)))
     atomic_write(os.path.join(out_dir, FRONT), write)
 
 

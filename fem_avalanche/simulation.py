@@ -13,15 +13,25 @@ import time
 
 import numpy as np
 
-from .errors import SolveError
 from . import config as config_mod
-from .config import Config
 from . import fields as fields_mod
 from . import mesh as mesh_mod
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
-from .output import (DIAGNOSTICS, FRONT, DiagnosticsLog, SeriesWriter, atomic_text, load_checkpoint,
-                     load_front, read_diagnostics, save_checkpoint, save_front)
+from .config import Config
+from .errors import SolveError
+from .output import (
+    DIAGNOSTICS,
+    FRONT,
+    DiagnosticsLog,
+    SeriesWriter,
+    atomic_text,
+    load_checkpoint,
+    load_front,
+    read_diagnostics,
+    save_checkpoint,
+    save_front,
+)
 from .timestep import BDF2, State, TimeStepError, bdf_coefficients
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
@@ -85,7 +95,8 @@ class Simulation:
         wall0 = time.perf_counter()
         if restart:
             ck = load_checkpoint(out_dir)
-            state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]), dt_next=float(ck["dt_next"]),
+            state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]),
+                          dt_next=float(ck["dt_next"]),
                           steps=int(ck["steps"]), rejected=int(ck["rejected"]), error=float(ck["error"]))
             if state.u.shape != (2 * S.n,):
                 raise RunError(f"checkpoint in {out_dir} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}")

@@ -158,7 +158,7 @@ class SolitonProblem:
         N = self.N
         z = np.concatenate([h, A, [V, h0]])
         residuals = []
-        for it in range(max_iter):
+        for _ in range(max_iter):
             G, J = self._system(z, mass)
             residuals.append(float(np.linalg.norm(G)))
             if not np.isfinite(residuals[-1]):

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import SolveError
 from .assembly import P1System
+from .errors import SolveError
 from .linalg import LinearSolveError, LinearSolver
 from .settings import SolverOptions, TimeOptions
 
@@ -146,7 +146,8 @@ class BDF2:
         start = time.perf_counter()
         while True:
             if dt < opts.dt_min:
-                raise TimeStepError(f"time step {dt:.3e} fell below time.dt_min = {opts.dt_min:.1e} at t = {state.t:.6g}")
+                raise TimeStepError(f"time step {dt:.3e} fell below time.dt_min = {opts.dt_min:.1e}"
+                                    f" at t = {state.t:.6g}")
             try:
                 u, rep = self.solve_step(state, dt)
             except (NewtonError, LinearSolveError) as exc:
@@ -164,7 +165,8 @@ class BDF2:
         if opts.adaptive and np.isfinite(err) and err > 0:
             # PI step-size control (Gustafsson): smoother than err^(-1/3) alone, fewer rejections.
             e = max(err, 1e-10)
-            dt_next = dt * min(opts.max_growth, max(0.2, 0.9 * e ** (-0.7 / 3.0) * max(state.error, 1e-10) ** (0.4 / 3.0)))
+            factor = 0.9 * e ** (-0.7 / 3.0) * max(state.error, 1e-10) ** (0.4 / 3.0)
+            dt_next = dt * min(opts.max_growth, max(0.2, factor))
         dt_next = min(dt_next, opts.dt_max, opts.max_growth * dt)
         a_min = float(u[self.system.n:].min())
         if self.solver.clip_negative_A:

@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import SolveError
 from . import mesh as mesh_mod
 from .assembly import P1System
+from .errors import SolveError
 from .model import Parameters
 from .settings import SolverOptions, TimeOptions
 from .timestep import BDF2
@@ -179,7 +179,8 @@ def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int) -> F
     return fixed_step_run(S, np.concatenate([ms.h(xd, yd, 0.0), ms.A(xd, yd, 0.0)]), T, steps, load)
 
 
-def errors(dom: mesh_mod.Domain, u: np.ndarray, ms: Manufactured | None, t: float, ref: np.ndarray | None = None) -> dict:
+def errors(dom: mesh_mod.Domain, u: np.ndarray, ms: Manufactured | None, t: float,
+           ref: np.ndarray | None = None) -> dict:
     """L2 norm and H1 seminorm of u_h - u (u = h*, A* at t, or the P1 field ``ref``), 4th-order quadrature."""
     from skfem import CellBasis, ElementTriP1
 
@@ -274,7 +275,8 @@ def time_study(steps=(4, 8, 16, 32), n: int = 32, kind: str = "structured", para
     ref = solve_mms(ms, dom, T, steps[-1] * ref_factor)
     st = Study(f"time convergence, {kind} mesh {n}x{n} (MMS, BDF2, fixed steps, T = {T:g};"
                f" reference: {steps[-1] * ref_factor} steps on the same mesh)",
-               ["dt", "steps", "L2_h", "L2_A", "H1_h", "H1_A", "exact_L2_h", "exact_L2_A", "newton", "residual", "seconds"],
+               ["dt", "steps", "L2_h", "L2_A", "H1_h", "H1_A", "exact_L2_h", "exact_L2_A", "newton", "residual",
+                "seconds"],
                expected=dict(L2_h=2, L2_A=2, H1_h=2, H1_A=2), x="dt")
     for k in steps:
         run = solve_mms(ms, dom, T, k)

@@ -95,10 +95,11 @@ def test_unstructured_mesh_front_within_interpolation_error():
 def test_analyze_and_render_a_run(tmp_path, capsys):
     """A short 2D run with a modulated stripe: the run's own front columns, the offline analysis of
     its frames, and the pictures. The offline x0 of the last frame equals the in-run one."""
-    from conftest import small_config
     from fem_avalanche import analysis, cli
     from fem_avalanche.output import load_front, read_diagnostics
     from fem_avalanche.simulation import Simulation
+
+    from conftest import small_config
 
     cfg = small_config(mesh=dict(Lx=40.0, Ly=12.0, dx=0.5), initial=dict(x_center=12.0, noise=0.02),
                        time=dict(t_end=4.0, rtol=1e-2, atol=1e-2), output=dict(interval=2.0))

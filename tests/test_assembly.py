@@ -4,8 +4,9 @@ import os
 import numpy as np
 import pytest
 
-from conftest import MESHES, random_state
 from fem_avalanche import assembly, mesh, model
+
+from conftest import MESHES, random_state
 
 PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
 

@@ -7,11 +7,12 @@ import meshio
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES, MESHES, small_config
 from fem_avalanche import chutes, fields, mesh
 from fem_avalanche.cli import main
 from fem_avalanche.output import read_diagnostics
 from fem_avalanche.simulation import Simulation
+
+from conftest import EXAMPLES, MESHES, small_config
 
 L = 120.0
 
@@ -41,7 +42,8 @@ def test_shipped_chute_meshes_have_the_promised_tags(name):
             assert rest.shape[1] == 0
         elif name == "cylinder":
             assert rest.shape[1] > 20 and np.allclose(np.hypot(rest[0] - d["xo"], rest[1] - W / 2), d["r"], atol=1e-9)
-            near = np.hypot(*(dom.mesh.p[:, dom.mesh.facets] - np.array([[d["xo"]], [W / 2]])[:, :, None]).mean(1)) < d["r"] + 1
+            mid = (dom.mesh.p[:, dom.mesh.facets] - np.array([[d["xo"]], [W / 2]])[:, :, None]).mean(1)
+            near = np.hypot(*mid) < d["r"] + 1
             assert np.linalg.norm(np.diff(p[:, dom.mesh.facets[:, near]], axis=1), axis=0).mean() < 1.0  # refined
         else:
             tip, lo, hi = (d["xo"], W / 2), (d["xo"] + d["d"], W / 2 - d["b"]), (d["xo"] + d["d"], W / 2 + d["b"])
@@ -62,7 +64,8 @@ def test_chute_with_a_missing_tag_or_wrong_elements_is_refused(tmp_path):
     with pytest.raises(mesh.MeshError, match=r"lacks the boundary tag\(s\) \['outflow'\]"):
         chutes.load(path)
     quads = str(tmp_path / "quads.msh")
-    meshio.write(quads, meshio.Mesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]]), [("quad", [[0, 1, 2, 3]])]),
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]])
+    meshio.write(quads, meshio.Mesh(square, [("quad", [[0, 1, 2, 3]])]),
                  file_format="gmsh22", binary=False)
     with pytest.raises(mesh.MeshError, match="no linear triangles"):
         chutes.load(quads)

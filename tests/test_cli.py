@@ -6,8 +6,9 @@ import meshio
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES
 from fem_avalanche.cli import main
+
+from conftest import EXAMPLES
 
 TINY = ["--set", "mesh.Lx=20.0", "--set", "mesh.Ly=2.0", "--set", "mesh.dx=1.0", "--set", "time.t_end=1.0",
         "--set", "output.interval=0.5", "--set", "initial.x_center=5.0"]

@@ -6,10 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES
 from fem_avalanche import config
 from fem_avalanche.output import read_diagnostics
 from fem_avalanche.simulation import Simulation
+
+from conftest import EXAMPLES
 
 
 def run_example(script, *args, cwd):

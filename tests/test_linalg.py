@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from conftest import small_config
 from fem_avalanche.linalg import LinearSolveError, LinearSolver
 from fem_avalanche.simulation import Simulation
+
+from conftest import small_config
 
 
 @pytest.fixture(scope="module")

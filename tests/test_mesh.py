@@ -5,8 +5,9 @@ import meshio
 import numpy as np
 import pytest
 
-from conftest import MESHES
 from fem_avalanche import mesh
+
+from conftest import MESHES
 
 
 def test_structured_periodic_dof_count():

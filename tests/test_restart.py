@@ -1,9 +1,10 @@
 """A run stopped at a checkpoint and restarted repeats the uninterrupted run to round-off."""
 import numpy as np
 
-from conftest import small_config
 from fem_avalanche.output import load_checkpoint, load_front, read_diagnostics
 from fem_avalanche.simulation import Simulation
+
+from conftest import small_config
 
 
 def test_restart_reproduces_uninterrupted_run(tmp_path):
@@ -19,10 +20,12 @@ def test_restart_reproduces_uninterrupted_run(tmp_path):
     assert a["states"][-1].shape == b["states"][-1].shape
     assert np.abs(a["states"][-1] - b["states"][-1]).max() <= 1e-12 * np.abs(a["states"][-1]).max()
     assert a["times"][-1] == b["times"][-1] == 6.0
-    da, db = read_diagnostics(str(tmp_path / "full" / "diagnostics.csv")), read_diagnostics(str(tmp_path / "split" / "diagnostics.csv"))
+    da = read_diagnostics(str(tmp_path / "full" / "diagnostics.csv"))
+    db = read_diagnostics(str(tmp_path / "split" / "diagnostics.csv"))
     np.testing.assert_array_equal(da["step"], db["step"])  # no rows lost or repeated
     np.testing.assert_allclose(da["t"], db["t"], rtol=1e-14)
-    assert (tmp_path / "split" / "fields_000002.vtu").exists() and not (tmp_path / "split" / "fields_000003.vtu").exists()
+    split = tmp_path / "split"
+    assert (split / "fields_000002.vtu").exists() and not (split / "fields_000003.vtu").exists()
     fa, fb = load_front(str(tmp_path / "full")), load_front(str(tmp_path / "split"))
     np.testing.assert_allclose(fa["t"], fb["t"], rtol=1e-14)  # x0(y, t) at every step, none repeated
     np.testing.assert_allclose(fa["x0"], fb["x0"], rtol=1e-10)

@@ -5,10 +5,11 @@ import os
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES, MESHES, small_config
 from fem_avalanche import config
 from fem_avalanche.output import read_diagnostics
 from fem_avalanche.simulation import Simulation
+
+from conftest import EXAMPLES, MESHES, small_config
 
 SHORT = dict(time=dict(t_end=4.0, rtol=1e-2, atol=1e-2), output=dict(interval=2.0))
 

@@ -57,7 +57,8 @@ def cmd_analyze(args) -> int:
     rows = out["rows"]
     last = rows[-1]
     rate = fit_slope([r["t"] for r in rows], [r["x0_rms"] for r in rows], log=True, min_points=3)
-    print(f"analyzed {len(rows)} frames (t = {rows[0]['t']:g} .. {last['t']:g}): at the end x0 mean {last['x0_mean']:.5g},"
+    print(f"analyzed {len(rows)} frames (t = {rows[0]['t']:g} .. {last['t']:g}):"
+          f" at the end x0 mean {last['x0_mean']:.5g},"
           f" rms {last['x0_rms']:.3g}, dominant q {last['x0_q_dominant']:.4g}, {int(last['fingers'])} fingers;"
           f" rms growth rate over the second half {rate:.3g}\n"
           f"  written: {os.path.join(args.dir, 'front_frames.csv')}, front_frames.npz")

@@ -112,7 +112,8 @@ def cmd_stability(args) -> int:
     plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
     r = res.reduced
     print(f"stability of the soliton m = {s.m:.5g}, h0 = {s.h0:.5g}, V = {s.V:.5g}:\n"
-          f"  q* = {res.q_star:.5g}, lambda* = {res.lambda_star:.5g}; translation mode lambda(0) = {res.goldstone:.1e}\n"
+          f"  q* = {res.q_star:.5g}, lambda* = {res.lambda_star:.5g};"
+          f" translation mode lambda(0) = {res.goldstone:.1e}\n"
           f"  reduced theory: zeta1 = {r.zeta1:.4g}, zeta2 = {r.zeta2:.4g}, tau = {r.tau:.4g},"
           f" V_m = {r.V_m:.4g}; 2 V_h zeta1 / V = {r.criterion:.3g}"
           f" ({'unstable' if r.criterion > 1 else 'stable'} by Eq. 14)\n"
@@ -140,7 +141,8 @@ def cmd_stability_scan(args) -> int:
     write_csv(os.path.join(args.out, "scan.csv"), [{k: float(v) for k, v in r.items()} for r in scan["rows"]])
     write_json(os.path.join(args.out, "scan.json"), {k: v for k, v in scan.items() if k != "rows"})
     plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
-    print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan['alpha_c']} (numerical, where lambda ~ c q^2 changes sign),"
+    print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan['alpha_c']}"
+          " (numerical, where lambda ~ c q^2 changes sign),"
           f" {scan['alpha_c_reduced']} (reduced criterion 2 V_h zeta1 / V = 1)\n"
           f"  written: {os.path.join(args.out, 'scan.csv')}, scan.json, scan.png")
     return 0
