@@ -8,7 +8,7 @@ iterations per Newton iteration, the wall time, and the wall time extrapolated t
 average cost per unit of simulated time of the part run. The step size is set first by the
 front crossing mesh nodes, later also by the growing avalanche and its fingers (in the dx = 2
 run it fell from 0.25 to 0.08), so a part run underestimates the whole. Measured runs, and the
-resolution they would need: README, "The paper's Fig. 3".
+resolution they would need: docs/fingering.md.
 """
 import argparse
 import csv

@@ -11,7 +11,7 @@ or piece by piece: ``rectangle`` / ``load_mesh`` / ``chutes.build`` -> ``P1Syste
 Parameters())`` -> ``BDF2(system, TimeOptions(), SolverOptions())`` -> ``advance``. Solitons:
 ``find_soliton``, ``soliton_with_mass``, ``reach``; their stability: ``analyze_stability``.
 """
-from . import chutes, plots
+from . import chutes, plots, settings
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -19,28 +19,10 @@ from .config import load as load_config
 from .errors import AvalancheError, ConfigError, InputError, SolveError
 from .mesh import Domain, MeshError, from_settings, rectangle, refined
 from .mesh import load as load_mesh
-from .settings import (
-                       AnalysisSettings,
-                       BoundarySettings,
-                       FieldSettings,
-                       Initial,
-                       MeshSettings,
-                       OutputSettings,
-                       Parameters,
-                       SolverOptions,
-                       TimeOptions,
-)
+from .settings import *  # noqa: F403  (the section dataclasses: settings.__all__)
 from .simulation import RunError, Simulation
-from .soliton import (
-                       Soliton,
-                       SolitonError,
-                       continue_parameters,
-                       family,
-                       find_soliton,
-                       reach,
-                       soliton_with_mass,
-                       velocity_slope,
-)
+from .soliton import (Soliton, SolitonError, continue_parameters, family, find_soliton, reach, soliton_with_mass,
+                      velocity_slope)
 from .stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
 from .stability import analyze as analyze_stability
 from .timestep import BDF2, State, StepReport, TimeStepError
@@ -49,8 +31,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     # config
-    "Config", "load_config", "MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings",
-    "TimeOptions", "SolverOptions", "OutputSettings", "AnalysisSettings",
+    "Config", "load_config", *settings.__all__,
     # meshes
     "Domain", "rectangle", "load_mesh", "refined", "from_settings", "chutes",
     # model, stepper, run

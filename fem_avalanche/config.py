@@ -155,3 +155,4 @@ def reference_table() -> str:
     for name, cls in SECTIONS.items():
         rows += [f"| `{name}.{f.name}` | {show(f.default)} | {f.metadata['doc']} |" for f in fields(cls)]
     return "\n".join(rows) + "\n"
+

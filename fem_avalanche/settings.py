@@ -14,6 +14,9 @@ import numpy as np
 
 from .errors import ConfigError
 
+__all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings", "TimeOptions",
+           "SolverOptions", "OutputSettings", "AnalysisSettings"]
+
 MESH_KINDS = ("rectangle", "unstructured", "file")
 SIDE_VALUES = ("periodic", "wall", "inflow", "outflow")
 
