@@ -21,8 +21,16 @@ from .mesh import Domain, MeshError, from_settings, rectangle, refined
 from .mesh import load as load_mesh
 from .settings import *  # noqa: F403  (the section dataclasses: settings.__all__)
 from .simulation import RunError, Simulation
-from .soliton import (Soliton, SolitonError, continue_parameters, family, find_soliton, reach, soliton_with_mass,
-                      velocity_slope)
+from .soliton import (
+    Soliton,
+    SolitonError,
+    continue_parameters,
+    family,
+    find_soliton,
+    reach,
+    soliton_with_mass,
+    velocity_slope,
+)
 from .stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
 from .stability import analyze as analyze_stability
 from .timestep import BDF2, State, StepReport, TimeStepError
