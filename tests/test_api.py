@@ -1,0 +1,62 @@
+"""The scripted route: the public API is complete, safe to misuse, and keeps the final state."""
+import os
+
+import numpy as np
+import pytest
+
+import fem_avalanche as fa
+from fem_avalanche.output import load_checkpoint
+
+from conftest import MESHES, small_config
+
+
+def test_public_names_exist():
+    missing = [n for n in fa.__all__ if not hasattr(fa, n)]
+    assert not missing
+
+
+def test_stepper_on_an_inflow_domain_needs_the_inflow_values():
+    dom = fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))
+    system = fa.P1System(dom, fa.Parameters())
+    assert len(system.dirichlet) > 0
+    with pytest.raises(ValueError, match="u_dirichlet"):
+        fa.BDF2(system)
+    stepper = fa.BDF2(system, u_dirichlet=(2.0, 0.0))
+    u = stepper.initial_state(np.concatenate([np.full(system.n, 3.0), np.ones(system.n)])).u
+    assert np.all(u[system.dirichlet] == 2.0) and np.all(u[system.n + system.dirichlet] == 0.0)
+
+
+def test_advance_defaults_to_time_t_end():
+    dom = fa.rectangle(20.0, 1.0, 1.0)
+    stepper = fa.BDF2(fa.P1System(dom, fa.Parameters()), fa.TimeOptions(t_end=0.3), fa.SolverOptions(linear="direct"))
+    state = stepper.advance(stepper.initial_state(fa.Initial(x_center=5.0, width=5.0)(dom)))
+    assert state.t == pytest.approx(0.3, rel=1e-12)
+
+
+def test_settings_check_their_ranges_from_python_too():
+    with pytest.raises(fa.ConfigError, match="time.dt_init"):
+        fa.TimeOptions(dt_init=10.0)
+    with pytest.raises(fa.ConfigError, match="solver.linear"):
+        fa.SolverOptions(linear="cholesky")
+    with pytest.raises(fa.ConfigError, match="parameters.phi"):
+        fa.Parameters(phi=0.0)
+    with pytest.raises(fa.ConfigError, match="mesh.gamma"):
+        fa.Config().updated(mesh=dict(gamma=1.0))
+
+
+def test_config_round_trips_through_toml(tmp_path):
+    cfg = small_config(mesh=dict(Lx=40.0, dy=0.25), fields=dict(phi='0.5 + 0.0 * x'), time=dict(adaptive=False))
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    assert fa.load_config(str(path)) == cfg
+
+
+def test_run_keeps_the_final_state(tmp_path):
+    cfg = small_config(mesh=dict(Lx=30.0, Ly=2.0, dx=1.0), initial=dict(x_center=8.0), time=dict(t_end=1.0),
+                       output=dict(interval=1.0))
+    sim = fa.Simulation(cfg)
+    summary = sim.run(str(tmp_path))
+    ck = load_checkpoint(str(tmp_path))
+    np.testing.assert_array_equal(sim.state.u, ck["states"][-1])
+    np.testing.assert_array_equal(np.concatenate([sim.h, sim.A]), sim.state.u)
+    assert summary["t"] == sim.state.t == 1.0
