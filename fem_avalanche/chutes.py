@@ -78,11 +78,10 @@ def build(name: str, size: float = 1.0, path: str | None = None, **dims) -> mesh
     if not size > 0:
         raise MeshError(f"mesh size must be > 0, got {size}")
     outer, obstacles = _outline(name, d)
-    import gmsh
-
-    gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
+    pts = [p for part in (outer[1:] if outer[0] == "curved" else [outer]) for p in part]
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    mesh_mod.check_size(1.2 * (max(xs) - min(xs)) * (max(ys) - min(ys)) / (0.87 * size**2), "--size")
+    with mesh_mod.gmsh_session() as gmsh:
         gmsh.model.add(name)
         g = gmsh.model.geo
         inflow, outflow, walls = [], [], []
@@ -151,8 +150,6 @@ def build(name: str, size: float = 1.0, path: str | None = None, **dims) -> mesh
             if path is not None:
                 from .output import atomic_write
                 atomic_write(path, lambda t: os.replace(target, t))
-    finally:
-        gmsh.finalize()
     dom.source = f"{name} chute ({', '.join(f'{k} {v:g}' for k, v in d.items())}), size {size:g}"
     return dom
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 
 from .errors import ConfigError
 from .settings import (
+    MAX_FRAMES,
     SCHEMA,
     SECTIONS,
     AnalysisSettings,
@@ -46,6 +47,12 @@ class Config:
     solver: SolverOptions = field(default_factory=SolverOptions)
     output: OutputSettings = field(default_factory=OutputSettings)
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
+
+    def __post_init__(self):
+        frames = self.time.t_end / self.output.interval
+        if not frames <= MAX_FRAMES:
+            raise ConfigError(f"output.interval = {self.output.interval:g} with time.t_end = {self.time.t_end:g}"
+                              f" gives {frames:.3g} output frames; at most {MAX_FRAMES}")
 
     @classmethod
     def from_dict(cls, data: dict) -> Config:
@@ -114,7 +121,11 @@ def load(path: str | None, overrides=()) -> Config:
             with open(path, "rb") as f:
                 data = tomllib.load(f)
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path}: not a TOML text file (not UTF-8 text)") from None
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
         base = os.path.dirname(os.path.abspath(path))
         for section, entries in data.items():
             if not isinstance(entries, dict):

@@ -24,20 +24,44 @@ CONSTANTS = {"pi": math.pi, "e": math.e}
 FIELD_NAMES = ("phi", "delta0")
 _NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.Call, ast.Name, ast.Load, ast.Constant,
           ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd, ast.Mod,
-          ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.BoolOp, ast.And, ast.Or)
+          ast.Lt, ast.LtE, ast.Gt, ast.GtE)
+MAX_LENGTH, MAX_NODES, MAX_DEPTH = 2000, 400, 40  # bounds on an expression's text and tree
 
 
 class FieldError(InputError):
     pass
 
 
+def _depth(tree) -> int:
+    deepest, stack = 0, [(tree, 1)]
+    while stack:
+        node, d = stack.pop()
+        deepest = max(deepest, d)
+        stack.extend((child, d + 1) for child in ast.iter_child_nodes(node))
+    return deepest
+
+
 def compile_expression(text: str, key: str):
-    """Parse ``text`` into f(x, y) -> array; a FieldError names ``key`` and the bad part."""
+    """Parse ``text`` into f(x, y) -> array; a FieldError names ``key`` and the bad part.
+
+    Numbers become numpy floats, so overflow gives inf and 1/0 gives inf (refused later where
+    the field must be finite), never an exception or an unbounded integer power."""
+    if len(text) > MAX_LENGTH:
+        raise FieldError(f"{key}: expression of {len(text)} characters; at most {MAX_LENGTH}")
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
         raise FieldError(f"{key}: cannot parse {text!r}: {exc.msg}") from None
-    for node in ast.walk(tree):
+    except (RecursionError, MemoryError, ValueError):
+        raise FieldError(f"{key}: expression too deeply nested: {text[:60]!r}...") from None
+    nodes = list(ast.walk(tree))
+    if len(nodes) > MAX_NODES or _depth(tree) > MAX_DEPTH:
+        raise FieldError(f"{key}: expression too large ({len(nodes)} parts, nesting {_depth(tree)};"
+                         f" at most {MAX_NODES} and {MAX_DEPTH})")
+    constants = {}
+    for node in nodes:
+        if isinstance(node, (ast.BoolOp, ast.And, ast.Or)):
+            raise FieldError(f"{key}: 'and'/'or' are not allowed in {text!r}; use where(condition, a, b)")
         if not isinstance(node, _NODES):
             raise FieldError(f"{key}: {type(node).__name__} is not allowed in {text!r}")
         if isinstance(node, ast.Name) and node.id not in ("x", "y", *FUNCTIONS, *CONSTANTS):
@@ -45,14 +69,25 @@ def compile_expression(text: str, key: str):
                              f" (allowed: x, y, {', '.join([*CONSTANTS, *FUNCTIONS])})")
         if isinstance(node, ast.Call) and not (isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS):
             raise FieldError(f"{key}: only the functions {', '.join(FUNCTIONS)} may be called in {text!r}")
-        if isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
-            raise FieldError(f"{key}: constant {node.value!r} is not a number in {text!r}")
+        if isinstance(node, ast.Constant):
+            if not isinstance(node.value, (int, float)) or isinstance(node.value, bool):
+                raise FieldError(f"{key}: constant {node.value!r} is not a number in {text!r}")
+            name = f"_c{len(constants)}"
+            constants[name] = np.float64(float(node.value)) if abs(node.value) < 1e308 else np.float64(np.inf)
+            node.__class__, node.id, node.ctx = ast.Name, name, ast.Load()  # a name bound to a numpy float
     code = compile(tree, f"<{key}>", "eval")
+    namespace = dict(FUNCTIONS, **CONSTANTS, **constants)
 
     def f(x, y):
-        with np.errstate(all="ignore"):
-            v = eval(code, {"__builtins__": {}}, dict(FUNCTIONS, **CONSTANTS, x=x, y=y))
-        return np.broadcast_to(np.asarray(v, dtype=float), np.shape(x)).copy()
+        try:
+            with np.errstate(all="ignore"):
+                v = eval(code, {"__builtins__": {}}, dict(namespace, x=x, y=y))
+            return np.broadcast_to(np.asarray(v, dtype=float), np.shape(x)).copy()
+        except Exception as exc:  # wrong arguments, shapes or types: name the key, not numpy
+            raise FieldError(f"{key}: cannot evaluate {text!r}: {exc}") from None
+
+    probe = np.array([0.0, 0.5, 1.0])
+    f(probe, probe)  # wrong arguments are found now, not on the mesh
     return f
 
 

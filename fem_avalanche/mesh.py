@@ -11,8 +11,11 @@ that is not periodic must carry one of them.
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import tempfile
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -25,6 +28,19 @@ from .errors import InputError
 
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")
+BYTES_PER_NODE = 3000  # a run's peak memory per node, measured (docs/performance.md: 1.9-2.8 GB at 800k)
+
+
+def check_size(nodes: float, key: str) -> None:
+    """Refuse, before allocating, a mesh whose run would not fit in this machine's memory."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        total = 16 * 2**30
+    need = nodes * BYTES_PER_NODE
+    if not need <= 0.8 * total:
+        raise MeshError(f"{key} gives about {nodes:.3g} nodes, which would need about {need / 2**30:.3g} GB;"
+                        f" this machine has {total / 2**30:.3g} GB")
 
 
 class MeshError(InputError):
@@ -103,12 +119,17 @@ def rectangle(Lx: float, Ly: float, dx: float, dy: float | None = None, diagonal
     matters on very elongated cells, where parallel diagonals make transverse modes drift in y).
     ``sides``: left/right/bottom/top = "periodic" (default) | "wall" | "inflow" | "outflow".
     """
+    dy_key = "dx" if dy is None else "dy"
     dy = dx if dy is None else dy
-    for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", dx), ("dy", dy)):
+    for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", dx), (dy_key, dy)):
         if not val > 0:
             raise MeshError(f"mesh.{name} must be > 0, got {val}")
     if diagonals not in ("parallel", "checker"):
         raise MeshError(f"mesh diagonals must be 'parallel' or 'checker', got {diagonals!r}")
+    check_size((Lx / dx + 1) * (Ly / dy + 1), "mesh.dx" if dx <= dy else f"mesh.{dy_key}")
+    for name, L, h in (("dx", Lx, dx), (dy_key, Ly, dy)):
+        if h > L:
+            raise MeshError(f"mesh.{name} = {h:g} is larger than the domain ({L:g})")
     nx, ny = max(1, round(Lx / dx)), max(1, round(Ly / dy))
     mesh = MeshTri.init_tensor(np.linspace(0, Lx, nx + 1), np.linspace(0, Ly, ny + 1))
     if diagonals == "checker":
@@ -132,12 +153,11 @@ def gmsh_rectangle(Lx: float, Ly: float, size: float, path: str | None = None, *
     for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", size)):
         if not val > 0:
             raise MeshError(f"mesh.{name} must be > 0, got {val}")
+    check_size(1.2 * Lx * Ly / (0.87 * size**2), "mesh.dx")  # about 1.15 nodes per size^2 from gmsh
+    if size > min(Lx, Ly):
+        raise MeshError(f"mesh.dx = {size:g} is larger than the domain ({Lx:g} x {Ly:g})")
     sides = _sides(sides)
-    import gmsh
-
-    gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
+    with gmsh_session() as gmsh:
         gmsh.model.add("rectangle")
         g = gmsh.model.geo
         pts = [g.addPoint(x, y, 0) for x, y in ((0, 0), (Lx, 0), (Lx, Ly), (0, Ly))]
@@ -164,10 +184,27 @@ def gmsh_rectangle(Lx: float, Ly: float, size: float, path: str | None = None, *
             gmsh.write(target)
             periodic = ("x" if sides["left"] == "periodic" else "") + ("y" if sides["bottom"] == "periodic" else "")
             dom = load(target, periodic=periodic)
-    finally:
-        gmsh.finalize()
     dom.source = f"gmsh rectangle {Lx:g}x{Ly:g}, size {size:g}"
     return dom
+
+
+@contextlib.contextmanager
+def gmsh_session():
+    """gmsh, initialized for one mesh. Ctrl-C interrupts it (gmsh's own handler ends the process
+    before anything is written); Python's handler is restored afterwards, so a run that follows
+    still saves its state on Ctrl-C."""
+    import gmsh
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT) if main else None
+    gmsh.initialize(interruptible=main)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        yield gmsh
+    finally:
+        gmsh.finalize()
+        if main:
+            signal.signal(signal.SIGINT, previous)
 
 
 def refined(domain: Domain, times: int = 1) -> Domain:
@@ -201,8 +238,8 @@ def load(path: str, periodic: str = "") -> Domain:
         raise MeshError(f"mesh file not found: {path}")
     try:
         m = meshio.read(path)
-    except Exception as exc:  # meshio raises a zoo of types
-        raise MeshError(f"cannot read mesh file {path}: {exc}") from exc
+    except (Exception, SystemExit) as exc:  # meshio raises a zoo of types, and exits on some files
+        raise MeshError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
     kinds = {c.type for c in m.cells}
     if "triangle" not in kinds:
         raise MeshError(f"{path}: no linear triangles (element types found: {sorted(kinds) or 'none'})")

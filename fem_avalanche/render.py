@@ -17,7 +17,8 @@ import numpy as np
 
 from . import config as config_mod
 from .analysis import fit_slope
-from .output import FRONT, PVD, atomic_write, load_front, write_csv
+from .errors import InputError
+from .output import FRONT, PVD, atomic_write, load_front, read_frame, write_csv
 
 FRAME_COLUMNS = ["t", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms"]
 
@@ -26,9 +27,15 @@ def series(run_dir: str) -> list[tuple[float, str]]:
     """(t, path) of every frame listed in fields.pvd."""
     path = os.path.join(run_dir, PVD)
     if not os.path.exists(path):
-        raise FileNotFoundError(f"no {PVD} in {run_dir}: not a run directory")
-    root = ET.parse(path).getroot()
-    return [(float(d.get("timestep")), os.path.join(run_dir, d.get("file"))) for d in root.iter("DataSet")]
+        raise InputError(f"no {PVD} in {run_dir}: not a run directory")
+    try:
+        entries = [(float(d.get("timestep")), os.path.join(run_dir, d.get("file")))
+                   for d in ET.parse(path).getroot().iter("DataSet")]
+    except (ET.ParseError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable PVD index ({exc})") from None
+    if not entries:
+        raise InputError(f"{path}: lists no frames")
+    return entries
 
 
 def _run_config(run_dir: str):
@@ -37,8 +44,6 @@ def _run_config(run_dir: str):
 
 def analyze_run(run_dir: str, threshold: float | None = None, field: str | None = None) -> dict:
     """Front analysis of each saved frame; writes front_frames.csv and front_frames.npz."""
-    import meshio
-
     from .analysis import FrontAnalysis
     from .mesh import from_settings
 
@@ -49,7 +54,7 @@ def analyze_run(run_dir: str, threshold: float | None = None, field: str | None 
                        a.lines or None)
     rows, x0s = [], []
     for t, path in series(run_dir):
-        m = meshio.read(path)
+        m = read_frame(path)
         row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], h0)
         rows.append(dict(t=t, **row))
         x0s.append(x0)
@@ -76,6 +81,7 @@ def frames(run_dir: str, times, out_dir: str | None = None, size=(900, 700)) -> 
     written = []
     for t in times:
         tf, path = _nearest(entries, t)
+        read_frame(path)  # a clear error for a missing or corrupt frame
         grid = pv.read(path)
         pl = pv.Plotter(off_screen=True, window_size=size)
         pl.set_background("#202020")
@@ -91,9 +97,8 @@ def frames(run_dir: str, times, out_dir: str | None = None, size=(900, 700)) -> 
 
 
 def _h_range(entries):
-    import meshio
-    first = meshio.read(entries[0][1]).point_data["h"]
-    last = meshio.read(entries[-1][1]).point_data["h"]
+    first = read_frame(entries[0][1]).point_data["h"]
+    last = read_frame(entries[-1][1]).point_data["h"]
     return float(min(first.min(), last.min())), float(max(first.max(), last.max()))
 
 
@@ -102,6 +107,8 @@ def animation(run_dir: str, path: str | None = None, size=(800, 600), fps: int =
     import pyvista as pv
 
     entries = series(run_dir)
+    for _, f in entries:
+        read_frame(f)  # every frame whole before the GIF is begun
     lo, hi = _h_range(entries)
     path = path or os.path.join(run_dir, "h.gif")
 

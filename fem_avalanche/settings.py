@@ -18,6 +18,8 @@ __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySe
            "SolverOptions", "OutputSettings", "AnalysisSettings"]
 
 MESH_KINDS = ("rectangle", "unstructured", "file")
+MAX_FRAMES = 100_000  # output frames of one run
+MAX_LINES = 100_000  # sampling lines of the front analysis
 SIDE_VALUES = ("periodic", "wall", "inflow", "outflow")
 
 
@@ -162,6 +164,7 @@ class Initial(_Section):
             _require(getattr(self, name) > 0, f"initial.{name}", f"must be > 0, got {getattr(self, name)}")
         _require(self.A0 >= 0, "initial.A0", f"must be >= 0, got {self.A0}")
         _require(0 <= self.noise < 1, "initial.noise", f"must be in [0, 1), got {self.noise}")
+        _require(0 <= self.seed < 2**63, "initial.seed", f"must be in [0, 2^63), got {self.seed}")
 
     def stripe(self, x: np.ndarray, Lx: float | None) -> np.ndarray:
         d = x - self.x_center
@@ -255,7 +258,8 @@ class AnalysisSettings(_Section):
         _require(self.front_field in ("A", "h"), "analysis.front_field",
                  f"must be 'A' or 'h', got {self.front_field!r}")
         _require(self.front_threshold > 0, "analysis.front_threshold", f"must be > 0, got {self.front_threshold}")
-        _require(self.lines >= 0, "analysis.lines", f"must be >= 0 (0: automatic), got {self.lines}")
+        _require(0 <= self.lines <= MAX_LINES, "analysis.lines",
+                 f"must be in [0, {MAX_LINES}] (0: automatic), got {self.lines}")
 
 
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,

@@ -8,6 +8,7 @@ error is raised, so nothing computed is lost.
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -19,16 +20,20 @@ from . import mesh as mesh_mod
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
-from .errors import SolveError
+from .errors import InputError, SolveError
 from .output import (
+    CHECKPOINT,
     DIAGNOSTICS,
     FRONT,
+    STOPPED,
     DiagnosticsLog,
     SeriesWriter,
     atomic_text,
+    count_rows,
     load_checkpoint,
     load_front,
     read_diagnostics,
+    run_lock,
     save_checkpoint,
     save_front,
 )
@@ -64,7 +69,23 @@ class Simulation:
         self.system = S = P1System(self.domain, self.params, fields=self.fields)
         h_in = cfg.boundary.h_in or self.initial.h0
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
+        self.u0 = self._initial_state()
         self.state: State | None = None
+
+    def _initial_state(self) -> np.ndarray:
+        """u0 of [initial], refused if the stripe lies off the mesh or is too narrow for it."""
+        ini, dom = self.initial, self.domain
+        x0, x1, _, _ = dom.bbox
+        if not 0.0 <= ini.x_center <= x1 - x0:
+            raise InputError(f"initial.x_center = {ini.x_center:g} lies outside the mesh (0 to {x1 - x0:g}"
+                             " from its left end)")
+        u0 = ini(dom)
+        A_max = float(u0[dom.ndof:].max()) if dom.ndof else 0.0
+        if ini.A0 > 0 and A_max < 0.5 * ini.A0 * (1 - ini.noise):
+            raise InputError(f"the mesh ({dom.describe().split(':')[0]}) does not resolve the initial stripe"
+                             f" (initial.width = {ini.width:g}): its largest nodal A is {A_max:.3g} of A0 ="
+                             f" {ini.A0:g}; refine mesh.dx")
+        return u0
 
     @property
     def h(self) -> np.ndarray:
@@ -78,40 +99,74 @@ class Simulation:
         a = self.cfg.analysis
         return FrontAnalysis(self.domain, a.front_threshold, a.front_field, self.initial.h0, a.lines or None)
 
-    def output_times(self, start_index: int) -> list[tuple[int, float]]:
+    def output_times(self, start_index: int):
+        """(k, t_k = k interval) from start_index on, below t_end, then (k, t_end)."""
         dt, t_end = self.cfg.output.interval, self.cfg.time.t_end
-        out, k = [], start_index
+        k = start_index
         while k * dt < t_end - 1e-9 * dt:
-            out.append((k, k * dt))
+            yield k, k * dt
             k += 1
-        return out + [(k, t_end)]
+        yield k, t_end
+
+    def _next_output(self, t: float, entries: list) -> int:
+        """The first output index due after a checkpoint at t (the interval may have changed)."""
+        dt, eps = self.cfg.output.interval, 1e-9 * max(1.0, t)
+        k = max(0, math.ceil((t - eps) / dt))
+        if entries and entries[-1][0] >= min(k * dt, self.cfg.time.t_end) - eps:
+            k += 1
+        return k
+
+    def restore(self, out_dir: str):
+        """The checkpoint, checked against this mesh, this config and the files it refers to."""
+        S = self.system
+        ck = load_checkpoint(out_dir)
+        state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]),
+                      dt_next=float(ck["dt_next"]), steps=int(ck["steps"]), rejected=int(ck["rejected"]),
+                      error=float(ck["error"]))
+        path = os.path.join(out_dir, CHECKPOINT)
+        if state.u.shape != (2 * S.n,):
+            raise InputError(f"{path} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}: not this run's")
+        if not self.cfg.time.t_end > state.t * (1 + 1e-12):
+            raise InputError(f"time.t_end = {self.cfg.time.t_end:g} is not after the checkpoint's"
+                             f" t = {state.t:g} ({path})")
+        entries = list(zip(ck["entry_t"].tolist(), ck["entry_file"].tolist()))
+        for _, name in entries:
+            if not os.path.isfile(os.path.join(out_dir, name)):
+                raise InputError(f"{os.path.join(out_dir, name)}: missing, but fields.pvd of the checkpointed run"
+                                 " lists it; restore it or start a new run")
+        rows = count_rows(os.path.join(out_dir, DIAGNOSTICS))
+        if rows < state.steps:
+            raise InputError(f"{os.path.join(out_dir, DIAGNOSTICS)} has {rows} rows, the checkpoint {state.steps}"
+                             " steps: restore it or start a new run")
+        return ck, state, entries
 
     def run(self, out_dir: str, restart: bool = False, progress=None) -> dict:
-        S, dom = self.system, self.domain
+        """Run to time.t_end (or continue from DIR/checkpoint.npz); the directory is locked meanwhile."""
         os.makedirs(out_dir, exist_ok=True)
+        with run_lock(out_dir):
+            return self._run(out_dir, restart, progress)
+
+    def _run(self, out_dir: str, restart: bool, progress) -> dict:
+        S, dom = self.system, self.domain
         tracker = FrontTracker(dom, S.mass)
         edge = self.front_analysis()
         front_t, front_x0 = [], []
         wall0 = time.perf_counter()
         if restart:
-            ck = load_checkpoint(out_dir)
-            state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]),
-                          dt_next=float(ck["dt_next"]),
-                          steps=int(ck["steps"]), rejected=int(ck["rejected"]), error=float(ck["error"]))
-            if state.u.shape != (2 * S.n,):
-                raise RunError(f"checkpoint in {out_dir} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}")
+            ck, state, entries = self.restore(out_dir)
             tracker.previous = ck["front"] if ck["front"].size else None
             edge.previous = ck["edge"] if ck.get("edge", np.zeros(0)).size else None  # older checkpoints lack it
             if os.path.exists(os.path.join(out_dir, FRONT)):
                 fr = load_front(out_dir)
                 keep = fr["t"] <= state.t * (1 + 1e-12)
                 front_t, front_x0 = list(fr["t"][keep]), list(fr["x0"][keep])
-            writer = SeriesWriter(out_dir, dom, list(zip(ck["entry_t"].tolist(), ck["entry_file"].tolist())))
-            mass0, next_out, wall_before = float(ck["mass0"]), int(ck["next_output"]), float(ck["wall"])
+            writer = SeriesWriter(out_dir, dom, entries)
+            mass0, wall_before = float(ck["mass0"]), float(ck["wall"])
+            next_out = self._next_output(state.t, entries)
             discharge = list(ck["discharge"]) if "discharge" in ck else [0.0, 0.0]  # older checkpoints lack it
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS, keep_rows=state.steps)
         else:
-            state = self.stepper.initial_state(self.initial(dom))
+            state = self.stepper.initial_state(self.u0)
             writer = SeriesWriter(out_dir, dom)
             mass0, next_out, wall_before = S.total_mass(state.u), 0, 0.0
             discharge = [0.0, 0.0]
@@ -120,8 +175,12 @@ class Simulation:
             x0 = edge.positions(state.u[: S.n][dom.dof], state.u[S.n:][dom.dof])
             front_t, front_x0 = [state.t], [x0]
         atomic_text(os.path.join(out_dir, "config.toml"), self.cfg.to_toml())
+        stale = os.path.join(out_dir, STOPPED)
+        if os.path.exists(stale):
+            os.unlink(stale)
+        latest = [state]  # the last accepted state, whatever stops the run
 
-        def checkpoint(state, next_output):
+        def checkpoint(state):
             save_front(out_dir, front_t, edge.y, front_x0)
             self.stepper.linear.reset()  # the restarted run starts from fresh hierarchies too
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
@@ -130,7 +189,7 @@ class Simulation:
                             edge=edge.previous if edge.previous is not None else np.zeros(0),
                             entry_t=np.array([e[0] for e in writer.entries]),
                             entry_file=np.array([e[1] for e in writer.entries]),
-                            mass0=mass0, next_output=next_output, discharge=np.array(discharge),
+                            mass0=mass0, discharge=np.array(discharge),
                             wall=wall_before + time.perf_counter() - wall0)
 
         def on_step(state, rep):
@@ -153,6 +212,7 @@ class Simulation:
                        error_estimate=rep.error, rejected=rep.rejected,
                        wall_seconds=wall_before + time.perf_counter() - wall0)
             log.append(row)
+            latest[0] = state
             if progress is not None:
                 progress(row, self.cfg.time.t_end)
 
@@ -162,17 +222,23 @@ class Simulation:
                     state = self.stepper.advance(state, t_out, on_step)
                 if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
                     writer.write(state.t, state.u, self.point_fields)
-                checkpoint(state, k + 1)
-        except (TimeStepError, KeyboardInterrupt) as exc:
-            writer.write(state.t, state.u, self.point_fields)
-            checkpoint(state, k)
-            log.close()
+                checkpoint(state)
+        except (TimeStepError, KeyboardInterrupt, OSError) as exc:
+            state = latest[0]
+            try:
+                checkpoint(state)  # steps after the last output are kept: a restart continues from here
+                writer.write_single(stale, state.u, self.point_fields)
+            except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
+                raise RunError(f"{exc}; saving the state failed too ({again}): the last complete checkpoint in"
+                               f" {out_dir} is kept; free space and continue with --restart") from exc
+            finally:
+                log.close()
             self.state = state
             why = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)
             detail = getattr(self.stepper, "last_failure", "")
             raise RunError(f"{why}{'; last Newton failure: ' + detail if detail else ''}."
-                           f" The last accepted state (t = {state.t:.6g}) is saved in {out_dir};"
-                           " continue with --restart") from exc
+                           f" The last accepted state (t = {state.t:.6g}, step {state.steps}) is saved in"
+                           f" {out_dir} ({CHECKPOINT}; fields in {STOPPED}); continue with --restart") from exc
         log.close()
         self.state = state
         return self.summary(out_dir, state, mass0)

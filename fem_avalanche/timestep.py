@@ -130,8 +130,8 @@ class BDF2:
         while t_target - state.t > 1e-12 * max(1.0, abs(t_target)):
             remaining = t_target - state.t
             dt = state.dt_next
-            if remaining <= 1.05 * dt:
-                dt = remaining
+            if remaining <= 1.05 * dt or (remaining < 2.0 * dt and 0.5 * remaining < self.time.dt_min):
+                dt = remaining  # never split into steps below dt_min
             elif remaining < 2.0 * dt:
                 dt = 0.5 * remaining  # two equal steps instead of a sliver
             state, report = self.step(state, dt)
@@ -144,8 +144,9 @@ class BDF2:
         opts = self.time
         rejected = 0
         start = time.perf_counter()
+        floor = min(opts.dt_min, dt)  # a last step to an output time may be shorter than dt_min
         while True:
-            if dt < opts.dt_min:
+            if dt < floor:
                 raise TimeStepError(f"time step {dt:.3e} fell below time.dt_min = {opts.dt_min:.1e}"
                                     f" at t = {state.t:.6g}")
             try:

@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 import time
 
 from ..errors import InputError
+from ..output import LOCK
 
 
 class UsageError(InputError):
@@ -42,24 +44,41 @@ def log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def prepare_out(out: str, restart: bool, force: bool, names, frames: bool = False) -> None:
-    """Refuse a non-empty ``out`` unless ``force`` (then remove only ``names``, and the numbered
-    frames if ``frames``) or ``restart`` (then it must hold a checkpoint)."""
+def prepare_out(out: str, restart: bool, force: bool, names, series: bool = False) -> None:
+    """Refuse a non-empty ``out`` unless ``force`` (then remove only ``names`` and, for a run's
+    ``series``, the frames its fields.pvd lists and the pictures render made of them) or
+    ``restart`` (then it must hold a checkpoint). Call it only once the new input is checked."""
+    if not out:
+        raise UsageError("--out must name a directory")
     if restart:
         if not os.path.exists(os.path.join(out, "checkpoint.npz")):
             raise UsageError(f"--restart: no checkpoint.npz in {out}")
         return
     if os.path.exists(out) and not os.path.isdir(out):
         raise UsageError(f"--out {out} exists and is not a directory")
-    if os.path.isdir(out) and os.listdir(out):
-        if not force:
-            hint = " or --restart to continue the run" if frames else ""
-            raise UsageError(f"output directory {out} is not empty; use --force to replace its results{hint}")
-        for name in os.listdir(out):  # only what the command writes; anything else stays
-            frame = (name.startswith("fields_") and name.endswith(".vtu")
-                     or name.startswith("h_t") and name.endswith(".png"))
-            if name in names or (frames and frame):
-                os.unlink(os.path.join(out, name))
+    present = [n for n in os.listdir(out) if n != LOCK] if os.path.isdir(out) else []
+    if not present:
+        return
+    if not force:
+        hint = " or --restart to continue the run" if series else ""
+        raise UsageError(f"output directory {out} is not empty; use --force to replace its results{hint}")
+    remove = set(names)
+    if series:
+        remove |= set(_listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
+    for name in present:  # only what the command wrote; anything else stays
+        if name in remove:
+            os.unlink(os.path.join(out, name))
+
+
+def _listed_frames(out: str) -> list[str]:
+    """The VTU files an existing fields.pvd lists (none if it is missing or unreadable)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(os.path.join(out, "fields.pvd")).getroot()
+    except (OSError, ET.ParseError):
+        return []
+    return [os.path.basename(d.get("file", "")) for d in root.iter("DataSet") if d.get("file")]
 
 
 def parse_range(text: str, flag: str):
@@ -74,11 +93,13 @@ def parse_range(text: str, flag: str):
     return a, b, n
 
 
-def parse_levels(text: str, kind):
+def parse_levels(text: str, kind, largest: int):
     try:
         vals = [kind(v) for v in text.split(",")]
     except ValueError:
         raise UsageError(f"--levels must be comma-separated {kind.__name__}s, got {text!r}") from None
     if len(vals) < 2 or any(v <= 0 for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
         raise UsageError(f"--levels needs at least two increasing positive values, got {text!r}")
+    if vals[-1] > largest:
+        raise UsageError(f"--levels: {vals[-1]} is too large for this study; at most {largest}")
     return vals

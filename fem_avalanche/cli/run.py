@@ -4,10 +4,10 @@ from __future__ import annotations
 import os
 
 from .. import config as config_mod
-from ..output import write_csv
+from ..output import run_lock, write_csv
 from .common import Progress, UsageError, log, parse_levels, prepare_out
 
-RUN_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz", "front.npz",
+RUN_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz", "front.npz", "stopped.vtu",
              # what analyze/render derived from the old run would be stale
              "front_frames.csv", "front_frames.npz", "front.png", "h.gif")
 CONVERGENCE_NAMES = ("convergence.csv", "convergence.png")
@@ -17,16 +17,28 @@ def cmd_run(args) -> int:
     from ..simulation import RunError, Simulation
 
     cfg = config_mod.load(args.config, args.set)
-    prepare_out(args.out, args.restart, args.force, RUN_NAMES, frames=True)
     if args.restart:
-        diff = config_mod.load(os.path.join(args.out, "config.toml")).restart_differences(cfg)
+        saved = os.path.join(args.out, "config.toml")
+        if not os.path.isfile(saved):
+            raise UsageError(f"--restart: no config.toml in {args.out}")
+        diff = config_mod.load(saved).restart_differences(cfg)
         if diff:
             raise UsageError("--restart with a config that changes the run: " + "; ".join(diff))
-    sim = Simulation(cfg)
+    sim = Simulation(cfg)  # mesh, fields and initial state checked before anything is touched
+    if args.restart:
+        prepare_out(args.out, True, False, RUN_NAMES)
+        sim.restore(args.out)  # the checkpoint and the files it names, checked
     log(f"mesh: {sim.domain.describe()}")
+    if not args.out:
+        raise UsageError("--out must name a directory")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise UsageError(f"--out {args.out} exists and is not a directory")
+    os.makedirs(args.out, exist_ok=True)
     progress = Progress()
     try:
-        s = sim.run(args.out, restart=args.restart, progress=progress)
+        with run_lock(args.out):
+            prepare_out(args.out, args.restart, args.force, RUN_NAMES, series=True)
+            s = sim.run(args.out, restart=args.restart, progress=progress)
     except RunError:
         progress.close()
         raise
@@ -50,10 +62,9 @@ def cmd_analyze(args) -> int:
     from .. import render
     from ..analysis import fit_slope
 
-    try:
-        out = render.analyze_run(_run_dir(args.dir), args.threshold, args.field)
-    except FileNotFoundError as exc:
-        raise UsageError(str(exc)) from None
+    if args.threshold is not None and not args.threshold > 0:
+        raise UsageError(f"--threshold must be > 0, got {args.threshold}")
+    out = render.analyze_run(_run_dir(args.dir), args.threshold, args.field)
     rows = out["rows"]
     last = rows[-1]
     rate = fit_slope([r["t"] for r in rows], [r["x0_rms"] for r in rows], log=True, min_points=3)
@@ -73,10 +84,7 @@ def cmd_render(args) -> int:
         times = [float(t) for t in args.times.split(",")] if args.times else []
     except ValueError:
         raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
-    try:
-        entries = render.series(args.dir)
-    except FileNotFoundError as exc:
-        raise UsageError(str(exc)) from None
+    entries = render.series(args.dir)
     if not times:
         times = [entries[0][0], entries[len(entries) // 2][0], entries[-1][0]]
     written = render.frames(args.dir, times)
@@ -97,6 +105,9 @@ def cmd_mesh(args) -> int:
         raise UsageError(f"--out must be a .msh file, got {args.out!r}")
     if os.path.exists(args.out) and not args.force:
         raise UsageError(f"{args.out} exists; use --force to replace it")
+    parent = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(parent):
+        raise UsageError(f"--out {args.out}: no directory {parent}")
     dims = {}
     for item in args.set:
         key, _, value = item.partition("=")
@@ -121,7 +132,8 @@ def cmd_convergence(args) -> int:
         if args.levels or args.mesh:
             raise UsageError("--levels and --mesh apply to --study space|time, not self")
     else:
-        levels = parse_levels(args.levels, int) if args.levels else None
+        largest = 2048 if args.study == "space" else 100_000  # cells per side (4 M nodes), or steps
+        levels = parse_levels(args.levels, int, largest) if args.levels else None
         if args.study == "space" and (args.mesh or "structured") == "unstructured" and levels:
             bad = [n for n in levels if n < 8 or n & (n - 1)]
             if bad:

@@ -12,6 +12,7 @@ SOLITON_NAMES = ("soliton.json", "profile.csv")
 FAMILY_NAMES = ("family.csv", "family.png")
 STABILITY_NAMES = ("stability.json", "dispersion.csv", "dispersion.png")
 SCAN_NAMES = ("scan.csv", "scan.json", "scan.png")
+MAX_Q, MAX_FAMILY = 10_001, 1000  # wavenumbers of a dispersion curve; members of a family or scan
 
 
 def _parameters(args) -> Parameters:
@@ -29,6 +30,17 @@ def _check_soliton_args(args):
             raise UsageError(f"--{name} must be > 0, got {value}")
     if args.x_min >= -10:
         raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
+    _check_line(args.dx, -args.x_min + 30.0, "--dx")
+    if args.dx_front is not None:
+        _check_line(args.dx_front, 15.0, "--dx-front")
+
+
+MAX_LINE_NODES = 1_000_000
+
+
+def _check_line(dx: float, length: float, flag: str) -> None:
+    if length / dx > MAX_LINE_NODES:
+        raise UsageError(f"{flag} = {dx:g} gives {length / dx:.3g} nodes on the line; at most {MAX_LINE_NODES}")
 
 
 def _reach(args, params):
@@ -62,6 +74,9 @@ def cmd_soliton_family(args) -> int:
         raise UsageError(f"--h0-range must be positive thicknesses, got {args.h0_range!r}")
     if args.dx <= 0:
         raise UsageError(f"--dx must be > 0, got {args.dx}")
+    _check_line(args.dx, 150.0, "--dx")
+    if n > MAX_FAMILY:
+        raise UsageError(f"--h0-range asks for {n} members; at most {MAX_FAMILY}")
     prepare_out(args.out, False, args.force, FAMILY_NAMES)
     values = np.linspace(a, b, n)
     start = None
@@ -94,6 +109,8 @@ def _wavenumbers(text: str):
     a, b, n = parse_range(text, "--q")
     if a < 0:
         raise UsageError(f"--q must be wavenumbers >= 0, got {text!r}")
+    if n > MAX_Q:
+        raise UsageError(f"--q asks for {n} wavenumbers; at most {MAX_Q}")
     return np.linspace(a, b, n)
 
 
@@ -131,6 +148,8 @@ def cmd_stability_scan(args) -> int:
     a, b, n = parse_range(args.alpha_range, "--alpha-range")
     if a <= 0:
         raise UsageError(f"--alpha-range must be positive, got {args.alpha_range!r}")
+    if n > MAX_FAMILY:
+        raise UsageError(f"--alpha-range asks for {n} values; at most {MAX_FAMILY}")
     qs = _wavenumbers(args.q)
     prepare_out(args.out, False, args.force, SCAN_NAMES)
     scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, qs,

@@ -1,0 +1,258 @@
+"""Bad input is refused with exit 2 and one line naming it, before anything is touched; a stopped
+run keeps every step it accepted; a directory is used by one run at a time."""
+import fcntl
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fem_avalanche import cli
+from fem_avalanche.output import LOCK, load_checkpoint, read_diagnostics
+from fem_avalanche.simulation import RunError, Simulation
+from fem_avalanche.timestep import TimeStepError
+
+from conftest import EXAMPLES, MESHES, small_config
+
+QUICK = os.path.join(EXAMPLES, "quickstart.toml")
+TINY = ["--set", "mesh.Lx=20.0", "--set", "mesh.Ly=2.0", "--set", "mesh.dx=1.0", "--set", "time.t_end=1.0",
+        "--set", "output.interval=0.5", "--set", "initial.x_center=5.0", "--set", "initial.width=6.0"]
+
+
+def call(argv):
+    try:
+        return cli.main(argv)
+    except SystemExit as exc:  # argparse
+        return exc.code
+
+
+def snapshot(d):
+    return {n: hashlib.sha256(open(os.path.join(d, n), "rb").read()).hexdigest()
+            for n in sorted(os.listdir(d)) if os.path.isfile(os.path.join(d, n)) and n != LOCK}
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("runs") / "R")
+    assert cli.main(["run", QUICK, "--out", out] + TINY) == 0
+    return out
+
+
+@pytest.fixture
+def run_copy(finished_run, tmp_path):
+    out = str(tmp_path / "R")
+    shutil.copytree(finished_run, out)
+    return out
+
+
+def _write(path, data: bytes):
+    with open(path, "wb") as f:
+        f.write(data)
+    return str(path)
+
+
+FIELD = lambda expr: ["--set", f'fields.phi="{expr}"']  # noqa: E731
+BAD_RUN = [  # (extra arguments of `run q.toml --out R --force`, what the message must name)
+    (["--set", "mesh.dx=1e-4"], "mesh.dx"),
+    (["--set", "mesh.dx=1e-12"], "mesh.dx"),
+    (["--set", "mesh.dx=5e-324"], "mesh.dx"),
+    (["--set", "mesh.dx=1000.0"], "mesh.dx"),
+    (["--set", "initial.x_center=1e300"], "initial.x_center"),
+    (["--set", "initial.seed=-1"], "initial.seed"),
+    (["--set", "time.t_end=1e12"], "time.t_end"),
+    (["--set", "output.interval=1e-8"], "output.interval"),
+    (["--set", "analysis.lines=100000000"], "analysis.lines"),
+    (FIELD("-x"), "fields.phi"),
+    (FIELD("10**10**10"), "fields.phi"),
+    (FIELD("9**9**9"), "fields.phi"),
+    (FIELD("exp()"), "fields.phi"),
+    (FIELD("clip(x, 1)"), "fields.phi"),
+    (FIELD("1/0"), "fields.phi"),
+    (FIELD("0.5 % 0"), "fields.phi"),
+    (FIELD("2**1000000"), "fields.phi"),
+    (FIELD("+".join(["x"] * 5000)), "fields.phi"),
+    (FIELD("-" * 100000 + "x"), "fields.phi"),
+    (FIELD("x and y"), "fields.phi"),
+    (FIELD("where(x)"), "fields.phi"),
+    (FIELD("where(x > 1, 0.5)"), "fields.phi"),
+    (["--set", 'mesh.kind="file"', "--set", f'mesh.file="{os.path.join(MESHES, "missing.msh")}"'], "missing.msh"),
+]
+
+
+@pytest.mark.parametrize("extra, culprit", BAD_RUN, ids=[c + str(i) for i, (_, c) in enumerate(BAD_RUN)])
+def test_bad_run_input_exits_2_and_leaves_the_old_run_untouched(extra, culprit, run_copy, capsys):
+    before = snapshot(run_copy)
+    start = time.perf_counter()
+    assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY + extra) == 2
+    assert time.perf_counter() - start < 20
+    err = capsys.readouterr().err
+    assert culprit in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert snapshot(run_copy) == before
+
+
+def test_bad_files_exit_2_naming_the_file(run_copy, tmp_path, capsys):
+    cases = []
+    binary = _write(tmp_path / "bin.toml", bytes(range(200, 256)) * 4)
+    cases.append((["run", binary, "--out", str(tmp_path / "o1")], "bin.toml"))
+    truncated = _write(tmp_path / "t.msh", open(os.path.join(MESHES, "chute_small.msh"), "rb").read()[:300])
+    cases.append((["run", QUICK, "--out", str(tmp_path / "o2"), "--set", 'mesh.kind="file"',
+                   "--set", f'mesh.file="{truncated}"'], "t.msh"))
+    for argv, culprit in cases:
+        assert call(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert culprit in err and err.count("\n") == 1 and "Traceback" not in err, err
+    ck = os.path.join(run_copy, "checkpoint.npz")
+    whole = open(ck, "rb").read()
+    restart = ["run", QUICK, "--out", run_copy, "--restart"] + TINY + ["--set", "time.t_end=2.0"]
+    for content in (b"", b"garbage", whole[:200]):
+        _write(ck, content)
+        assert call(restart) == 2
+        err = capsys.readouterr().err
+        assert "checkpoint.npz" in err and err.count("\n") == 1 and "allow_pickle" not in err, err
+    os.unlink(ck)
+    os.mkdir(ck)
+    assert call(restart) == 2 and "checkpoint.npz" in capsys.readouterr().err
+
+
+def test_bad_run_directories_for_analyze_and_render(run_copy, capsys):
+    pvd = os.path.join(run_copy, "fields.pvd")
+    good = open(pvd, "rb").read()
+    _write(pvd, b"<VTKFile><Collection><DataSet timestep=")
+    assert call(["analyze", run_copy]) == 2 and "fields.pvd" in capsys.readouterr().err
+    _write(pvd, good)
+    _write(os.path.join(run_copy, "fields_000001.vtu"), b"<?xml version='1.0'?><VTKFile>broken")
+    assert call(["analyze", run_copy]) == 2 and "fields_000001.vtu" in capsys.readouterr().err
+    os.unlink(os.path.join(run_copy, "fields_000002.vtu"))
+    assert call(["render", run_copy]) == 2 and "fields_000002.vtu" in capsys.readouterr().err
+    for t in ("-1", "nan"):
+        assert call(["analyze", run_copy, "--threshold", t]) == 2 and "threshold" in capsys.readouterr().err
+
+
+BAD_ARGS = [
+    (["soliton", "--h0", "inf"], "--h0"), (["soliton", "--h0", "nan"], "--h0"),
+    (["soliton", "--h0", "2.285", "--x-min", "nan"], "--x-min"), (["soliton", "--h0", "2.285", "--dx", "nan"], "--dx"),
+    (["soliton", "--h0", "2.285", "--dx", "1e-9"], "--dx"),
+    (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "0"], "--dx"),
+    (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "-1"], "--dx"),
+    (["stability", "--m", "100", "--q", "0:inf:5"], "--q"),
+    (["stability", "--m", "100", "--q", "0:0.3:1000000000"], "--q"),
+    (["convergence", "--study", "space", "--levels", "100000,200000"], "--levels"),
+    (["mesh", "straight", "--size", "1e-3"], "--size"),
+]
+
+
+@pytest.mark.parametrize("argv, culprit", BAD_ARGS, ids=[" ".join(a) for a, _ in BAD_ARGS])
+def test_bad_arguments_exit_2_naming_the_argument(argv, culprit, tmp_path, capsys):
+    out = str(tmp_path / ("x.msh" if argv[0] == "mesh" else "x"))
+    start = time.perf_counter()
+    assert call(argv + ["--out", out]) == 2
+    assert time.perf_counter() - start < 10
+    err = capsys.readouterr().err
+    assert culprit in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert not os.path.exists(out)
+
+
+def test_soliton_on_a_full_directory_does_not_suggest_restart(tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert call(["soliton", "--h0", "2.285", "--out", str(tmp_path)]) == 2
+    assert "--restart" not in capsys.readouterr().err
+
+
+def test_force_removes_only_what_the_run_wrote(run_copy):
+    mine = os.path.join(run_copy, "fields_mine.vtu")
+    _write(mine, b"a user's file")
+    assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY) == 0
+    assert open(mine, "rb").read() == b"a user's file"
+
+
+def test_a_second_run_into_a_locked_directory_is_refused(run_copy, capsys):
+    fd = os.open(os.path.join(run_copy, LOCK), os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.write(fd, b"4242")
+        before = snapshot(run_copy)
+        assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY) == 2
+        err = capsys.readouterr().err
+        assert "in use by another run (pid 4242)" in err
+        assert snapshot(run_copy) == before
+    finally:
+        os.close(fd)
+    assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY) == 0  # free again
+
+
+def test_restart_checks_its_files_and_t_end(run_copy, capsys):
+    config_before = open(os.path.join(run_copy, "config.toml")).read()
+    assert call(["run", QUICK, "--out", run_copy, "--restart"] + TINY + ["--set", "time.t_end=0.5"]) == 2
+    assert "time.t_end" in capsys.readouterr().err
+    assert open(os.path.join(run_copy, "config.toml")).read() == config_before
+    os.unlink(os.path.join(run_copy, "fields_000001.vtu"))
+    assert call(["run", QUICK, "--out", run_copy, "--restart"] + TINY + ["--set", "time.t_end=2.0"]) == 2
+    assert "fields_000001.vtu" in capsys.readouterr().err
+    os.unlink(os.path.join(run_copy, "diagnostics.csv"))
+    _write(os.path.join(run_copy, "fields_000001.vtu"), b"")
+    assert call(["run", QUICK, "--out", run_copy, "--restart"] + TINY + ["--set", "time.t_end=2.0"]) == 2
+    assert "diagnostics.csv" in capsys.readouterr().err
+
+
+def test_restart_with_a_new_output_interval_writes_every_frame(run_copy):
+    assert call(["run", QUICK, "--out", run_copy, "--restart"] + TINY
+                + ["--set", "time.t_end=2.0", "--set", "output.interval=0.25"]) == 0
+    import xml.etree.ElementTree as ET
+    times = [float(d.get("timestep")) for d in ET.parse(os.path.join(run_copy, "fields.pvd")).getroot().iter("DataSet")]
+    assert times == [0.0, 0.5, 1.0, 1.25, 1.5, 1.75, 2.0]
+
+
+# --- stops: the last accepted step is kept, and a restart from it repeats the uninterrupted run
+
+def _cfg(t_end=3.0):
+    return small_config(mesh=dict(Lx=40.0, Ly=2.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
+                        output=dict(interval=1.5), time=dict(t_end=t_end, rtol=1e-2, atol=1e-2),
+                        solver=dict(linear="direct"))
+
+
+@pytest.mark.parametrize("fault", [TimeStepError("time step fell below time.dt_min (injected)"), KeyboardInterrupt()])
+def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault, tmp_path):
+    Simulation(_cfg()).run(str(tmp_path / "full"))
+    full = load_checkpoint(str(tmp_path / "full"))
+    sim = Simulation(_cfg())
+    step, calls = sim.stepper.step, []
+
+    def failing(state, dt):
+        calls.append(1)
+        if len(calls) > 40:  # mid-interval, after 40 accepted steps
+            raise fault
+        return step(state, dt)
+    sim.stepper.step = failing
+    with pytest.raises(RunError, match="continue with --restart"):
+        sim.run(str(tmp_path / "split"))
+    ck = load_checkpoint(str(tmp_path / "split"))
+    d = read_diagnostics(str(tmp_path / "split" / "diagnostics.csv"))
+    assert int(ck["steps"]) == 40 == len(d["t"])  # every accepted step is in the checkpoint
+    assert ck["times"][-1] == d["t"][-1] and 0 < d["t"][-1] < 3.0
+    assert os.path.exists(tmp_path / "split" / "stopped.vtu")
+    Simulation(_cfg()).run(str(tmp_path / "split"), restart=True)
+    again = load_checkpoint(str(tmp_path / "split"))
+    assert again["times"][-1] == full["times"][-1] == 3.0
+    assert int(again["steps"]) == int(full["steps"])
+    np.testing.assert_allclose(again["states"][-1], full["states"][-1], rtol=0, atol=1e-12)
+
+
+def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path):
+    out = str(tmp_path / "C")
+    argv = [sys.executable, "-m", "fem_avalanche.cli", "run", QUICK, "--out", out, "--set", "time.t_end=200.0"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    diag = os.path.join(out, "diagnostics.csv")
+    deadline = time.time() + 60
+    while time.time() < deadline and not (os.path.exists(diag) and sum(1 for _ in open(diag)) > 20):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "interrupted" in err and "Traceback" not in err and "--restart" in err
+    ck = load_checkpoint(out)
+    assert int(ck["steps"]) >= 20
