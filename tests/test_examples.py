@@ -76,9 +76,9 @@ BENCHMARKS = os.path.join(os.path.dirname(EXAMPLES), "benchmarks")
 
 
 def test_benchmarks_run_small(tmp_path):
-    for script, args in (("step.py", ["--nodes", "3000", "--plain-max", "3000"]),
-                         ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")])):
+    for script, args, rows in (("step.py", ["--nodes", "3000", "--plain-max", "3000"], 2),
+                               ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")], 1)):
         proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, script), *args], cwd=tmp_path,
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]
-        assert len(proc.stdout.strip().splitlines()) == 2  # header and one row
+        assert len(proc.stdout.strip().splitlines()) == 1 + rows  # a header, then the rows
