@@ -78,8 +78,15 @@ class P1System:
         rows = np.broadcast_to(td[:, None, :], (3, 3, ne)).ravel()
         cols = np.broadcast_to(td[None, :, :], (3, 3, ne)).ravel()
         keys = rows.astype(np.int64) * n + cols
-        ukeys = np.unique(keys)
-        self.pos = np.searchsorted(ukeys, keys)
+        # unique keys and each entry's place among them, from one sort (np.unique + searchsorted
+        # is several times slower at a million elements)
+        order = np.argsort(keys)
+        sk = keys[order]
+        new = np.empty(len(sk), bool)
+        new[0], new[1:] = True, sk[1:] != sk[:-1]
+        ukeys = sk[new]
+        self.pos = np.empty(len(keys), np.int64)
+        self.pos[order] = np.cumsum(new) - 1
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)

@@ -43,7 +43,7 @@ class LinearSolver:
     """Chooses direct or AMG-GMRES from options (data), keeps the AMG hierarchy for a step."""
 
     def __init__(self, method: str = "auto", direct_max_dofs: int = 60000, rtol: float = 1e-9,
-                 maxiter: int = 400, restart: int = 80, reuse_steps: int = 10):
+                 maxiter: int = 400, restart: int = 30, reuse_steps: int = 10):
         if method not in ("auto", "direct", "amg"):
             raise ValueError(f"solver.linear must be 'auto', 'direct' or 'amg', got {method!r}")
         self.method, self.direct_max_dofs = method, direct_max_dofs
@@ -64,17 +64,20 @@ class LinearSolver:
     def reset(self):
         """Forget every hierarchy (called at checkpoints: a restart starts from this state)."""
         self._amg_A, self._amg_h, self._age, self._dt, self._dt_now = None, None, 0, None, None
+        self._base_its = None  # Krylov iterations of the first solve with the current hierarchies
 
     def new_step(self, dt: float):
-        """A new time step (or a retry) of size dt: rebuild what is due."""
-        self._amg_h, self._dt_now = None, dt
+        """A new time step (or a retry) of size dt: drop the hierarchies that are due, that is after
+        ``reuse_steps`` steps or when dt has changed by more than 2x (J_hh's also when its active
+        rows change, or when a solve needs more than twice the iterations it first did)."""
+        self._dt_now = dt
         self._age += 1
-        if self._dt is not None and not (0.5 <= dt / self._dt <= 2.0):
-            self._amg_A = None
-        if self._age > self.reuse_steps:
-            self._amg_A = None
+        if (self._dt is not None and not (0.5 <= dt / self._dt <= 2.0)) or self._age > self.reuse_steps:
+            self._amg_A = self._amg_h = None
 
-    def solve(self, J: Blocks, b: np.ndarray) -> tuple[np.ndarray, LinearReport]:
+    def solve(self, J: Blocks, b: np.ndarray, rtol: float | None = None) -> tuple[np.ndarray, LinearReport]:
+        """x with J x = b: exactly (direct), or to the relative residual ``rtol`` (default: the
+        solver's; GMRES + AMG), checked on the true residual."""
         method = self.choose(2 * J.n)
         if method == "direct":
             x = self._direct(J, b)
@@ -82,7 +85,7 @@ class LinearSolver:
             if not np.all(np.isfinite(x)):
                 raise LinearSolveError("direct solve produced non-finite values (singular Jacobian?)")
             return x, LinearReport("direct", 1, float(r))
-        return self._gmres(J, b)
+        return self._gmres(J, b, self.rtol if rtol is None else max(rtol, self.rtol))
 
     def _direct(self, J: Blocks, b: np.ndarray) -> np.ndarray:
         # SuperLU's minimum-degree ordering depends on the node numbering: on gmsh's numbering it
@@ -109,19 +112,20 @@ class LinearSolver:
             else:
                 self._amg_A = pyamg.ruge_stuben_solver(K, max_coarse=500).aspreconditioner(cycle="V")
             self._age, self._dt = 0, self._dt_now
-        if self._amg_h is None:
-            K = J.hh
-            rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
-            active = np.zeros(K.shape[0], bool)
-            active[rows[(K.data != 0.0) & (K.indices != rows)]] = True
-            idx = np.flatnonzero(active)
+        K = J.hh
+        rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+        active = np.zeros(K.shape[0], bool)
+        active[rows[(K.data != 0.0) & (K.indices != rows)]] = True
+        idx = np.flatnonzero(active)
+        if self._amg_h is None or not np.array_equal(idx, self._amg_h[0]):
             sub = K[idx][:, idx].tocsr() if len(idx) else None
             ml = pyamg.ruge_stuben_solver(sub, max_coarse=500).aspreconditioner(cycle="V") if len(idx) > 500 else None
             lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
-            self._amg_h = (idx, ml, lu, K.diagonal())
-        return self._amg_A, self._amg_h
+            self._amg_h, self._base_its = (idx, ml, lu), None
+        # the static rows are diagonal: solved exactly with the current diagonal
+        return self._amg_A, (*self._amg_h, K.diagonal())
 
-    def _gmres(self, J: Blocks, b: np.ndarray):
+    def _gmres(self, J: Blocks, b: np.ndarray, rtol: float):
         n = J.n
         MA, (idx, Mh, lu, dh) = self._hierarchies(J)
 
@@ -142,14 +146,19 @@ class LinearSolver:
         bnorm = np.linalg.norm(b)
         if bnorm == 0.0:
             return np.zeros_like(b), LinearReport("amg", 0, 0.0)
-        x, info = spla.gmres(A, b, M=M, rtol=self.rtol, atol=0.0, restart=self.restart,
+        x, info = spla.gmres(A, b, M=M, rtol=rtol, atol=0.0, restart=self.restart,
                              maxiter=max(1, self.maxiter // self.restart), callback=cb,
                              callback_type="pr_norm")
         r = float(np.linalg.norm(b - J.matvec(x)) / bnorm)
-        if not np.isfinite(r) or r > 10.0 * self.rtol:
+        if not np.isfinite(r) or r > 10.0 * rtol:
             self.reset()  # a stale hierarchy may be the cause; the retry rebuilds it
             raise LinearSolveError(f"GMRES did not converge: true relative residual {r:.2e} after"
-                                   f" {count[0]} iterations (rtol {self.rtol:.1e}, info {info})")
+                                   f" {count[0]} iterations (rtol {rtol:.1e}, info {info})")
+        if self._base_its is None:
+            self._base_its = count[0]
+        elif count[0] > 2 * self._base_its + 2:  # the hierarchies have aged: rebuild for the next solve
+            self._amg_A = self._amg_h = None
+            self._base_its = None
         return x, LinearReport("amg", count[0], r)
 
 

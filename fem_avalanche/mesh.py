@@ -80,7 +80,9 @@ class Domain:
         return self.mesh.p[:, rep]
 
     def boundary_nodes(self, tag: str) -> np.ndarray:
-        facets = self.boundaries.get(tag, np.zeros(0, dtype=int))
+        facets = self.boundaries.get(tag)
+        if facets is None or not len(facets):  # without building the mesh's facets
+            return np.zeros(0, dtype=int)
         return np.unique(self.mesh.facets[:, facets])
 
     def boundary_dofs(self, tag: str) -> np.ndarray:
@@ -302,6 +304,9 @@ def _sides(sides: dict) -> dict:
 
 
 def _domain_from_sides(mesh: MeshTri, sides: dict, source: str) -> Domain:
+    periodic = ("x" if sides["left"] == "periodic" else "") + ("y" if sides["bottom"] == "periodic" else "")
+    if periodic == "xy":  # no tagged side, and every boundary facet periodic by construction
+        return _make_domain(mesh, {}, periodic, source, check_boundary=False)
     x0, x1 = mesh.p[0].min(), mesh.p[0].max()
     y0, y1 = mesh.p[1].min(), mesh.p[1].max()
     tol = 1e-9 * max(x1 - x0, y1 - y0)
@@ -314,7 +319,6 @@ def _domain_from_sides(mesh: MeshTri, sides: dict, source: str) -> Domain:
         if sides[s] != "periodic":
             tagged.setdefault(sides[s], []).append(mesh.facets[:, bf[on[s]]].T)
     tagged = {k: np.vstack(v) for k, v in tagged.items()}
-    periodic = ("x" if sides["left"] == "periodic" else "") + ("y" if sides["bottom"] == "periodic" else "")
     return _make_domain(mesh, tagged, periodic, source)
 
 
@@ -335,13 +339,16 @@ def _oriented_mesh(p: np.ndarray, t: np.ndarray, where: str) -> MeshTri:
     return MeshTri(np.ascontiguousarray(p.T, dtype=float), np.ascontiguousarray(t.T))
 
 
-def _make_domain(mesh: MeshTri, tagged: dict, periodic: str, source: str) -> Domain:
+def _make_domain(mesh: MeshTri, tagged: dict, periodic: str, source: str, check_boundary: bool = True) -> Domain:
     if set(periodic) - set("xy"):
         raise MeshError(f"mesh.periodic must be made of 'x' and 'y', got {periodic!r}")
     p = mesh.p
     x0, x1, y0, y1 = p[0].min(), p[0].max(), p[1].min(), p[1].max()
     tol = 1e-8 * max(x1 - x0, y1 - y0)
     dof = _periodic_dof_map(p, periodic, (x0, x1, y0, y1), tol, source)
+    if not check_boundary:
+        return Domain(mesh=mesh, dof=dof, periodic="".join(d for d in "xy" if d in periodic),
+                      boundaries={k: np.zeros(0, dtype=int) for k in BOUNDARY_TAGS}, source=source)
 
     # Boundary facets: tagged by the file, or periodic, and nothing else.
     bf = mesh.boundary_facets()

@@ -221,7 +221,9 @@ class SolverOptions(_Section):
     linear: str = doc("auto", "`direct` (SuperLU), `amg` (GMRES + Ruge-Stüben AMG), `auto`: direct up to"
                               " `direct_max_dofs` unknowns")
     direct_max_dofs: int = doc(60000, "largest system `auto` solves directly")
-    krylov_rtol: float = doc(1e-9, "GMRES tolerance on the true relative residual")
+    krylov_rtol: float = doc(1e-9, "the tightest GMRES tolerance on the true relative residual")
+    krylov_forcing: float = doc(1e-2, "the loosest: Newton iteration k solves to max(krylov_rtol, min(this,"
+                                      " 0.9 (|R_k| / |R_k-1|)^2)) (Eisenstat-Walker); = krylov_rtol: fixed")
     krylov_maxiter: int = doc(400, "GMRES iteration limit")
     newton_tol: float = doc(1e-6, "Newton stops when the weighted update is below this")
     newton_max_iter: int = doc(12, "Newton iteration limit (then the step is retried smaller)")
@@ -234,6 +236,8 @@ class SolverOptions(_Section):
                  f"must be auto, direct or amg, got {self.linear!r}")
         for k in ("krylov_rtol", "newton_tol"):
             _require(getattr(self, k) > 0, f"solver.{k}", f"must be > 0, got {getattr(self, k)}")
+        _require(self.krylov_rtol <= self.krylov_forcing < 1, "solver.krylov_forcing",
+                 f"must lie in [krylov_rtol, 1), got {self.krylov_forcing}")
         for k in ("krylov_maxiter", "newton_max_iter", "direct_max_dofs", "amg_reuse_steps"):
             _require(getattr(self, k) >= 1, f"solver.{k}", f"must be >= 1, got {getattr(self, k)}")
 

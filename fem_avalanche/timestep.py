@@ -8,7 +8,9 @@ Each step solves, for u = (h, A) at t_{n+1} = t_n + k, with omega = k / k_{n-1},
 (the first step: backward Euler, a0 = 1, a1 = -1, a2 = 0), with inflow rows replaced by
 u = u_D. The load b(t) is zero unless a ``source`` is given (manufactured solutions).
 Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
-grows, and stops when the weighted update ||du / (atol + rtol |u|)||_inf <= newton_tol.
+grows, and stops when the weighted update ||du / (atol + rtol |u|)||_inf <= newton_tol, or when
+the observed contraction theta = |du_k| / |du_k-1| bounds what is left, theta / (1 - theta) |du_k|,
+by newton_tol (the last solve would only confirm it).
 
 Local error (Milne device): with the quadratic extrapolant u_p through the last three states,
     err ~ r / (1 + r) ||u - u_p||,   r = k (1 + omega) / ((1 + 2 omega)(k + k_{n-1} + k_{n-2})),
@@ -248,9 +250,11 @@ class BDF2:
         self.linear.new_step(dt)
         R, J = self.residual(u, hist, a0, dt, True)
         residuals = [float(np.linalg.norm(R))]
-        krylov = 0
+        krylov, previous, eta = 0, None, opts.krylov_forcing
         for it in range(1, opts.newton_max_iter + 1):
-            du, lin = self.linear.solve(J, -R)
+            if it > 1:  # Eisenstat-Walker (choice 2): as tight as the residual's own decrease needs
+                eta = min(opts.krylov_forcing, max(0.9 * (residuals[-1] / residuals[-2]) ** 2, 0.9 * eta**2))
+            du, lin = self.linear.solve(J, -R, rtol=eta)
             krylov += lin.iterations
             if S.closed:
                 # Make the correction satisfy the linearized mass balance exactly
@@ -262,7 +266,13 @@ class BDF2:
                 trial = u + s * du
                 ok = np.all(np.isfinite(trial)) and trial[: S.n].min() > 0
                 if ok:
-                    converged = s == 1.0 and self.weighted_norm(du, trial) <= opts.newton_tol
+                    w = self.weighted_norm(du, trial)
+                    # Converged if this update is below the tolerance, or if the contraction
+                    # theta = |du_k| / |du_k-1| predicts that all later ones add up to less:
+                    # theta / (1 - theta) |du_k| <= tol (so no solve is spent only to confirm).
+                    theta = w / previous if previous else 1.0
+                    converged = s == 1.0 and (w <= opts.newton_tol
+                                              or (theta < 1.0 and theta / (1.0 - theta) * w <= opts.newton_tol))
                     R_t, J_t = self.residual(trial, hist, a0, dt, not converged)
                     r_t = float(np.linalg.norm(R_t))
                     if r_t < rnorm or converged or s < 1.0 / 8.0:
@@ -271,6 +281,7 @@ class BDF2:
                 if s < 1.0 / 64.0:
                     raise NewtonError(f"Newton line search failed at iteration {it} (residual {rnorm:.3e})")
             u, R, J = trial, R_t, J_t
+            previous = w if s == 1.0 else None
             residuals.append(r_t)
             if converged:
                 return u, dict(newton=it, krylov=krylov, residuals=residuals)
