@@ -58,7 +58,7 @@ def fluidized(n, solver=None):
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     A = np.exp(-((x - 100.0) / 20.0) ** 2)
     stepper = fa.BDF2(fa.P1System(dom, params), fa.TimeOptions(dt_init=0.1),
-                      solver or fa.SolverOptions(linear="amg", newton_tol=1e-8))
+                      solver or fa.SolverOptions(linear="amg", newton_tol=1e-6))  # reaches |R| / |R0| < 1e-8
     return dom, params, stepper, np.concatenate([h, A])
 
 

@@ -101,7 +101,6 @@ class LinearSolver:
         return x
 
     def _hierarchies(self, J: Blocks):
-        import pyamg
 
         if self._amg_A is None:
             K = J.AA
@@ -110,7 +109,7 @@ class LinearSolver:
             if 0 < rho < 0.5:  # strongly diagonally dominant (small dt): a symmetric GS sweep does
                 self._amg_A = _SymmetricGaussSeidel(K)
             else:
-                self._amg_A = pyamg.ruge_stuben_solver(K, max_coarse=500, coarse_solver="splu").aspreconditioner(cycle="V")
+                self._amg_A = _rs_cycle(K)
             self._age, self._dt = 0, self._dt_now
         K = J.hh
         rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
@@ -119,7 +118,7 @@ class LinearSolver:
         idx = np.flatnonzero(active)
         if self._amg_h is None or not np.array_equal(idx, self._amg_h[0]):
             sub = K[idx][:, idx].tocsr() if len(idx) else None
-            ml = pyamg.ruge_stuben_solver(sub, max_coarse=500, coarse_solver="splu").aspreconditioner(cycle="V") if len(idx) > 500 else None
+            ml = _rs_cycle(sub) if len(idx) > 500 else None
             lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
             self._amg_h, self._base_its = (idx, ml, lu), None
         # the static rows are diagonal: solved exactly with the current diagonal
@@ -160,6 +159,14 @@ class LinearSolver:
             self._amg_A = self._amg_h = None
             self._base_its = None
         return x, LinearReport("amg", count[0], r)
+
+
+def _rs_cycle(K):
+    """One classical Ruge-Stueben V-cycle as a preconditioner; the coarsest level is solved by a
+    sparse LU (pyamg's default pseudo-inverse costs an SVD at every build)."""
+    import pyamg
+
+    return pyamg.ruge_stuben_solver(K, max_coarse=500, coarse_solver="splu").aspreconditioner(cycle="V")
 
 
 class _SymmetricGaussSeidel:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
+import io
 import os
 import tempfile
 from xml.sax.saxutils import quoteattr
@@ -66,8 +67,11 @@ def write_csv(path: str, rows, columns=None) -> None:
     """Rows (dicts) as CSV, atomically; ``columns`` default to the first row's keys."""
     rows = list(rows)
     columns = list(columns or (rows[0] if rows else []))
-    atomic_text(path, "".join(",".join(_cell(v) for v in line) + "\n"
-                              for line in [columns] + [[r[c] for c in columns] for r in rows]))
+    text = io.StringIO()
+    w = csv.writer(text, lineterminator="\n")  # quotes a cell with a comma (a message)
+    w.writerow(columns)
+    w.writerows([_cell(r[c]) for c in columns] for r in rows)
+    atomic_text(path, text.getvalue())
 
 
 def write_json(path: str, data: dict) -> None:

@@ -138,3 +138,31 @@ def front_history(front: dict | None, diag: dict, rate: float, path: str, curves
     axes[2].set_ylabel("dominant wavelength 2 pi / q")
     fig.tight_layout()
     return _save(fig, path, dpi=110)
+
+
+def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], path: str) -> str:
+    """Each extracted quantity against the first varied value (one panel each; failed members
+    left out), coloured by the second varied value if there is one."""
+    plt = _pyplot()
+    ok = [r for r in rows if r["status"] == "ok"]
+    n = max(1, len(quantities))
+    cols = min(4, n)
+    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3.6 * cols, 2.9 * ((n + cols - 1) // cols)),
+                             squeeze=False)
+    x = varied[0]
+    for ax, q in zip(axes.flat, quantities):
+        groups = sorted({r[varied[1]] for r in ok}) if len(varied) > 1 else [None]
+        for g in groups:
+            sel = [r for r in ok if g is None or r[varied[1]] == g]
+            ax.plot([float(r[x]) for r in sel], [float(r[q]) if r[q] not in ("", None) else np.nan for r in sel],
+                    "o-" if len(groups) > 1 else "o", ms=4, label=None if g is None else f"{varied[1]} = {g:g}")
+        ax.set_xlabel(x, fontsize=8)
+        ax.set_ylabel(q, fontsize=8)
+        ax.tick_params(labelsize=7)
+    if len(varied) > 1 and ok:
+        axes.flat[0].legend(fontsize=6)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(f"{len(ok)} of {len(rows)} members", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -59,7 +59,23 @@ SHRINK = {"fig3.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "mesh.dx": 1.0},
           "beta_sign.toml": {"mesh.Ly": 6.0}}
 
 
-@pytest.mark.parametrize("name", sorted(f for f in os.listdir(EXAMPLES) if f.endswith(".toml")))
+TOMLS = sorted(f for f in os.listdir(EXAMPLES) if f.endswith(".toml"))
+SWEEPS = [f for f in TOMLS if "[sweep]" in open(os.path.join(EXAMPLES, f)).read()]
+RUNS = [f for f in TOMLS if f not in SWEEPS]
+
+
+@pytest.mark.parametrize("name", SWEEPS)
+def test_sweep_examples_expand_and_validate(name):
+    """Their short mode: every member expanded and checked as its own command would be (the
+    sweep machinery itself runs in tests/test_sweep.py)."""
+    from fem_avalanche import sweep
+    spec = sweep.load(os.path.join(EXAMPLES, name))
+    assert len(spec["members"]) >= 4
+    for member in spec["members"]:
+        sweep.validate(member)
+
+
+@pytest.mark.parametrize("name", RUNS)
 def test_toml_examples_load_and_run_shortened(name, tmp_path):
     cfg = config.load(os.path.join(EXAMPLES, name))
     if cfg.mesh.kind != "file" and cfg.mesh.Lx * cfg.mesh.Ly / cfg.mesh.dx ** 2 > 20000:

@@ -11,7 +11,7 @@ import math
 import sys
 
 from ..errors import AvalancheError
-from . import run, solitons
+from . import run, solitons, sweeps
 from .common import UsageError
 
 __all__ = ["main", "build_parser", "UsageError"]
@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run.register(sub, finite)
     solitons.register(sub, finite)
+    sweeps.register(sub, finite)
     return ap
 
 

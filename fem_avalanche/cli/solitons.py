@@ -43,6 +43,14 @@ def _check_line(dx: float, length: float, flag: str) -> None:
         raise UsageError(f"{flag} = {dx:g} gives {length / dx:.3g} nodes on the line; at most {MAX_LINE_NODES}")
 
 
+def check_arguments(args) -> None:
+    """Every check of a soliton or stability command's arguments (used by sweeps too)."""
+    _parameters(args)
+    _check_soliton_args(args)
+    if getattr(args, "q", None) is not None:
+        _wavenumbers(args.q)
+
+
 def _reach(args, params):
     from .. import soliton
     return soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front)

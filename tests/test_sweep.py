@@ -1,0 +1,145 @@
+"""Sweeps on a real multi-process Dask cluster: results, resume, failures, a killed worker."""
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fem_avalanche import cli, sweep
+
+from conftest import EXAMPLES
+
+QUICK = os.path.join(EXAMPLES, "quickstart.toml")
+SHORT = {"time.t_end": 2.0, "output.interval": 1.0, "mesh.Lx": 40.0, "initial.x_center": 12.0}
+
+
+def sweep_file(path, vary, extra_set=None, kind="run"):
+    lines = ["[sweep]", f'kind = "{kind}"', f'base = "{QUICK}"', "[set]"]
+    lines += [f'"{k}" = {v!r}' for k, v in dict(SHORT, **(extra_set or {})).items()]
+    lines += ["[vary]"] + [f'"{k}" = {v!r}' for k, v in vary.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def summary(out):
+    import csv
+
+    def value(v):
+        try:
+            return float(v)
+        except ValueError:
+            return v
+    with open(os.path.join(out, "summary.csv")) as f:
+        return {r["name"]: {k: value(v) for k, v in r.items()} for r in csv.DictReader(f)}
+
+
+def mtimes(out):
+    d = os.path.join(out, "members")
+    return {m: os.path.getmtime(os.path.join(d, m, "result.json")) for m in sorted(os.listdir(d))}
+
+
+def test_quickstart_sweep_resumes_and_reruns_only_what_is_missing(tmp_path, capsys):
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0, 1], "initial.noise": [0.0, 0.02]})
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out, "--workers", "2"]) == 0
+    rows = summary(out)
+    assert sorted(rows) == ["m0000", "m0001", "m0002", "m0003"]
+    assert all(r["status"] == "ok" for r in rows.values())
+    assert all(abs(r["mass_drift"]) < 1e-12 and r["steps"] > 0 for r in rows.values())
+    assert os.path.exists(os.path.join(out, "summary.png"))
+    # each member is an ordinary run directory that `fem-avalanche run` reproduces alone
+    alone = str(tmp_path / "alone")
+    member = os.path.join(out, "members", "m0003")
+    assert cli.main(["run", os.path.join(member, "config.toml"), "--out", alone]) == 0
+    np.testing.assert_array_equal(np.load(os.path.join(alone, "checkpoint.npz"))["states"],
+                                  np.load(os.path.join(member, "checkpoint.npz"))["states"])
+    before = mtimes(out)
+    assert cli.main(["sweep", path, "--out", out]) == 0  # all four finished: none runs again
+    assert mtimes(out) == before
+    import shutil
+    shutil.rmtree(os.path.join(out, "members", "m0001"))
+    assert cli.main(["sweep", path, "--out", out]) == 0
+    after = mtimes(out)
+    assert after["m0001"] > before["m0001"] and all(after[m] == before[m] for m in before if m != "m0001")
+    assert summary(out)["m0001"]["front_speed"] == rows["m0001"]["front_speed"]
+
+
+def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):
+    path = sweep_file(tmp_path / "s.toml", {"parameters.alpha": [0.1, -0.2]})
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "m0001" in err and "parameters.alpha" in err and err.count("\n") == 1
+    assert not os.path.exists(out)
+    bad = tmp_path / "b.toml"
+    bad.write_text('[sweep]\nkind = "run"\nbase = "nowhere.toml"\n[vary]\n"initial.seed" = [0]\n')
+    assert cli.main(["sweep", str(bad), "--out", out]) == 2 and "nowhere.toml" in capsys.readouterr().err
+    with pytest.raises(sweep.SweepError, match="zip"):
+        zipped = tmp_path / "z.toml"
+        zipped.write_text(f'[sweep]\nbase = "{QUICK}"\nmode = "zip"\n[vary]\n"initial.seed" = [0, 1]\n'
+                          '"initial.noise" = [0.0]\n')
+        sweep.load(str(zipped))
+
+
+def test_a_failing_member_is_reported_and_the_others_succeed(tmp_path, capsys):
+    # Newton limited to one iteration at a tight tolerance: every step of the second member fails,
+    # its time step collapses; the first member is an ordinary run.
+    path = sweep_file(tmp_path / "s.toml", {"solver.newton_max_iter": [12, 1]},
+                      {"solver.newton_tol": 1e-12, "time.dt_min": 1e-3})
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out]) == 1
+    rows = summary(out)
+    assert rows["m0000"]["status"] == "ok" and rows["m0001"]["status"] == "failed"
+    assert "dt_min" in rows["m0001"]["message"]
+    assert "failed: m0001" in capsys.readouterr().out
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_scheduler_and_workers_started_by_hand_with_one_worker_killed(tmp_path):
+    """The way a cluster is started (dask scheduler, dask worker), on localhost; one worker is
+    killed in the middle; the sweep still completes, with the summary of a LocalCluster run."""
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0, 1, 2, 3]},
+                      {"time.t_end": 6.0, "output.interval": 0.5, "initial.noise": 0.01, "solver.linear": "direct"})
+    assert cli.main(["sweep", path, "--out", str(tmp_path / "local")]) == 0
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    procs = [subprocess.Popen(dask + ["--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        time.sleep(2.0)
+        worker = [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                  "--nworkers", "1", "--no-nanny", "--dashboard-address", ":0"]
+        for _ in range(2):
+            procs.append(subprocess.Popen(worker, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        time.sleep(3.0)
+        out = str(tmp_path / "cluster")
+        run = subprocess.Popen([sys.executable, "-m", "fem_avalanche.cli", "sweep", path, "--out", out,
+                                "--scheduler", address, "--retries", "3"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        ck = os.path.join(out, "members")
+        deadline = time.time() + 120
+        while time.time() < deadline and not (os.path.isdir(ck) and any(
+                os.path.exists(os.path.join(ck, m, "checkpoint.npz")) for m in os.listdir(ck))):
+            time.sleep(0.1)
+        procs[1].send_signal(signal.SIGKILL)  # a worker dies while it runs a member
+        _, err = run.communicate(timeout=300)
+        assert run.returncode == 0, err
+    finally:
+        for p in procs:
+            p.kill()
+    local, cluster = summary(str(tmp_path / "local")), summary(out)
+    assert sorted(local) == sorted(cluster)
+    for name in local:
+        assert cluster[name]["status"] == "ok"
+        for q in ("front_speed", "mass_drift", "steps", "nodes"):
+            assert cluster[name][q] == pytest.approx(local[name][q], rel=1e-9, abs=1e-14), (name, q)
