@@ -42,7 +42,7 @@ class LinearReport:
 class LinearSolver:
     """Chooses direct or AMG-GMRES from options (data), keeps the AMG hierarchy for a step."""
 
-    def __init__(self, method: str = "auto", direct_max_dofs: int = 60000, rtol: float = 1e-9,
+    def __init__(self, method: str = "auto", direct_max_dofs: int = 5000, rtol: float = 1e-9,
                  maxiter: int = 400, restart: int = 30, reuse_steps: int = 10):
         if method not in ("auto", "direct", "amg"):
             raise ValueError(f"solver.linear must be 'auto', 'direct' or 'amg', got {method!r}")

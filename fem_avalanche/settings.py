@@ -220,7 +220,7 @@ class SolverOptions(_Section):
     section = "solver"
     linear: str = doc("auto", "`direct` (SuperLU), `amg` (GMRES + Ruge-Stüben AMG), `auto`: direct up to"
                               " `direct_max_dofs` unknowns")
-    direct_max_dofs: int = doc(60000, "largest system `auto` solves directly")
+    direct_max_dofs: int = doc(5000, "largest system (unknowns) `auto` solves directly (GMRES + AMG is faster above)")
     krylov_rtol: float = doc(1e-9, "the tightest GMRES tolerance on the true relative residual")
     krylov_forcing: float = doc(1e-2, "the loosest: Newton iteration k solves to max(krylov_rtol, min(this,"
                                       " 0.9 (|R_k| / |R_k-1|)^2)) (Eisenstat-Walker); = krylov_rtol: fixed")
