@@ -76,7 +76,7 @@ def _submit(client, todo, spec, out, retries, progress, as_completed):
         try:
             result = future.result()
         except Exception as exc:  # the worker died more than `retries` times, or could not run it
-            result = sweep_mod._write_result(member_dir(out, m), dict(
+            result = sweep_mod.write_result(member_dir(out, m), dict(
                 name=m["name"], **m["varied"], status="failed", message=f"{type(exc).__name__}: {exc}"[:500]))
         ended += 1
         failed += result["status"] != "ok"

@@ -140,7 +140,7 @@ def validate(member: dict):
         raise SweepError(f"{where}: {exc if isinstance(exc, AvalancheError) else 'bad arguments'}") from None
 
 
-def _write_result(out: str, result: dict) -> dict:
+def write_result(out: str, result: dict) -> dict:
     from .output import write_json
     write_json(os.path.join(out, RESULT), result)
     return result
@@ -161,7 +161,7 @@ def run_member(member: dict, out: str) -> dict:
         values = {}
         result.update(status="failed", message=str(exc).splitlines()[0][:500])
     result.update(values, seconds=time.perf_counter() - start)
-    return _write_result(out, result)
+    return write_result(out, result)
 
 
 def _run(member: dict, out: str) -> dict:
