@@ -101,7 +101,6 @@ class LinearSolver:
         return x
 
     def _hierarchies(self, J: Blocks):
-
         if self._amg_A is None:
             K = J.AA
             d = K.diagonal()

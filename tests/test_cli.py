@@ -43,21 +43,7 @@ def test_run_writes_a_paraview_series(tmp_path, capsys):
         assert col in header
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--set", "parameters.alpha=0.0"], "parameters.alpha"),
-    (["--set", "parameters.alpha=-1.0"], "parameters.alpha"),
-    (["--set", "initial.h0=-2.0"], "initial.h0"),
-    (["--set", "mesh.dx=-0.5"], "mesh.dx"),
-    (["--set", "parameters.gamma=1.0"], "parameters.gamma"),
-    (["--set", "parameters.alpha='x'"], "parameters.alpha"),
-    (["--set", "alpha=0.1"], "section.key=value"),
-    (["--set", 'mesh.kind="file"', "--set", 'mesh.file="nowhere.msh"'], "nowhere.msh"),
-    (["--set", 'mesh.left="wall"'], "mesh.left and mesh.right"),
-])
-def test_bad_input_exits_2_naming_the_key(args, message, tmp_path, capsys):
-    assert main(["run", QUICK, "--out", str(tmp_path / "o")] + args) == 2
-    err = capsys.readouterr().err
-    assert message in err and err.count("\n") == 1
+# Bad config values and keys: tests/test_reliability.py (BAD_RUN).
 
 
 def test_bad_config_files(tmp_path, capsys):

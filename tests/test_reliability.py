@@ -58,6 +58,14 @@ def _write(path, data: bytes):
 
 FIELD = lambda expr: ["--set", f'fields.phi="{expr}"']  # noqa: E731
 BAD_RUN = [  # (extra arguments of `run q.toml --out R --force`, what the message must name)
+    (["--set", "parameters.alpha=0.0"], "parameters.alpha"),
+    (["--set", "parameters.alpha=-1.0"], "parameters.alpha"),
+    (["--set", "initial.h0=-2.0"], "initial.h0"),
+    (["--set", "mesh.dx=-0.5"], "mesh.dx"),
+    (["--set", "parameters.gamma=1.0"], "parameters.gamma"),
+    (["--set", "parameters.alpha='x'"], "parameters.alpha"),
+    (["--set", "alpha=0.1"], "section.key=value"),
+    (["--set", 'mesh.left="wall"'], "mesh.left and mesh.right"),
     (["--set", "mesh.dx=1e-4"], "mesh.dx"),
     (["--set", "mesh.dx=1e-12"], "mesh.dx"),
     (["--set", "mesh.dx=5e-324"], "mesh.dx"),
