@@ -41,14 +41,18 @@ class FrontTracker:
         x0, x1, y0, y1 = domain.bbox
         self.Lx = (x1 - x0) if "x" in domain.periodic else None
         self.x, self.x_origin = x - x0, x0
-        if strips is None:
-            h = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
-            strips = max(1, int((y1 - y0) / (2.0 * h)))
-        self.strips = strips
+        self.strips = strips = strips or self.default_strips(domain)
         # + 1e-9: a node on a strip boundary (y = j Ly/strips, up to round-off) belongs to strip j
         self.strip = np.minimum(np.floor((y - y0) / (y1 - y0) * strips + 1e-9).astype(int), strips - 1)
         self.mass = mass
         self.previous: np.ndarray | None = None  # unwrapped x0 of the last call
+
+    @staticmethod
+    def default_strips(domain: Domain) -> int:
+        """Strips about two mean element sizes wide."""
+        x0, x1, y0, y1 = domain.bbox
+        h = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        return max(1, int((y1 - y0) / (2.0 * h)))
 
     def positions(self, A: np.ndarray) -> np.ndarray:
         """x0 per strip (nan where nothing is fluidized); updates the unwrapping state."""
@@ -76,27 +80,36 @@ class FrontTracker:
         return float(x0.mean()), float(np.sqrt(np.mean((x0 - x0.mean()) ** 2)))
 
 
-def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
-    """Sparse matrix taking nodal values of a P1 field on ``mesh`` to its values at the points
-    (2, n): each point located by matplotlib's trapezoid-map TriFinder, then barycentric weights.
-    A point outside the mesh is an error, or (``outside="zero"``) gets a zero row."""
-    import scipy.sparse as sp
+def locate(mesh, pts: np.ndarray):
+    """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``, each point found
+    by matplotlib's trapezoid-map TriFinder; element -1 (weights 0) for a point outside."""
     from matplotlib.tri import Triangulation
 
     p, t = mesh.p, mesh.t
     elem = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
-    if np.any(elem < 0) and outside == "error":
-        bad = pts[:, np.flatnonzero(elem < 0)[0]]
-        raise ValueError(f"sample point ({bad[0]:g}, {bad[1]:g}) is outside the mesh")
-    inside = elem >= 0
-    pts, elem = pts[:, inside], elem[inside]
-    a, b, c = (p[:, t[k, elem]] for k in range(3))
+    e = np.maximum(elem, 0)
+    a, b, c = (p[:, t[k, e]] for k in range(3))
     det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
     l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
     l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
     w = np.array([1.0 - l1 - l2, l1, l2])
+    w[:, elem < 0] = 0.0
+    return elem, w
+
+
+def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
+    """Sparse matrix taking nodal values of a P1 field on ``mesh`` to its values at the points
+    (2, n) (``locate``). A point outside the mesh is an error, or (``outside="zero"``) gets a zero row."""
+    import scipy.sparse as sp
+
+    elem, w = locate(mesh, pts)
+    if np.any(elem < 0) and outside == "error":
+        bad = pts[:, np.flatnonzero(elem < 0)[0]]
+        raise ValueError(f"sample point ({bad[0]:g}, {bad[1]:g}) is outside the mesh")
+    inside = elem >= 0
     rows = np.tile(np.flatnonzero(inside), 3)
-    return sp.csr_matrix((w.ravel(), (rows, t[:, elem].ravel())), shape=(len(inside), p.shape[1]))
+    return sp.csr_matrix((w[:, inside].ravel(), (rows, mesh.t[:, elem[inside]].ravel())),
+                         shape=(len(inside), mesh.p.shape[1]))
 
 
 class FrontAnalysis:

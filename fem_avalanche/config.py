@@ -16,6 +16,7 @@ from .settings import (
     MAX_FRAMES,
     SCHEMA,
     SECTIONS,
+    AdaptSettings,
     AnalysisSettings,
     BoundarySettings,
     FieldSettings,
@@ -47,6 +48,7 @@ class Config:
     solver: SolverOptions = field(default_factory=SolverOptions)
     output: OutputSettings = field(default_factory=OutputSettings)
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
+    adapt: AdaptSettings = field(default_factory=AdaptSettings)
 
     def __post_init__(self):
         frames = self.time.t_end / self.output.interval

@@ -83,11 +83,15 @@ class SeriesWriter:
     """fields_NNNNNN.vtu files with point data h and A, indexed by fields.pvd."""
 
     def __init__(self, out_dir: str, domain: Domain, entries: list | None = None):
+        self.out_dir = out_dir
+        self.entries = list(entries or [])  # (t, filename)
+        self.use(domain)
+
+    def use(self, domain: Domain) -> None:
+        """Write the next frames on this mesh (an adaptive run's mesh changes; the PVD index does not mind)."""
         import meshio
 
-        self.out_dir, self.domain = out_dir, domain
-        self.entries = list(entries or [])  # (t, filename)
-        p = domain.mesh.p
+        self.domain, p = domain, domain.mesh.p
         self._mesh = meshio.Mesh(np.vstack([p, np.zeros(p.shape[1])]).T,
                                  [("triangle", domain.mesh.t.T.astype(np.int64))])
 

@@ -15,11 +15,12 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings", "TimeOptions",
-           "SolverOptions", "OutputSettings", "AnalysisSettings"]
+           "SolverOptions", "OutputSettings", "AnalysisSettings", "AdaptSettings"]
 
 MESH_KINDS = ("rectangle", "unstructured", "file")
 MAX_FRAMES = 100_000  # output frames of one run
 MAX_LINES = 100_000  # sampling lines of the front analysis
+MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
 SIDE_VALUES = ("periodic", "wall", "inflow", "outflow")
 
 
@@ -267,8 +268,47 @@ class AnalysisSettings(_Section):
                  f"must be in [0, {MAX_LINES}] (0: automatic), got {self.lines}")
 
 
+@dataclass(frozen=True)
+class AdaptSettings(_Section):
+    """Adaptive meshes (adapt.py): the base mesh refined toward dx_min near the front, rebuilt as
+    the avalanche moves. The base is the ``[mesh]`` rectangle at ``dx_max`` (or the file's mesh)."""
+
+    section = "adapt"
+    enabled: bool = doc(False, "follow the avalanche with an adaptive mesh")
+    dx_min: float = doc(0.5, "finest element size, at the front (rounded down to dx_max / 2^k)")
+    dx_max: float = doc(4.0, "coarsest size (static deposit, far behind); the base mesh of `rectangle` and"
+                             " `unstructured` kinds (`mesh.dx` is then unused); a file's mesh is its own base")
+    grad_h: float = doc(0.05, "refine where |grad h| > this (0: off)")
+    grad_A: float = doc(0.02, "refine where |grad A| > this (0: off)")
+    A_above: float = doc(0.0, "refine where A > this (0: off)")
+    buffer: float = doc(8.0, "the fine zone reaches this far (grains) beyond the marked elements")
+    grading: float = doc(0.5, "beyond the buffer the size grows by this per unit distance (bounded grading)")
+    interval: int = doc(0, "steps between adaptations; 0: automatic, when the marked region has moved"
+                           " `trigger` x buffer from where the mesh was made for it")
+    trigger: float = doc(0.5, "fraction of the buffer used up that triggers an automatic adaptation")
+    max_nodes: int = doc(2_000_000, "largest adaptive mesh; beyond it the run stops (exit 1, restartable)")
+
+    def check(self):
+        for k in ("dx_min", "dx_max", "buffer", "grading"):
+            _require(getattr(self, k) > 0, f"adapt.{k}", f"must be > 0, got {getattr(self, k)}")
+        _require(self.dx_min <= self.dx_max, "adapt.dx_min", f"must be <= adapt.dx_max = {self.dx_max}, got"
+                 f" {self.dx_min}")
+        _require(self.dx_max / self.dx_min <= 2.0**12, "adapt.dx_min", f"gives more than 12 levels below dx_max"
+                 f" = {self.dx_max}, got {self.dx_min}")
+        for k in ("grad_h", "grad_A", "A_above"):
+            _require(getattr(self, k) >= 0, f"adapt.{k}", f"must be >= 0 (0: off), got {getattr(self, k)}")
+        if self.enabled:
+            _require(self.grad_h > 0 or self.grad_A > 0 or self.A_above > 0, "adapt.grad_h",
+                     "with grad_A and A_above all 0 marks nothing: set at least one criterion")
+        _require(self.interval >= 0, "adapt.interval", f"must be >= 0 (0: automatic), got {self.interval}")
+        _require(0 < self.trigger <= 1, "adapt.trigger", f"must be in (0, 1], got {self.trigger}")
+        _require(1000 <= self.max_nodes <= MAX_ADAPT_NODES, "adapt.max_nodes",
+                 f"must be in [1000, {MAX_ADAPT_NODES}], got {self.max_nodes}")
+
+
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,
-                                          TimeOptions, SolverOptions, OutputSettings, AnalysisSettings)}
+                                          TimeOptions, SolverOptions, OutputSettings, AnalysisSettings,
+                                          AdaptSettings)}
 # the defaults, derived from the dataclasses
 SCHEMA = {name: {f.name: f.default for f in fields(cls)} for name, cls in SECTIONS.items()}
 assert all(f.default is not MISSING for cls in SECTIONS.values() for f in fields(cls))

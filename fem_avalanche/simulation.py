@@ -8,6 +8,7 @@ error is raised, so nothing computed is lost.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -17,6 +18,7 @@ import numpy as np
 from . import config as config_mod
 from . import fields as fields_mod
 from . import mesh as mesh_mod
+from .adapt import Adapter, AdaptError, transfer
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -43,7 +45,7 @@ COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass
            "h_min", "h_max", "A_max", "A_min_raw",
            "centroid_x_mean", "centroid_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
            "newton_iterations", "krylov_iterations", "residual",
-           "error_estimate", "rejected", "wall_seconds"]
+           "error_estimate", "rejected", "nodes", "wall_seconds"]
 
 
 class RunError(SolveError):
@@ -61,16 +63,43 @@ class Simulation:
         if isinstance(cfg, str):
             cfg = config_mod.load(cfg)
         self.cfg = cfg
-        self.domain = mesh_mod.from_settings(cfg.mesh)
         self.params = cfg.parameters
         self.initial = cfg.initial
-        self.fields = fields_mod.evaluate(cfg.fields.expressions(), self.domain.dof_coords)
-        self.point_fields = {k: v[self.domain.dof] for k, v in self.fields.items()}  # written with h and A
-        self.system = S = P1System(self.domain, self.params, fields=self.fields)
-        h_in = cfg.boundary.h_in or self.initial.h0
-        self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
+        self.adapter = None
+        if cfg.adapt.enabled:
+            m = cfg.mesh
+            if m.kind != "file":  # the base mesh is the coarsest
+                m = dataclasses.replace(m, dx=cfg.adapt.dx_max, dy=0.0)
+            base = mesh_mod.from_settings(m)
+            self.adapter = Adapter(base, cfg.adapt)
+            domain = base
+            for _ in range(3):  # the stripe, sampled on ever better meshes
+                domain = self.adapter.adapted(domain, cfg.initial(domain))
+        else:
+            domain = mesh_mod.from_settings(cfg.mesh)
+        self._build(domain)
         self.u0 = self._initial_state()
         self.state: State | None = None
+
+    def _build(self, domain):
+        """Mesh-dependent parts: fields, system, stepper."""
+        cfg = self.cfg
+        self.domain = domain
+        self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
+        self.point_fields = {k: v[domain.dof] for k, v in self.fields.items()}  # written with h and A
+        self.system = S = P1System(domain, self.params, fields=self.fields)
+        h_in = cfg.boundary.h_in or self.initial.h0
+        self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
+
+    def _adapt(self, state: State) -> State:
+        """The state (all its BDF2 history) on a mesh adapted to it; mass kept (adapt.transfer)."""
+        old, S_old = self.domain, self.system
+        new = self.adapter.adapted(old, state.u)
+        self._build(new)
+        S = self.system
+        states = [self.stepper.apply_dirichlet_values(transfer(old, new, u, S_old.mass, S.mass, held=S.dirichlet))
+                  for u in state.states]
+        return dataclasses.replace(state, states=states)
 
     def _initial_state(self) -> np.ndarray:
         """u0 of [initial], refused if the stripe lies off the mesh or is too narrow for it."""
@@ -96,8 +125,17 @@ class Simulation:
         return self.state.u[self.system.n:]
 
     def front_analysis(self) -> FrontAnalysis:
-        a = self.cfg.analysis
-        return FrontAnalysis(self.domain, a.front_threshold, a.front_field, self.initial.h0, a.lines or None)
+        """The leading-edge analysis on this mesh (on an adaptive one: lines and spacing of the base)."""
+        a, lines, spacing = self.cfg.analysis, self.cfg.analysis.lines or None, None
+        if self.adapter is not None:
+            base = self.adapter.base
+            lines = lines or FrontAnalysis(base, a.front_threshold, a.front_field, self.initial.h0).lines
+            spacing = 0.5 * self.adapter.dx_fine
+        return FrontAnalysis(self.domain, a.front_threshold, a.front_field, self.initial.h0, lines, spacing)
+
+    def front_tracker(self) -> FrontTracker:
+        strips = FrontTracker.default_strips(self.adapter.base) if self.adapter else None
+        return FrontTracker(self.domain, self.system.mass, strips)
 
     def output_times(self, start_index: int):
         """(k, t_k = k interval) from start_index on, below t_end, then (k, t_end)."""
@@ -118,12 +156,22 @@ class Simulation:
 
     def restore(self, out_dir: str):
         """The checkpoint, checked against this mesh, this config and the files it refers to."""
-        S = self.system
         ck = load_checkpoint(out_dir)
+        path = os.path.join(out_dir, CHECKPOINT)
+        if (self.adapter is not None) != ("mesh_p" in ck):
+            raise InputError(f"{path} was written {'without' if self.adapter else 'with'} an adaptive mesh,"
+                             f" and adapt.enabled is {str(self.adapter is not None).lower()}: not this run's")
+        if self.adapter is not None:
+            try:
+                domain = self.adapter.domain_of(ck["mesh_p"], ck["mesh_t"])
+            except (InputError, IndexError, ValueError) as exc:
+                raise InputError(f"{path}: its adaptive mesh is not one of this base mesh ({exc})") from None
+            self._build(domain)
+            self.adapter.core, self.adapter.adaptations = ck["adapt_core"], int(ck["adapt_count"])
+        S = self.system
         state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]),
                       dt_next=float(ck["dt_next"]), steps=int(ck["steps"]), rejected=int(ck["rejected"]),
                       error=float(ck["error"]))
-        path = os.path.join(out_dir, CHECKPOINT)
         if state.u.shape != (2 * S.n,):
             raise InputError(f"{path} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}: not this run's")
         if not self.cfg.time.t_end > state.t * (1 + 1e-12):
@@ -147,28 +195,29 @@ class Simulation:
             return self._run(out_dir, restart, progress)
 
     def _run(self, out_dir: str, restart: bool, progress) -> dict:
-        S, dom = self.system, self.domain
-        tracker = FrontTracker(dom, S.mass)
-        edge = self.front_analysis()
-        front_t, front_x0 = [], []
         wall0 = time.perf_counter()
         if restart:
             ck, state, entries = self.restore(out_dir)
+        tracker, edge = self.front_tracker(), self.front_analysis()
+        if restart:
             tracker.previous = ck["front"] if ck["front"].size else None
             edge.previous = ck["edge"] if ck.get("edge", np.zeros(0)).size else None  # older checkpoints lack it
+            front_t, front_x0 = [], []
             if os.path.exists(os.path.join(out_dir, FRONT)):
                 fr = load_front(out_dir)
                 keep = fr["t"] <= state.t * (1 + 1e-12)
                 front_t, front_x0 = list(fr["t"][keep]), list(fr["x0"][keep])
-            writer = SeriesWriter(out_dir, dom, entries)
+            writer = SeriesWriter(out_dir, self.domain, entries)
             mass0, wall_before = float(ck["mass0"]), float(ck["wall"])
             next_out = self._next_output(state.t, entries)
             discharge = list(ck["discharge"]) if "discharge" in ck else [0.0, 0.0]  # older checkpoints lack it
+            since = int(ck["adapt_since"]) if "adapt_since" in ck else 0
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS, keep_rows=state.steps)
         else:
+            S, dom = self.system, self.domain
             state = self.stepper.initial_state(self.u0)
             writer = SeriesWriter(out_dir, dom)
-            mass0, next_out, wall_before = S.total_mass(state.u), 0, 0.0
+            mass0, next_out, wall_before, since = S.total_mass(state.u), 0, 0.0, 0
             discharge = [0.0, 0.0]
             log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS)
             tracker.summary(state.u[S.n:])
@@ -183,6 +232,11 @@ class Simulation:
         def checkpoint(state):
             save_front(out_dir, front_t, edge.y, front_x0)
             self.stepper.linear.reset()  # the restarted run starts from fresh hierarchies too
+            mesh = {}
+            if self.adapter is not None:
+                core = self.adapter.core if self.adapter.core is not None else np.zeros((2, 0))
+                mesh = dict(mesh_p=self.domain.mesh.p, mesh_t=self.domain.mesh.t, adapt_core=core,
+                            adapt_count=self.adapter.adaptations, adapt_since=since)
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
                             dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
                             front=tracker.previous if tracker.previous is not None else np.zeros(0),
@@ -190,9 +244,11 @@ class Simulation:
                             entry_t=np.array([e[0] for e in writer.entries]),
                             entry_file=np.array([e[1] for e in writer.entries]),
                             mass0=mass0, discharge=np.array(discharge),
-                            wall=wall_before + time.perf_counter() - wall0)
+                            wall=wall_before + time.perf_counter() - wall0, **mesh)
 
         def on_step(state, rep):
+            nonlocal since
+            S, dom = self.system, self.domain
             h, A = state.u[: S.n], state.u[S.n:]
             mass = S.total_mass(state.u)
             # Net discharge Q, integrated by the same BDF2 formula as the mass, so that
@@ -209,22 +265,39 @@ class Simulation:
                        h_min=float(h.min()), h_max=float(h.max()), A_max=float(A.max()), A_min_raw=rep.A_min_raw,
                        centroid_x_mean=xm, centroid_x_rms=xr, newton_iterations=rep.newton_iterations,
                        krylov_iterations=rep.krylov_iterations, residual=rep.residuals[-1],
-                       error_estimate=rep.error, rejected=rep.rejected,
+                       error_estimate=rep.error, rejected=rep.rejected, nodes=dom.mesh.p.shape[1],
                        wall_seconds=wall_before + time.perf_counter() - wall0)
             log.append(row)
             latest[0] = state
             if progress is not None:
                 progress(row, self.cfg.time.t_end)
+            since += 1
+            return self.adapter is not None and self.adapter.due(dom, state.u, since)
+
+        def adapt(state):
+            nonlocal tracker, edge, since
+            state = self._adapt(state)
+            previous = tracker.previous, edge.previous
+            tracker, edge = self.front_tracker(), self.front_analysis()
+            tracker.previous, edge.previous = previous
+            writer.use(self.domain)
+            since = 0
+            return state
 
         try:
             for k, t_out in self.output_times(next_out):
-                if t_out > state.t + 1e-12 * max(1.0, t_out):
+                while t_out > state.t + 1e-12 * max(1.0, t_out):
                     state = self.stepper.advance(state, t_out, on_step)
+                    if t_out > state.t + 1e-12 * max(1.0, t_out):  # paused: the mesh is due
+                        state = adapt(state)
                 if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
                     writer.write(state.t, state.u, self.point_fields)
                 checkpoint(state)
-        except (TimeStepError, KeyboardInterrupt, OSError) as exc:
+        except (TimeStepError, AdaptError, KeyboardInterrupt, OSError) as exc:
             state = latest[0]
+            if self.adapter is not None and state.u.shape != (2 * self.system.n,):
+                raise RunError(f"{exc}: the adaptation failed, after the last checkpoint in {out_dir};"
+                               " continue from it with --restart") from exc
             try:
                 checkpoint(state)  # steps after the last output are kept: a restart continues from here
                 writer.write_single(stale, state.u, self.point_fields)

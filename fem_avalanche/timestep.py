@@ -126,7 +126,7 @@ class BDF2:
 
     def advance(self, state: State, t_target: float | None = None, on_step=None) -> State:
         """Step until t_target (default ``time.t_end``; hit exactly), calling on_step(state, report)
-        after each step."""
+        after each step; if it returns True, return early (so that the caller can adapt the mesh)."""
         if t_target is None:
             t_target = self.time.t_end
         while t_target - state.t > 1e-12 * max(1.0, abs(t_target)):
@@ -137,8 +137,8 @@ class BDF2:
             elif remaining < 2.0 * dt:
                 dt = 0.5 * remaining  # two equal steps instead of a sliver
             state, report = self.step(state, dt)
-            if on_step is not None:
-                on_step(state, report)
+            if on_step is not None and on_step(state, report):
+                break
         return state
 
     def step(self, state: State, dt: float) -> tuple[State, StepReport]:

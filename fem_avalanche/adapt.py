@@ -1,0 +1,278 @@
+"""Adaptive meshes that follow the avalanche: a base mesh refined toward a size field, and the
+conservative transfer of states between meshes.
+
+Every adapted mesh is the *base* mesh refined anew (so coarsening is re-refining less), level by
+level with scikit-fem's red-green-blue refinement (``MeshTri.refined(marked)``, which always
+bisects an element's longest edge): it stays conforming, and a right isosceles triangle only
+ever has right isosceles children, so a structured base mesh stays non-obtuse. An element T of
+size h_T = sqrt(2 |T|) (the leg of a right isosceles triangle) is refined while
+
+    h_T > 1.05 s(x_T),   s(x) = min(dx_max, dx_min + grading * max(0, d(x) - buffer)),
+
+where d is the distance (periodic where the domain is) to the *marked* elements, those with
+|grad h| > grad_h, |grad A| > grad_A or A > A_above. The Lipschitz size field bounds the grading.
+On a periodic side the refinement is repeated with the partners of split seam facets marked
+until both images of the seam carry the same nodes. Boundary tags pass to the facets that lie on
+a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
+base mesh's polygon).
+
+Transfer (``transfer``): P1 interpolation at the new nodes, written v_a + l_b (v_b - v_a) +
+l_c (v_c - v_a) so that a constant is copied bit for bit, and a node that coincides with an old
+one copies its value. Interpolation keeps A >= 0 (a convex combination). Where the meshes are not
+nested it changes the integral of h; the defect D is added back at the interpolated dofs, in
+proportion to the variation of h about them (m_i the lumped masses):
+
+    h_i += D w_i / sum_j m_j w_j,   w_i = max - min of old h over the old element(s) at dof i,
+
+so the mass sum_i m_i h_i is kept to round-off and a flat (static) deposit is not touched.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+from skfem import MeshTri
+
+from .analysis import locate
+from .errors import SolveError
+from .mesh import Domain, MeshError, _make_domain, check_size
+from .settings import AdaptSettings
+
+MAX_LEVEL_PASSES = 40  # refinement passes per adaptation (two per halving of the size, plus seams)
+
+
+class AdaptError(SolveError):
+    """The adaptive mesh cannot be made (too large); the run stops with its state saved."""
+
+
+def element_sizes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """h_T = sqrt(2 |T|): the leg of a right isosceles triangle, about the side of an equilateral one."""
+    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
+    return np.sqrt(np.abs(det))
+
+
+def element_gradients(p: np.ndarray, t: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """|grad f| of the P1 field f (nodal values) on each element."""
+    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
+    fa, fb, fc = f[t[0]], f[t[1]], f[t[2]]
+    gx = ((fb - fa) * (c[1] - a[1]) - (fc - fa) * (b[1] - a[1])) / det
+    gy = ((fc - fa) * (b[0] - a[0]) - (fb - fa) * (c[0] - a[0])) / det
+    return np.hypot(gx, gy)
+
+
+class Adapter:
+    """Makes adapted meshes of one base domain (``adapted``) and says when one is due (``due``)."""
+
+    def __init__(self, base: Domain, settings: AdaptSettings):
+        self.base, self.s = base, settings
+        x0, x1, y0, y1 = base.bbox
+        self.origin = np.array([x0, y0])
+        ext = np.array([x1 - x0, y1 - y0])
+        # cKDTree's toroidal box: the period in a periodic direction, room enough in the others
+        self.box = np.array([ext[k] if d in base.periodic else 4.0 * ext[k] + 1.0 for k, d in enumerate("xy")])
+        self.base_size = float(np.median(element_sizes(base.mesh.p, base.mesh.t)))
+        self.levels = max(0, int(np.ceil(np.log2(self.base_size / settings.dx_min) - 1e-9)))
+        self.dx_fine = self.base_size / 2**self.levels  # what dx_min becomes on this base
+        self.core: np.ndarray | None = None  # marked-element centroids the current mesh was made for
+        self.adaptations = 0
+        self._tags = self._base_tag_segments()
+
+    # -- when -------------------------------------------------------------------------------
+    def marked(self, domain: Domain, u: np.ndarray) -> np.ndarray:
+        """Centroids (2, k) of the elements the criteria mark."""
+        s, mesh, n = self.s, domain.mesh, domain.ndof
+        h, A = u[:n][domain.dof], u[n:][domain.dof]
+        p, t = mesh.p, mesh.t
+        mark = np.zeros(t.shape[1], bool)
+        if s.grad_h > 0:
+            mark |= element_gradients(p, t, h) > s.grad_h
+        if s.grad_A > 0:
+            mark |= element_gradients(p, t, A) > s.grad_A
+        if s.A_above > 0:
+            mark |= A[t].max(0) > s.A_above
+        return p[:, t[:, mark]].mean(1)
+
+    def due(self, domain: Domain, u: np.ndarray, steps_since: int) -> bool:
+        """Whether to adapt now: every ``interval`` steps, or (automatic) when a marked element lies
+        farther than trigger x buffer from those the mesh was made for."""
+        if self.s.interval:
+            return steps_since >= self.s.interval
+        core = self.marked(domain, u)
+        if self.core is None or not self.core.shape[1]:
+            return core.shape[1] > 0
+        if not core.shape[1]:
+            return False
+        reach = self.s.trigger * self.s.buffer
+        if getattr(self, "_core_tree", (None,))[0] is not self.core:
+            self._core_tree = (self.core, self._tree(self.core))
+        d, _ = self._core_tree[1].query(self._wrap(core).T, distance_upper_bound=reach)
+        return bool(np.isinf(d).any())
+
+    # -- how --------------------------------------------------------------------------------
+    def target(self, core: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """The size field s at the points (2, k), for marked centroids ``core``."""
+        s = self.s
+        out = np.full(pts.shape[1], max(s.dx_max, self.base_size))
+        if not core.shape[1]:
+            return out
+        far = s.buffer + (out[0] - s.dx_min) / s.grading
+        d, _ = self._tree(core).query(self._wrap(pts).T, distance_upper_bound=far)
+        near = np.isfinite(d)
+        out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))
+        return out
+
+    def adapted(self, domain: Domain, u: np.ndarray) -> Domain:
+        """A new mesh made for the state u (dof values on ``domain``): the base refined to the size field."""
+        core = self.marked(domain, u)
+        mesh = MeshTri(self.base.mesh.p, self.base.mesh.t)
+        limit = self.s.max_nodes
+        for _ in range(MAX_LEVEL_PASSES):
+            p, t = mesh.p, mesh.t
+            hT = element_sizes(p, t)
+            mark = hT > 1.05 * np.maximum(self.target(core, p[:, t].mean(1)), self.dx_fine)
+            if not mark.any():
+                break
+            if p.shape[1] + 1.5 * mark.sum() > limit:  # each refined element adds about 1.5 nodes
+                raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes;"
+                                 " raise it, or coarsen adapt.dx_min or the criteria")
+            check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
+            mesh = self._refine(mesh, mark)
+        self.core = core
+        self.adaptations += 1
+        return self.domain_of(mesh.p, mesh.t)
+
+    def domain_of(self, p: np.ndarray, t: np.ndarray) -> Domain:
+        """The Domain of an adapted mesh (p, t): periodic map and the base's boundary tags."""
+        mesh = MeshTri(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(t))
+        source = f"{self.base.source}, adapted to dx {self.dx_fine:g} ({p.shape[1]} nodes)"
+        base = self.base
+        if base.periodic == "xy":
+            return _make_domain(mesh, {}, "xy", source, check_boundary=False)
+        return _make_domain(mesh, self._inherit_tags(mesh), base.periodic, source)
+
+    # -- internals --------------------------------------------------------------------------
+    def _wrap(self, pts: np.ndarray) -> np.ndarray:
+        return np.mod(pts - self.origin[:, None], self.box[:, None])
+
+    def _tree(self, pts: np.ndarray) -> cKDTree:
+        return cKDTree(self._wrap(pts).T, boxsize=self.box)
+
+    def _refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
+        """mesh.refined(marked), repeated with seam partners marked until periodic images match."""
+        mark = mark.copy()
+        for _ in range(MAX_LEVEL_PASSES):
+            fine = mesh.refined(np.flatnonzero(mark))
+            extra = self._seam_mismatch(mesh, fine)
+            if not len(extra):
+                return fine
+            mark[extra] = True
+        raise MeshError("periodic seams could not be matched by the refinement")
+
+    def _seam_mismatch(self, mesh: MeshTri, fine: MeshTri) -> np.ndarray:
+        """Elements of ``mesh`` whose seam facet must be split too, so that both images match."""
+        x0, x1, y0, y1 = self.base.bbox
+        tol = 1e-8 * max(x1 - x0, y1 - y0)
+        extra = []
+        bf = mesh.boundary_facets()
+        for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
+            if "xy"[k] not in self.base.periodic:
+                continue
+            o = 1 - k
+            side = {s: np.sort(fine.p[o, np.abs(fine.p[k] - v) < tol]) for s, v in (("lo", lo), ("hi", hi))}
+            for this, other, v in (("lo", "hi", hi), ("hi", "lo", lo)):
+                a, b = side[this], side[other]
+                j = np.clip(np.searchsorted(b, a), 1, max(1, len(b) - 1))
+                near = np.minimum(np.abs(a - b[j - 1]), np.abs(a - b[np.minimum(j, len(b) - 1)]))
+                missing = a[near > tol]
+                if not len(missing):
+                    continue
+                f = bf[np.all(np.abs(mesh.p[k, mesh.facets[:, bf]] - v) < tol, axis=0)]
+                ends = np.sort(mesh.p[o, mesh.facets[:, f]], axis=0)
+                for y in missing:
+                    inside = (ends[0] < y - tol) & (ends[1] > y + tol)
+                    extra.append(mesh.f2t[0, f[inside]])
+        return np.unique(np.concatenate(extra)) if extra else np.zeros(0, int)
+
+    def _base_tag_segments(self):
+        segs, names = [], []
+        m = self.base.mesh
+        for tag, facets in self.base.boundaries.items():
+            if len(facets):
+                segs.append(m.p[:, m.facets[:, facets]])  # (2, 2, k)
+                names += [tag] * len(facets)
+        if not segs:
+            return None
+        segs = np.concatenate(segs, axis=2)
+        return segs, np.array(names), cKDTree(segs.mean(1).T)
+
+    def _inherit_tags(self, mesh: MeshTri) -> dict:
+        """Tag each boundary facet of ``mesh`` that lies on a tagged base facet with its tag."""
+        if self._tags is None:
+            return {}
+        segs, names, tree = self._tags
+        bf = mesh.boundary_facets()
+        e = mesh.facets[:, bf]
+        mid = mesh.p[:, e].mean(1)
+        k = min(8, segs.shape[2])
+        _, cand = tree.query(mid.T, k=k)
+        cand = cand.reshape(len(bf), k)
+        a, b = segs[:, 0][:, cand], segs[:, 1][:, cand]  # (2, nf, k)
+        ab = b - a
+        s = np.clip(((mid[:, :, None] - a) * ab).sum(0) / (ab * ab).sum(0), 0.0, 1.0)
+        dist = np.hypot(*(a + s * ab - mid[:, :, None]))
+        best = dist.argmin(1)
+        x0, x1, y0, y1 = self.base.bbox
+        on = dist[np.arange(len(bf)), best] < 1e-8 * max(x1 - x0, y1 - y0)
+        tag = names[cand[np.arange(len(bf)), best]]
+        return {name: e[:, on & (tag == name)].T for name in np.unique(tag[on])}
+
+
+def transfer(old: Domain, new: Domain, u: np.ndarray, old_mass: np.ndarray, new_mass: np.ndarray,
+             held: np.ndarray | None = None) -> np.ndarray:
+    """The state u = (h, A) (dofs of ``old``) on the dofs of ``new``: interpolated, with the mass
+    of h kept (module docstring). ``held``: dofs of ``new`` not to correct (inflow values)."""
+    n_old, n_new = old.ndof, new.ndof
+    pts = new.dof_coords
+    elem, w = locate(old.mesh, pts)
+    lost = elem < 0
+    if lost.any():  # a node on the boundary that round-off put outside: its nearest old node
+        _, near = cKDTree(old.mesh.p.T).query(pts[:, lost].T)
+        elem[lost] = _element_of_node(old.mesh, near)
+        w[:, lost] = (old.mesh.t[:, elem[lost]] == near).astype(float)
+    corners = old.dof[old.mesh.t[:, elem]]  # (3, n_new) old dofs
+    copy = w.max(0) > 1.0 - 1e-10
+    pick_node = old.mesh.t[w.argmax(0), elem]
+    pick = old.dof[pick_node]
+    out = np.empty(2 * n_new)
+    h_var = None
+    for f, off_old, off_new in ((0, 0, 0), (1, n_old, n_new)):
+        v = u[off_old:off_old + n_old][corners]
+        val = v[0] + w[1] * (v[1] - v[0]) + w[2] * (v[2] - v[0])
+        val[copy] = u[off_old + pick[copy]]
+        out[off_new:off_new + n_new] = val
+        if f == 0:  # variation of h over the old element of each point (about an old node: all its elements)
+            h_old = u[:n_old][old.dof[old.mesh.t]]
+            around = np.zeros(old.mesh.p.shape[1])
+            np.maximum.at(around, old.mesh.t, np.broadcast_to(h_old.max(0) - h_old.min(0), old.mesh.t.shape))
+            h_var = np.where(copy, around[pick_node], v.max(0) - v.min(0))
+    if not np.all(np.isfinite(out)):
+        raise AdaptError("the transfer to the adapted mesh produced non-finite values")
+    h = out[:n_new]
+    if held is not None and len(held):
+        h_var[held] = 0.0
+    defect = float(old_mass @ u[:n_old]) - float(new_mass @ h)
+    weight = float(new_mass @ h_var)
+    if defect and weight > 0:
+        h += defect * h_var / weight
+    if h.min() <= 0:
+        raise AdaptError(f"the transfer to the adapted mesh made h <= 0 ({h.min():.3g})")
+    return out
+
+
+def _element_of_node(mesh: MeshTri, nodes: np.ndarray) -> np.ndarray:
+    """One element containing each node."""
+    t = mesh.t
+    first = np.full(mesh.p.shape[1], -1)
+    first[t[::-1].ravel()] = np.tile(np.arange(t.shape[1]), 3)
+    return first[nodes]

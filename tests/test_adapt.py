@@ -1,0 +1,179 @@
+"""Adaptive meshes (adapt.py): conforming, non-obtuse, matched seams, tags kept; the transfer
+keeps mass and A >= 0 and leaves a flat deposit alone; adaptive runs conserve mass with both
+solvers and restart exactly."""
+import glob
+import os
+
+import meshio
+import numpy as np
+import pytest
+
+from fem_avalanche import mesh as M
+from fem_avalanche.adapt import Adapter, element_sizes, transfer
+from fem_avalanche.analysis import sampling_matrix
+from fem_avalanche.assembly import P1System
+from fem_avalanche.output import read_diagnostics
+from fem_avalanche.settings import AdaptSettings, Initial, Parameters
+from fem_avalanche.simulation import Simulation
+
+from conftest import MESHES, small_config
+
+ADAPT = dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3)
+
+
+def seam_nodes(dom, axis, value):
+    p = dom.mesh.p
+    return np.sort(p[1 - axis, np.isclose(p[axis], value)])
+
+
+def check_mesh(dom, base):
+    """Conforming (the only boundary facets lie on the bounding box or on base boundary facets),
+    periodic images node for node, non-obtuse where the base is, grading of neighbours <= 2."""
+    x0, x1, y0, y1 = base.bbox
+    for axis, lo, hi in ((0, x0, x1), (1, y0, y1)):
+        if "xy"[axis] in base.periodic:
+            np.testing.assert_allclose(seam_nodes(dom, axis, lo), seam_nodes(dom, axis, hi), rtol=0, atol=1e-8)
+    mesh = dom.mesh
+    mid = mesh.p[:, mesh.facets[:, mesh.boundary_facets()]].mean(1)
+    base_bf = base.mesh.p[:, base.mesh.facets[:, base.mesh.boundary_facets()]]
+    a, b = base_bf[:, 0], base_bf[:, 1]
+    ab = b - a
+    s = np.clip(((mid[:, :, None] - a[:, None]) * ab[:, None]).sum(0) / (ab * ab).sum(0), 0, 1)
+    dist = np.hypot(*(a[:, None] + s * ab[:, None] - mid[:, :, None])).min(1)
+    assert dist.max() < 1e-9  # no hanging node makes an interior facet look like a boundary one
+    qb, q = base.quality(), dom.quality()
+    if abs(qb["min_angle"] - 45.0) < 1e-6 and abs(qb["max_angle"] - 90.0) < 1e-6:  # right isosceles:
+        # so are all its children
+        assert q["obtuse"] == 0
+    else:  # an unstructured base: bisected transition elements may be obtuse, but angles stay bounded
+        assert q["min_angle"] >= 0.5 * qb["min_angle"] and q["max_angle"] <= max(qb["max_angle"], 120.0) + 1e-6
+    hT = element_sizes(mesh.p, mesh.t)
+    f2t = mesh.f2t[:, mesh.f2t[1] >= 0]
+    assert (np.maximum(hT[f2t[0]], hT[f2t[1]]) / np.minimum(hT[f2t[0]], hT[f2t[1]])).max() <= 2.0 + 1e-9
+
+
+@pytest.mark.parametrize("sides", [{}, dict(bottom="wall", top="wall"),
+                                   dict(left="inflow", right="outflow", bottom="wall", top="wall")])
+def test_random_markings_keep_the_mesh_conforming_matched_and_non_obtuse(rng, sides):
+    base = M.rectangle(24.0, 12.0, 2.0, **sides)
+    ad = Adapter(base, AdaptSettings(**ADAPT))
+    mesh = base.mesh
+    for _ in range(3):
+        mesh = ad._refine(mesh, rng.random(mesh.t.shape[1]) < 0.15)
+        dom = ad.domain_of(mesh.p, mesh.t)  # raises if a seam does not match or a facet lost its tag
+        check_mesh(dom, base)
+        for tag in ("wall", "inflow", "outflow"):
+            assert (len(dom.boundaries[tag]) > 0) == (tag in sides.values())
+    assert dom.mesh.p.shape[1] > 2 * base.mesh.p.shape[1]
+
+
+def test_gmsh_and_chute_meshes_keep_their_tags():
+    gm = M.gmsh_rectangle(30.0, 12.0, 2.0, bottom="wall", top="wall")
+    chute = M.load(os.path.join(MESHES, "chute_cylinder.msh"))
+    for base in (gm, chute):
+        ad = Adapter(base, AdaptSettings(**ADAPT))
+        u = Initial(x_center=15.0, width=10.0)(base)
+        dom = ad.adapted(base, u)
+        check_mesh(dom, base)
+        assert dom.mesh.p.shape[1] > 1.5 * base.mesh.p.shape[1]
+        for tag, facets in base.boundaries.items():
+            if len(facets):  # the tagged length is kept
+                lb = np.hypot(*np.diff(base.mesh.p[:, base.mesh.facets[:, facets]], axis=1)[:, 0]).sum()
+                e = dom.mesh.facets[:, dom.boundaries[tag]]
+                assert np.hypot(*np.diff(dom.mesh.p[:, e], axis=1)[:, 0]).sum() == pytest.approx(lb, rel=1e-12)
+
+
+def test_size_field_is_met_and_coarsening_follows_the_front():
+    base = M.rectangle(80.0, 8.0, 4.0)
+    s = AdaptSettings(**ADAPT)
+    ad = Adapter(base, s)
+    u = Initial(x_center=20.0, width=10.0)(base)
+    dom = ad.adapted(base, u)
+    dom = ad.adapted(dom, Initial(x_center=20.0, width=10.0)(dom))
+    p, t = dom.mesh.p, dom.mesh.t
+    hT, c = element_sizes(p, t), p[:, t].mean(1)
+    edges = np.minimum(np.abs(c[0] - 15.0), np.abs(c[0] - 25.0))
+    assert hT[edges < s.buffer].max() <= s.dx_min * 1.05  # fine at the stripe's edges
+    assert hT[np.abs(c[0] - 60.0) < 5].min() >= 2.0  # coarse far away
+    moved = ad.adapted(dom, Initial(x_center=50.0, width=10.0)(dom))  # the stripe has moved on
+    c2, h2 = moved.mesh.p[:, moved.mesh.t].mean(1), element_sizes(moved.mesh.p, moved.mesh.t)
+    assert h2[np.abs(c2[0] - 15.0) < 1].min() >= 2.0 and h2[np.abs(c2[0] - 45.0) < 1].max() <= 0.5 * 1.05
+
+
+def test_transfer_keeps_mass_positivity_and_the_flat_deposit(rng):
+    base = M.rectangle(60.0, 12.0, 2.0)
+    ad = Adapter(base, AdaptSettings(**ADAPT))
+    ini = Initial(x_center=20.0, width=10.0, noise=0.2, seed=3)
+    old = ad.adapted(base, ini(base))
+    u = ini(old)
+    flat = old.dof_coords[0] > 45.0  # the noise-free deposit: h0 exactly, A = 0
+    u[: old.ndof][flat], u[old.ndof:][flat] = 2.285, 0.0
+    new = ad.adapted(old, Initial(x_center=30.0, width=10.0)(old))  # a mesh made for another state
+    S0, S1 = P1System(old, Parameters()), P1System(new, Parameters())
+    v = transfer(old, new, u, S0.mass, S1.mass)
+    assert abs(S1.total_mass(v) / S0.total_mass(u) - 1) < 1e-13
+    assert v[new.ndof:].min() >= 0 and v[: new.ndof].min() > 0
+    far = new.dof_coords[0] > 47.0
+    assert np.all(v[: new.ndof][far] == 2.285) and np.all(v[new.ndof:][far] == 0.0)  # bit for bit
+    # onto a refinement of the old mesh the function is kept, and so is the mass without correction
+    fine = M.refined(old)
+    S2 = P1System(fine, Parameters())
+    w = transfer(old, fine, u, S0.mass, S2.mass)
+    pts = np.array([rng.uniform(0, 60, 500), rng.uniform(0, 12, 500)])
+    on_old = sampling_matrix(old.mesh, pts) @ u[: old.ndof][old.dof]
+    on_fine = sampling_matrix(fine.mesh, pts) @ w[: fine.ndof][fine.dof]
+    np.testing.assert_allclose(on_fine, on_old, rtol=1e-13)
+    assert abs(S2.total_mass(w) / S0.total_mass(u) - 1) < 1e-13
+
+
+def adaptive_config(**extra):
+    sections = dict(mesh=dict(Lx=60.0, Ly=12.0), initial=dict(x_center=15.0, width=10.0, noise=0.01, seed=2),
+                    time=dict(t_end=3.0, rtol=1e-2, atol=1e-2), output=dict(interval=1.0), adapt=dict(ADAPT))
+    for k, v in extra.items():
+        sections.setdefault(k, {}).update(v)
+    return small_config(**sections)
+
+
+@pytest.mark.parametrize("linear,sides", [("direct", {}), ("amg", {}),
+                                          ("direct", dict(bottom="wall", top="wall"))])
+def test_adaptive_run_conserves_mass_and_writes_each_frame_on_its_mesh(tmp_path, linear, sides):
+    cfg = adaptive_config(solver=dict(linear=linear), mesh=sides)
+    out = str(tmp_path / "run")
+    summary = Simulation(cfg).run(out)
+    d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
+    assert len(np.unique(d["nodes"])) > 1  # the mesh changed during the run
+    assert np.abs(d["mass_drift"]).max() < 1e-12 and abs(summary["mass_drift"]) < 1e-12
+    assert d["A_min_raw"].min() > -1e-8 and d["h_min"].min() > 0
+    frames = sorted(glob.glob(os.path.join(out, "fields_*.vtu")))
+    sizes = {meshio.read(f).points.shape[0] for f in frames}
+    assert len(frames) == 4 and len(sizes) > 1
+
+
+def test_adaptive_restart_repeats_the_run(tmp_path):
+    cfg = adaptive_config()
+    whole = Simulation(cfg)
+    whole.run(str(tmp_path / "whole"))
+    part = str(tmp_path / "part")
+    Simulation(cfg.updated(time=dict(t_end=2.0))).run(part)  # an output time of the whole run
+    again = Simulation(cfg)
+    again.run(part, restart=True)
+    assert again.domain.mesh.p.shape == whole.domain.mesh.p.shape
+    np.testing.assert_allclose(again.state.u, whole.state.u, rtol=0, atol=1e-12)
+    a = read_diagnostics(os.path.join(part, "diagnostics.csv"))
+    b = read_diagnostics(os.path.join(str(tmp_path / "whole"), "diagnostics.csv"))
+    np.testing.assert_array_equal(a["nodes"], b["nodes"])
+
+
+def test_adaptive_run_matches_the_uniform_fine_run(tmp_path):
+    """The front on the adaptive mesh (dx 0.5 at the front, 2 elsewhere) against uniform dx = 0.5."""
+    cfg = adaptive_config(time=dict(t_end=6.0), initial=dict(noise=0.0), output=dict(interval=6.0),
+                          mesh=dict(Lx=90.0))
+    ad = Simulation(cfg)
+    ad.run(str(tmp_path / "ad"))
+    uni = Simulation(cfg.updated(adapt=dict(enabled=False), mesh=dict(dx=0.5)))
+    uni.run(str(tmp_path / "uni"))
+    da = read_diagnostics(str(tmp_path / "ad" / "diagnostics.csv"))
+    du = read_diagnostics(str(tmp_path / "uni" / "diagnostics.csv"))
+    assert da["nodes"].max() < 0.5 * du["nodes"][0]
+    assert abs(da["x0_mean"][-1] - du["x0_mean"][-1]) < 0.02 * (du["x0_mean"][-1] - du["x0_mean"][0])
+    assert da["h_max"][-1] == pytest.approx(du["h_max"][-1], rel=2e-3)
