@@ -9,8 +9,8 @@ size h_T = sqrt(2 |T|) (the leg of a right isosceles triangle) is refined while
 
     h_T > 1.05 s(x_T),   s(x) = min(dx_max, dx_min + grading * max(0, d(x) - buffer)),
 
-where d is the distance (periodic where the domain is) to the *marked* elements, those with
-|grad h| > grad_h, |grad A| > grad_A or A > A_above. The Lipschitz size field bounds the grading.
+where d is the distance (periodic where the domain is) to the *marked* elements: fluidized ones
+(A > 1e-3 at a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above. The Lipschitz size field bounds the grading.
 On a periodic side the refinement is repeated with the partners of split seam facets marked
 until both images of the seam carry the same nodes. Boundary tags pass to the facets that lie on
 a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
@@ -37,11 +37,23 @@ from .errors import SolveError
 from .mesh import Domain, MeshError, _make_domain, check_size
 from .settings import AdaptSettings
 
+FLUIDIZED = 1e-3  # A above which an element counts as moving
 MAX_LEVEL_PASSES = 40  # refinement passes per adaptation (two per halving of the size, plus seams)
 
 
 class AdaptError(SolveError):
     """The adaptive mesh cannot be made (too large); the run stops with its state saved."""
+
+
+def square_size(Lx: float, Ly: float, dx_max: float) -> float:
+    """The largest size <= dx_max that divides both Lx and Ly (square base cells, so that every
+    refined triangle stays right isosceles), or dx_max if there is none with up to 64x the cells."""
+    n0 = max(1, int(np.ceil(Ly / dx_max - 1e-9)))
+    for ny in range(n0, 64 * n0 + 1):
+        nx = Lx * ny / Ly
+        if abs(nx - round(nx)) < 1e-9 * nx:
+            return Ly / ny
+    return dx_max
 
 
 def element_sizes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -61,6 +73,21 @@ def element_gradients(p: np.ndarray, t: np.ndarray, f: np.ndarray) -> np.ndarray
     return np.hypot(gx, gy)
 
 
+def base_domain(mesh_settings, adapt: AdaptSettings) -> Domain:
+    """The base of an adaptive run: the ``[mesh]`` rectangle with square cells of about dx_max
+    (``square_size``), gmsh's rectangle at dx_max, or the file's mesh."""
+    import dataclasses
+
+    from .mesh import from_settings
+
+    m = mesh_settings
+    if m.kind == "rectangle":
+        m = dataclasses.replace(m, dx=square_size(m.Lx, m.Ly, adapt.dx_max), dy=0.0)
+    elif m.kind == "unstructured":
+        m = dataclasses.replace(m, dx=adapt.dx_max)
+    return from_settings(m)
+
+
 class Adapter:
     """Makes adapted meshes of one base domain (``adapted``) and says when one is due (``due``)."""
 
@@ -72,7 +99,8 @@ class Adapter:
         # cKDTree's toroidal box: the period in a periodic direction, room enough in the others
         self.box = np.array([ext[k] if d in base.periodic else 4.0 * ext[k] + 1.0 for k, d in enumerate("xy")])
         self.base_size = float(np.median(element_sizes(base.mesh.p, base.mesh.t)))
-        self.levels = max(0, int(np.ceil(np.log2(self.base_size / settings.dx_min) - 1e-9)))
+        # a base a few per cent off dx_max (a rectangle's rounding) does not cost a level
+        self.levels = max(0, int(np.ceil(np.log2(self.base_size / settings.dx_min) - 0.05)))
         self.dx_fine = self.base_size / 2**self.levels  # what dx_min becomes on this base
         self.core: np.ndarray | None = None  # marked-element centroids the current mesh was made for
         self.adaptations = 0
@@ -84,13 +112,17 @@ class Adapter:
         s, mesh, n = self.s, domain.mesh, domain.ndof
         h, A = u[:n][domain.dof], u[n:][domain.dof]
         p, t = mesh.p, mesh.t
+        A_el = A[t].max(0)
+        # Gradients count where the layer is fluidized: a static deposit does not move, whatever
+        # its roughness (initial noise would otherwise mark it at every level of refinement).
+        fluid = A_el > FLUIDIZED
         mark = np.zeros(t.shape[1], bool)
         if s.grad_h > 0:
-            mark |= element_gradients(p, t, h) > s.grad_h
+            mark |= fluid & (element_gradients(p, t, h) > s.grad_h)
         if s.grad_A > 0:
-            mark |= element_gradients(p, t, A) > s.grad_A
+            mark |= fluid & (element_gradients(p, t, A) > s.grad_A)
         if s.A_above > 0:
-            mark |= A[t].max(0) > s.A_above
+            mark |= A_el > s.A_above
         return p[:, t[:, mark]].mean(1)
 
     def due(self, domain: Domain, u: np.ndarray, steps_since: int) -> bool:

@@ -25,11 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .analysis import FrontTracker, fit_slope
+from .adapt import Adapter, transfer
+from .analysis import FrontTracker, fit_slope, sampling_matrix
 from .assembly import P1System
 from .errors import SolveError
 from .mesh import rectangle
-from .settings import SolverOptions, TimeOptions
+from .settings import AdaptSettings, SolverOptions, TimeOptions
 from .stability import TransverseStability
 from .steady import Soliton
 from .timestep import BDF2
@@ -55,6 +56,23 @@ class GrowthMeasurement:
     steps: int
     newton_iterations: int
     seconds: float
+
+
+def _initial(sol: Soliton, q: float, start: str, shift: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The extruded soliton, perturbed at wavenumber q ("shift" of the front, or the "mode")."""
+    if start == "shift":
+        xs = x - shift * np.cos(q * y)
+        return np.concatenate([np.interp(xs, sol.x, sol.h), np.interp(xs, sol.x, sol.A)])
+    if start == "mode":
+        e = TransverseStability(sol).leading(q)
+        eh, eA = e.h, e.A
+        rot = np.conj(eA[np.argmax(np.abs(eA))]) / np.abs(eA).max()
+        scale = shift * np.abs(np.gradient(sol.A, sol.x)).max()
+        eh, eA = (scale * (v * rot).real for v in (eh, eA))
+        c = np.cos(q * y)
+        return np.concatenate([np.interp(x, sol.x, sol.h) + c * np.interp(x, sol.x, eh),
+                               np.maximum(np.interp(x, sol.x, sol.A) + c * np.interp(x, sol.x, eA), 0.0)])
+    raise GrowthError(f"start must be 'shift' or 'mode', got {start!r}")
 
 
 class MovingWindow:
@@ -116,20 +134,7 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     S = P1System(dom, sol.params)
     n = S.n
     x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
-    if start == "shift":
-        xs = x - shift * np.cos(q * y)
-        u0 = np.concatenate([np.interp(xs, sol.x, sol.h), np.interp(xs, sol.x, sol.A)])
-    elif start == "mode":
-        e = TransverseStability(sol).leading(q)
-        eh, eA = e.h, e.A
-        rot = np.conj(eA[np.argmax(np.abs(eA))]) / np.abs(eA).max()
-        scale = shift * np.abs(np.gradient(sol.A, sol.x)).max()
-        eh, eA = (scale * (v * rot).real for v in (eh, eA))
-        c = np.cos(q * y)
-        u0 = np.concatenate([np.interp(x, sol.x, sol.h) + c * np.interp(x, sol.x, eh),
-                             np.maximum(np.interp(x, sol.x, sol.A) + c * np.interp(x, sol.x, eA), 0.0)])
-    else:
-        raise GrowthError(f"start must be 'shift' or 'mode', got {start!r}")
+    u0 = _initial(sol, q, start, shift, x, y)
     u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
     stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), SolverOptions(linear=solver),
                    u_dirichlet=u_D)
@@ -188,4 +193,102 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
                              rate_late=slope(fit & (idx >= mid)), times=t, amplitudes=a,
                              sin_ratio=float(np.max(np.abs(c.imag) / a)), V=V, nodes=n, dx=dx,
                              dy=dy, steps=state.steps, newton_iterations=newton,
+                             seconds=time.perf_counter() - t0)
+
+
+def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float | None = None,
+                     x_max: float | None = None, shift: float = 0.05, start: str = "mode", t_end: float = 12.0,
+                     fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05, solver: str = "auto",
+                     progress=None) -> GrowthMeasurement:
+    """``measure`` on the walled half-strip [0, pi/q] with an adaptive mesh (adapt.py) instead of
+    the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
+    the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
+    the same points on every mesh); the rate is that of its cos(q y) coefficient."""
+    for name, val in (("q", q), ("dt", dt), ("t_end", t_end)):
+        if not val > 0:
+            raise GrowthError(f"{name} must be > 0, got {val}")
+    W = np.pi / q
+    x_min = float(sol.x[0]) if x_min is None else x_min
+    x_max = float(sol.x[-1]) if x_max is None else x_max
+    L = x_max - x_min + abs(sol.V) * t_end + 2 * adapt.buffer
+    nyb = max(1, round(W / adapt.dx_max))
+    nxb = int(np.ceil(L / adapt.dx_max))
+    base = rectangle(nxb * adapt.dx_max, W, adapt.dx_max, W / nyb, diagonals="checker", left="outflow",
+                     right="inflow", bottom="wall", top="wall")
+    adapter = Adapter(base, adapt)
+    ny = nyb * 2**adapter.levels
+    rows = np.arange(ny + 1) * (W / ny)
+    wts = np.ones(ny + 1)
+    wts[[0, -1]] = 0.5
+    proj = (2.0 / ny) * wts * np.cos(q * rows)
+    xs = np.arange(0.0, nxb * adapt.dx_max, 0.5 * adapter.dx_fine)
+    X, Y = np.meshgrid(xs, rows)
+    grid = np.array([np.clip(X.ravel(), 1e-9, xs[-1]), np.clip(Y.ravel(), 1e-9, W - 1e-9)])
+
+    def setup(dom):
+        S = P1System(dom, sol.params)
+        u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
+        stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False),
+                       SolverOptions(linear=solver), u_dirichlet=u_D)
+        sample = sampling_matrix(dom.mesh, grid, outside="zero") @ dom.P
+        return S, stepper, sample
+
+    def front(sample, u, n):
+        A = np.maximum(sample @ u[n:], 0.0).reshape(len(rows), len(xs))
+        return (A * xs).sum(1) / A.sum(1)
+
+    def u_on(dom):
+        return _initial(sol, q, start, shift, dom.dof_coords[0] + x_min, dom.dof_coords[1])
+
+    dom = base
+    for _ in range(3):
+        dom = adapter.adapted(dom, u_on(dom))
+    S, stepper, sample = setup(dom)
+    state = stepper.initial_state(u_on(dom))
+    home = float(np.mean(front(sample, state.u, S.n)))
+    newton, nodes, since = 0, dom.mesh.p.shape[1], 0
+
+    def on_step(st, report):
+        nonlocal newton, since
+        newton += report.newton_iterations
+        since += 1
+        return adapter.due(dom, st.u, since)
+
+    t0 = time.perf_counter()
+    times, coef = [], []
+    while state.t < t_end - 1e-9:
+        target = min(t_end, state.t + every)
+        state = stepper.advance(state, target, on_step=on_step)
+        if state.t < target - 1e-9:
+            new = adapter.adapted(dom, state.u)
+            S_new, stepper, sample_new = setup(new)
+            state.states = [stepper.apply_dirichlet_values(transfer(dom, new, u, S.mass, S_new.mass,
+                                                                    held=S_new.dirichlet)) for u in state.states]
+            dom, S, sample, since = new, S_new, sample_new, 0
+            nodes = max(nodes, dom.mesh.p.shape[1])
+            continue
+        x0 = front(sample, state.u, S.n)
+        if not np.all(np.isfinite(x0)):
+            raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
+        if np.mean(x0) > xs[-1] - adapt.buffer:
+            raise GrowthError("the front reached the end of the strip; a longer t_end needs a longer strip")
+        times.append(state.t)
+        coef.append(complex(proj @ x0))
+        if progress is not None:
+            progress(state, abs(coef[-1]))
+    t, c = np.array(times), np.array(coef)
+    a = np.abs(c)
+    fit = t >= fit_from * t_end
+    if fit.sum() < 4:
+        raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
+    mid = np.flatnonzero(fit)[fit.sum() // 2]
+    idx = np.arange(len(t))
+
+    def slope(sel):
+        return fit_slope(t[sel], a[sel], log=True, t_from=-np.inf)
+
+    return GrowthMeasurement(q=q, rate=slope(fit), rate_early=slope(fit & (idx <= mid)),
+                             rate_late=slope(fit & (idx >= mid)), times=t, amplitudes=a, sin_ratio=0.0,
+                             V=float((np.mean(x0) - home) / t_end), nodes=nodes, dx=adapter.dx_fine,
+                             dy=W / ny, steps=state.steps, newton_iterations=newton,
                              seconds=time.perf_counter() - t0)

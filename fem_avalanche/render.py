@@ -44,17 +44,29 @@ def _run_config(run_dir: str):
 
 def analyze_run(run_dir: str, threshold: float | None = None, field: str | None = None) -> dict:
     """Front analysis of each saved frame; writes front_frames.csv and front_frames.npz."""
+    from .adapt import Adapter, base_domain
     from .analysis import FrontAnalysis
     from .mesh import from_settings
 
     cfg = _run_config(run_dir)
     a = cfg.analysis
     h0 = cfg.initial.h0
-    fa = FrontAnalysis(from_settings(cfg.mesh), threshold or a.front_threshold, field or a.front_field, h0,
-                       a.lines or None)
-    rows, x0s = [], []
+    threshold, field = threshold or a.front_threshold, field or a.front_field
+    fa, spacing, lines = None, None, a.lines or None
+    if cfg.adapt.enabled:  # each frame on its own mesh; lines and spacing as in the run
+        adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
+        lines = lines or FrontAnalysis(adapter.base, threshold, field, h0).lines
+        spacing = 0.5 * adapter.dx_fine
+    else:
+        fa = FrontAnalysis(from_settings(cfg.mesh), threshold, field, h0, lines)
+    rows, x0s, nodes = [], [], -1
     for t, path in series(run_dir):
         m = read_frame(path)
+        if cfg.adapt.enabled and nodes != len(m.points):
+            dom = adapter.domain_of(m.points[:, :2].T, m.cells_dict["triangle"].T)
+            previous = fa.previous if fa is not None else None
+            fa = FrontAnalysis(dom, threshold, field, h0, lines, spacing)
+            fa.previous, nodes = previous, len(m.points)
         row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], h0)
         rows.append(dict(t=t, **row))
         x0s.append(x0)

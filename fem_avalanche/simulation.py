@@ -18,7 +18,7 @@ import numpy as np
 from . import config as config_mod
 from . import fields as fields_mod
 from . import mesh as mesh_mod
-from .adapt import Adapter, AdaptError, transfer
+from .adapt import Adapter, AdaptError, base_domain, transfer
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -67,12 +67,8 @@ class Simulation:
         self.initial = cfg.initial
         self.adapter = None
         if cfg.adapt.enabled:
-            m = cfg.mesh
-            if m.kind != "file":  # the base mesh is the coarsest
-                m = dataclasses.replace(m, dx=cfg.adapt.dx_max, dy=0.0)
-            base = mesh_mod.from_settings(m)
-            self.adapter = Adapter(base, cfg.adapt)
-            domain = base
+            self.adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
+            domain = self.adapter.base
             for _ in range(3):  # the stripe, sampled on ever better meshes
                 domain = self.adapter.adapted(domain, cfg.initial(domain))
         else:

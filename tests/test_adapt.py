@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fem_avalanche import mesh as M
+from fem_avalanche import render
 from fem_avalanche.adapt import Adapter, element_sizes, transfer
 from fem_avalanche.analysis import sampling_matrix
 from fem_avalanche.assembly import P1System
@@ -147,6 +148,10 @@ def test_adaptive_run_conserves_mass_and_writes_each_frame_on_its_mesh(tmp_path,
     frames = sorted(glob.glob(os.path.join(out, "fields_*.vtu")))
     sizes = {meshio.read(f).points.shape[0] for f in frames}
     assert len(frames) == 4 and len(sizes) > 1
+    if linear == "direct" and not sides:  # the offline analysis reads each frame on its own mesh
+        rows = render.analyze_run(out)["rows"]
+        assert len(rows) == 4 and rows[-1]["x0_mean"] > rows[0]["x0_mean"] + 2.0
+        assert rows[-1]["x0_mean"] == pytest.approx(d["x0_mean"][-1], abs=1e-9)
 
 
 def test_adaptive_restart_repeats_the_run(tmp_path):

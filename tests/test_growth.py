@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from fem_avalanche import growth, model, soliton, stability
+from fem_avalanche.settings import AdaptSettings
 from fem_avalanche.assembly import P1System
 from fem_avalanche.mesh import rectangle
 
@@ -118,3 +119,33 @@ def test_walled_half_strip_holds_the_cosine_mode_exactly(soliton_alpha008):
     assert half.nodes < 0.6 * full.nodes
     np.testing.assert_allclose(half.amplitudes, full.amplitudes, rtol=1e-6)
     assert full.amplitudes[-1] != full.amplitudes[0]  # something happened
+
+
+@pytest.fixture(scope="module")
+def soliton_fig3():
+    """The Fig. 3 parameters' soliton with the stripe's mass, m = 40."""
+    return soliton.reach(model.Parameters(alpha=0.14, delta0=1.16, beta=-2.0), m=40.0, dx=0.25, x_min=-200.0)
+
+
+def test_adaptive_growth_rate_equals_the_uniform_one_short(soliton_fig3):
+    """Issue 16's check, coarse and brief: the rate of the cos(q y) mode on an adaptive mesh
+    (dx 1 at the front, 2 elsewhere; the mesh follows the front) equals the one on the uniform
+    dx = 1 mesh (moving window) within 1%, with fewer nodes."""
+    kw = dict(x_min=-150.0, x_max=12.0, dt=0.1, t_end=8.0, fit_from=0.25)
+    uni = growth.measure(soliton_fig3, 0.06, dx=1.0, start="mode", half=True, every=0.5, **kw)
+    ad = growth.measure_adaptive(soliton_fig3, 0.06, AdaptSettings(enabled=True, dx_min=1.0, dx_max=2.0),
+                                 every=0.5, **kw)
+    assert ad.nodes < 0.75 * uni.nodes and ad.dx == pytest.approx(1.0, rel=0.01)
+    assert uni.rate > 0 and abs(ad.rate / uni.rate - 1) < 0.01, (ad.rate, uni.rate)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("q", [0.06, 0.08])
+def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3, q):
+    """Issue 16's target: dx_min = 0.25 (dx_max 2) against uniform dx = 0.25, both on the walled
+    half-strip, dt = 0.05, t = 12: within 1%, with at most 1/4 of the nodes."""
+    kw = dict(x_min=-150.0, x_max=12.0, dt=0.05, t_end=12.0)
+    uni = growth.measure(soliton_fig3, q, dx=0.25, start="mode", half=True, **kw)
+    ad = growth.measure_adaptive(soliton_fig3, q, AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0), **kw)
+    assert ad.nodes <= 0.25 * uni.nodes
+    assert abs(ad.rate / uni.rate - 1) < 0.01, (ad.rate, uni.rate)
