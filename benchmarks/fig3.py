@@ -1,6 +1,7 @@
 """Wall time of the paper's Fig. 3 run (examples/fig3.toml, 600 x 450 periodic, to t = 500).
 
     python benchmarks/fig3.py --dx 1.5 --t-end 20 --out /tmp/fig3_bench    # run a segment
+    python benchmarks/fig3.py --adapt 0.5 --t-end 20 --out /tmp/fig3_ad     # adaptive, dx_min 0.5
     python benchmarks/fig3.py --from runs/fig3                              # summarize a run
 
 Prints the mesh size, the steps taken, the average dt, Newton iterations per step, Krylov
@@ -32,24 +33,33 @@ def summarize(run_dir: str, t_full: float = 500.0) -> dict:
     t, wall = float(rows[-1]["t"]), float(rows[-1]["wall_seconds"])
     newton = sum(int(r["newton_iterations"]) for r in rows)
     krylov = sum(int(r["krylov_iterations"]) for r in rows)
-    nodes = round(m.Lx / m.dx) * round(m.Ly / (m.dy or m.dx))
-    return dict(dx=m.dx, nodes=nodes, dofs=2 * nodes, t=t, steps=len(rows), dt_mean=t / len(rows),
+    if "nodes" in rows[0]:  # a run of this version: the mesh of each step (adaptive: changing)
+        counts = [int(float(r["nodes"])) for r in rows]
+        nodes, nodes_max = round(sum(counts) / len(counts)), max(counts)
+    else:
+        nodes = nodes_max = round(m.Lx / m.dx) * round(m.Ly / (m.dy or m.dx))
+    dx = cfg.adapt.dx_min if cfg.adapt.enabled else m.dx
+    return dict(dx=dx, adaptive=int(cfg.adapt.enabled), nodes_mean=nodes, nodes_max=nodes_max,
+                uniform_nodes=round(m.Lx / dx) * round(m.Ly / dx), t=t, steps=len(rows), dt_mean=t / len(rows),
                 newton_per_step=newton / len(rows), krylov_per_newton=krylov / max(newton, 1),
-                wall_min=wall / 60, wall_min_t500=wall / t * t_full / 60)
+                wall_s_per_time=wall / t, wall_min=wall / 60, wall_min_t500=wall / t * t_full / 60)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--from", dest="run_dir", help="summarize an existing run directory")
     ap.add_argument("--dx", type=float, default=1.5)
+    ap.add_argument("--adapt", type=float, metavar="DX_MIN", help="an adaptive mesh, dx_min DX_MIN, dx_max 4")
     ap.add_argument("--t-end", type=float, default=20.0)
     ap.add_argument("--out", default="fig3_bench")
     args = ap.parse_args(argv)
     if args.run_dir is None:
         if os.path.exists(args.out) and os.listdir(args.out):
             raise SystemExit(f"--out {args.out} is not empty; choose another directory")
-        cfg = config.load(FIG3, [f"mesh.dx={args.dx}", f"time.t_end={args.t_end}",
-                                 f"output.interval={args.t_end}"])
+        sets = [f"mesh.dx={args.dx}", f"time.t_end={args.t_end}", f"output.interval={args.t_end}"]
+        if args.adapt:
+            sets += ["adapt.enabled=true", f"adapt.dx_min={args.adapt}", "adapt.dx_max=4.0"]
+        cfg = config.load(FIG3, sets)
         Simulation(cfg).run(args.out)
         args.run_dir = args.out
     row = summarize(args.run_dir)

@@ -10,8 +10,9 @@ size h_T = sqrt(2 |T|) (the leg of a right isosceles triangle) is refined while
     h_T > 1.05 s(x_T),   s(x) = min(dx_max, dx_min + grading * max(0, d(x) - buffer)),
 
 where d is the distance (periodic where the domain is) to the *marked* elements: fluidized ones
-(A > 1e-3 at a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above. The Lipschitz size field bounds the grading.
-On a periodic side the refinement is repeated with the partners of split seam facets marked
+(A > 1e-3 at a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above.
+The Lipschitz size field bounds the grading (neighbours differ by at most 2x). On a periodic
+side the refinement is repeated with the partners of split seam facets marked
 until both images of the seam carry the same nodes. Boundary tags pass to the facets that lie on
 a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
 base mesh's polygon).
@@ -308,3 +309,19 @@ def _element_of_node(mesh: MeshTri, nodes: np.ndarray) -> np.ndarray:
     first = np.full(mesh.p.shape[1], -1)
     first[t[::-1].ravel()] = np.tile(np.arange(t.shape[1]), 3)
     return first[nodes]
+
+
+def transfer_error(old: Domain, new: Domain, u_old: np.ndarray, u_new: np.ndarray, atol: float,
+                   rtol: float) -> float:
+    """What a transfer changed, in the step error's units: max over the old dofs of
+    |u_new(x) - u_old(x)| / (atol + rtol |u_old|), u_new interpolated at the old dofs (0 where the
+    new mesh contains the old one's function exactly)."""
+    elem, w = locate(new.mesh, old.dof_coords)
+    ok = elem >= 0
+    out = 0.0
+    for off_old, off_new, n_old, n_new in ((0, 0, old.ndof, new.ndof), (old.ndof, new.ndof, old.ndof, new.ndof)):
+        v = u_new[off_new:off_new + n_new][new.dof[new.mesh.t[:, elem[ok]]]]
+        back = (w[:, ok] * v).sum(0)
+        ref = u_old[off_old:off_old + n_old][ok]
+        out = max(out, float(np.max(np.abs(back - ref) / (atol + rtol * np.abs(ref)), initial=0.0)))
+    return out

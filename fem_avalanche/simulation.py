@@ -8,6 +8,7 @@ error is raised, so nothing computed is lost.
 """
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 import os
@@ -18,7 +19,7 @@ import numpy as np
 from . import config as config_mod
 from . import fields as fields_mod
 from . import mesh as mesh_mod
-from .adapt import Adapter, AdaptError, base_domain, transfer
+from .adapt import Adapter, AdaptError, base_domain, transfer, transfer_error
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -38,6 +39,7 @@ from .output import (
     run_lock,
     save_checkpoint,
     save_front,
+    write_csv,
 )
 from .timestep import BDF2, State, TimeStepError, bdf_coefficients
 
@@ -46,6 +48,10 @@ COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass
            "centroid_x_mean", "centroid_x_rms", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms",
            "newton_iterations", "krylov_iterations", "residual",
            "error_estimate", "rejected", "nodes", "wall_seconds"]
+
+
+ADAPTATIONS = "adaptations.csv"  # one row per mesh adaptation of an adaptive run
+ADAPT_COLUMNS = ["t", "step", "nodes_before", "nodes", "transfer_error", "seconds"]
 
 
 class RunError(SolveError):
@@ -89,12 +95,18 @@ class Simulation:
 
     def _adapt(self, state: State) -> State:
         """The state (all its BDF2 history) on a mesh adapted to it; mass kept (adapt.transfer)."""
+        start = time.perf_counter()
         old, S_old = self.domain, self.system
         new = self.adapter.adapted(old, state.u)
         self._build(new)
         S = self.system
         states = [self.stepper.apply_dirichlet_values(transfer(old, new, u, S_old.mass, S.mass, held=S.dirichlet))
                   for u in state.states]
+        opts = self.cfg.time
+        self.last_adaptation = dict(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1],
+                                    nodes=new.mesh.p.shape[1],
+                                    transfer_error=transfer_error(old, new, state.u, states[-1], opts.atol, opts.rtol),
+                                    seconds=time.perf_counter() - start)
         return dataclasses.replace(state, states=states)
 
     def _initial_state(self) -> np.ndarray:
@@ -224,6 +236,10 @@ class Simulation:
         if os.path.exists(stale):
             os.unlink(stale)
         latest = [state]  # the last accepted state, whatever stops the run
+        adaptations = []
+        if restart and os.path.exists(os.path.join(out_dir, ADAPTATIONS)):
+            with open(os.path.join(out_dir, ADAPTATIONS)) as f:
+                adaptations = [r for r in csv.DictReader(f) if int(r["step"]) <= state.steps]
 
         def checkpoint(state):
             save_front(out_dir, front_t, edge.y, front_x0)
@@ -278,6 +294,8 @@ class Simulation:
             tracker.previous, edge.previous = previous
             writer.use(self.domain)
             since = 0
+            adaptations.append(self.last_adaptation)
+            write_csv(os.path.join(out_dir, ADAPTATIONS), adaptations, ADAPT_COLUMNS)
             return state
 
         try:

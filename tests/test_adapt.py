@@ -107,14 +107,14 @@ def test_transfer_keeps_mass_positivity_and_the_flat_deposit(rng):
     ini = Initial(x_center=20.0, width=10.0, noise=0.2, seed=3)
     old = ad.adapted(base, ini(base))
     u = ini(old)
-    flat = old.dof_coords[0] > 45.0  # the noise-free deposit: h0 exactly, A = 0
+    flat = np.abs(old.dof_coords[0] - 48.0) < 8.0  # the noise-free deposit: h0 exactly, A = 0 (x periodic)
     u[: old.ndof][flat], u[old.ndof:][flat] = 2.285, 0.0
     new = ad.adapted(old, Initial(x_center=30.0, width=10.0)(old))  # a mesh made for another state
     S0, S1 = P1System(old, Parameters()), P1System(new, Parameters())
     v = transfer(old, new, u, S0.mass, S1.mass)
     assert abs(S1.total_mass(v) / S0.total_mass(u) - 1) < 1e-13
     assert v[new.ndof:].min() >= 0 and v[: new.ndof].min() > 0
-    far = new.dof_coords[0] > 47.0
+    far = np.abs(new.dof_coords[0] - 48.0) < 5.0
     assert np.all(v[: new.ndof][far] == 2.285) and np.all(v[new.ndof:][far] == 0.0)  # bit for bit
     # onto a refinement of the old mesh the function is kept, and so is the mass without correction
     fine = M.refined(old)

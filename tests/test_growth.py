@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from fem_avalanche import growth, model, soliton, stability
-from fem_avalanche.settings import AdaptSettings
 from fem_avalanche.assembly import P1System
 from fem_avalanche.mesh import rectangle
+from fem_avalanche.settings import AdaptSettings
 
 
 def test_moving_window_is_a_symmetry_of_the_discretization(rng):
