@@ -278,8 +278,9 @@ class AdaptSettings(_Section):
     dx_min: float = doc(0.5, "finest element size, at the front (rounded down to dx_max / 2^k)")
     dx_max: float = doc(4.0, "coarsest size (static deposit, far behind); the base mesh of `rectangle` and"
                              " `unstructured` kinds (`mesh.dx` is then unused); a file's mesh is its own base")
-    grad_h: float = doc(0.05, "refine where |grad h| > this and A > 1e-3 (a static deposit is never marked; 0: off)")
-    grad_A: float = doc(0.02, "refine where |grad A| > this and A > 1e-3 (0: off)")
+    grad_h: float = doc(0.05, "refine where the slope of h (norm of grad h) exceeds this and A > 1e-3 (a static"
+                              " deposit is never marked; 0: off)")
+    grad_A: float = doc(0.02, "refine where the norm of grad A exceeds this and A > 1e-3 (0: off)")
     A_above: float = doc(0.0, "refine where A > this (0: off)")
     buffer: float = doc(8.0, "the fine zone reaches this far (grains) beyond the marked elements")
     grading: float = doc(0.5, "beyond the buffer the size grows by this per unit distance (bounded grading)")

@@ -56,6 +56,8 @@ def test_chute_examples_short(name, tmp_path):
 # The TOML examples too small to need a script: each shortened (and shrunk where its mesh is
 # large), run through the library, with mass exact.
 SHRINK = {"fig3.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "mesh.dx": 1.0},
+          "fig3_adaptive.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "adapt.dx_min": 1.0, "adapt.dx_max": 2.0,
+                                 "initial.x_center": 20.0},
           "beta_sign.toml": {"mesh.Ly": 6.0}}
 
 
@@ -93,7 +95,8 @@ BENCHMARKS = os.path.join(os.path.dirname(EXAMPLES), "benchmarks")
 
 def test_benchmarks_run_small(tmp_path):
     for script, args, rows in (("step.py", ["--nodes", "3000", "--plain-max", "3000"], 2),
-                               ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")], 1)):
+                               ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")], 1),
+                               ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", str(tmp_path / "ad")], 1)):
         proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, script), *args], cwd=tmp_path,
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]
