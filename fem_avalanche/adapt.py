@@ -261,46 +261,59 @@ class Adapter:
         return {name: e[:, on & (tag == name)].T for name in np.unique(tag[on])}
 
 
+class Transfer:
+    """The map of states from the dofs of ``old`` to those of ``new`` (module docstring): the points
+    are located once, then ``T(u, old_mass, new_mass, held)`` maps each state of the history."""
+
+    def __init__(self, old: Domain, new: Domain):
+        self.old, self.new = old, new
+        pts = new.dof_coords
+        elem, w = locate(old.mesh, pts)
+        lost = elem < 0
+        if lost.any():  # a node on the boundary that round-off put outside: its nearest old node
+            _, near = cKDTree(old.mesh.p.T).query(pts[:, lost].T)
+            elem[lost] = _element_of_node(old.mesh, near)
+            w[:, lost] = (old.mesh.t[:, elem[lost]] == near).astype(float)
+        self.w, self.corners = w, old.dof[old.mesh.t[:, elem]]  # (3, n_new) weights and old dofs
+        self.copy = w.max(0) > 1.0 - 1e-10
+        self.pick_node = old.mesh.t[w.argmax(0), elem]
+        self.pick = old.dof[self.pick_node]
+
+    def __call__(self, u: np.ndarray, old_mass: np.ndarray, new_mass: np.ndarray,
+                 held: np.ndarray | None = None) -> np.ndarray:
+        """u = (h, A) on the new dofs, the mass of h kept; ``held``: new dofs not to correct (inflow)."""
+        old, w, copy = self.old, self.w, self.copy
+        n_old, n_new = old.ndof, self.new.ndof
+        out = np.empty(2 * n_new)
+        for off_old, off_new in ((0, 0), (n_old, n_new)):
+            v = u[off_old:off_old + n_old][self.corners]
+            val = v[0] + w[1] * (v[1] - v[0]) + w[2] * (v[2] - v[0])
+            val[copy] = u[off_old + self.pick[copy]]
+            out[off_new:off_new + n_new] = val
+        if not np.all(np.isfinite(out)):
+            raise AdaptError("the transfer to the adapted mesh produced non-finite values")
+        # the variation of old h over the element of each point (about an old node: all its elements)
+        v = u[:n_old][self.corners]
+        h_old = u[:n_old][old.dof[old.mesh.t]]
+        around = np.zeros(old.mesh.p.shape[1])
+        np.maximum.at(around, old.mesh.t, np.broadcast_to(h_old.max(0) - h_old.min(0), old.mesh.t.shape))
+        h_var = np.where(copy, around[self.pick_node], v.max(0) - v.min(0))
+        h = out[:n_new]
+        if held is not None and len(held):
+            h_var[held] = 0.0
+        defect = float(old_mass @ u[:n_old]) - float(new_mass @ h)
+        weight = float(new_mass @ h_var)
+        if defect and weight > 0:
+            h += defect * h_var / weight
+        if h.min() <= 0:
+            raise AdaptError(f"the transfer to the adapted mesh made h <= 0 ({h.min():.3g})")
+        return out
+
+
 def transfer(old: Domain, new: Domain, u: np.ndarray, old_mass: np.ndarray, new_mass: np.ndarray,
              held: np.ndarray | None = None) -> np.ndarray:
-    """The state u = (h, A) (dofs of ``old``) on the dofs of ``new``: interpolated, with the mass
-    of h kept (module docstring). ``held``: dofs of ``new`` not to correct (inflow values)."""
-    n_old, n_new = old.ndof, new.ndof
-    pts = new.dof_coords
-    elem, w = locate(old.mesh, pts)
-    lost = elem < 0
-    if lost.any():  # a node on the boundary that round-off put outside: its nearest old node
-        _, near = cKDTree(old.mesh.p.T).query(pts[:, lost].T)
-        elem[lost] = _element_of_node(old.mesh, near)
-        w[:, lost] = (old.mesh.t[:, elem[lost]] == near).astype(float)
-    corners = old.dof[old.mesh.t[:, elem]]  # (3, n_new) old dofs
-    copy = w.max(0) > 1.0 - 1e-10
-    pick_node = old.mesh.t[w.argmax(0), elem]
-    pick = old.dof[pick_node]
-    out = np.empty(2 * n_new)
-    h_var = None
-    for f, off_old, off_new in ((0, 0, 0), (1, n_old, n_new)):
-        v = u[off_old:off_old + n_old][corners]
-        val = v[0] + w[1] * (v[1] - v[0]) + w[2] * (v[2] - v[0])
-        val[copy] = u[off_old + pick[copy]]
-        out[off_new:off_new + n_new] = val
-        if f == 0:  # variation of h over the old element of each point (about an old node: all its elements)
-            h_old = u[:n_old][old.dof[old.mesh.t]]
-            around = np.zeros(old.mesh.p.shape[1])
-            np.maximum.at(around, old.mesh.t, np.broadcast_to(h_old.max(0) - h_old.min(0), old.mesh.t.shape))
-            h_var = np.where(copy, around[pick_node], v.max(0) - v.min(0))
-    if not np.all(np.isfinite(out)):
-        raise AdaptError("the transfer to the adapted mesh produced non-finite values")
-    h = out[:n_new]
-    if held is not None and len(held):
-        h_var[held] = 0.0
-    defect = float(old_mass @ u[:n_old]) - float(new_mass @ h)
-    weight = float(new_mass @ h_var)
-    if defect and weight > 0:
-        h += defect * h_var / weight
-    if h.min() <= 0:
-        raise AdaptError(f"the transfer to the adapted mesh made h <= 0 ({h.min():.3g})")
-    return out
+    """One state u = (h, A) from the dofs of ``old`` to those of ``new`` (``Transfer``)."""
+    return Transfer(old, new)(u, old_mass, new_mass, held)
 
 
 def _element_of_node(mesh: MeshTri, nodes: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adapt import Adapter, transfer
+from .adapt import Adapter, Transfer
 from .analysis import FrontTracker, fit_slope, sampling_matrix
 from .assembly import P1System
 from .errors import SolveError
@@ -262,8 +262,9 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
         if state.t < target - 1e-9:
             new = adapter.adapted(dom, state.u)
             S_new, stepper, sample_new = setup(new)
-            state.states = [stepper.apply_dirichlet_values(transfer(dom, new, u, S.mass, S_new.mass,
-                                                                    held=S_new.dirichlet)) for u in state.states]
+            T = Transfer(dom, new)
+            state.states = [stepper.apply_dirichlet_values(T(u, S.mass, S_new.mass, held=S_new.dirichlet))
+                            for u in state.states]
             dom, S, sample, since = new, S_new, sample_new, 0
             nodes = max(nodes, dom.mesh.p.shape[1])
             continue

@@ -19,7 +19,7 @@ import numpy as np
 from . import config as config_mod
 from . import fields as fields_mod
 from . import mesh as mesh_mod
-from .adapt import Adapter, AdaptError, base_domain, transfer, transfer_error
+from .adapt import Adapter, AdaptError, Transfer, base_domain, transfer_error
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -100,7 +100,8 @@ class Simulation:
         new = self.adapter.adapted(old, state.u)
         self._build(new)
         S = self.system
-        states = [self.stepper.apply_dirichlet_values(transfer(old, new, u, S_old.mass, S.mass, held=S.dirichlet))
+        T = Transfer(old, new)
+        states = [self.stepper.apply_dirichlet_values(T(u, S_old.mass, S.mass, held=S.dirichlet))
                   for u in state.states]
         opts = self.cfg.time
         self.last_adaptation = dict(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1],
