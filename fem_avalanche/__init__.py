@@ -10,8 +10,10 @@ The public API (everything in ``__all__``), in the order data flows::
 or piece by piece: ``rectangle`` / ``load_mesh`` / ``chutes.build`` -> ``P1System(domain,
 Parameters())`` -> ``BDF2(system, TimeOptions(), SolverOptions())`` -> ``advance``. Solitons:
 ``find_soliton``, ``soliton_with_mass``, ``reach``; their stability: ``analyze_stability``.
+Adaptive meshes: ``Adapter(base, AdaptSettings(...)).adapted(domain, u)`` and ``Transfer(old, new)``.
 """
 from . import chutes, plots, settings
+from .adapt import Adapter, AdaptError, Transfer
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -41,7 +43,7 @@ __all__ = [
     # config
     "Config", "load_config", *settings.__all__,
     # meshes
-    "Domain", "rectangle", "load_mesh", "refined", "from_settings", "chutes",
+    "Domain", "rectangle", "load_mesh", "refined", "from_settings", "chutes", "Adapter", "Transfer",
     # model, stepper, run
     "P1System", "BDF2", "State", "StepReport", "Simulation",
     # analysis and pictures
@@ -51,5 +53,5 @@ __all__ = [
     "TransverseStability", "StabilityResult", "analyze_stability", "reduced_theory", "scan_alpha",
     # errors
     "AvalancheError", "InputError", "ConfigError", "SolveError", "MeshError", "RunError", "TimeStepError",
-    "SolitonError",
+    "SolitonError", "AdaptError",
 ]

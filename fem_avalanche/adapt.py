@@ -33,7 +33,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 from skfem import MeshTri
 
-from .analysis import locate
 from .errors import SolveError
 from .mesh import Domain, MeshError, _make_domain, check_size
 from .settings import AdaptSettings
@@ -44,6 +43,23 @@ MAX_LEVEL_PASSES = 40  # refinement passes per adaptation (two per halving of th
 
 class AdaptError(SolveError):
     """The adaptive mesh cannot be made (too large); the run stops with its state saved."""
+
+
+def locate(mesh, pts: np.ndarray):
+    """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``, each point found
+    by matplotlib's trapezoid-map TriFinder; element -1 (weights 0) for a point outside."""
+    from matplotlib.tri import Triangulation
+
+    p, t = mesh.p, mesh.t
+    elem = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
+    e = np.maximum(elem, 0)
+    a, b, c = (p[:, t[k, e]] for k in range(3))
+    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
+    l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
+    l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
+    w = np.array([1.0 - l1 - l2, l1, l2])
+    w[:, elem < 0] = 0.0
+    return elem, w
 
 
 def square_size(Lx: float, Ly: float, dx_max: float) -> float:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .adapt import locate
 from .mesh import Domain
 
 
@@ -78,23 +79,6 @@ class FrontTracker:
         if len(x0) == 0:
             return float("nan"), float("nan")
         return float(x0.mean()), float(np.sqrt(np.mean((x0 - x0.mean()) ** 2)))
-
-
-def locate(mesh, pts: np.ndarray):
-    """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``, each point found
-    by matplotlib's trapezoid-map TriFinder; element -1 (weights 0) for a point outside."""
-    from matplotlib.tri import Triangulation
-
-    p, t = mesh.p, mesh.t
-    elem = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
-    e = np.maximum(elem, 0)
-    a, b, c = (p[:, t[k, e]] for k in range(3))
-    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
-    l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
-    l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
-    w = np.array([1.0 - l1 - l2, l1, l2])
-    w[:, elem < 0] = 0.0
-    return elem, w
 
 
 def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
