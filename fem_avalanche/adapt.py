@@ -46,20 +46,42 @@ class AdaptError(SolveError):
 
 
 def locate(mesh, pts: np.ndarray):
-    """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``, each point found
-    by matplotlib's trapezoid-map TriFinder; element -1 (weights 0) for a point outside."""
-    from matplotlib.tri import Triangulation
-
+    """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``; element -1 (weights
+    0) for a point outside. Candidates are the 8 elements with the nearest centroids (a k-d tree,
+    as scikit-fem's ``element_finder`` does); a point none of them contains goes to matplotlib's
+    trapezoid-map TriFinder, which is exact but slow to build (1.2 s at 70k triangles)."""
     p, t = mesh.p, mesh.t
-    elem = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
-    e = np.maximum(elem, 0)
+    n = pts.shape[1]
+    elem, w = np.full(n, -1), np.zeros((3, n))
+    k = min(8, t.shape[1])
+    if n:
+        _, cand = cKDTree(p[:, t].mean(1).T).query(pts.T, k=k)
+        cand = cand.reshape(n, k)
+        todo = np.arange(n)
+        for j in range(k):
+            e = cand[todo, j]
+            lam = _barycentric(p, t, e, pts[:, todo])
+            inside = lam.min(0) >= -1e-12
+            elem[todo[inside]], w[:, todo[inside]] = e[inside], lam[:, inside]
+            todo = todo[~inside]
+            if not len(todo):
+                break
+        if len(todo):
+            from matplotlib.tri import Triangulation
+
+            e = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0, todo], pts[1, todo])
+            found = e >= 0
+            elem[todo[found]] = e[found]
+            w[:, todo[found]] = _barycentric(p, t, e[found], pts[:, todo[found]])
+    return elem, w
+
+
+def _barycentric(p, t, e, pts):
     a, b, c = (p[:, t[k, e]] for k in range(3))
     det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
     l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
     l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
-    w = np.array([1.0 - l1 - l2, l1, l2])
-    w[:, elem < 0] = 0.0
-    return elem, w
+    return np.array([1.0 - l1 - l2, l1, l2])
 
 
 def square_size(Lx: float, Ly: float, dx_max: float) -> float:

@@ -118,7 +118,7 @@ class FrontAnalysis:
         self.threshold, self.field, self.h0 = threshold, field, h0
         x0, x1, y0, y1 = domain.bbox
         size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
-        self.lines = lines or max(1, int(round((y1 - y0) / size)))
+        self.lines = lines or self.default_lines(domain)
         self.Ly = y1 - y0
         # lines at y0 + j Ly/lines: the node rows of a structured mesh periodic in y
         self.y = y0 + (np.arange(self.lines) + (0.0 if "y" in domain.periodic else 0.5)) * self.Ly / self.lines
@@ -135,6 +135,13 @@ class FrontAnalysis:
         self.sample = sampling_matrix(domain.mesh, pts, outside="zero")
         self.inside = (np.asarray(abs(self.sample).sum(1)).ravel() > 0).reshape(self.lines, len(self.xs))
         self.previous = None
+
+    @staticmethod
+    def default_lines(domain: Domain) -> int:
+        """One line per mean element size across the slope (the node rows of a structured mesh)."""
+        x0, x1, y0, y1 = domain.bbox
+        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        return max(1, int(round((y1 - y0) / size)))
 
     def _lines(self, nodal: np.ndarray) -> np.ndarray:
         return (self.sample @ nodal).reshape(self.lines, len(self.xs))

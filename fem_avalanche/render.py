@@ -55,7 +55,7 @@ def analyze_run(run_dir: str, threshold: float | None = None, field: str | None 
     fa, spacing, lines = None, None, a.lines or None
     if cfg.adapt.enabled:  # each frame on its own mesh; lines and spacing as in the run
         adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
-        lines = lines or FrontAnalysis(adapter.base, threshold, field, h0).lines
+        lines = lines or FrontAnalysis.default_lines(adapter.base)
         spacing = 0.5 * adapter.dx_fine
     else:
         fa = FrontAnalysis(from_settings(cfg.mesh), threshold, field, h0, lines)

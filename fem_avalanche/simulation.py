@@ -137,8 +137,7 @@ class Simulation:
         """The leading-edge analysis on this mesh (on an adaptive one: lines and spacing of the base)."""
         a, lines, spacing = self.cfg.analysis, self.cfg.analysis.lines or None, None
         if self.adapter is not None:
-            base = self.adapter.base
-            lines = lines or FrontAnalysis(base, a.front_threshold, a.front_field, self.initial.h0).lines
+            lines = lines or FrontAnalysis.default_lines(self.adapter.base)
             spacing = 0.5 * self.adapter.dx_fine
         return FrontAnalysis(self.domain, a.front_threshold, a.front_field, self.initial.h0, lines, spacing)
 
