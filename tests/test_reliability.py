@@ -250,7 +250,9 @@ def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault
     np.testing.assert_allclose(again["states"][-1], full["states"][-1], rtol=0, atol=1e-12)
 
 
-def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path, sig):
+    """Ctrl-C, and SIGTERM (a batch system's stop, kill): the run saves its last step, exit 1."""
     out = str(tmp_path / "C")
     argv = [sys.executable, "-m", "fem_avalanche.cli", "run", QUICK, "--out", out, "--set", "time.t_end=200.0"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -258,7 +260,7 @@ def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path):
     deadline = time.time() + 60
     while time.time() < deadline and not (os.path.exists(diag) and sum(1 for _ in open(diag)) > 20):
         time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     assert "interrupted" in err and "Traceback" not in err and "--restart" in err

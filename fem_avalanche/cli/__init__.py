@@ -1,14 +1,16 @@
 """Command line: ``fem-avalanche run CONFIG.toml --out DIR [--set section.key=value ...]`` and tools.
 
 Exit codes: 0 success; 1 a computation that stopped or failed (a run's last state is saved:
-continue with --restart); 2 bad input (config, mesh, file, argument; the one-line message names
+continue with --restart; SIGTERM and SIGINT stop a run this way too); 2 bad input (config, mesh, file, argument; the one-line message names
 it); 3 an internal error (a bug: please report it; ``--debug`` shows the traceback).
 """
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
+import threading
 
 from ..errors import AvalancheError
 from . import run, solitons, sweeps
@@ -45,8 +47,25 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _stop(signum, frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM (a batch system's stop, kill) and SIGINT (also in a background job, where the shell
+        # ignores it) stop a run the way Ctrl-C does: the last accepted step is saved, exit 1.
+        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _main(args)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _main(args) -> int:
     try:
         return args.func(args)
     except AvalancheError as exc:
