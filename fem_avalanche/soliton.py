@@ -14,7 +14,8 @@ from .settings import Parameters
 from .steady import Soliton, SolitonError, SolitonProblem, resolve
 
 __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "find_soliton", "line_mesh",
-           "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach"]
+           "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach",
+           "tail", "lengthened"]
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
@@ -136,12 +137,47 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
     return sorted(found, key=lambda s: s.h0)
 
 
+TAIL_TOL = 1e-5  # A and h - h0 at the rear end, relative to their peaks: the tail fits the line
+MAX_TAIL = 20_000.0  # the longest line behind the front
+
+
+def tail(sol: Soliton) -> float:
+    """What of the soliton reaches the rear end of its line: max(A(x_min) / max A,
+    |h(x_min) - h0| / (h_max - h0))."""
+    return float(max(sol.A[0] / max(sol.A.max(), 1e-300), abs(sol.h[0] - sol.h0) / max(sol.h_max - sol.h0, 1e-12)))
+
+
+def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
+    """The same soliton (same mass) on a line grown behind, x_min x 1.5 at a time, until its tail
+    is below ``tol`` (``tail``); the spacings of the line are kept."""
+    while tail(sol) > tol:
+        x_min = 1.5 * float(sol.x[0])
+        if -x_min > MAX_TAIL:
+            raise SolitonError(f"the soliton's tail does not fit a line of {MAX_TAIL:g} behind the front"
+                               f" (A or h - h0 at the rear end: {tail(sol):.1e} of the peak)")
+        if progress is not None:
+            progress(f"lengthening the line to x_min = {x_min:g} (tail {tail(sol):.1e} at {sol.x[0]:g})")
+        d = np.diff(sol.x)
+        dx, dxf = float(np.max(d)), float(np.min(d))
+        x = line_mesh(x_min, float(sol.x[-1]), dx, dxf if dxf < 0.99 * dx else None)
+        h = np.interp(x, sol.x, sol.h, left=sol.h[0], right=sol.h0)
+        A = np.interp(x, sol.x, sol.A, left=0.0, right=0.0)
+        phase = float(sol.A[np.argmin(np.abs(sol.x))])  # the same phase condition: the same soliton
+        try:
+            sol = SolitonProblem(sol.params, x, phase).solve(h, A, sol.V, sol.h0, mass=sol.m)
+        except SolitonError as exc:
+            raise SolitonError(f"lengthening the line to x_min = {x_min:g} at m = {sol.m:.5g} failed ({exc});"
+                               " give --x-min") from None
+    return sol
+
+
 def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx: float = 0.25,
-                      x_min: float = -120.0, max_halvings: int = 6, start: Soliton | None = None) -> Soliton:
+                      x_min: float = -120.0, max_halvings: int = 6, start: Soliton | None = None,
+                      grow: bool = False, progress=None) -> Soliton:
     """The soliton of trapped mass m: find the one on h0_guess (or take ``start``), then
     continue in m with h0 free (Newton on (h, A, V, h0)), halving the mass step when Newton
     fails. m is the good parameter: this passes the fold of h0(m) where continuation in h0
-    stops."""
+    stops. ``grow``: lengthen the line whenever the tail reaches its rear end (``lengthened``)."""
     if not m > 0:
         raise ValueError(f"the trapped mass m must be > 0, got {m}")
     sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min)
@@ -151,10 +187,15 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx:
         for _ in range(max_halvings + 1):
             try:
                 sol = resolve(sol, params, mass=sol.m + step)
-                step *= 1.5
-                break
             except SolitonError:
                 step *= 0.5
+                continue
+            if grow:  # a failure here is not the step's: it is reported as it is
+                sol = lengthened(sol, progress=progress)
+            if progress is not None:
+                progress(f"m = {sol.m:.5g}: V = {sol.V:.5g}, h0 = {sol.h0:.5g}")
+            step *= 1.5
+            break
         else:
             raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}):"
                                " past a fold of the family, or no soliton of that mass exists")
@@ -195,30 +236,58 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
     return sol
 
 
+ANCHOR_MASS = 60.0  # a soliton reached from the stripe at the Fig. 3 parameters, and refined, without trouble
+
+
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
-          x_min: float = -120.0, dx_front: float | None = None) -> Soliton:
-    """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that
-    works: directly (relaxation at these parameters); else from the Fig. 3-parameter soliton
-    continued in m (to m, or 60 past the fold), then in the parameters at fixed m
-    (``continue_parameters``), then in h0 if h0 is asked for. Routes run at dx = 0.5; the
-    result is then refined to ``dx`` (and ``dx_front`` at the front) by mesh sequencing."""
+          x_min: float | None = -120.0, dx_front: float | None = None, progress=None) -> Soliton:
+    """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that works:
+
+    1. directly: relaxation at these parameters (then continuation in m to m), at dx = 0.5,
+       refined to ``dx`` (and ``dx_front`` at the front) by mesh sequencing;
+    2. from the anchor: the Fig. 3-parameter soliton of mass 60, continued in the parameters at
+       that mass (``continue_parameters``), refined there, then continued on the fine mesh in m
+       (to m) or in h0 (to h0). Mesh sequencing of a large-m soliton (steep front) can fail
+       where continuation on the fine mesh does not.
+
+    ``x_min`` None: the line starts at -120 and is lengthened whenever the soliton's tail reaches
+    its rear end (``lengthened``). ``progress(message)`` is told each stage."""
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
+    say = progress or (lambda message: None)
+    grow = x_min is None
+    x_min = -120.0 if grow else x_min
+
+    def fit(sol):
+        return lengthened(sol, progress=say) if grow else sol
     coarse = max(dx, 0.5)
+    fine = dx < coarse or dx_front is not None
     errors = []
+
+    def refined(sol, mass):
+        if not fine:
+            return sol
+        say(f"refining to dx = {dx:g}" + (f", dx_front = {dx_front:g}" if dx_front else "")
+            + f" at m = {sol.m:.4g}")
+        return find_soliton(params, sol.h0, dx=dx, x_min=x_min, guess=(sol.x, sol.h, sol.A, sol.V), mass=mass,
+                            dx_front=dx_front)
+
     try:
-        sol = (find_soliton(params, h0, dx=coarse, x_min=x_min) if m is None else
-               soliton_with_mass(params, m, h0_guess=2.285, dx=coarse, x_min=x_min))
+        say("route 1: relaxing the stripe at these parameters" + (f", then continuing in m to {m:g}" if m else ""))
+        sol = (fit(find_soliton(params, h0, dx=coarse, x_min=x_min)) if m is None else
+               soliton_with_mass(params, m, h0_guess=2.285, dx=coarse, x_min=x_min, grow=grow, progress=say))
+        return fit(refined(sol, m))
     except SolitonError as exc:
         errors.append(f"directly: {exc}")
-        try:
-            sol = soliton_with_mass(Parameters(), m if m is not None else 60.0, dx=coarse, x_min=x_min)
-            sol = continue_parameters(sol, params)
-            sol = continue_h0(sol, h0) if m is None else sol
-        except SolitonError as exc2:
-            errors.append(f"via the Fig. 3 parameters: {exc2}")
-            raise SolitonError("no soliton reached. " + " | ".join(errors)) from None
-    if dx < coarse or dx_front is not None:
-        sol = find_soliton(params, sol.h0, dx=dx, x_min=x_min, guess=(sol.x, sol.h, sol.A, sol.V), mass=m,
-                           dx_front=dx_front)
-    return sol
+    try:
+        say(f"route 2: from the Fig. 3 parameters at m = {ANCHOR_MASS:g}, continued in the parameters")
+        sol = soliton_with_mass(Parameters(), ANCHOR_MASS, dx=coarse, x_min=x_min)
+        sol = fit(refined(continue_parameters(sol, params), ANCHOR_MASS))
+        say(f"continuing in {'m to ' + format(m, 'g') if m is not None else 'h0 to ' + format(h0, 'g')}"
+            " on this mesh")
+        if m is not None:
+            return soliton_with_mass(params, m, start=sol, grow=grow, progress=say)
+        return fit(continue_h0(sol, h0))
+    except SolitonError as exc:
+        errors.append(f"via the Fig. 3 parameters: {exc}")
+    raise SolitonError("no soliton reached. " + " | ".join(errors))

@@ -303,20 +303,23 @@ def _zero_crossing(x, y):
     return None
 
 
-def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float = -200.0,
+def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | None = -200.0,
                dx_front: float | None = None, progress=None) -> dict:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m (the other parameters from ``params``),
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory)."""
     from dataclasses import replace
 
-    from .soliton import continue_parameters, reach
+    from .soliton import continue_parameters, lengthened, reach
 
     rows, sol = [], None
     for alpha in sorted(alphas, reverse=True):  # continuation from large alpha (shock-like, robust) down
         target = replace(params, alpha=float(alpha))
-        sol = (reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front) if sol is None
-               else continue_parameters(sol, target))
+        if sol is None:
+            sol = reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front)
+        else:
+            sol = continue_parameters(sol, target)
+            sol = lengthened(sol) if x_min is None else sol
         res = analyze(sol, qs)
         row = dict(alpha=float(alpha), h0=sol.h0, V=sol.V, q_star=res.q_star if res.lambda_star > 0 else 0.0,
                    lambda_star=max(res.lambda_star, 0.0), small_q_coefficient=res.small_q,

@@ -1,4 +1,7 @@
 """Travelling solitons of the steady co-moving problem (paper Eqs. 7-8)."""
+import json
+import os
+
 import numpy as np
 import pytest
 
@@ -154,3 +157,43 @@ def test_co_moving_relaxation_holds_a_stable_soliton_in_place(base):
 def test_relaxation_fails_loudly_when_there_is_no_soliton(params, h0, why):
     with pytest.raises(soliton.SolitonError, match=why):
         soliton.relax(params, h0, t_relax=80.0)
+
+
+def _cli(argv, capsys):
+    from fem_avalanche import cli
+    code = cli.main(argv)
+    return code, capsys.readouterr()
+
+
+def test_cli_reaches_the_fig1_point_with_defaults_and_fits_the_tail(tmp_path, capsys):
+    """Issue 18: m = 147.7 at the Fig. 1 parameters, with defaults: the line grows until the tail
+    fits, each stage is reported, and V agrees with docs/solitons.md's converged table
+    (2.828 at dx = 0.25 on [-300, 30], computed with a hand-chosen line)."""
+    out = str(tmp_path / "s")
+    code, io = _cli(["soliton", "--alpha", "0.08", "--delta0", "1.0", "--beta", "-2", "--phi", "0.5",
+                     "--m", "147.7", "--out", out], capsys)
+    assert code == 0, io.err
+    assert "lengthening the line" in io.out and "route 2" in io.out  # progress of each stage
+    data = json.load(open(os.path.join(out, "soliton.json")))
+    assert data["V"] == pytest.approx(2.828, abs=1e-3) and data["m"] == pytest.approx(147.7, rel=1e-9)
+    assert data["tail"] <= soliton.TAIL_TOL and data["x_min"] < -120.0
+
+
+def test_cli_stability_of_the_fig3_soliton_m116(tmp_path, capsys):
+    """Issue 18, item 2: the m = 116 soliton at the Fig. 3 parameters (mesh sequencing from
+    dx = 0.5 fails there: its front is steep) is reached by continuation on the fine mesh; its
+    translation eigenvalue is ~0."""
+    out = str(tmp_path / "st")
+    code, io = _cli(["stability", "--alpha", "0.14", "--delta0", "1.16", "--beta", "-2", "--phi", "0.5",
+                     "--m", "116", "--q", "0:0.084:7", "--out", out], capsys)
+    assert code == 0, io.err
+    data = json.load(open(os.path.join(out, "stability.json")))
+    assert abs(data["lambda_translation"]) < 1e-6 and data["q_star"] > 0.03
+
+
+def test_lengthened_keeps_the_soliton_and_fits_its_tail():
+    short = soliton.reach(PARAMS, m=40.0, dx=0.5, x_min=-80.0)
+    assert soliton.tail(short) > soliton.TAIL_TOL
+    long = soliton.lengthened(short)
+    assert soliton.tail(long) <= soliton.TAIL_TOL and long.x[0] < short.x[0]
+    assert long.m == pytest.approx(40.0, rel=1e-9) and abs(long.V / short.V - 1) < 1e-3

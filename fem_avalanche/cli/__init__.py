@@ -1,8 +1,9 @@
 """Command line: ``fem-avalanche run CONFIG.toml --out DIR [--set section.key=value ...]`` and tools.
 
 Exit codes: 0 success; 1 a computation that stopped or failed (a run's last state is saved:
-continue with --restart; SIGTERM and SIGINT stop a run this way too); 2 bad input (config, mesh, file, argument; the one-line message names
-it); 3 an internal error (a bug: please report it; ``--debug`` shows the traceback).
+continue with --restart; SIGTERM and SIGINT stop a run this way too); 2 bad input (config, mesh,
+file, argument; the one-line message names it); 3 an internal error (a bug: please report it;
+``--debug`` shows the traceback).
 """
 from __future__ import annotations
 

@@ -28,9 +28,9 @@ def _check_soliton_args(args):
         value = getattr(args, name, None)
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be > 0, got {value}")
-    if args.x_min >= -10:
+    if args.x_min is not None and args.x_min >= -10:
         raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
-    _check_line(args.dx, -args.x_min + 30.0, "--dx")
+    _check_line(args.dx, -(args.x_min or -120.0) + 30.0, "--dx")
     if args.dx_front is not None:
         _check_line(args.dx_front, 15.0, "--dx-front")
 
@@ -53,17 +53,20 @@ def check_arguments(args) -> None:
 
 def _reach(args, params):
     from .. import soliton
-    return soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front)
+    return soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front,
+                         progress=lambda message: print(f"  {message}", flush=True))
 
 
 def cmd_soliton(args) -> int:
+    from .. import soliton
+
     params = _parameters(args)
     _check_soliton_args(args)
     prepare_out(args.out, False, args.force, SOLITON_NAMES)
     s = _reach(args, params)
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "soliton.json"),
-               dict(s.summary(), dx=args.dx, dx_front=args.dx_front))
+               dict(s.summary(), dx=args.dx, dx_front=args.dx_front, x_min=float(s.x[0]), tail=soliton.tail(s)))
     write_csv(os.path.join(args.out, "profile.csv"), s.profile_rows(), ("x", "h", "A"))
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
           f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)\n"
@@ -123,7 +126,7 @@ def _wavenumbers(text: str):
 
 
 def cmd_stability(args) -> int:
-    from .. import plots, stability
+    from .. import plots, soliton, stability
 
     params = _parameters(args)
     _check_soliton_args(args)
@@ -132,7 +135,8 @@ def cmd_stability(args) -> int:
     s = _reach(args, params)
     res = stability.analyze(s, qs)
     os.makedirs(args.out, exist_ok=True)
-    write_json(os.path.join(args.out, "stability.json"), dict(res.summary(), dx=args.dx, x_min=args.x_min))
+    write_json(os.path.join(args.out, "stability.json"),
+               dict(res.summary(), dx=args.dx, x_min=float(s.x[0]), tail=soliton.tail(s)))
     write_csv(os.path.join(args.out, "dispersion.csv"), res.rows())
     plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
     r = res.reduced
@@ -181,7 +185,7 @@ def _parameter_flags(parser, finite):
         parser.add_argument(f"--{f.name}", type=finite, default=f.default, help=f.metadata["doc"])
 
 
-def _soliton_flags(parser, finite, which: bool = True, x_min: float = -200.0):
+def _soliton_flags(parser, finite, which: bool = True):
     """The model parameters, (--h0 | --m), the line mesh, and --out/--force."""
     _parameter_flags(parser, finite)
     if which:
@@ -189,8 +193,9 @@ def _soliton_flags(parser, finite, which: bool = True, x_min: float = -200.0):
         group.add_argument("--h0", type=finite, help="deposit thickness")
         group.add_argument("--m", type=finite, help="trapped mass (h0 is then found)")
     parser.add_argument("--dx", type=finite, default=0.25)
-    parser.add_argument("--x-min", type=finite, default=x_min,
-                        help="rear end of the line (front at 0); large m needs a longer tail")
+    parser.add_argument("--x-min", type=finite, default=None,
+                        help="rear end of the line (front at 0); default: from -120, lengthened until the"
+                             " soliton's tail fits (A and h - h0 at the rear below 1e-5 of their peaks)")
     parser.add_argument("--dx-front", type=finite, default=None,
                         help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
     parser.add_argument("--out", required=True)
@@ -199,7 +204,7 @@ def _soliton_flags(parser, finite, which: bool = True, x_min: float = -200.0):
 
 def register(sub, finite) -> None:
     sol = sub.add_parser("soliton", help="steady travelling soliton (co-moving frame, Newton)")
-    _soliton_flags(sol, finite, x_min=-120.0)
+    _soliton_flags(sol, finite)
     sol.set_defaults(func=cmd_soliton)
 
     fam = sub.add_parser("soliton-family", help="the soliton family over a range of h0, with a Fig. 1-like plot")
