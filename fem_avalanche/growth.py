@@ -75,6 +75,20 @@ def _initial(sol: Soliton, q: float, start: str, shift: float, x: np.ndarray, y:
     raise GrowthError(f"start must be 'shift' or 'mode', got {start!r}")
 
 
+def _rates(t: np.ndarray, a: np.ndarray, t_from: float) -> dict:
+    """The log-slope of the amplitude a(t) over t >= t_from, and over the two halves of that window."""
+    fit = t >= t_from
+    if fit.sum() < 4:
+        raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
+    mid = np.flatnonzero(fit)[fit.sum() // 2]
+    idx = np.arange(len(t))
+
+    def slope(sel):
+        return fit_slope(t[sel], a[sel], log=True, t_from=-np.inf)
+
+    return dict(rate=slope(fit), rate_early=slope(fit & (idx <= mid)), rate_late=slope(fit & (idx >= mid)))
+
+
 class MovingWindow:
     """Shift a state on the structured strip back by k columns of nodes: node (i, j) takes the
     value of node (i + k, j), and the columns freed at x_max take the deposit u_D. For even k
@@ -179,18 +193,8 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             progress(state, abs(coef[-1]))
     t, c = np.array(times), np.array(coef)
     a = np.abs(c)
-    fit = t >= fit_from * t_end
-    if fit.sum() < 4:
-        raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
-    mid = np.flatnonzero(fit)[fit.sum() // 2]
-
-    def slope(sel):
-        return fit_slope(t[sel], a[sel], log=True, t_from=-np.inf)
-
-    idx = np.arange(len(t))
     V = float((np.mean(x0) + offset - home) / t_end)
-    return GrowthMeasurement(q=q, rate=slope(fit), rate_early=slope(fit & (idx <= mid)),
-                             rate_late=slope(fit & (idx >= mid)), times=t, amplitudes=a,
+    return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a,
                              sin_ratio=float(np.max(np.abs(c.imag) / a)), V=V, nodes=n, dx=dx,
                              dy=dy, steps=state.steps, newton_iterations=newton,
                              seconds=time.perf_counter() - t0)
@@ -277,19 +281,8 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
         coef.append(complex(proj @ x0))
         if progress is not None:
             progress(state, abs(coef[-1]))
-    t, c = np.array(times), np.array(coef)
-    a = np.abs(c)
-    fit = t >= fit_from * t_end
-    if fit.sum() < 4:
-        raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
-    mid = np.flatnonzero(fit)[fit.sum() // 2]
-    idx = np.arange(len(t))
-
-    def slope(sel):
-        return fit_slope(t[sel], a[sel], log=True, t_from=-np.inf)
-
-    return GrowthMeasurement(q=q, rate=slope(fit), rate_early=slope(fit & (idx <= mid)),
-                             rate_late=slope(fit & (idx >= mid)), times=t, amplitudes=a, sin_ratio=0.0,
+    t, a = np.array(times), np.abs(np.array(coef))
+    return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a, sin_ratio=0.0,
                              V=float((np.mean(x0) - home) / t_end), nodes=nodes, dx=adapter.dx_fine,
                              dy=W / ny, steps=state.steps, newton_iterations=newton,
                              seconds=time.perf_counter() - t0)
