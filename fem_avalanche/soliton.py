@@ -15,7 +15,7 @@ from .steady import Soliton, SolitonError, SolitonProblem, resolve
 
 __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "find_soliton", "line_mesh",
            "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach",
-           "tail", "lengthened"]
+           "tail", "lengthened", "refine_once", "resolved"]
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
@@ -291,3 +291,41 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
     except SolitonError as exc:
         errors.append(f"via the Fig. 3 parameters: {exc}")
     raise SolitonError("no soliton reached. " + " | ".join(errors))
+
+
+MAX_LINE_NODES = 400_000  # the largest line the automatic resolution refines to
+
+
+def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
+    """The same soliton with the spacing halved: behind (down to 1/16) and in the front band."""
+    d = np.diff(sol.x)
+    dx, front = float(np.max(d)), float(np.min(d))
+    if len(sol.x) * 2 > MAX_LINE_NODES:
+        raise SolitonError(f"refining further would exceed {MAX_LINE_NODES} nodes on the line")
+    return find_soliton(sol.params, sol.h0, dx=max(0.5 * dx, 1.0 / 16.0), x_min=float(sol.x[0]),
+                        x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V),
+                        mass=sol.m if fixed_mass else None, dx_front=0.5 * front)
+
+
+def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -> tuple[Soliton, dict]:
+    """Refine (``refine_once``) until V, m (or h0 at fixed mass) and h_max change by less than
+    ``tol`` (relative) from one level to the next. Returns the finest soliton and the error
+    estimate: Richardson's |Q_k - Q_k-1| / 3 for second order, relative, of each quantity."""
+    names = ("V", "h0" if fixed_mass else "m", "h_max")
+    levels = [sol]
+    while True:
+        d = np.diff(levels[-1].x)
+        if progress is not None:
+            progress(f"level {len(levels)}: dx = {np.max(d):g}, front {np.min(d):g}, {len(levels[-1].x)} nodes:"
+                     f" V = {levels[-1].V:.7g}, m = {levels[-1].m:.7g}, h_max = {levels[-1].h_max:.6g}")
+        if len(levels) >= 2:
+            a, b = levels[-2], levels[-1]
+            change = {k: abs(getattr(b, k) / getattr(a, k) - 1) for k in names}
+            if max(change.values()) < tol:
+                return b, dict(tolerance=tol, levels=len(levels), error_estimate={k: c / 3 for k, c in change.items()},
+                               change={k: c for k, c in change.items()})
+        try:
+            levels.append(refine_once(levels[-1], fixed_mass))
+        except SolitonError as exc:
+            raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
+                               " give --dx and --dx-front explicitly") from None

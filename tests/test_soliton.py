@@ -165,30 +165,43 @@ def _cli(argv, capsys):
     return code, capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_cli_reaches_the_fig1_point_with_defaults_and_fits_the_tail(tmp_path, capsys):
     """Issue 18: m = 147.7 at the Fig. 1 parameters, with defaults: the line grows until the tail
-    fits, each stage is reported, and V agrees with docs/solitons.md's converged table
-    (2.828 at dx = 0.25 on [-300, 30], computed with a hand-chosen line)."""
+    fits, the spacing is refined until V, h0 and h_max change by < 1e-3, each stage is reported,
+    and V agrees within 1e-3 with a run at an explicit finer spacing (dx 0.03125 on [-300, 30]).
+    docs/solitons.md's table has V = 2.828 at dx = 0.25: 0.5% below the converged value."""
+    fig1 = ["--alpha", "0.08", "--delta0", "1.0", "--beta", "-2", "--phi", "0.5", "--m", "147.7"]
     out = str(tmp_path / "s")
-    code, io = _cli(["soliton", "--alpha", "0.08", "--delta0", "1.0", "--beta", "-2", "--phi", "0.5",
-                     "--m", "147.7", "--out", out], capsys)
+    code, io = _cli(["soliton", *fig1, "--out", out], capsys)
     assert code == 0, io.err
-    assert "lengthening the line" in io.out and "route 2" in io.out  # progress of each stage
+    assert "lengthening the line" in io.out and "route 2" in io.out and "level 3" in io.out
     data = json.load(open(os.path.join(out, "soliton.json")))
-    assert data["V"] == pytest.approx(2.828, abs=1e-3) and data["m"] == pytest.approx(147.7, rel=1e-9)
+    assert data["resolution"] == "automatic" and max(data["error_estimate"].values()) < 1e-3
+    assert data["m"] == pytest.approx(147.7, rel=1e-9)
     assert data["tail"] <= soliton.TAIL_TOL and data["x_min"] < -120.0
+    code, io = _cli(["soliton", *fig1, "--dx", "0.03125", "--x-min", "-300", "--out", str(tmp_path / "f")], capsys)
+    assert code == 0, io.err
+    fine = json.load(open(os.path.join(tmp_path, "f", "soliton.json")))
+    assert data["V"] == pytest.approx(fine["V"], rel=1e-3) and data["V"] == pytest.approx(2.828, rel=0.01)
 
 
-def test_cli_stability_of_the_fig3_soliton_m116(tmp_path, capsys):
+@pytest.mark.parametrize("resolution", [pytest.param([], marks=pytest.mark.slow), ["--dx", "0.25"]])
+def test_cli_stability_of_the_fig3_soliton_m116(tmp_path, capsys, resolution):
     """Issue 18, item 2: the m = 116 soliton at the Fig. 3 parameters (mesh sequencing from
     dx = 0.5 fails there: its front is steep) is reached by continuation on the fine mesh; its
-    translation eigenvalue is ~0."""
+    translation eigenvalue is small against the spectrum's scale. With the automatic resolution
+    it is 2e-4 of it there: the graded front band breaks the translation invariance that a
+    uniform line keeps (1e-8 at dx = 0.25), and the check says it stagnated (docs/solitons.md)."""
     out = str(tmp_path / "st")
     code, io = _cli(["stability", "--alpha", "0.14", "--delta0", "1.16", "--beta", "-2", "--phi", "0.5",
-                     "--m", "116", "--q", "0:0.084:7", "--out", out], capsys)
+                     "--m", "116", "--q", "0:0.084:7", *resolution, "--out", out], capsys)
     assert code == 0, io.err
     data = json.load(open(os.path.join(out, "stability.json")))
-    assert abs(data["lambda_translation"]) < 1e-6 and data["q_star"] > 0.03
+    assert data["q_star"] > 0.03 and data["m"] == pytest.approx(116.0, rel=1e-9)
+    assert data["translation_relative"] < (1e-3 if not resolution else 1e-4)
+    if not resolution:
+        assert data["translation_check"] == "passed" or data["translation_check"].startswith("stagnated")
 
 
 def test_lengthened_keeps_the_soliton_and_fits_its_tail():

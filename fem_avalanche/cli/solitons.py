@@ -20,22 +20,26 @@ def _parameters(args) -> Parameters:
 
 
 def _check_soliton_args(args):
-    if args.dx <= 0:
+    if args.dx is not None and args.dx <= 0:
         raise UsageError(f"--dx must be > 0, got {args.dx}")
-    if args.dx_front is not None and not 0 < args.dx_front <= args.dx:
+    if args.dx_front is not None and not 0 < args.dx_front <= (args.dx or 0.25):
         raise UsageError(f"--dx-front must be in (0, dx], got {args.dx_front}")
+    if not 1e-8 <= args.tol < 0.1:
+        raise UsageError(f"--tol must be in [1e-8, 0.1), got {args.tol}")
     for name in ("h0", "m"):
         value = getattr(args, name, None)
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be > 0, got {value}")
     if args.x_min is not None and args.x_min >= -10:
         raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
-    _check_line(args.dx, -(args.x_min or -120.0) + 30.0, "--dx")
+    _check_line(args.dx or 0.25, -(args.x_min or -120.0) + 30.0, "--dx")
     if args.dx_front is not None:
         _check_line(args.dx_front, 15.0, "--dx-front")
 
 
 MAX_LINE_NODES = 1_000_000
+TRANSLATION_TOL = 1e-6  # |lambda(0)| / max |lambda| that an automatic resolution refines below
+MAX_TRANSLATION_REFINEMENTS = 3
 
 
 def _check_line(dx: float, length: float, flag: str) -> None:
@@ -51,10 +55,26 @@ def check_arguments(args) -> None:
         _wavenumbers(args.q)
 
 
+def _say(message):
+    print(f"  {message}", flush=True)
+
+
 def _reach(args, params):
+    """The soliton the arguments ask for, and how it was resolved: with --dx as given, or
+    (default) refined until V, m and h_max change by less than --tol (``soliton.resolved``)."""
     from .. import soliton
-    return soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx, x_min=args.x_min, dx_front=args.dx_front,
-                         progress=lambda message: print(f"  {message}", flush=True))
+    auto = args.dx is None
+    s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx or 0.25, x_min=args.x_min, dx_front=args.dx_front,
+                      progress=_say)
+    if not auto:
+        return s, dict(resolution="as given (--dx)", dx=args.dx, dx_front=args.dx_front)
+    s, rep = soliton.resolved(s, fixed_mass=args.m is not None, tol=args.tol, progress=_say)
+    return s, dict(resolution="automatic", **rep)
+
+
+def _spacing(s) -> dict:
+    d = s.x[1:] - s.x[:-1]
+    return dict(dx_used=float(d.max()), dx_front_used=float(d.min()), nodes=len(s.x), x_min=float(s.x[0]))
 
 
 def cmd_soliton(args) -> int:
@@ -63,10 +83,10 @@ def cmd_soliton(args) -> int:
     params = _parameters(args)
     _check_soliton_args(args)
     prepare_out(args.out, False, args.force, SOLITON_NAMES)
-    s = _reach(args, params)
+    s, how = _reach(args, params)
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "soliton.json"),
-               dict(s.summary(), dx=args.dx, dx_front=args.dx_front, x_min=float(s.x[0]), tail=soliton.tail(s)))
+               dict(s.summary(), **how, **_spacing(s), tail=soliton.tail(s)))
     write_csv(os.path.join(args.out, "profile.csv"), s.profile_rows(), ("x", "h", "A"))
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
           f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)\n"
@@ -126,23 +146,49 @@ def _wavenumbers(text: str):
 
 
 def cmd_stability(args) -> int:
+    import numpy as np
+
     from .. import plots, soliton, stability
 
     params = _parameters(args)
     _check_soliton_args(args)
     qs = _wavenumbers(args.q)
     prepare_out(args.out, False, args.force, STABILITY_NAMES)
-    s = _reach(args, params)
+    s, how = _reach(args, params)
     res = stability.analyze(s, qs)
+    # The translation eigenvalue is 0 for the exact soliton: its size against the spectrum's is
+    # the discretization's own error gauge; an automatic resolution refines until it is small.
+    def relative(res):
+        return abs(res.goldstone) / max(float(np.abs(res.lam.real).max()), abs(res.goldstone), 1e-300)
+
+    how["translation_check"] = "passed"
+    for _ in range(MAX_TRANSLATION_REFINEMENTS):
+        if how["resolution"] != "automatic" or relative(res) <= TRANSLATION_TOL:
+            break
+        _say(f"translation eigenvalue {res.goldstone:.1e} is {relative(res):.1e} of the spectrum's scale"
+             f" (> {TRANSLATION_TOL:g}): refining")
+        finer = soliton.refine_once(s, fixed_mass=args.m is not None)
+        again = stability.analyze(finer, qs)
+        if relative(again) > 0.5 * relative(res):  # not a discretization error any more
+            how["translation_check"] = f"stagnated at {relative(again):.1e}"
+            _say(f"warning: the translation eigenvalue does not fall with the spacing ({relative(again):.1e});"
+                 " kept the previous level")
+            break
+        s, res = finer, again
+    else:
+        if how["resolution"] == "automatic" and relative(res) > TRANSLATION_TOL:
+            how["translation_check"] = f"not reached: {relative(res):.1e}"
+            _say(f"warning: the translation eigenvalue is still {relative(res):.1e} of the spectrum's scale")
+    how["translation_relative"] = relative(res)
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "stability.json"),
-               dict(res.summary(), dx=args.dx, x_min=float(s.x[0]), tail=soliton.tail(s)))
+               dict(res.summary(), **how, **_spacing(s), tail=soliton.tail(s)))
     write_csv(os.path.join(args.out, "dispersion.csv"), res.rows())
     plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
     r = res.reduced
     print(f"stability of the soliton m = {s.m:.5g}, h0 = {s.h0:.5g}, V = {s.V:.5g}:\n"
           f"  q* = {res.q_star:.5g}, lambda* = {res.lambda_star:.5g};"
-          f" translation mode lambda(0) = {res.goldstone:.1e}\n"
+          f" translation mode lambda(0) = {res.goldstone:.1e} ({how['translation_relative']:.0e} of max |lambda|)\n"
           f"  reduced theory: zeta1 = {r.zeta1:.4g}, zeta2 = {r.zeta2:.4g}, tau = {r.tau:.4g},"
           f" V_m = {r.V_m:.4g}; 2 V_h zeta1 / V = {r.criterion:.3g}"
           f" ({'unstable' if r.criterion > 1 else 'stable'} by Eq. 14)\n"
@@ -165,7 +211,7 @@ def cmd_stability_scan(args) -> int:
     qs = _wavenumbers(args.q)
     prepare_out(args.out, False, args.force, SCAN_NAMES)
     scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, qs,
-                                dx=args.dx, x_min=args.x_min, dx_front=args.dx_front,
+                                dx=args.dx or 0.25, x_min=args.x_min, dx_front=args.dx_front,
                                 progress=lambda row: log(f"  alpha = {row['alpha']:.4g}: q* = {row['q_star']:.4g},"
                                                          f" lambda* = {row['lambda_star']:.3g}"))
     os.makedirs(args.out, exist_ok=True)
@@ -192,7 +238,10 @@ def _soliton_flags(parser, finite, which: bool = True):
         group = parser.add_mutually_exclusive_group(required=True)
         group.add_argument("--h0", type=finite, help="deposit thickness")
         group.add_argument("--m", type=finite, help="trapped mass (h0 is then found)")
-    parser.add_argument("--dx", type=finite, default=0.25)
+    parser.add_argument("--dx", type=finite, default=None,
+                        help="line spacing (default: automatic, refined until V, m and h_max change by < --tol)")
+    parser.add_argument("--tol", type=finite, default=1e-3,
+                        help="relative tolerance of the automatic resolution (default 1e-3)")
     parser.add_argument("--x-min", type=finite, default=None,
                         help="rear end of the line (front at 0); default: from -120, lengthened until the"
                              " soliton's tail fits (A and h - h0 at the rear below 1e-5 of their peaks)")
