@@ -139,19 +139,27 @@ def test_adaptive_growth_rate_equals_the_uniform_one_short(soliton_fig3):
     assert uni.rate > 0 and abs(ad.rate / uni.rate - 1) < 0.01, (ad.rate, uni.rate)
 
 
+@pytest.fixture(scope="module")
+def soliton_fig3_fine():
+    """The same soliton on the line mesh dx = 0.125 (as docs/adaptive.md's table)."""
+    return soliton.reach(model.Parameters(alpha=0.14, delta0=1.16, beta=-2.0), m=40.0, dx=0.125, x_min=-200.0)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("q", [0.06, 0.08])
-def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3, q):
+def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3_fine, q):
     """Issue 16's target: dx_min = 0.25 (dx_max 2) against uniform dx = 0.25, both on the walled
     half-strip, dt = 0.05, t = 12 (5-6 min each): within 1%, with at most 1/4 of the nodes, for
     the front-only criteria (grad_h 0.1, grad_A 0.05; measured +0.70% and +0.96% with 15% of the
     nodes); the default criteria, which refine the body too, within 0.1% (measured 0.01-0.02%
-    with 36%). docs/adaptive.md."""
+    with 36%), from the soliton of the line mesh at dx = 0.125. (From dx = 0.25 the default
+    criteria gave -1.3% and -0.6%: a transient of the less exact start. docs/adaptive.md.)"""
+    sol = soliton_fig3_fine
     kw = dict(x_min=-150.0, x_max=12.0, dt=0.05, t_end=12.0)
-    uni = growth.measure(soliton_fig3, q, dx=0.25, start="mode", half=True, **kw)
+    uni = growth.measure(sol, q, dx=0.25, start="mode", half=True, **kw)
     front = AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0, grad_h=0.1, grad_A=0.05)
-    ad = growth.measure_adaptive(soliton_fig3, q, front, **kw)
+    ad = growth.measure_adaptive(sol, q, front, **kw)
     assert ad.nodes <= 0.25 * uni.nodes
     assert abs(ad.rate / uni.rate - 1) < 0.01, (ad.rate, uni.rate)
-    full = growth.measure_adaptive(soliton_fig3, q, AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0), **kw)
+    full = growth.measure_adaptive(sol, q, AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0), **kw)
     assert full.nodes < 0.4 * uni.nodes and abs(full.rate / uni.rate - 1) < 1e-3, (full.rate, uni.rate)
