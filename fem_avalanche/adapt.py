@@ -141,7 +141,7 @@ class Adapter:
         # a base a few per cent off dx_max (a rectangle's rounding) does not cost a level
         self.levels = max(0, int(np.ceil(np.log2(self.base_size / settings.dx_min) - 0.05)))
         self.dx_fine = self.base_size / 2**self.levels  # what dx_min becomes on this base
-        self.core: np.ndarray | None = None  # marked-element centroids the current mesh was made for
+        self.core = None  # marked-element centroids the current mesh was made for
         self.adaptations = 0
         self._tags = self._base_tag_segments()
 
@@ -174,21 +174,27 @@ class Adapter:
             return core.shape[1] > 0
         if not core.shape[1]:
             return False
-        reach = self.s.trigger * self.s.buffer
-        if getattr(self, "_core_tree", (None,))[0] is not self.core:
-            self._core_tree = (self.core, self._tree(self.core))
-        d, _ = self._core_tree[1].query(self._wrap(core).T, distance_upper_bound=reach)
+        d, _ = self._core_tree.query(self._wrap(core).T, distance_upper_bound=self.s.trigger * self.s.buffer)
         return bool(np.isinf(d).any())
 
+    @property
+    def core(self) -> np.ndarray | None:
+        return self._core
+
+    @core.setter
+    def core(self, core: np.ndarray | None) -> None:
+        self._core = core
+        self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
+
     # -- how --------------------------------------------------------------------------------
-    def target(self, core: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """The size field s at the points (2, k), for marked centroids ``core``."""
+    def target(self, pts: np.ndarray, core_tree: cKDTree | None) -> np.ndarray:
+        """The size field s at the points (2, k), for the marked centroids in ``core_tree``."""
         s = self.s
         out = np.full(pts.shape[1], max(s.dx_max, self.base_size))
-        if not core.shape[1]:
+        if core_tree is None:
             return out
         far = s.buffer + (out[0] - s.dx_min) / s.grading
-        d, _ = self._tree(core).query(self._wrap(pts).T, distance_upper_bound=far)
+        d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far)
         near = np.isfinite(d)
         out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))
         return out
@@ -196,12 +202,13 @@ class Adapter:
     def adapted(self, domain: Domain, u: np.ndarray) -> Domain:
         """A new mesh made for the state u (dof values on ``domain``): the base refined to the size field."""
         core = self.marked(domain, u)
+        core_tree = self._tree(core) if core.shape[1] else None  # once for all the passes
         mesh = MeshTri(self.base.mesh.p, self.base.mesh.t)
         limit = self.s.max_nodes
         for _ in range(MAX_LEVEL_PASSES):
             p, t = mesh.p, mesh.t
             hT = element_sizes(p, t)
-            mark = hT > 1.05 * np.maximum(self.target(core, p[:, t].mean(1)), self.dx_fine)
+            mark = hT > 1.05 * np.maximum(self.target(p[:, t].mean(1), core_tree), self.dx_fine)
             if not mark.any():
                 break
             if p.shape[1] + 1.5 * mark.sum() > limit:  # each refined element adds about 1.5 nodes

@@ -93,8 +93,9 @@ class Simulation:
         h_in = cfg.boundary.h_in or self.initial.h0
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
 
-    def _adapt(self, state: State) -> State:
-        """The state (all its BDF2 history) on a mesh adapted to it; mass kept (adapt.transfer)."""
+    def _adapt(self, state: State) -> tuple[State, dict]:
+        """The state (all its BDF2 history) on a mesh adapted to it, mass kept (adapt.Transfer), and
+        the row of adaptations.csv."""
         start = time.perf_counter()
         old, S_old = self.domain, self.system
         new = self.adapter.adapted(old, state.u)
@@ -104,11 +105,10 @@ class Simulation:
         states = [self.stepper.apply_dirichlet_values(T(u, S_old.mass, S.mass, held=S.dirichlet))
                   for u in state.states]
         opts = self.cfg.time
-        self.last_adaptation = dict(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1],
-                                    nodes=new.mesh.p.shape[1],
-                                    transfer_error=transfer_error(old, new, state.u, states[-1], opts.atol, opts.rtol),
-                                    seconds=time.perf_counter() - start)
-        return dataclasses.replace(state, states=states)
+        row = dict(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
+                   transfer_error=transfer_error(old, new, state.u, states[-1], opts.atol, opts.rtol),
+                   seconds=time.perf_counter() - start)
+        return dataclasses.replace(state, states=states), row
 
     def _initial_state(self) -> np.ndarray:
         """u0 of [initial], refused if the stripe lies off the mesh or is too narrow for it."""
@@ -288,13 +288,13 @@ class Simulation:
 
         def adapt(state):
             nonlocal tracker, edge, since
-            state = self._adapt(state)
+            state, row = self._adapt(state)
             previous = tracker.previous, edge.previous
             tracker, edge = self.front_tracker(), self.front_analysis()
             tracker.previous, edge.previous = previous
             writer.use(self.domain)
             since = 0
-            adaptations.append(self.last_adaptation)
+            adaptations.append(row)
             write_csv(os.path.join(out_dir, ADAPTATIONS), adaptations, ADAPT_COLUMNS)
             return state
 
