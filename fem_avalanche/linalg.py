@@ -9,8 +9,8 @@ sweep whose diagonal blocks are approximated by one classical Ruge-Stueben V-cyc
 J_hh is exactly diagonal on the static deposit (A = 0: no transport), so its AMG works on the
 active rows only and the rest is a diagonal solve; that hierarchy is small and built anew every
 time step. J_AA (a screened Laplacian, m (a0/dt - f_A) + L) changes slowly: its preconditioner (one
-symmetric Gauss-Seidel sweep when the block is strongly diagonally dominant, max_i
-sum_j |a_ij| / a_ii < 1.5, as it is for small dt, else an AMG V-cycle) is
+symmetric Gauss-Seidel sweep when the block is diagonally dominant enough, max_i
+sum_j!=i |a_ij| / a_ii < SGS_MAX_RHO, as it is for small dt, else an AMG V-cycle) is
 kept for ``reuse_steps`` steps, or until dt has changed by more than a factor 2, a solve
 failed, or the run wrote a checkpoint (so that a restarted run repeats the uninterrupted one).
 Convergence is judged on the true residual ||b - J x|| / ||b|| recomputed after GMRES, never
@@ -26,6 +26,11 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .assembly import Blocks
 from .errors import SolveError
+
+# J_AA's preconditioner is one symmetric Gauss-Seidel sweep when max_i sum_j!=i |a_ij| / a_ii is
+# below this (measured on the fluidized benchmark at 800k nodes, rho = 0.67: the AMG set-up it
+# saves, 1.5 s, is worth more than the 1-2 more Krylov iterations it costs; docs/performance.md).
+SGS_MAX_RHO = 0.9
 
 
 class LinearSolveError(SolveError):
@@ -105,7 +110,7 @@ class LinearSolver:
             K = J.AA
             d = K.diagonal()
             rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
-            if 0 < rho < 0.5:  # strongly diagonally dominant (small dt): a symmetric GS sweep does
+            if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): a symmetric GS sweep does
                 self._amg_A = _SymmetricGaussSeidel(K)
             else:
                 self._amg_A = _rs_cycle(K)
@@ -134,8 +139,20 @@ class LinearSolver:
             zA = MA @ (r[n:] - J.Ah @ zh)
             return np.concatenate([zh, zA])
 
-        A = spla.LinearOperator((2 * n, 2 * n), matvec=J.matvec, dtype=float)
-        M = spla.LinearOperator((2 * n, 2 * n), matvec=precondition, dtype=float)
+        # Right preconditioning: GMRES on J P y = b, x = P y. Its residual is the true one, so it
+        # stops when J x = b is met (scipy's left-preconditioned GMRES stops on |P r| and then
+        # restarts to fix the true residual: 2-3 more cycles of P per solve). GMRES ends with
+        # the residual b - J P y of its answer y: kept, so that neither P y nor the true-residual
+        # check costs another cycle.
+        last = [None, None, None]
+
+        def jp(v):
+            z = precondition(v)
+            w = J.matvec(z)
+            last[:] = v.copy(), z, w
+            return w
+
+        JP = spla.LinearOperator((2 * n, 2 * n), matvec=jp, dtype=float)
         count = [0]
 
         def cb(_):
@@ -144,10 +161,15 @@ class LinearSolver:
         bnorm = np.linalg.norm(b)
         if bnorm == 0.0:
             return np.zeros_like(b), LinearReport("amg", 0, 0.0)
-        x, info = spla.gmres(A, b, M=M, rtol=rtol, atol=0.0, restart=self.restart,
+        y, info = spla.gmres(JP, b, rtol=rtol, atol=0.0, restart=self.restart,
                              maxiter=max(1, self.maxiter // self.restart), callback=cb,
                              callback_type="pr_norm")
-        r = float(np.linalg.norm(b - J.matvec(x)) / bnorm)
+        if last[0] is not None and np.array_equal(y, last[0]):
+            x, Jx = last[1], last[2]
+        else:
+            x = precondition(y)
+            Jx = J.matvec(x)
+        r = float(np.linalg.norm(b - Jx) / bnorm)
         if not np.isfinite(r) or r > 10.0 * rtol:
             self.reset()  # a stale hierarchy may be the cause; the retry rebuilds it
             raise LinearSolveError(f"GMRES did not converge: true relative residual {r:.2e} after"
