@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .kernels import element_terms, transport_blocks
 from .mesh import Domain
 from .model import Parameters, mobility, reaction_split
 
@@ -71,6 +72,7 @@ class P1System:
         fields = fields or {}
         # 1/phi at the centroid (mean of the nodal values of phi), and delta0 at the dofs
         self.inv_phi = (1.0 / fields["phi"][td].mean(0)) if "phi" in fields else 1.0 / params.phi
+        self._inv_phi = np.atleast_1d(np.asarray(self.inv_phi, float))
         self.delta0 = fields.get("delta0")
 
         # Sparsity pattern of the dof graph and the scatter map of element-local entries (a, b, e).
@@ -87,6 +89,12 @@ class P1System:
         ukeys = sk[new]
         self.pos = np.empty(len(keys), np.int64)
         self.pos[order] = np.cumsum(new) - 1
+        # The same sort lists each slot's local entries, for the threaded gather (kernels.py):
+        # the stiffness entries, elements and row vertices in slot order (contiguous reads there).
+        self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
+        self._S_slot = self.S_area.reshape(-1)[order]
+        self._elem = (order % ne).astype(np.int32)
+        self._vert = (order // (3 * ne)).astype(np.int8)
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
@@ -122,11 +130,6 @@ class P1System:
         self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
 
     # -- helpers -------------------------------------------------------------------------------
-    def _work(self) -> np.ndarray:
-        if getattr(self, "_buf", None) is None:
-            self._buf = np.empty((2, 3, 3, self.t.shape[1]))
-        return self._buf
-
     def _scatter(self, local: np.ndarray) -> np.ndarray:
         return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
 
@@ -136,12 +139,6 @@ class P1System:
     def split(self, u):
         return u[: self.n], u[self.n:]
 
-    def element_fields(self, h, A):
-        """Centroid values of h and A, and the constant gradient of h, per element."""
-        he, Ae, G = h[self.t], A[self.t], self.G
-        grad_h = [he[0] * G[0, i] + he[1] * G[1, i] + he[2] * G[2, i] for i in (0, 1)]
-        return (he[0] + he[1] + he[2]) / 3.0, (Ae[0] + Ae[1] + Ae[2]) / 3.0, grad_h
-
     # -- the operator --------------------------------------------------------------------------
     def residual(self, u: np.ndarray) -> np.ndarray:
         return self.evaluate(u, jacobian=False)[0]
@@ -150,11 +147,9 @@ class P1System:
         """F(u) and, if asked, the Blocks of dF/du (before boundary conditions)."""
         p = self.params
         h, A = self.split(u)
-        hc, Ac, grad_h = self.element_fields(h, A)
-        g, g_h, g_A = mobility(hc, Ac)
-        # s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a): transport test weights.
-        G = self.G
-        s = (p.alpha * self.area) * ((grad_h[0] * G[:, 0] + grad_h[1] * G[:, 1]) * self.inv_phi - G[:, 0])
+        # g, g_h, g_A at the centroids; s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a),
+        # the transport test weights (kernels.py)
+        g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
         f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
         Hx = self.Dx @ h
         m = self.mass
@@ -173,13 +168,10 @@ class P1System:
         if not jacobian:
             return F, None
 
-        # Transport blocks, element-local in preallocated buffers (no (ne, 3, 3) temporaries):
-        # hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3; hA = (dg/dA_b) s_a.
-        buf = self._work()
-        np.multiply(self.S_area, (p.alpha * self.inv_phi) * g, out=buf[0])
-        buf[0] += (s * (g_h / 3.0))[:, None, :]
-        buf[1] = (s * (g_A / 3.0))[:, None, :]
-        d_hh, d_hA = (np.bincount(self.pos, b.ravel(), minlength=self.nnz) for b in buf)
+        # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
+        # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
+        d_hh, d_hA = transport_blocks(self._starts, self._S_slot, self._elem, self._vert, s,
+                                      (p.alpha * self.inv_phi) * g, g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
         d_Ah = -q[self.rows] * self.Dx.data

@@ -1,0 +1,67 @@
+"""Compiled, threaded kernels of the P1 assembly (numba).
+
+The transport blocks of the Jacobian are sums over elements of local 3x3 entries,
+
+    hh[a, b, e] = (alpha / phi) g_e S_ab,e + s_a,e g_h,e / 3,    hA[a, b, e] = s_a,e g_A,e / 3,
+
+(S the element stiffness |K| grad phi_a . grad phi_b, s the transport test weights, g = h^3 A+
+at the centroid). ``transport_blocks`` computes each entry where it is summed: every CSR slot of
+the node graph gathers the local entries that fall on it (``slot_order``), so the threads never
+write to the same place and the result is the same in every run and on any number of threads.
+The slots' entry lists come from the sort that builds the pattern (``assembly.P1System``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .model import mobility
+
+
+@njit(parallel=True, cache=True)
+def transport_blocks(starts, S, elem, vert, s, c_g, gh3, gA3):
+    """(hh, hA) data on the CSR pattern: slot k sums the local entries j = starts[k] ..
+    starts[k + 1] - 1, listed in slot order: S[j] the stiffness entry |K| grad phi_a . grad phi_b,
+    elem[j] its element e and vert[j] its row vertex a. s: (3, ne) test weights; c_g =
+    (alpha / phi) g per element; gh3, gA3 = g_h / 3, g_A / 3 per element."""
+    nnz = starts.shape[0] - 1
+    hh = np.empty(nnz)
+    hA = np.empty(nnz)
+    for k in prange(nnz):
+        x = 0.0
+        y = 0.0
+        for j in range(starts[k], starts[k + 1]):
+            e = elem[j]
+            w = s[vert[j], e]
+            x += S[j] * c_g[e] + w * gh3[e]
+            y += w * gA3[e]
+        hh[k] = x
+        hA[k] = y
+    return hh, hA
+
+
+_mobility = njit(mobility)  # the model's own g = h^3 A+ (model.py), compiled for the element loop
+
+
+@njit(parallel=True, cache=True)
+def element_terms(h, A, t, G, area, alpha, inv_phi):
+    """Per element e: g, g_h, g_A at the centroid, and the transport test weights
+    s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a). t: (3, ne) dofs; G: (3, 2, ne);
+    inv_phi: one value, or one per element."""
+    ne = t.shape[1]
+    g = np.empty(ne)
+    g_h = np.empty(ne)
+    g_A = np.empty(ne)
+    s = np.empty((3, ne))
+    per_element = inv_phi.shape[0] > 1
+    for e in prange(ne):
+        h0, h1, h2 = h[t[0, e]], h[t[1, e]], h[t[2, e]]
+        gx = h0 * G[0, 0, e] + h1 * G[1, 0, e] + h2 * G[2, 0, e]
+        gy = h0 * G[0, 1, e] + h1 * G[1, 1, e] + h2 * G[2, 1, e]
+        ge, ghe, gAe = _mobility((h0 + h1 + h2) / 3.0, (A[t[0, e]] + A[t[1, e]] + A[t[2, e]]) / 3.0)
+        g[e], g_h[e], g_A[e] = ge, ghe, gAe
+        ip = inv_phi[e] if per_element else inv_phi[0]
+        w = alpha * area[e]
+        for a in range(3):
+            s[a, e] = w * ((gx * G[a, 0, e] + gy * G[a, 1, e]) * ip - G[a, 0, e])
+    return g, g_h, g_A, s
