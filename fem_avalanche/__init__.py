@@ -9,13 +9,15 @@ The public API (everything in ``__all__``), in the order data flows::
 
 or piece by piece: ``rectangle`` / ``load_mesh`` / ``chutes.build`` -> ``P1System(domain,
 Parameters())`` -> ``BDF2(system, TimeOptions(), SolverOptions())`` -> ``advance``. Solitons:
-``find_soliton``, ``soliton_with_mass``, ``reach``; their stability: ``analyze_stability``.
+``find_soliton``, ``soliton_with_mass``, ``reach``, both members on one deposit ``both_members``
+(and ``branch_of``); their stability: ``analyze_stability``.
 Adaptive meshes: ``Adapter(base, AdaptSettings(...)).adapted(domain, u)`` and ``Transfer(old, new)``.
 """
 from . import chutes, plots, settings
 from .adapt import Adapter, AdaptError, Transfer
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
+from .branches import both_members, branch_of
 from .config import Config
 from .config import load as load_config
 from .errors import AvalancheError, ConfigError, InputError, SolveError
@@ -50,6 +52,7 @@ __all__ = [
     "FrontAnalysis", "FrontTracker", "fit_slope", "plots",
     # solitons and their stability
     "Soliton", "find_soliton", "soliton_with_mass", "reach", "family", "continue_parameters", "velocity_slope",
+    "both_members", "branch_of",
     "TransverseStability", "StabilityResult", "analyze_stability", "reduced_theory", "scan_alpha",
     # errors
     "AvalancheError", "InputError", "ConfigError", "SolveError", "MeshError", "RunError", "TimeStepError",

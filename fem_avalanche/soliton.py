@@ -20,7 +20,7 @@ __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "fin
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
                  x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None,
-                 dx_front: float | None = None) -> Soliton:
+                 dx_front: float | None = None, keep_phase: bool = False) -> Soliton:
     """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
     then Newton on the steady problem.
 
@@ -37,7 +37,8 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     to ``dx``, each level starting from the one before (a fine mesh is out of Newton's reach
     from a coarse profile); a given guess is solved at fixed h0 directly, or at the trapped mass
     ``mass`` (h0 free, starting from h0) if that is given (more robust near a fold).
-    ``dx_front``: finer spacing in the band around the front (``line_mesh``), reached by halving."""
+    ``dx_front``: finer spacing in the band around the front (``line_mesh``), reached by halving.
+    The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``."""
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -58,7 +59,10 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
         x = line_mesh(x_min, x_max, level, front)
         h = np.interp(x, xg, hg, left=hg[0], right=h0)
         A = np.interp(x, xg, Ag, left=0.0, right=0.0)
-        a_phase = 0.5 * float(np.max(Ag)) if sol is None else sol.A[np.argmin(np.abs(sol.x))]
+        if sol is not None:
+            a_phase = sol.A[np.argmin(np.abs(sol.x))]
+        else:  # keep_phase: the guess's own (another asks Newton to shift a large soliton: it stalls)
+            a_phase = float(np.interp(0.0, xg, Ag)) if keep_phase else 0.5 * float(np.max(Ag))
         A[np.argmin(np.abs(x))] = a_phase
         problem = SolitonProblem(params, x, a_phase)
         if sol is None and relaxed:
@@ -297,14 +301,17 @@ MAX_LINE_NODES = 400_000  # the largest line the automatic resolution refines to
 
 
 def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
-    """The same soliton with the spacing halved: behind (down to 1/16) and in the front band."""
+    """The same soliton with the spacing halved: behind (down to 1/16) and in the front band.
+    Newton runs at the soliton's mass (at fixed h0 it stalls from the coarse profile of a large
+    soliton), then, if h0 is what is held, moves to the same h0 on the fine line."""
     d = np.diff(sol.x)
     dx, front = float(np.max(d)), float(np.min(d))
     if len(sol.x) * 2 > MAX_LINE_NODES:
         raise SolitonError(f"refining further would exceed {MAX_LINE_NODES} nodes on the line")
-    return find_soliton(sol.params, sol.h0, dx=max(0.5 * dx, 1.0 / 16.0), x_min=float(sol.x[0]),
-                        x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V),
-                        mass=sol.m if fixed_mass else None, dx_front=0.5 * front)
+    finer = find_soliton(sol.params, sol.h0, dx=max(0.5 * dx, 1.0 / 16.0), x_min=float(sol.x[0]),
+                         x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V), mass=sol.m,
+                         dx_front=0.5 * front, keep_phase=True)
+    return finer if fixed_mass else resolve(finer, h0=sol.h0)
 
 
 def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -> tuple[Soliton, dict]:

@@ -189,6 +189,32 @@ def translation_mode(sol: Soliton) -> tuple[np.ndarray, np.ndarray]:
     return np.gradient(sol.h, sol.x), np.gradient(sol.A, sol.x)
 
 
+def zero_modes(T: TransverseStability, sol: Soliton) -> tuple[Mode, Mode | None, float]:
+    """(translation mode, mass mode or None, |cos| of the translation mode with (h_x, A_x)) at q = 0.
+
+    Both modes look like h_x (the mass mode shifts and reshapes the soliton), so the alignment
+    alone does not tell them apart: of the eigenvalues near 0 whose modes align with h_x
+    (|cos| > 0.5), translation is the one nearest 0 and the mass mode the other. The mass mode's
+    eigenvalue is > 0 on the small-m branch (below the fold of h0(m)) and < 0 on the large-m one;
+    near the fold, or on a coarse line, the two may pair up as complex eigenvalues."""
+    hx, Ax = translation_mode(sol)
+    v = np.r_[hx, Ax]
+
+    def cos(mode):
+        w = np.r_[mode.h, mode.A]
+        return float(abs(np.vdot(v, w)) / (np.linalg.norm(v) * np.linalg.norm(w)))
+
+    lead = T.leading(0.0)
+    modes = T.eigenpairs(0.0, sigma=max(lead.lam.real, 0.0) + 0.01, k=8)
+    aligned = sorted((m for m in modes if cos(m) > 0.5), key=lambda m: abs(m.lam))
+    if not aligned:
+        return lead, None, cos(lead)
+    trans = aligned[0]
+    rest = [m for m in aligned[1:] if not (m.lam.imag != 0 and np.isclose(m.lam, np.conj(trans.lam)))]
+    mass = max(rest, key=lambda m: m.lam.real) if rest else (aligned[1] if len(aligned) > 1 else None)
+    return trans, mass, cos(trans)
+
+
 @dataclass
 class ReducedTheory:
     """The paper's reduced model (Eqs. 11-14) from the soliton family at the soliton's m."""
@@ -257,6 +283,7 @@ class StabilityResult:
     alignment: float  # |cos| between that mode and (h_x, A_x)
     small_q: float  # numerical c in lambda ~ c q^2, at q = SMALL_Q
     reduced: ReducedTheory
+    mass_mode: float = float("nan")  # Re lambda(0) of the mass mode (> 0: the unstable small-m branch)
 
     @property
     def lam(self) -> np.ndarray:
@@ -267,6 +294,7 @@ class StabilityResult:
         return dict(q_star=self.q_star, lambda_star=self.lambda_star, alpha=p.alpha, delta0=p.delta0,
                     beta=p.beta, phi=p.phi, h0=s.h0, m=s.m, V=s.V, zeta1=r.zeta1, zeta2=r.zeta2, tau=r.tau,
                     V_m=r.V_m, V_h=r.V_h, criterion=r.criterion, lambda_translation=self.goldstone,
+                    lambda_mass_mode=self.mass_mode,
                     translation_alignment=self.alignment, small_q_coefficient=self.small_q,
                     small_q_coefficient_reduced=r.small_q_coefficient, soliton_residual=s.residual)
 
@@ -284,13 +312,10 @@ def analyze(sol: Soliton, qs) -> StabilityResult:
     qs = np.asarray(qs, float)
     modes = T.dispersion(qs)
     q_star, lam_star = T.optimum(qs, modes)
-    g = modes[0] if qs[0] == 0.0 else T.leading(0.0)  # the translation mode
-    hx, Ax = translation_mode(sol)
-    v, w = np.r_[hx, Ax], np.r_[g.h, g.A]
-    alignment = float(abs(np.vdot(v, w)) / (np.linalg.norm(v) * np.linalg.norm(w)))
+    g, mass, alignment = zero_modes(T, sol)
     small = T.leading(SMALL_Q, g.lam.real).lam.real / SMALL_Q**2
     return StabilityResult(sol, qs, modes, q_star, lam_star, float(g.lam.real), alignment, float(small),
-                           reduced_theory(sol))
+                           reduced_theory(sol), float("nan") if mass is None else float(mass.lam.real))
 
 
 def _zero_crossing(x, y):
@@ -307,19 +332,26 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
                dx_front: float | None = None, progress=None) -> dict:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m (the other parameters from ``params``),
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
-    lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory)."""
+    lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
+    If continuation fails below some alpha, the scan ends there and ``stopped`` says so."""
     from dataclasses import replace
 
     from .soliton import continue_parameters, lengthened, reach
 
-    rows, sol = [], None
+    rows, sol, stopped = [], None, None
     for alpha in sorted(alphas, reverse=True):  # continuation from large alpha (shock-like, robust) down
         target = replace(params, alpha=float(alpha))
         if sol is None:
             sol = reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front)
         else:
-            sol = continue_parameters(sol, target)
-            sol = lengthened(sol) if x_min is None else sol
+            try:
+                sol = continue_parameters(sol, target)
+                sol = lengthened(sol) if x_min is None else sol
+            except SolitonError as exc:  # the rows above this alpha stand; say where it stopped
+                stopped = f"no soliton reached at alpha = {alpha:g} and below ({exc})"
+                if progress is not None:
+                    progress(dict(alpha=float(alpha), stopped=stopped))
+                break
         res = analyze(sol, qs)
         row = dict(alpha=float(alpha), h0=sol.h0, V=sol.V, q_star=res.q_star if res.lambda_star > 0 else 0.0,
                    lambda_star=max(res.lambda_star, 0.0), small_q_coefficient=res.small_q,
@@ -334,4 +366,4 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
     crit = np.array([r["criterion"] for r in rows])[o] - 1.0
     p = params
     return dict(rows=rows, m=m, delta0=p.delta0, beta=p.beta, phi=p.phi, dx=dx, dx_front=dx_front,
-                alpha_c=_zero_crossing(a[o], c), alpha_c_reduced=_zero_crossing(a[o], crit))
+                alpha_c=_zero_crossing(a[o], c), alpha_c_reduced=_zero_crossing(a[o], crit), stopped=stopped)

@@ -94,7 +94,8 @@ def test_soliton_command_writes_json_and_profile(tmp_path, capsys):
     import json
 
     out = tmp_path / "sol"
-    assert main(["soliton", "--h0", "2.285", "--dx", "0.5", "--out", str(out)]) == 0
+    # the small-m member: the large one on this deposit is beyond reach at dx = 0.5 (m > 246)
+    assert main(["soliton", "--h0", "2.285", "--dx", "0.5", "--branch", "small", "--out", str(out)]) == 0
     info = json.loads((out / "soliton.json").read_text())
     for key in ("V", "m", "h0", "h_max", "alpha", "delta0", "beta", "phi", "dx", "residual"):
         assert key in info

@@ -30,6 +30,8 @@ def _check_soliton_args(args):
         value = getattr(args, name, None)
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be > 0, got {value}")
+    if getattr(args, "branch", None) is not None and getattr(args, "h0", None) is None:
+        raise UsageError("--branch chooses between the two members on one deposit: give it with --h0, not --m")
     if args.x_min is not None and args.x_min >= -10:
         raise UsageError(f"--x-min must be well behind the front (< -10), got {args.x_min}")
     _check_line(args.dx or 0.25, -(args.x_min or -120.0) + 30.0, "--dx")
@@ -53,6 +55,19 @@ def check_arguments(args) -> None:
     _check_soliton_args(args)
     if getattr(args, "q", None) is not None:
         _wavenumbers(args.q)
+    if getattr(args, "alpha_range", None) is not None:
+        _alphas(args.alpha_range)
+
+
+def _alphas(text: str):
+    import numpy as np
+
+    a, b, n = parse_range(text, "--alpha-range")
+    if a <= 0:
+        raise UsageError(f"--alpha-range must be positive, got {text!r}")
+    if n > MAX_FAMILY:
+        raise UsageError(f"--alpha-range asks for {n} values; at most {MAX_FAMILY}")
+    return np.linspace(a, b, n)
 
 
 def _say(message):
@@ -61,15 +76,53 @@ def _say(message):
 
 def _reach(args, params):
     """The soliton the arguments ask for, and how it was resolved: with --dx as given, or
-    (default) refined until V, m and h_max change by less than --tol (``soliton.resolved``)."""
-    from .. import soliton
+    (default) refined until V, m and h_max change by less than --tol (``soliton.resolved``).
+
+    On a deposit (--h0) both members of the family are looked for, and --branch (default: large,
+    the one time evolution selects) is taken; at a mass (--m) the member's branch is reported."""
+    from .. import branches, soliton
     auto = args.dx is None
     s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx or 0.25, x_min=args.x_min, dx_front=args.dx_front,
                       progress=_say)
+    which = {}
+    if args.h0 is not None:
+        members = branches.both_members(s, grow=args.x_min is None, progress=_say)
+        choice = args.branch or "large"
+        rows = branches.member_rows(members)
+        for b in branches.BRANCHES:
+            _say(f"{b}-m member: {_member_text(rows[b])}")
+        if members[choice] is None:
+            raise soliton.SolitonError(f"the {choice}-m member on h0 = {args.h0:g} was not found"
+                                       f" ({members['error']}); the {members['first']}-m member was"
+                                       f" (m = {s.m:.5g}): ask for it with --branch {members['first']}")
+        s = members[choice]
+        which = dict(branch=choice, members=rows,
+                     branch_chosen="--branch" if args.branch else "default (large: the one a run selects)")
+        _say(f"taking the {choice}-m member, m = {s.m:.5g}")
+    else:
+        b, slope = branches.branch_of(s)
+        which = dict(branch=b, dh0_dm=slope)
+        _say(f"the soliton of mass {s.m:.5g} is on the {b}-m branch (dh0/dm = {slope:.3g})")
     if not auto:
-        return s, dict(resolution="as given (--dx)", dx=args.dx, dx_front=args.dx_front)
+        return s, dict(resolution="as given (--dx)", dx=args.dx, dx_front=args.dx_front, **which)
     s, rep = soliton.resolved(s, fixed_mass=args.m is not None, tol=args.tol, progress=_say)
-    return s, dict(resolution="automatic", **rep)
+    return s, dict(resolution="automatic", **rep, **which)
+
+
+def _member_text(row) -> str:
+    if row is None:
+        return "not found"
+    lam = row["lambda_mass_mode"]
+    return (f"m = {row['m']:.5g}, V = {row['V']:.5g}, mass mode lambda(0) = "
+            + ("?" if lam is None else f"{lam:.2e}"))
+
+
+def _branch_line(how) -> str:
+    if "members" in how:
+        other = "small" if how["branch"] == "large" else "large"
+        return (f"\n  {how['branch']}-m member ({how['branch_chosen']});"
+                f" the {other}-m one: {_member_text(how['members'][other])}")
+    return f"\n  on the {how['branch']}-m branch (dh0/dm = {how['dh0_dm']:.3g})"
 
 
 def _spacing(s) -> dict:
@@ -89,7 +142,7 @@ def cmd_soliton(args) -> int:
                dict(s.summary(), **how, **_spacing(s), tail=soliton.tail(s)))
     write_csv(os.path.join(args.out, "profile.csv"), s.profile_rows(), ("x", "h", "A"))
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
-          f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)\n"
+          f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)" + _branch_line(how) + "\n"
           f"  written: {os.path.join(args.out, 'soliton.json')}, profile.csv")
     return 0
 
@@ -191,29 +244,31 @@ def cmd_stability(args) -> int:
           f" translation mode lambda(0) = {res.goldstone:.1e} ({how['translation_relative']:.0e} of max |lambda|)\n"
           f"  reduced theory: zeta1 = {r.zeta1:.4g}, zeta2 = {r.zeta2:.4g}, tau = {r.tau:.4g},"
           f" V_m = {r.V_m:.4g}; 2 V_h zeta1 / V = {r.criterion:.3g}"
-          f" ({'unstable' if r.criterion > 1 else 'stable'} by Eq. 14)\n"
+          f" ({'unstable' if r.criterion > 1 else 'stable'} by Eq. 14); mass mode lambda(0) = {res.mass_mode:.2e}"
+          + _branch_line(how) + "\n"
           f"  written: {os.path.join(args.out, 'stability.json')}, dispersion.csv, dispersion.png")
     return 0
 
 
+def _scan_line(row):
+    if "stopped" in row:
+        log(f"  warning: {row['stopped']}")
+    else:
+        log(f"  alpha = {row['alpha']:.4g}: q* = {row['q_star']:.4g}, lambda* = {row['lambda_star']:.3g}")
+
+
 def cmd_stability_scan(args) -> int:
-    import numpy as np
 
     from .. import plots, stability
 
     params = _parameters(args)
     _check_soliton_args(args)
-    a, b, n = parse_range(args.alpha_range, "--alpha-range")
-    if a <= 0:
-        raise UsageError(f"--alpha-range must be positive, got {args.alpha_range!r}")
-    if n > MAX_FAMILY:
-        raise UsageError(f"--alpha-range asks for {n} values; at most {MAX_FAMILY}")
+    alphas = _alphas(args.alpha_range)
     qs = _wavenumbers(args.q)
     prepare_out(args.out, False, args.force, SCAN_NAMES)
-    scan = stability.scan_alpha(params, np.linspace(a, b, n), args.m, qs,
+    scan = stability.scan_alpha(params, alphas, args.m, qs,
                                 dx=args.dx or 0.25, x_min=args.x_min, dx_front=args.dx_front,
-                                progress=lambda row: log(f"  alpha = {row['alpha']:.4g}: q* = {row['q_star']:.4g},"
-                                                         f" lambda* = {row['lambda_star']:.3g}"))
+                                progress=_scan_line)
     os.makedirs(args.out, exist_ok=True)
     write_csv(os.path.join(args.out, "scan.csv"), [{k: float(v) for k, v in r.items()} for r in scan["rows"]])
     write_json(os.path.join(args.out, "scan.json"), {k: v for k, v in scan.items() if k != "rows"})
@@ -222,6 +277,8 @@ def cmd_stability_scan(args) -> int:
           " (numerical, where lambda ~ c q^2 changes sign),"
           f" {scan['alpha_c_reduced']} (reduced criterion 2 V_h zeta1 / V = 1)\n"
           f"  written: {os.path.join(args.out, 'scan.csv')}, scan.json, scan.png")
+    if scan["stopped"] and scan["alpha_c"] is None:  # the rows are written; the threshold is not found
+        raise stability.StabilityError(f"the scan stopped before q* reached 0: {scan['stopped']}")
     return 0
 
 
@@ -247,6 +304,10 @@ def _soliton_flags(parser, finite, which: bool = True):
                              " soliton's tail fits (A and h - h0 at the rear below 1e-5 of their peaks)")
     parser.add_argument("--dx-front", type=finite, default=None,
                         help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
+    if which:
+        parser.add_argument("--branch", choices=("small", "large"), default=None,
+                            help="with --h0: which of the two members on that deposit (default: large, the"
+                                 " stable one a run selects; small is below the fold of h0(m))")
     parser.add_argument("--out", required=True)
     parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
 

@@ -1,0 +1,112 @@
+"""The two members of the soliton family on one deposit h0.
+
+The family is parametrized by the trapped mass m; its deposit h0(m) has a minimum (a fold), so
+every h0 above it carries two solitons: the small-m member (dh0/dm < 0), which the paper expects
+to be unstable and no time evolution reaches, and the large-m member (dh0/dm > 0), the one a long
+run selects. ``other_member`` walks along the family in m, through the fold, until h0(m) returns
+to the same deposit, and then solves there at fixed h0.
+"""
+from __future__ import annotations
+
+from .soliton import lengthened
+from .steady import Soliton, SolitonError, resolve
+
+BRANCHES = ("small", "large")
+SLOPE_STEP = 1e-2  # relative mass step of the finite difference dh0/dm
+MAX_MASS = 2000.0  # the largest m the walk to the large-m member goes to
+MIN_MASS = 1.0  # the smallest m the walk to the small-m member goes down to
+MAX_WALK = 400  # continuation steps
+
+
+def slope(sol: Soliton) -> float:
+    """dh0/dm at ``sol``: one Newton solve at the mass m (1 + SLOPE_STEP), h0 free."""
+    dm = SLOPE_STEP * sol.m
+    try:
+        other = resolve(sol, mass=sol.m + dm)
+    except SolitonError:
+        other = resolve(sol, mass=sol.m - dm)
+        dm = -dm
+    return (other.h0 - sol.h0) / dm
+
+
+def branch_of(sol: Soliton) -> tuple[str, float]:
+    """("small" or "large", dh0/dm): the member's side of the fold of h0(m)."""
+    s = slope(sol)
+    return ("large" if s > 0 else "small"), s
+
+
+def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
+    """The member on the other side of the fold with the same deposit h0 as ``sol``.
+
+    Continuation in m (h0 free) away from ``sol``'s branch: up in m from the small-m member,
+    down from the large-m one. h0 first moves away from the deposit, passes the fold, and comes
+    back; once it has crossed sol.h0 again, Newton at fixed h0 from the nearer of the two
+    bracketing solitons. ``grow``: lengthen the line when the tail reaches its rear end."""
+    say = progress or (lambda message: None)
+    target = sol.h0
+    branch, s0 = branch_of(sol)
+    up = branch == "small"
+    say(f"the soliton m = {sol.m:.5g} is on the {branch}-m branch (dh0/dm = {s0:.3g});"
+        f" walking {'up' if up else 'down'} in m to the other member on h0 = {target:.5g}")
+    prev, step = sol, (0.05 if up else -0.05) * sol.m
+    passed_fold = False
+    for _ in range(MAX_WALK):
+        m_next = prev.m + step
+        if m_next > MAX_MASS or m_next < MIN_MASS:
+            break
+        try:
+            cur = resolve(prev, mass=m_next)
+            if grow:
+                cur = lengthened(cur, progress=say)
+        except SolitonError:
+            step *= 0.5
+            if abs(step) < 1e-4 * prev.m:
+                break
+            continue
+        # On either walk h0 first falls (towards the fold) and then rises again
+        passed_fold = passed_fold or cur.h0 > prev.h0
+        if passed_fold and cur.h0 >= target:
+            near = cur if abs(cur.h0 - target) < abs(prev.h0 - target) else prev
+            say(f"h0 = {target:.5g} crossed between m = {prev.m:.5g} and {cur.m:.5g}: solving at fixed h0")
+            found = resolve(near, h0=target)
+            if grow and found is not (longer := lengthened(found, progress=say)):
+                found = resolve(longer, h0=target)  # lengthening keeps the mass: back to this h0
+            if (found.m > sol.m) != up or abs(found.m - sol.m) < 1e-3 * sol.m:
+                raise SolitonError(f"the solve at h0 = {target:.5g} returned to the same member (m = {found.m:.5g})")
+            return found
+        say(f"m = {cur.m:.5g}: h0 = {cur.h0:.5g}, V = {cur.V:.5g}")
+        prev, step = cur, step * 1.5
+    where = f"m = {prev.m:.4g} (h0 = {prev.h0:.4g})"
+    raise SolitonError(f"no second member on h0 = {target:.5g}: the walk {'up' if up else 'down'} in m stopped at"
+                       f" {where}" + ("" if up else "; the family may end before the small-m member")
+                       + (" after passing the fold" if passed_fold else " before h0 turned back"))
+
+
+def both_members(sol: Soliton, grow: bool = True, progress=None) -> dict:
+    """{"small": Soliton or None, "large": Soliton or None, "first": branch of ``sol``, "error": str}:
+    ``sol`` and, if it is found, the other member on the same deposit."""
+    first, _ = branch_of(sol)
+    out = {"small": None, "large": None, "first": first, "error": None}
+    out[first] = sol
+    try:
+        out["large" if first == "small" else "small"] = other_member(sol, grow=grow, progress=progress)
+    except SolitonError as exc:
+        out["error"] = str(exc)
+    return out
+
+
+def member_rows(members: dict) -> dict:
+    """The json record of both members: m, V, h0, h_max and the mass mode's lambda(0) of each found."""
+    from .stability import TransverseStability, zero_modes
+
+    rows = {}
+    for b in BRANCHES:
+        s = members[b]
+        if s is None:
+            rows[b] = None
+            continue
+        _, mass, _ = zero_modes(TransverseStability(s), s)
+        rows[b] = dict(m=s.m, V=s.V, h0=s.h0, h_max=s.h_max,
+                       lambda_mass_mode=None if mass is None else float(mass.lam.real))
+    rows["search"] = members["error"] or "both found"
+    return rows
