@@ -166,3 +166,38 @@ def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], pa
     fig.suptitle(f"{len(ok)} of {len(rows)} members", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def stability_map(grid: list[dict], threshold: list[dict], path: str) -> str:
+    """q* over (alpha, delta0) as a map, with the threshold alpha_c(delta0) (q* -> 0) as a line:
+    ``grid`` rows hold alpha, delta0, q_star; ``threshold`` rows delta0, alpha_c, alpha_c_reduced.
+    The map is drawn down to the threshold, where q* = 0 by definition; alpha on a log axis."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 3.9))
+
+    def number(r, k):
+        return float(r[k]) if r.get(k) not in ("", None) else np.nan
+    th = sorted((r for r in threshold if np.isfinite(number(r, "alpha_c"))), key=lambda r: float(r["delta0"]))
+    a = np.array([number(r, "alpha") for r in grid] + [number(r, "alpha_c") for r in th])
+    d = np.array([number(r, "delta0") for r in grid] + [number(r, "delta0") for r in th])
+    q = np.array([number(r, "q_star") for r in grid] + [0.0] * len(th))
+    ok = np.isfinite(q) & np.isfinite(a) & np.isfinite(d)
+    if ok.sum() >= 3:
+        tri = ax.tricontourf(np.log10(a[ok]), d[ok], q[ok], levels=12, cmap="viridis")
+        fig.colorbar(tri, ax=ax, label="q*")
+    n = len(grid)
+    ax.plot(np.log10(a[:n][ok[:n]]), d[:n][ok[:n]], "k.", ms=3)
+    if th:
+        ax.plot(np.log10([float(r["alpha_c"]) for r in th]), [float(r["delta0"]) for r in th], "r-o", ms=3, lw=1.5,
+                label="alpha_c (q* -> 0)")
+        red = [r for r in th if np.isfinite(number(r, "alpha_c_reduced"))]
+        ax.plot(np.log10([float(r["alpha_c_reduced"]) for r in red]), [float(r["delta0"]) for r in red], "r--",
+                lw=1, label="alpha_c, reduced theory")
+        ax.legend(fontsize=7, loc="upper right")
+    ticks = [t for t in (0.01, 0.02, 0.05, 0.1, 0.2) if np.nanmin(a) / 1.5 <= t <= np.nanmax(a) * 1.5]
+    ax.set_xticks(np.log10(ticks), [f"{t:g}" for t in ticks])
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("delta0")
+    ax.set_title("most unstable transverse wavenumber q*", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -3,7 +3,7 @@
 A sweep file (TOML)::
 
     [sweep]
-    kind = "run"                       # run | soliton | stability
+    kind = "run"                       # run | soliton | stability | stability-scan
     base = "quickstart.toml"           # kind = "run": a run config, relative to the sweep file
     mode = "product"                   # product (every combination) | zip (in step)
     [set]                              # fixed for every member
@@ -12,10 +12,11 @@ A sweep file (TOML)::
     "initial.seed" = [0, 1, 2, 3]
     "parameters.phi" = {start = 0.4, stop = 0.6, num = 3}
 
-For ``soliton`` and ``stability`` the keys are the command's arguments (``alpha``, ``m``, ``q``,
-``dx``, ...). Each member is an ordinary output directory ``DIR/members/NAME/`` with its own
-resolved input (``config.toml``, or ``member.json`` with the equivalent command line), and its
-``result.json`` (status, message, extracted quantities, wall time) once it has ended.
+For ``soliton``, ``stability`` and ``stability-scan`` the keys are the command's arguments
+(``alpha``, ``m``, ``q``, ``dx``, ``alpha_range``, ...). Each member is an ordinary output
+directory ``DIR/members/NAME/`` with its own resolved input (``config.toml``, or ``member.json``
+with the equivalent command line), and its ``result.json`` (status, message, extracted
+quantities, wall time) once it has ended.
 """
 from __future__ import annotations
 
@@ -30,13 +31,15 @@ import numpy as np
 
 from .errors import AvalancheError, InputError
 
-KINDS = ("run", "soliton", "stability")
+KINDS = ("run", "soliton", "stability", "stability-scan")
 MAX_MEMBERS = 10_000
 RESULT = "result.json"
 RUN_QUANTITIES = ("front_speed", "onset_time", "growth_rate", "wavelength", "fingers", "mass_drift", "steps",
                   "nodes")
 QUANTITIES = {"run": RUN_QUANTITIES, "soliton": ("V", "m", "h0", "h_max"),
-              "stability": ("q_star", "lambda_star", "V", "m", "h0", "criterion")}
+              "stability": ("q_star", "lambda_star", "V", "m", "h0", "criterion"),
+              "stability-scan": ("alpha_c", "alpha_c_reduced")}
+OUTPUT = {"soliton": "soliton.json", "stability": "stability.json", "stability-scan": "scan.json"}
 
 
 class SweepError(InputError):
@@ -115,7 +118,7 @@ def _argv(member: dict, out: str) -> list[str]:
     args = dict(member["base"], **member["fixed"], **member["varied"])
     argv = [member["kind"]]
     for k, v in args.items():
-        argv += [f"--{k.replace('_', '-')}", str(v)]
+        argv.append(f"--{k.replace('_', '-')}={v}")  # one token: a value may start with '-'
     return argv + ["--out", out]
 
 
@@ -131,13 +134,22 @@ def validate(member: dict):
             if m.kind != "file":
                 check_size((m.Lx / m.dx + 1) * (m.Ly / (m.dy or m.dx) + 1), "mesh.dx")
             return cfg
+        import contextlib
+        import io
+
         from .cli import build_parser
         from .cli.solitons import check_arguments
-        args = build_parser().parse_args(_argv(member, "unused"))
+        said = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(said):  # argparse's own message goes into ours
+                args = build_parser().parse_args(_argv(member, "unused"))
+        except SystemExit:
+            lines = [ln for ln in said.getvalue().splitlines() if ln.strip()]
+            raise InputError(lines[-1].removeprefix("error: ") if lines else "bad arguments") from None
         check_arguments(args)
         return args
-    except (AvalancheError, SystemExit) as exc:
-        raise SweepError(f"{where}: {exc if isinstance(exc, AvalancheError) else 'bad arguments'}") from None
+    except AvalancheError as exc:
+        raise SweepError(f"{where}: {exc}") from None
 
 
 def write_result(out: str, result: dict) -> dict:
@@ -148,7 +160,11 @@ def write_result(out: str, result: dict) -> dict:
 
 def run_member(member: dict, out: str) -> dict:
     """Run one member into ``out`` (restarting it if it was interrupted); its result dict.
-    A failure of the computation is recorded in the result, not raised."""
+    A failure of the computation is recorded in the result, not raised. A member runs on one
+    thread: a worker is one core (more threads per member only contend with the other workers)."""
+    import numba
+
+    numba.set_num_threads(1)
     os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
     result = dict(name=member["name"], **member["varied"], status="ok", message="")
@@ -208,8 +224,7 @@ def _command(member: dict, out: str) -> dict:
         json.dump(dict(command="fem-avalanche " + " ".join(argv), **member["varied"]), f, indent=2)
     args = build_parser().parse_args(argv + ["--force"])
     args.func(args)
-    name = "soliton.json" if member["kind"] == "soliton" else "stability.json"
-    with open(os.path.join(out, name)) as f:
+    with open(os.path.join(out, OUTPUT[member["kind"]])) as f:
         info = json.load(f)
     return {k: info.get(k) for k in QUANTITIES[member["kind"]]}
 
