@@ -89,12 +89,8 @@ class P1System:
         ukeys = sk[new]
         self.pos = np.empty(len(keys), np.int64)
         self.pos[order] = np.cumsum(new) - 1
-        # The same sort lists each slot's local entries, for the threaded gather (kernels.py):
-        # the stiffness entries, elements and row vertices in slot order (contiguous reads there).
-        self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
-        self._S_slot = self.S_area.reshape(-1)[order]
-        self._elem = (order % ne).astype(np.int32)
-        self._vert = (order // (3 * ne)).astype(np.int8)
+        # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
+        self._order, self._starts = order, np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
@@ -170,8 +166,8 @@ class P1System:
 
         # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
-        d_hh, d_hA = transport_blocks(self._starts, self._S_slot, self._elem, self._vert, s,
-                                      (p.alpha * self.inv_phi) * g, g_h / 3.0, g_A / 3.0)
+        d_hh, d_hA = transport_blocks(self._order, self._starts, self.S_area, s, (p.alpha * self.inv_phi) * g,
+                                      g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
         d_Ah = -q[self.rows] * self.Dx.data

@@ -19,21 +19,24 @@ from .model import mobility
 
 
 @njit(parallel=True, cache=True)
-def transport_blocks(starts, S, elem, vert, s, c_g, gh3, gA3):
-    """(hh, hA) data on the CSR pattern: slot k sums the local entries j = starts[k] ..
-    starts[k + 1] - 1, listed in slot order: S[j] the stiffness entry |K| grad phi_a . grad phi_b,
-    elem[j] its element e and vert[j] its row vertex a. s: (3, ne) test weights; c_g =
-    (alpha / phi) g per element; gh3, gA3 = g_h / 3, g_A / 3 per element."""
+def transport_blocks(order, starts, S, s, c_g, gh3, gA3):
+    """(hh, hA) data on the CSR pattern: slot k sums the local entries i = order[j], j = starts[k]
+    .. starts[k + 1] - 1, flat (a, b, e) indices (i = (3 a + b) ne + e). S: (3, 3, ne) stiffness
+    |K| grad phi_a . grad phi_b; s: (3, ne) test weights; c_g = (alpha / phi) g per element;
+    gh3, gA3 = g_h / 3, g_A / 3 per element."""
     nnz = starts.shape[0] - 1
+    ne = s.shape[1]
+    Sf = S.reshape(-1)
     hh = np.empty(nnz)
     hA = np.empty(nnz)
     for k in prange(nnz):
         x = 0.0
         y = 0.0
         for j in range(starts[k], starts[k + 1]):
-            e = elem[j]
-            w = s[vert[j], e]
-            x += S[j] * c_g[e] + w * gh3[e]
+            i = order[j]
+            e = i % ne
+            w = s[i // (3 * ne), e]
+            x += Sf[i] * c_g[e] + w * gh3[e]
             y += w * gA3[e]
         hh[k] = x
         hA[k] = y
