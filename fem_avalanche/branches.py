@@ -8,6 +8,7 @@ to the same deposit, and then solves there at fixed h0.
 """
 from __future__ import annotations
 
+from .arclength import path
 from .soliton import lengthened
 from .steady import Soliton, SolitonError, resolve
 
@@ -15,7 +16,6 @@ BRANCHES = ("small", "large")
 SLOPE_STEP = 1e-2  # relative mass step of the finite difference dh0/dm
 MAX_MASS = 2000.0  # the largest m the walk to the large-m member goes to
 MIN_MASS = 1.0  # the smallest m the walk to the small-m member goes down to
-MAX_WALK = 400  # continuation steps
 
 
 def slope(sol: Soliton) -> float:
@@ -38,8 +38,8 @@ def branch_of(sol: Soliton) -> tuple[str, float]:
 def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
     """The member on the other side of the fold with the same deposit h0 as ``sol``.
 
-    Continuation in m (h0 free) away from ``sol``'s branch: up in m from the small-m member,
-    down from the large-m one. h0 first moves away from the deposit, passes the fold, and comes
+    Pseudo-arclength continuation (``arclength.path``) away from ``sol``'s branch: up in m
+    from the small-m member, down from the large-m one. h0 first moves away from the deposit, passes the fold, and comes
     back; once it has crossed sol.h0 again, Newton at fixed h0 from the nearer of the two
     bracketing solitons. ``grow``: lengthen the line when the tail reaches its rear end."""
     say = progress or (lambda message: None)
@@ -48,38 +48,33 @@ def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
     up = branch == "small"
     say(f"the soliton m = {sol.m:.5g} is on the {branch}-m branch (dh0/dm = {s0:.3g});"
         f" walking {'up' if up else 'down'} in m to the other member on h0 = {target:.5g}")
-    prev, step = sol, (0.05 if up else -0.05) * sol.m
-    passed_fold = False
-    for _ in range(MAX_WALK):
-        m_next = prev.m + step
-        if m_next > MAX_MASS or m_next < MIN_MASS:
-            break
-        try:
-            cur = resolve(prev, mass=m_next)
-            if grow:
-                cur = lengthened(cur, progress=say)
-        except SolitonError:
-            step *= 0.5
-            if abs(step) < 1e-4 * prev.m:
+    prev, passed_fold, cur, stop = sol, False, None, ""
+    try:
+        for cur in path(sol, up, grow=grow, lengthen=lambda s: lengthened(s, progress=say)):
+            if not MIN_MASS <= cur.m <= MAX_MASS or (cur.m > prev.m) != up:
+                cur = None
                 break
-            continue
-        # On either walk h0 first falls (towards the fold) and then rises again
-        passed_fold = passed_fold or cur.h0 > prev.h0
-        if passed_fold and cur.h0 >= target:
-            near = cur if abs(cur.h0 - target) < abs(prev.h0 - target) else prev
-            say(f"h0 = {target:.5g} crossed between m = {prev.m:.5g} and {cur.m:.5g}: solving at fixed h0")
-            found = resolve(near, h0=target)
-            if grow and found is not (longer := lengthened(found, progress=say)):
-                found = resolve(longer, h0=target)  # lengthening keeps the mass: back to this h0
-            if (found.m > sol.m) != up or abs(found.m - sol.m) < 1e-3 * sol.m:
-                raise SolitonError(f"the solve at h0 = {target:.5g} returned to the same member (m = {found.m:.5g})")
-            return found
-        say(f"m = {cur.m:.5g}: h0 = {cur.h0:.5g}, V = {cur.V:.5g}")
-        prev, step = cur, step * 1.5
-    where = f"m = {prev.m:.4g} (h0 = {prev.h0:.4g})"
-    raise SolitonError(f"no second member on h0 = {target:.5g}: the walk {'up' if up else 'down'} in m stopped at"
-                       f" {where}" + ("" if up else "; the family may end before the small-m member")
-                       + (" after passing the fold" if passed_fold else " before h0 turned back"))
+            # On either walk h0 first falls (towards the fold) and then rises again
+            passed_fold = passed_fold or cur.h0 > prev.h0
+            if passed_fold and cur.h0 >= target:
+                break
+            say(f"m = {cur.m:.5g}: h0 = {cur.h0:.5g}, V = {cur.V:.5g}")
+            prev, cur = cur, None
+    except SolitonError as exc:
+        cur, stop = None, f" ({exc})"
+    if cur is None:
+        raise SolitonError(f"no second member on h0 = {target:.5g}: the walk {'up' if up else 'down'} in m stopped at"
+                           f" m = {prev.m:.4g} (h0 = {prev.h0:.4g})"
+                           + ("" if up else "; the family may end before the small-m member")
+                           + (" after passing the fold" if passed_fold else " before h0 turned back") + stop)
+    near = cur if abs(cur.h0 - target) < abs(prev.h0 - target) else prev
+    say(f"h0 = {target:.5g} crossed between m = {prev.m:.5g} and {cur.m:.5g}: solving at fixed h0")
+    found = resolve(near, h0=target)
+    if grow and found is not (longer := lengthened(found, progress=say)):
+        found = resolve(longer, h0=target)  # lengthening keeps the mass: back to this h0
+    if (found.m > sol.m) != up or abs(found.m - sol.m) < 1e-3 * sol.m:
+        raise SolitonError(f"the solve at h0 = {target:.5g} returned to the same member (m = {found.m:.5g})")
+    return found
 
 
 def both_members(sol: Soliton, grow: bool = True, progress=None) -> dict:

@@ -9,18 +9,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arclength import to_mass
 from .relaxation import relax
 from .settings import Parameters
 from .steady import Soliton, SolitonError, SolitonProblem, resolve
 
 __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "find_soliton", "line_mesh",
            "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach",
-           "tail", "lengthened", "refine_once", "resolved"]
+           "tail", "lengthened", "refine_once", "resolved", "front_band"]
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
                  x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None,
-                 dx_front: float | None = None, keep_phase: bool = False) -> Soliton:
+                 dx_front: float | None = None, keep_phase: bool = False, band=None) -> Soliton:
     """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
     then Newton on the steady problem.
 
@@ -37,7 +38,8 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     to ``dx``, each level starting from the one before (a fine mesh is out of Newton's reach
     from a coarse profile); a given guess is solved at fixed h0 directly, or at the trapped mass
     ``mass`` (h0 free, starting from h0) if that is given (more robust near a fold).
-    ``dx_front``: finer spacing in the band around the front (``line_mesh``), reached by halving.
+    ``dx_front``: finer spacing in the band around the front (``line_mesh``; ``band``, default
+    ``FRONT_BAND``), reached by halving.
     The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``."""
     relaxed = guess is None
     if relaxed:
@@ -56,7 +58,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     sol = None
     for level, front in zip(levels, fronts):
         xg, hg, Ag, Vg = guess if sol is None else (sol.x, sol.h, sol.A, sol.V)
-        x = line_mesh(x_min, x_max, level, front)
+        x = line_mesh(x_min, x_max, level, front, band=band or FRONT_BAND)
         h = np.interp(x, xg, hg, left=hg[0], right=h0)
         A = np.interp(x, xg, Ag, left=0.0, right=0.0)
         if sol is not None:
@@ -73,6 +75,24 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
 
 
 FRONT_BAND = (-10.0, 5.0)
+BAND_MARGIN = 5.0
+
+
+def front_band(sol: Soliton) -> tuple[float, float]:
+    """FRONT_BAND, widened to cover the steep part of h (|h_x| above 5% of its peak) with a
+    margin: the shock of a large soliton lies ahead of the phase point (x = 4-7 at m = 300 with
+    the Fig. 3 parameters)."""
+    xm = 0.5 * (sol.x[1:] + sol.x[:-1])
+    hx = np.abs(np.diff(sol.h) / np.diff(sol.x))
+    steep = xm[hx > 0.05 * hx.max()]
+    return (min(FRONT_BAND[0], float(steep.min()) - BAND_MARGIN), max(FRONT_BAND[1], float(steep.max()) + BAND_MARGIN))
+
+
+def band_of(x: np.ndarray) -> tuple[float, float]:
+    """The band of finest spacing of a line from ``line_mesh``."""
+    d = np.diff(x)
+    fine = np.flatnonzero(d <= d.min() * (1 + 1e-6))
+    return float(x[fine[0]]), float(x[fine[-1] + 1])
 
 
 def line_mesh(x_min: float, x_max: float, dx: float, dx_front: float | None = None,
@@ -122,6 +142,9 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
             while ok and abs(target - path[-1].h0) > 1e-12:
                 prev = path[-1]
                 step = np.sign(target - prev.h0) * min(abs(step), abs(target - prev.h0))
+                if abs(step) < 1e-9 < abs(target - prev.h0):  # the steps shrink into a fold of h0(m)
+                    ok = False
+                    break
                 for _ in range(max_halvings + 1):
                     h, A, V = prev.h, prev.A, prev.V
                     if len(path) > 1:  # secant predictor in h0
@@ -163,7 +186,7 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
             progress(f"lengthening the line to x_min = {x_min:g} (tail {tail(sol):.1e} at {sol.x[0]:g})")
         d = np.diff(sol.x)
         dx, dxf = float(np.max(d)), float(np.min(d))
-        x = line_mesh(x_min, float(sol.x[-1]), dx, dxf if dxf < 0.99 * dx else None)
+        x = line_mesh(x_min, float(sol.x[-1]), dx, dxf if dxf < 0.99 * dx else None, band=band_of(sol.x))
         h = np.interp(x, sol.x, sol.h, left=sol.h[0], right=sol.h0)
         A = np.interp(x, sol.x, sol.A, left=0.0, right=0.0)
         phase = float(sol.A[np.argmin(np.abs(sol.x))])  # the same phase condition: the same soliton
@@ -176,34 +199,23 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
 
 
 def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx: float = 0.25,
-                      x_min: float = -120.0, max_halvings: int = 6, start: Soliton | None = None,
+                      x_min: float = -120.0, start: Soliton | None = None,
                       grow: bool = False, progress=None) -> Soliton:
     """The soliton of trapped mass m: find the one on h0_guess (or take ``start``), then
-    continue in m with h0 free (Newton on (h, A, V, h0)), halving the mass step when Newton
-    fails. m is the good parameter: this passes the fold of h0(m) where continuation in h0
-    stops. ``grow``: lengthen the line whenever the tail reaches its rear end (``lengthened``)."""
+    follow the family to m by pseudo-arclength continuation (``arclength.to_mass``): this passes
+    the fold of h0(m), where continuation in h0 stops, and reports a turning point of m (raised
+    with ``last``, the soliton before it). ``grow``: lengthen the line whenever the tail reaches
+    its rear end (``lengthened``)."""
     if not m > 0:
         raise ValueError(f"the trapped mass m must be > 0, got {m}")
     sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min)
-    step = 0.1 * (m - sol.m)
-    while abs(m - sol.m) > 1e-9 * m:
-        step = np.sign(m - sol.m) * min(abs(step), abs(m - sol.m))
-        for _ in range(max_halvings + 1):
-            try:
-                sol = resolve(sol, params, mass=sol.m + step)
-            except SolitonError:
-                step *= 0.5
-                continue
-            if grow:  # a failure here is not the step's: it is reported as it is
-                sol = lengthened(sol, progress=progress)
-            if progress is not None:
-                progress(f"m = {sol.m:.5g}: V = {sol.V:.5g}, h0 = {sol.h0:.5g}")
-            step *= 1.5
-            break
-        else:
-            raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}):"
-                               " past a fold of the family, or no soliton of that mass exists")
-    return sol
+    try:
+        if sol.params != params:  # e.g. rounding at the end of continue_parameters: at the start's mass
+            sol = resolve(sol, params, mass=sol.m)
+        return to_mass(sol, m, grow=grow, lengthen=lambda s: lengthened(s, progress=progress), progress=progress)
+    except SolitonError as exc:
+        raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}): {exc}",
+                           last=exc.last) from None
 
 
 def velocity_slope(fam: list[Soliton]) -> np.ndarray:
@@ -241,18 +253,23 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
 
 
 ANCHOR_MASS = 60.0  # a soliton reached from the stripe at the Fig. 3 parameters, and refined, without trouble
+STALL_REFINEMENTS = 3  # halvings of the line where continuation in m stalls (a turning point of m on a coarse line)
 
 
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
           x_min: float | None = -120.0, dx_front: float | None = None, progress=None) -> Soliton:
     """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that works:
 
-    1. directly: relaxation at these parameters (then continuation in m to m), at dx = 0.5,
-       refined to ``dx`` (and ``dx_front`` at the front) by mesh sequencing;
+    1. directly: relaxation at these parameters at dx = 0.5, refined to ``dx`` (and
+       ``dx_front`` at the front) by mesh sequencing, then (given m) continued in m on the
+       fine line;
     2. from the anchor: the Fig. 3-parameter soliton of mass 60, continued in the parameters at
        that mass (``continue_parameters``), refined there, then continued on the fine mesh in m
        (to m) or in h0 (to h0). Mesh sequencing of a large-m soliton (steep front) can fail
        where continuation on the fine mesh does not.
+
+    Where the continuation in m turns back or stalls (a spurious turning point on a line too
+    coarse for the front), its start is refined and it runs again (``_to_mass``).
 
     ``x_min`` None: the line starts at -120 and is lengthened whenever the soliton's tail reaches
     its rear end (``lengthened``). ``progress(message)`` is told each stage."""
@@ -269,18 +286,21 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
     errors = []
 
     def refined(sol, mass):
-        if not fine:
-            return sol
+        d = np.diff(sol.x)
+        if not fine or (d.max() <= dx * (1 + 1e-9) and d.min() <= (dx_front or dx) * (1 + 1e-9)):
+            return sol  # already as fine (a continuation that stalled refined it)
         say(f"refining to dx = {dx:g}" + (f", dx_front = {dx_front:g}" if dx_front else "")
             + f" at m = {sol.m:.4g}")
-        return find_soliton(params, sol.h0, dx=dx, x_min=x_min, guess=(sol.x, sol.h, sol.A, sol.V), mass=mass,
-                            dx_front=dx_front)
+        return find_soliton(params, sol.h0, dx=dx, x_min=float(sol.x[0]) if grow else x_min,
+                            guess=(sol.x, sol.h, sol.A, sol.V), mass=mass, dx_front=dx_front,
+                            band=front_band(sol))
 
     try:
         say("route 1: relaxing the stripe at these parameters" + (f", then continuing in m to {m:g}" if m else ""))
-        sol = (fit(find_soliton(params, h0, dx=coarse, x_min=x_min)) if m is None else
-               soliton_with_mass(params, m, h0_guess=2.285, dx=coarse, x_min=x_min, grow=grow, progress=say))
-        return fit(refined(sol, m))
+        if m is None:
+            return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min)), None))
+        sol = fit(find_soliton(params, 2.285, dx=coarse, x_min=x_min))
+        return _to_mass(fit(refined(sol, sol.m)), m, grow, say)
     except SolitonError as exc:
         errors.append(f"directly: {exc}")
     try:
@@ -289,12 +309,31 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
         sol = fit(refined(continue_parameters(sol, params), ANCHOR_MASS))
         say(f"continuing in {'m to ' + format(m, 'g') if m is not None else 'h0 to ' + format(h0, 'g')}"
             " on this mesh")
-        if m is not None:
-            return soliton_with_mass(params, m, start=sol, grow=grow, progress=say)
-        return fit(continue_h0(sol, h0))
+        if m is None:
+            return fit(continue_h0(sol, h0))
+        return _to_mass(sol, m, grow, say)
     except SolitonError as exc:
         errors.append(f"via the Fig. 3 parameters: {exc}")
     raise SolitonError("no soliton reached. " + " | ".join(errors))
+
+
+def _to_mass(sol: Soliton, m: float, grow: bool, say) -> Soliton:
+    """``soliton_with_mass`` from ``sol``; where the family turns back in m or the steps stall
+    (on a coarse line the large branch has a spurious turning point of m: near m = 246 at
+    dx = 0.5 with the Fig. 3 parameters), ``sol`` is refined (``refine_once``: a small soliton
+    refines where a large one, with its steep front, does not) and the continuation runs again
+    on the finer line, up to ``STALL_REFINEMENTS`` times."""
+    for attempt in range(STALL_REFINEMENTS + 1):
+        try:
+            return soliton_with_mass(sol.params, m, start=sol, grow=grow, progress=say)
+        except SolitonError as exc:
+            if exc.last is None or attempt == STALL_REFINEMENTS:
+                raise
+            d = np.diff(sol.x)
+            say(f"continuation stopped at m = {exc.last.m:.5g} on dx = {d.max():g} (front {d.min():g}):"
+                f" refining the start (m = {sol.m:.4g}) and continuing again")
+            sol = refine_once(sol, fixed_mass=True)
+    raise AssertionError("unreachable")
 
 
 MAX_LINE_NODES = 400_000  # the largest line the automatic resolution refines to
@@ -310,7 +349,7 @@ def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
         raise SolitonError(f"refining further would exceed {MAX_LINE_NODES} nodes on the line")
     finer = find_soliton(sol.params, sol.h0, dx=max(0.5 * dx, 1.0 / 16.0), x_min=float(sol.x[0]),
                          x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V), mass=sol.m,
-                         dx_front=0.5 * front, keep_phase=True)
+                         dx_front=0.5 * front, keep_phase=True, band=front_band(sol))
     return finer if fixed_mass else resolve(finer, h0=sol.h0)
 
 
@@ -334,5 +373,18 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -
         try:
             levels.append(refine_once(levels[-1], fixed_mass))
         except SolitonError as exc:
-            raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
-                               " give --dx and --dx-front explicitly") from None
+            if not fixed_mass or len(levels[-1].x) * 2 > MAX_LINE_NODES:
+                raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
+                                   " give --dx and --dx-front explicitly") from None
+            # Newton from the interpolated profile of a large soliton can stall (at m = 300, Fig. 3
+            # parameters, at the toe ahead of the front); continuation on the finer line does not
+            last = levels[-1]
+            d = np.diff(last.x)
+            if progress is not None:
+                progress(f"refining m = {last.m:.5g} directly failed ({exc}); continuing in m on the finer line")
+            try:
+                levels.append(reach(last.params, m=last.m, dx=0.5 * float(d.max()), x_min=None,
+                                    dx_front=0.5 * float(d.min()), progress=progress))
+            except SolitonError as again:
+                raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max"
+                                   f" ({again}); give --dx and --dx-front explicitly") from None

@@ -33,7 +33,12 @@ LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
 
 
 class SolitonError(SolveError):
-    """No soliton: Newton failed, or the avalanche died (A -> 0) or fluidized everything."""
+    """No soliton: Newton failed, or the avalanche died (A -> 0) or fluidized everything.
+    ``last``: the last soliton a continuation reached before it failed, if any."""
+
+    def __init__(self, message: str, last=None):
+        super().__init__(message)
+        self.last = last
 
 
 @dataclass
@@ -149,8 +154,11 @@ class SolitonProblem:
                      [phase, None, None]], format="csr")
         return G, J
 
-    def solve(self, h, A, V, h0, mass: float | None = None, tol=1e-10, max_iter=30) -> Soliton:
-        """Newton on (h, A, V) for given h0, or on (h, A, V, h0) for given trapped mass.
+    def solve(self, h, A, V, h0, mass: float | None = None, tol=1e-10, max_iter=30,
+              constraint=None) -> Soliton:
+        """Newton on (h, A, V) for given h0, or on (h, A, V, h0) for given trapped mass, or for
+        one linear condition ``constraint`` = (row, value): row . (h, A, V, h0) = value (the
+        pseudo-arclength condition of ``arclength``).
 
         Converged when ||G|| <= tol (G is O(1): rows are integrals over cells of size dx), or
         when a full Newton step changes z by at most 1e-9 max|z| (|dz| <= 1e-9 max|z|: the
@@ -159,7 +167,7 @@ class SolitonProblem:
         z = np.concatenate([h, A, [V, h0]])
         residuals = []
         for _ in range(max_iter):
-            G, J = self._system(z, mass)
+            G, J = self._system(z, mass, constraint=constraint)
             residuals.append(float(np.linalg.norm(G)))
             if not np.isfinite(residuals[-1]):
                 raise SolitonError(f"Newton diverged (residuals {residuals})")
@@ -173,7 +181,7 @@ class SolitonProblem:
                 trial = z.copy()
                 trial[: len(d)] += step * d
                 if trial[:N].min() > 0 and trial[-2] > 0:
-                    Gt, _ = self._system(trial, mass, jacobian=False)
+                    Gt, _ = self._system(trial, mass, jacobian=False, constraint=constraint)
                     if np.linalg.norm(Gt) < residuals[-1]:
                         break
                 step *= 0.5
@@ -182,21 +190,29 @@ class SolitonProblem:
                                        f" (residuals {residuals[-5:]})")
             z = trial
             if step == 1.0 and np.abs(d).max() <= 1e-9 * np.abs(z).max():
-                G, _ = self._system(z, mass, jacobian=False)
+                G, _ = self._system(z, mass, jacobian=False, constraint=constraint)
                 residuals.append(float(np.linalg.norm(G)))
                 return self._check(Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]),
                                            self.params, residuals[-1], residuals))
         raise SolitonError(f"Newton did not converge in {max_iter} iterations (residuals {residuals[-5:]})")
 
-    def _system(self, z, mass, jacobian=True):
+    def mass_row(self) -> np.ndarray:
+        """m = row . (h, A, V, h0): the trapped mass is linear in the unknowns."""
+        return np.concatenate([self.mass, np.zeros(self.N + 1), [-self.mass.sum()]])
+
+    def _system(self, z, mass, jacobian=True, constraint=None):
         N = self.N
         G, J = self.residual_jacobian(z[:N], z[N:2 * N], z[-2], z[-1], jacobian)
-        if mass is None:
+        if mass is not None:
+            if constraint is not None:
+                raise ValueError("give the mass or a constraint, not both")
+            constraint = (self.mass_row(), mass)
+        if constraint is None:
             return G, (J[:, :-1] if jacobian else None)
-        G = np.concatenate([G, [float(self.mass @ (z[:N] - z[-1])) - mass]])
+        row, value = constraint
+        G = np.concatenate([G, [float(row @ z) - value]])
         if not jacobian:
             return G, None
-        row = np.concatenate([self.mass, np.zeros(N + 1), [-self.mass.sum()]])
         return G, sp.vstack([J, sp.csr_matrix(row[None, :])]).tocsr()
 
     def _check(self, sol: Soliton) -> Soliton:

@@ -189,19 +189,23 @@ def test_cli_reaches_the_fig1_point_with_defaults_and_fits_the_tail(tmp_path, ca
 @pytest.mark.parametrize("resolution", [pytest.param([], marks=pytest.mark.slow), ["--dx", "0.25"]])
 def test_cli_stability_of_the_fig3_soliton_m116(tmp_path, capsys, resolution):
     """Issue 18, item 2: the m = 116 soliton at the Fig. 3 parameters (mesh sequencing from
-    dx = 0.5 fails there: its front is steep) is reached by continuation on the fine mesh; its
-    translation eigenvalue is small against the spectrum's scale. With the automatic resolution
-    it is 2e-4 of it there: the graded front band breaks the translation invariance that a
-    uniform line keeps (1e-8 at dx = 0.25), and the check says it stagnated (docs/solitons.md)."""
+    dx = 0.5 fails there: its front is steep) is reached by continuation on the fine mesh. The
+    translation eigenvalue, 0 for the exact soliton, gauges the discretization: with the
+    automatic resolution (the front band widened over the shock) it is below 1e-6 of the
+    spectrum's scale; at the explicit dx = 0.25 it is larger (7e-4: the shock is 2-3 cells
+    wide) and the command warns, without refining (docs/solitons.md)."""
     out = str(tmp_path / "st")
     code, io = _cli(["stability", "--alpha", "0.14", "--delta0", "1.16", "--beta", "-2", "--phi", "0.5",
                      "--m", "116", "--q", "0:0.084:7", *resolution, "--out", out], capsys)
     assert code == 0, io.err
     data = json.load(open(os.path.join(out, "stability.json")))
     assert data["q_star"] > 0.03 and data["m"] == pytest.approx(116.0, rel=1e-9)
-    assert data["translation_relative"] < (1e-3 if not resolution else 1e-4)
     if not resolution:
-        assert data["translation_check"] == "passed" or data["translation_check"].startswith("stagnated")
+        assert data["translation_relative"] < 1e-6 and data["translation_check"] == "passed"
+        assert data["q_star"] == pytest.approx(0.0649, rel=1e-2)
+    else:
+        assert 1e-6 < data["translation_relative"] < 2e-3 and data["translation_check"].startswith("not refined")
+        assert "warning: the translation eigenvalue" in io.out
 
 
 def test_lengthened_keeps_the_soliton_and_fits_its_tail():

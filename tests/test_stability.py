@@ -76,16 +76,21 @@ def test_unstable_band_at_the_paper_fig2_parameters(default):
 
 
 def test_q_star_and_lambda_star_converge_under_refinement(default):
-    """From the default dx = 0.25 to 0.125, q* and lambda* change by < 1% (measured: 0.02% and 0.65%)."""
-    fine = soliton.resolve(soliton.find_soliton(FIG2, default.h0, dx=0.125, x_min=-200.0,
-                                                guess=(default.x, default.h, default.A, default.V)), mass=M)
+    """dx = 0.25, 0.125, 0.0625: the changes of q* and lambda* fall by more than 2x a halving,
+    and the last is below 0.5% (measured: lambda* = 0.009791, 0.009660, 0.009637; q* within
+    0.15%). At dx = 0.25 lambda* is 0.7-1.4% from dx = 0.125, depending on where the shock sits
+    between the nodes."""
+    levels = [default]
+    for _ in range(2):  # halve the spacing, at the mass M
+        levels.append(soliton.refine_once(levels[-1], fixed_mass=True))
     qs = np.linspace(0.0, 0.12, 13)
     out = []
-    for s in (default, fine):
+    for s in levels:
         T = stability.TransverseStability(s)
         out.append(T.optimum(qs, T.dispersion(qs)))
-    (q1, l1), (q2, l2) = out
-    assert abs(q1 / q2 - 1) < 0.01 and abs(l1 / l2 - 1) < 0.01, out
+    (q1, l1), (q2, l2), (q3, l3) = out
+    assert abs(q2 / q3 - 1) < 0.005 and abs(l2 / l3 - 1) < 0.005, out
+    assert abs(l2 - l3) < 0.5 * abs(l1 - l2), out
 
 
 def test_small_q_growth_rate_agrees_with_the_reduced_theory(default):

@@ -215,6 +215,10 @@ def cmd_stability(args) -> int:
         return abs(res.goldstone) / max(float(np.abs(res.lam.real).max()), abs(res.goldstone), 1e-300)
 
     how["translation_check"] = "passed"
+    if how["resolution"] != "automatic" and relative(res) > TRANSLATION_TOL:
+        how["translation_check"] = f"not refined (explicit spacing): {relative(res):.1e}"
+        _say(f"warning: the translation eigenvalue is {relative(res):.1e} of the spectrum's scale at the"
+             f" given spacing (> {TRANSLATION_TOL:g}); without --dx the line is refined until it is below")
     for _ in range(MAX_TRANSLATION_REFINEMENTS):
         if how["resolution"] != "automatic" or relative(res) <= TRANSLATION_TOL:
             break
@@ -303,7 +307,8 @@ def _soliton_flags(parser, finite, which: bool = True):
                         help="rear end of the line (front at 0); default: from -120, lengthened until the"
                              " soliton's tail fits (A and h - h0 at the rear below 1e-5 of their peaks)")
     parser.add_argument("--dx-front", type=finite, default=None,
-                        help="finer spacing in the band -10 < x < 5 around the front (shock-like solitons)")
+                        help="finer spacing in the band around the front (-10 < x < 5, widened over the"
+                             " steep part of h; shock-like solitons)")
     if which:
         parser.add_argument("--branch", choices=("small", "large"), default=None,
                             help="with --h0: which of the two members on that deposit (default: large, the"
