@@ -71,6 +71,8 @@ def _submit(client, todo, spec, out, retries, progress, as_completed):
     start, ended, failed = time.perf_counter(), 0, 0
     total = len(spec["members"])
     base = total - len(todo)
+    if progress is not None:  # the members are submitted: say how many run before the first ends
+        progress(done=base, running=min(len(todo), len(client.nthreads())), failed=0, total=total, eta=None)
     for future in as_completed(futures):
         m = futures[future]
         try:
