@@ -163,13 +163,17 @@ class TransverseStability:
         w = w[np.isfinite(w)]
         return w[np.argsort(-w.real)]
 
-    def dispersion(self, qs) -> list[Mode]:
-        """The leading eigenvalue along qs, each search started from the previous eigenvalue."""
+    def dispersion(self, qs, progress=None) -> list[Mode]:
+        """The leading eigenvalue along qs, each search started from the previous eigenvalue.
+        ``progress(message)`` is told about every sixth of the way."""
         modes, estimate = [], 0.0
-        for q in qs:
+        every = max(1, len(qs) // 6)
+        for i, q in enumerate(qs):
             mode = self.leading(float(q), estimate)
             modes.append(mode)
             estimate = mode.lam.real
+            if progress is not None and ((i + 1) % every == 0 or i + 1 == len(qs)):
+                progress(f"lambda(q): {i + 1}/{len(qs)} wavenumbers, lambda({q:.4g}) = {estimate:.5g}")
         return modes
 
     def optimum(self, qs, modes: list[Mode]) -> tuple[float, float]:
@@ -305,12 +309,12 @@ class StabilityResult:
                      lambda_reduced=float(lr)) for q, m, lr in zip(self.qs, self.modes, red)]
 
 
-def analyze(sol: Soliton, qs) -> StabilityResult:
+def analyze(sol: Soliton, qs, progress=None) -> StabilityResult:
     """lambda(q) on qs, q* and lambda*, the translation mode, the small-q coefficient, and the
-    reduced theory, for one soliton."""
+    reduced theory, for one soliton. ``progress``: see ``dispersion``."""
     T = TransverseStability(sol)
     qs = np.asarray(qs, float)
-    modes = T.dispersion(qs)
+    modes = T.dispersion(qs, progress=progress)
     q_star, lam_star = T.optimum(qs, modes)
     g, mass, alignment = zero_modes(T, sol)
     small = T.leading(SMALL_Q, g.lam.real).lam.real / SMALL_Q**2

@@ -208,7 +208,7 @@ def cmd_stability(args) -> int:
     qs = _wavenumbers(args.q)
     prepare_out(args.out, False, args.force, STABILITY_NAMES)
     s, how = _reach(args, params)
-    res = stability.analyze(s, qs)
+    res = stability.analyze(s, qs, progress=_say)
     # The translation eigenvalue is 0 for the exact soliton: its size against the spectrum's is
     # the discretization's own error gauge; an automatic resolution refines until it is small.
     def relative(res):
@@ -225,7 +225,7 @@ def cmd_stability(args) -> int:
         _say(f"translation eigenvalue {res.goldstone:.1e} is {relative(res):.1e} of the spectrum's scale"
              f" (> {TRANSLATION_TOL:g}): refining")
         finer = soliton.refine_once(s, fixed_mass=args.m is not None)
-        again = stability.analyze(finer, qs)
+        again = stability.analyze(finer, qs, progress=_say)
         if relative(again) > 0.5 * relative(res):  # not a discretization error any more
             how["translation_check"] = f"stagnated at {relative(again):.1e}"
             _say(f"warning: the translation eigenvalue does not fall with the spacing ({relative(again):.1e});"
