@@ -38,9 +38,13 @@ import scipy.sparse.linalg as spla
 from skfem import CellBasis, ElementLineP0, ElementLineP1, MeshLine, asm
 from skfem.element.discrete_field import DiscreteField
 
+from . import banded
 from .errors import SolveError
 from .model import weak_forms
 from .steady import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
+
+
+LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
 
 
 class StabilityError(SolveError):
@@ -127,8 +131,8 @@ class TransverseStability:
         """The k eigenvalues nearest the real shift sigma (shift-invert Arnoldi), by real part."""
         L, B = self.matrices(q)
         try:
-            lu = spla.splu((L - sigma * B).tocsc())
-        except RuntimeError as exc:
+            lu = banded.LineLU(L - sigma * B, self.N)
+        except banded.SingularMatrix as exc:
             raise StabilityError(f"shift sigma = {sigma:g} is an eigenvalue at q = {q:g}: {exc}") from None
         op = spla.LinearOperator(L.shape, matvec=lambda v: lu.solve(B @ v), dtype=float)
         v0 = np.ones(L.shape[0])
@@ -148,9 +152,10 @@ class TransverseStability:
 
     def leading(self, q: float, estimate: float = 0.0, reach: float = 0.05) -> Mode:
         """The eigenvalue of largest real part, searched with the shift at estimate + reach and
-        confirmed with a shift twice as far to the right (which would reveal anything missed)."""
-        first = self.eigenpairs(q, estimate + reach)[0]
-        second = self.eigenpairs(q, first.lam.real + 2.0 * reach)[0]
+        confirmed with a shift twice as far to the right (which would reveal anything missed).
+        Each search takes the LEADING_K eigenvalues nearest its shift."""
+        first = self.eigenpairs(q, estimate + reach, k=LEADING_K)[0]
+        second = self.eigenpairs(q, first.lam.real + 2.0 * reach, k=LEADING_K)[0]
         if second.lam.real > first.lam.real + 1e-9 * max(1.0, abs(first.lam)):
             return self.leading(q, second.lam.real, reach)
         return first

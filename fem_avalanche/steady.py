@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, asm
 from skfem.helpers import grad
 
+from . import banded
 from .errors import SolveError
 from .model import Parameters, mobility, weak_forms
 
@@ -175,7 +175,7 @@ class SolitonProblem:
                 sol = Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]), self.params,
                               residuals[-1], residuals)
                 return self._check(sol)
-            d = spla.spsolve(J.tocsc(), -G)
+            d = banded.solve(J, -G, N)
             step = 1.0
             while True:  # damping: keep h > 0 and V > 0, and make the residual decrease
                 trial = z.copy()
