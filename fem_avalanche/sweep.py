@@ -34,8 +34,9 @@ from .errors import AvalancheError, InputError
 KINDS = ("run", "soliton", "stability", "stability-scan")
 MAX_MEMBERS = 10_000
 RESULT = "result.json"
-RUN_QUANTITIES = ("front_speed", "onset_time", "growth_rate", "wavelength", "fingers", "mass_drift", "steps",
-                  "nodes")
+RUN_QUANTITIES = ("front_speed", "onset_time", "growth_rate", "wavelength", "fingers", "died_at", "mass_drift",
+                  "steps", "nodes")
+DEAD_A = 1e-2  # an avalanche whose largest A falls below this has stopped (A -> 0)
 QUANTITIES = {"run": RUN_QUANTITIES, "soliton": ("V", "m", "h0", "h_max"),
               "stability": ("q_star", "lambda_star", "V", "m", "h0", "criterion"),
               "stability-scan": ("alpha_c", "alpha_c_reduced")}
@@ -203,17 +204,23 @@ def _run(member: dict, out: str) -> dict:
 
 def run_quantities(d: dict, front: dict) -> dict:
     """Onset (first t with rms of x0 >= 1 grain), the growth rate of that rms fitted where it lies
-    in [0.05, 2] (the linear stage), the dominant wavelength and the finger count at the end."""
+    in [0.05, 2] (the linear stage), the dominant wavelength and the finger count at the end.
+    If the avalanche stops (max A < DEAD_A), ``died_at`` is that time and the front's quantities
+    are nan: the rms of a dying front's x0 grows as it breaks up, which is no fingering."""
     from .analysis import fit_slope
 
     t, rms = d["t"], d["x0_rms"]
+    dead = np.flatnonzero(d["A_max"] < DEAD_A)
+    if len(dead):
+        nan = float("nan")
+        return dict(onset_time=nan, growth_rate=nan, wavelength=nan, fingers=0, died_at=float(t[dead[0]]))
     above = np.flatnonzero(rms >= 1.0)
     linear = (rms >= 0.05) & (rms <= 2.0)
     q = d["x0_q_dominant"][-1] if len(t) else float("nan")
     return dict(onset_time=float(t[above[0]]) if len(above) else float("nan"),
                 growth_rate=fit_slope(t[linear], rms[linear], log=True, t_from=-np.inf, min_points=3),
                 wavelength=float(2 * np.pi / q) if q > 0 else float("nan"),
-                fingers=int(d["fingers"][-1]) if len(t) else 0)
+                fingers=int(d["fingers"][-1]) if len(t) else 0, died_at=float("nan"))
 
 
 def _command(member: dict, out: str) -> dict:

@@ -143,3 +143,23 @@ def test_scheduler_and_workers_started_by_hand_with_one_worker_killed(tmp_path):
         assert cluster[name]["status"] == "ok"
         for q in ("front_speed", "mass_drift", "steps", "nodes"):
             assert cluster[name][q] == pytest.approx(local[name][q], rel=1e-9, abs=1e-14), (name, q)
+
+
+def _diagnostics(t, rms, A_max, q=2 * np.pi / 75.0, fingers=6):
+    n = len(t)
+    return {"t": t, "x0_rms": rms, "A_max": A_max, "x0_q_dominant": np.full(n, q), "fingers": np.full(n, fingers)}
+
+
+def test_run_quantities_of_a_growing_front_and_of_one_that_dies():
+    """rms = 0.01 e^(0.02 t): onset where it reaches 1 (t = ln(100) / 0.02 = 230.3), the rate
+    0.02 from the linear stage. A front whose A falls below 1e-2 has stopped: its breaking-up x0
+    is not fingering, so it gets died_at and no onset, rate or wavelength."""
+    t = np.linspace(0.0, 300.0, 3001)
+    alive = sweep.run_quantities(_diagnostics(t, 0.01 * np.exp(0.02 * t), np.full(len(t), 0.9)), {})
+    assert alive["onset_time"] == pytest.approx(np.log(100) / 0.02, abs=0.1)
+    assert alive["growth_rate"] == pytest.approx(0.02, rel=1e-9)
+    assert alive["wavelength"] == pytest.approx(75.0) and alive["fingers"] == 6 and np.isnan(alive["died_at"])
+    dying = sweep.run_quantities(_diagnostics(t, 0.01 * np.exp(0.02 * t), 0.9 * np.exp(-t / 40.0), fingers=1), {})
+    assert dying["died_at"] == pytest.approx(40.0 * np.log(90.0), abs=0.1)
+    assert np.isnan(dying["onset_time"]) and np.isnan(dying["growth_rate"]) and np.isnan(dying["wavelength"])
+    assert dying["fingers"] == 0
