@@ -140,26 +140,44 @@ def front_history(front: dict | None, diag: dict, rate: float, path: str, curves
     return _save(fig, path, dpi=110)
 
 
+def _member_labels(rows: list[dict], varied: list[str]) -> list[str]:
+    """Each member by the values in which it differs from the first ("base" for the first)."""
+    first = rows[0]
+    return [", ".join(f"{k.split('.')[-1]} {r[k]:g}" for k in varied if r[k] != first[k]) or "base" for r in rows]
+
+
 def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], path: str) -> str:
-    """Each extracted quantity against the first varied value (one panel each; failed members
-    left out), coloured by the second varied value if there is one."""
+    """Each extracted quantity (one panel each; failed members left out) against the first varied
+    value, coloured by the second if the members form a grid of the two; otherwise (a zip of
+    several keys, or more than two) against the members, each labelled by how it differs from
+    the first."""
     plt = _pyplot()
     ok = [r for r in rows if r["status"] == "ok"]
     n = max(1, len(quantities))
     cols = min(4, n)
-    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3.6 * cols, 2.9 * ((n + cols - 1) // cols)),
-                             squeeze=False)
+    grid = len(varied) == 1 or (len(varied) == 2 and len(rows) == len({r[varied[0]] for r in rows})
+                                * len({r[varied[1]] for r in rows}))
+    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3.6 * cols, (2.9 if grid else 3.4)
+                                                                     * ((n + cols - 1) // cols)), squeeze=False)
+
+    def value(r, q):
+        return float(r[q]) if r[q] not in ("", None) else np.nan
     x = varied[0]
+    labels = _member_labels(ok, varied) if ok and not grid else []
     for ax, q in zip(axes.flat, quantities):
-        groups = sorted({r[varied[1]] for r in ok}) if len(varied) > 1 else [None]
-        for g in groups:
-            sel = [r for r in ok if g is None or r[varied[1]] == g]
-            ax.plot([float(r[x]) for r in sel], [float(r[q]) if r[q] not in ("", None) else np.nan for r in sel],
-                    "o-" if len(groups) > 1 else "o", ms=4, label=None if g is None else f"{varied[1]} = {g:g}")
-        ax.set_xlabel(x, fontsize=8)
+        if not grid:
+            ax.plot(range(len(ok)), [value(r, q) for r in ok], "o", ms=4)
+            ax.set_xticks(range(len(ok)), labels, rotation=60, ha="right", fontsize=6)
+        else:
+            groups = sorted({r[varied[1]] for r in ok}) if len(varied) > 1 else [None]
+            for g in groups:
+                sel = [r for r in ok if g is None or r[varied[1]] == g]
+                ax.plot([float(r[x]) for r in sel], [value(r, q) for r in sel], "o-" if len(groups) > 1 else "o",
+                        ms=4, label=None if g is None else f"{varied[1]} = {g:g}")
+            ax.set_xlabel(x, fontsize=8)
         ax.set_ylabel(q, fontsize=8)
         ax.tick_params(labelsize=7)
-    if len(varied) > 1 and ok:
+    if grid and len(varied) > 1 and ok:
         axes.flat[0].legend(fontsize=6)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)

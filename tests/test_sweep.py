@@ -163,3 +163,15 @@ def test_run_quantities_of_a_growing_front_and_of_one_that_dies():
     assert dying["died_at"] == pytest.approx(40.0 * np.log(90.0), abs=0.1)
     assert np.isnan(dying["onset_time"]) and np.isnan(dying["growth_rate"]) and np.isnan(dying["wavelength"])
     assert dying["fingers"] == 0
+
+
+def test_a_one_at_a_time_sweep_is_drawn_member_by_member(tmp_path):
+    """A zip of several keys is no grid: each member is a tick, labelled by what it changes."""
+    from fem_avalanche import plots
+
+    varied = ["initial.seed", "parameters.phi"]
+    rows = [{"initial.seed": s, "parameters.phi": p, "status": "ok", "fingers": f}
+            for s, p, f in ((1, 0.5, 2), (2, 0.5, 2), (1, 0.4, 1))]
+    assert plots._member_labels(rows, varied) == ["base", "seed 2", "phi 0.4"]
+    path = plots.sweep_summary(rows, varied, ["fingers"], str(tmp_path / "s.png"))
+    assert os.path.getsize(path) > 1000
