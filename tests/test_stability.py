@@ -191,3 +191,18 @@ def test_beta_plus_two_is_unstable_too_once_its_front_is_resolved():
     (q1, l1), (q2, l2) = out
     assert l2 > 0 and 0 < q2 < 0.2
     assert abs(q1 / q2 - 1) < 0.03 and abs(l1 / l2 - 1) < 0.1, out
+
+
+@pytest.mark.slow
+def test_cli_defaults_resolve_the_shock_like_beta_plus_two_soliton(tmp_path, capsys):
+    """Issue 18: with defaults, the beta = +2 soliton of docs/stability.md's table (m = 102,
+    explicit dx_front = 0.0125: V = 1.04236, q* = 0.0540, lambda* = 0.01831) is reproduced, V to
+    1e-3, and its translation eigenvalue is below 1e-6 of the spectrum's scale."""
+    out = tmp_path / "bp"
+    rc = cli.main(["stability", "--alpha", "0.08", "--delta0", "1.15", "--beta", "2", "--phi", "0.5", "--m", "102",
+                   "--q", "0:0.12:13", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    info = json.loads((out / "stability.json").read_text())
+    assert info["resolution"] == "automatic" and info["translation_relative"] < 1e-6
+    assert info["V"] == pytest.approx(1.04236, rel=1e-3)
+    assert info["q_star"] == pytest.approx(0.0540, rel=1e-2) and info["lambda_star"] == pytest.approx(0.01831, rel=2e-2)
