@@ -65,10 +65,18 @@ def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, re
     return write_summary(out, spec)
 
 
+def _eta(durations: list[float], left: int, workers: int) -> float:
+    """Seconds to go: the members left, in rounds of ``workers``, at the mean duration of the
+    members that computed (those that only reread a finished run take < 10% of the longest)."""
+    longest = max(durations, default=0.0)
+    computed = [d for d in durations if d >= 0.1 * longest]
+    return (sum(computed) / len(computed) if computed else 0.0) * left / workers
+
+
 def _submit(client, todo, spec, out, retries, progress, as_completed):
     futures = {client.submit(sweep_mod.run_member, m, os.path.abspath(member_dir(out, m)), retries=retries,
                              pure=False, key=f"member-{m['name']}-{time.time_ns()}"): m for m in todo}
-    start, ended, failed = time.perf_counter(), 0, 0
+    ended, failed, durations = 0, 0, []
     total = len(spec["members"])
     base = total - len(todo)
     if progress is not None:  # the members are submitted: say how many run before the first ends
@@ -82,8 +90,9 @@ def _submit(client, todo, spec, out, retries, progress, as_completed):
                 name=m["name"], **m["varied"], status="failed", message=f"{type(exc).__name__}: {exc}"[:500]))
         ended += 1
         failed += result["status"] != "ok"
+        durations.append(float(result.get("seconds") or 0.0))
         write_summary(out, spec)
         if progress is not None:
-            rate = (time.perf_counter() - start) / ended
-            progress(done=base + ended, running=min(len(todo) - ended, len(client.nthreads())), failed=failed,
-                     total=total, eta=rate * (len(todo) - ended))
+            workers = max(1, len(client.nthreads()))
+            progress(done=base + ended, running=min(len(todo) - ended, workers), failed=failed,
+                     total=total, eta=_eta(durations, len(todo) - ended, workers))

@@ -175,3 +175,12 @@ def test_a_one_at_a_time_sweep_is_drawn_member_by_member(tmp_path):
     assert plots._member_labels(rows, varied) == ["base", "seed 2", "phi 0.4"]
     path = plots.sweep_summary(rows, varied, ["fingers"], str(tmp_path / "s.png"))
     assert os.path.getsize(path) > 1000
+
+
+def test_the_eta_counts_the_members_that_computed():
+    """Three members that only reread finished runs (1 s) and one that ran (500 s): four left on
+    two workers are two rounds of 500 s."""
+    from fem_avalanche.ensemble import _eta
+
+    assert _eta([1.0, 1.0, 1.0, 500.0], left=4, workers=2) == pytest.approx(1000.0)
+    assert _eta([], left=3, workers=2) == 0.0
