@@ -16,7 +16,7 @@ from .steady import Soliton, SolitonError, SolitonProblem, resolve
 
 __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "find_soliton", "line_mesh",
            "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach",
-           "tail", "lengthened", "refine_once", "resolved", "front_band"]
+           "tail", "ahead", "lengthened", "refine_once", "resolved", "front_band"]
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
@@ -174,26 +174,39 @@ def tail(sol: Soliton) -> float:
     return float(max(sol.A[0] / max(sol.A.max(), 1e-300), abs(sol.h[0] - sol.h0) / max(sol.h_max - sol.h0, 1e-12)))
 
 
+AHEAD_BAND = 10.0  # the stretch before x_max whose A is checked: the toe must not reach it
+
+
+def ahead(sol: Soliton) -> float:
+    """What of the soliton reaches the front end of its line: max A over the last AHEAD_BAND
+    before x_max, over max A (ahead of the toe A falls off exponentially: 1e-12 of its peak 10
+    grains ahead at m = 211, Fig. 1 parameters)."""
+    return float(sol.A[sol.x >= sol.x[-1] - AHEAD_BAND].max() / max(sol.A.max(), 1e-300))
+
+
 def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
     """The same soliton (same mass) on a line grown behind, x_min x 1.5 at a time, until its tail
-    is below ``tol`` (``tail``); the spacings of the line are kept."""
-    while tail(sol) > tol:
-        x_min = 1.5 * float(sol.x[0])
-        if -x_min > MAX_TAIL:
-            raise SolitonError(f"the soliton's tail does not fit a line of {MAX_TAIL:g} behind the front"
-                               f" (A or h - h0 at the rear end: {tail(sol):.1e} of the peak)")
+    is below ``tol`` (``tail``), and ahead, x_max x 1.5, until A near x_max is (``ahead``); the
+    spacings of the line are kept."""
+    while tail(sol) > tol or ahead(sol) > tol:
+        x_min = 1.5 * float(sol.x[0]) if tail(sol) > tol else float(sol.x[0])
+        x_max = 1.5 * float(sol.x[-1]) if ahead(sol) > tol else float(sol.x[-1])
+        if x_max - x_min > MAX_TAIL:
+            raise SolitonError(f"the soliton does not fit a line of {MAX_TAIL:g} (A or h - h0 at the rear"
+                               f" end: {tail(sol):.1e} of the peak, A ahead: {ahead(sol):.1e})")
         if progress is not None:
-            progress(f"lengthening the line to x_min = {x_min:g} (tail {tail(sol):.1e} at {sol.x[0]:g})")
+            progress(f"lengthening the line to [{x_min:g}, {x_max:g}] (tail {tail(sol):.1e} at {sol.x[0]:g},"
+                     f" A ahead {ahead(sol):.1e})")
         d = np.diff(sol.x)
         dx, dxf = float(np.max(d)), float(np.min(d))
-        x = line_mesh(x_min, float(sol.x[-1]), dx, dxf if dxf < 0.99 * dx else None, band=band_of(sol.x))
+        x = line_mesh(x_min, x_max, dx, dxf if dxf < 0.99 * dx else None, band=band_of(sol.x))
         h = np.interp(x, sol.x, sol.h, left=sol.h[0], right=sol.h0)
         A = np.interp(x, sol.x, sol.A, left=0.0, right=0.0)
         phase = float(sol.A[np.argmin(np.abs(sol.x))])  # the same phase condition: the same soliton
         try:
             sol = SolitonProblem(sol.params, x, phase).solve(h, A, sol.V, sol.h0, mass=sol.m)
         except SolitonError as exc:
-            raise SolitonError(f"lengthening the line to x_min = {x_min:g} at m = {sol.m:.5g} failed ({exc});"
+            raise SolitonError(f"lengthening the line to [{x_min:g}, {x_max:g}] at m = {sol.m:.5g} failed ({exc});"
                                " give --x-min") from None
     return sol
 

@@ -43,7 +43,6 @@ from .errors import SolveError
 from .model import weak_forms
 from .steady import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
 
-
 LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
 
 

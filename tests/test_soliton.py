@@ -214,3 +214,18 @@ def test_lengthened_keeps_the_soliton_and_fits_its_tail():
     long = soliton.lengthened(short)
     assert soliton.tail(long) <= soliton.TAIL_TOL and long.x[0] < short.x[0]
     assert long.m == pytest.approx(40.0, rel=1e-9) and abs(long.V / short.V - 1) < 1e-3
+
+
+def test_lengthened_grows_the_line_ahead_when_the_toe_reaches_its_end(base):
+    """On a line ending 10 ahead of the phase point the last 10 grains hold the front: the line
+    grows ahead until A there is below the tolerance, and the soliton (same mass) is the one of
+    the default line (V to 1e-6)."""
+    x = soliton.line_mesh(-120.0, 10.0, 0.5)
+    h = np.interp(x, base.x, base.h)
+    A = np.interp(x, base.x, base.A)
+    short = soliton.SolitonProblem(PARAMS, x, float(base.A[np.argmin(np.abs(base.x))])).solve(
+        h, A, base.V, base.h0, mass=base.m)
+    assert soliton.ahead(short) > 1e-3
+    long = soliton.lengthened(short)
+    assert soliton.ahead(long) <= soliton.TAIL_TOL and long.x[-1] > 10.0 and long.x[0] == short.x[0]
+    assert long.m == pytest.approx(base.m, rel=1e-9) and long.V == pytest.approx(base.V, rel=1e-6)

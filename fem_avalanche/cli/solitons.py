@@ -139,7 +139,7 @@ def cmd_soliton(args) -> int:
     s, how = _reach(args, params)
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "soliton.json"),
-               dict(s.summary(), **how, **_spacing(s), tail=soliton.tail(s)))
+               dict(s.summary(), **how, **_spacing(s), tail=soliton.tail(s), ahead=soliton.ahead(s)))
     write_csv(os.path.join(args.out, "profile.csv"), s.profile_rows(), ("x", "h", "A"))
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
           f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)" + _branch_line(how) + "\n"
@@ -239,7 +239,7 @@ def cmd_stability(args) -> int:
     how["translation_relative"] = relative(res)
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "stability.json"),
-               dict(res.summary(), **how, **_spacing(s), tail=soliton.tail(s)))
+               dict(res.summary(), **how, **_spacing(s), tail=soliton.tail(s), ahead=soliton.ahead(s)))
     write_csv(os.path.join(args.out, "dispersion.csv"), res.rows())
     plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
     r = res.reduced
