@@ -21,7 +21,8 @@ __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "fin
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
                  x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None,
-                 dx_front: float | None = None, keep_phase: bool = False, band=None) -> Soliton:
+                 dx_front: float | None = None, keep_phase: bool = False, band=None,
+                 at_h0: bool = True) -> Soliton:
     """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
     then Newton on the steady problem.
 
@@ -40,7 +41,9 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     ``mass`` (h0 free, starting from h0) if that is given (more robust near a fold).
     ``dx_front``: finer spacing in the band around the front (``line_mesh``; ``band``, default
     ``FRONT_BAND``), reached by halving.
-    The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``."""
+    The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``.
+    ``at_h0`` False: the relaxed soliton is returned at its own deposit (h0 is then only where
+    the relaxation starts: a start for continuation in m, which needs no particular h0)."""
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -68,7 +71,8 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
         A[np.argmin(np.abs(x))] = a_phase
         problem = SolitonProblem(params, x, a_phase)
         if sol is None and relaxed:
-            sol = continue_h0(problem.solve(h, A, Vg, h0, mass=float(np.trapezoid(h - h0, x))), h0)
+            sol = problem.solve(h, A, Vg, h0, mass=float(np.trapezoid(h - h0, x)))
+            sol = continue_h0(sol, h0) if at_h0 else sol
         else:
             sol = problem.solve(h, A, Vg, h0 if sol is None else sol.h0, mass=mass)
     return sol
@@ -221,7 +225,7 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx:
     its rear end (``lengthened``)."""
     if not m > 0:
         raise ValueError(f"the trapped mass m must be > 0, got {m}")
-    sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min)
+    sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min, at_h0=False)
     try:
         if sol.params != params:  # e.g. rounding at the end of continue_parameters: at the start's mass
             sol = resolve(sol, params, mass=sol.m)
@@ -312,7 +316,7 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
         say("route 1: relaxing the stripe at these parameters" + (f", then continuing in m to {m:g}" if m else ""))
         if m is None:
             return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min)), None))
-        sol = fit(find_soliton(params, 2.285, dx=coarse, x_min=x_min))
+        sol = fit(find_soliton(params, 2.285, dx=coarse, x_min=x_min, at_h0=False))
         return _to_mass(fit(refined(sol, sol.m)), m, grow, say)
     except SolitonError as exc:
         errors.append(f"directly: {exc}")

@@ -96,7 +96,8 @@ BENCHMARKS = os.path.join(os.path.dirname(EXAMPLES), "benchmarks")
 def test_benchmarks_run_small(tmp_path):
     for script, args, rows in (("step.py", ["--nodes", "3000", "--plain-max", "3000"], 2),
                                ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")], 1),
-                               ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", str(tmp_path / "ad")], 1)):
+                               ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", str(tmp_path / "ad")], 1),
+                               ("solitons.py", ["--short", "--out", str(tmp_path / "sol")], 1)):
         proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, script), *args], cwd=tmp_path,
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]
