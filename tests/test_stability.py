@@ -206,3 +206,16 @@ def test_cli_defaults_resolve_the_shock_like_beta_plus_two_soliton(tmp_path, cap
     assert info["resolution"] == "automatic" and info["translation_relative"] < 1e-6
     assert info["V"] == pytest.approx(1.04236, rel=1e-3)
     assert info["q_star"] == pytest.approx(0.0540, rel=1e-2) and info["lambda_star"] == pytest.approx(0.01831, rel=2e-2)
+
+
+@pytest.mark.slow
+def test_cli_soliton_at_given_h0_inverts_the_given_mass_for_beta_plus_two(tmp_path, capsys):
+    """Issue 18, item 4: at beta = +2 the default dx = 0.25 gave m 7-9% high at given h0. With
+    the automatic resolution, the soliton on the deposit of the resolved m = 102 soliton
+    (h0 = 1.7863213, the test above's) has m = 102 within 2e-3 and the same V within 1e-3."""
+    out = tmp_path / "s"
+    rc = cli.main(["soliton", "--alpha", "0.08", "--delta0", "1.15", "--beta", "2", "--phi", "0.5",
+                   "--h0", "1.7863213", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    info = json.loads((out / "soliton.json").read_text())
+    assert info["m"] == pytest.approx(102.0, rel=2e-3) and info["V"] == pytest.approx(1.04236, rel=1e-3)
