@@ -39,9 +39,9 @@ def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
     """The member on the other side of the fold with the same deposit h0 as ``sol``.
 
     Pseudo-arclength continuation (``arclength.path``) away from ``sol``'s branch: up in m
-    from the small-m member, down from the large-m one. h0 first moves away from the deposit, passes the fold, and comes
-    back; once it has crossed sol.h0 again, Newton at fixed h0 from the nearer of the two
-    bracketing solitons. ``grow``: lengthen the line when the tail reaches its rear end."""
+    from the small-m member, down from the large-m one. h0 first moves away from the deposit,
+    passes the fold, and comes back; once it has crossed sol.h0 again, Newton at fixed h0 from
+    the nearer of the two bracketing solitons. ``grow``: lengthen the line when the tail reaches its rear end."""
     say = progress or (lambda message: None)
     target = sol.h0
     branch, s0 = branch_of(sol)

@@ -169,7 +169,7 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
 
 
 TAIL_TOL = 1e-5  # A and h - h0 at the rear end, relative to their peaks: the tail fits the line
-MAX_TAIL = 20_000.0  # the longest line behind the front
+MAX_TAIL = 20_000.0  # the longest line (x_max - x_min) that lengthening grows to
 
 
 def tail(sol: Soliton) -> float:
@@ -210,8 +210,8 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
         try:
             sol = SolitonProblem(sol.params, x, phase).solve(h, A, sol.V, sol.h0, mass=sol.m)
         except SolitonError as exc:
-            raise SolitonError(f"lengthening the line to [{x_min:g}, {x_max:g}] at m = {sol.m:.5g} failed ({exc});"
-                               " give --x-min") from None
+            raise SolitonError(f"lengthening the line to [{x_min:g}, {x_max:g}] at m = {sol.m:.5g} failed ({exc})"
+                               + ("; give --x-min" if x_min < sol.x[0] else "")) from None
     return sol
 
 
@@ -270,7 +270,7 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
 
 
 ANCHOR_MASS = 60.0  # a soliton reached from the stripe at the Fig. 3 parameters, and refined, without trouble
-STALL_REFINEMENTS = 3  # halvings of the line where continuation in m stalls (a turning point of m on a coarse line)
+STALL_REFINEMENTS = 3  # refinements of the start where continuation in m turns back (a coarse line's turning point)
 
 
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
@@ -387,21 +387,20 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -
             if max(change.values()) < tol:
                 return b, dict(tolerance=tol, levels=len(levels), error_estimate={k: c / 3 for k, c in change.items()},
                                change={k: c for k, c in change.items()})
+        last = levels[-1]
         try:
-            levels.append(refine_once(levels[-1], fixed_mass))
-        except SolitonError as exc:
-            if not fixed_mass or len(levels[-1].x) * 2 > MAX_LINE_NODES:
-                raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
-                                   " give --dx and --dx-front explicitly") from None
-            # Newton from the interpolated profile of a large soliton can stall (at m = 300, Fig. 3
-            # parameters, at the toe ahead of the front); continuation on the finer line does not
-            last = levels[-1]
-            d = np.diff(last.x)
-            if progress is not None:
-                progress(f"refining m = {last.m:.5g} directly failed ({exc}); continuing in m on the finer line")
             try:
+                levels.append(refine_once(last, fixed_mass))
+            except SolitonError as exc:
+                if not fixed_mass or len(last.x) * 2 > MAX_LINE_NODES:
+                    raise
+                # Newton from the interpolated profile of a large soliton can stall (at m = 300, Fig. 3
+                # parameters, at the toe ahead of the front); continuation on the finer line does not
+                d = np.diff(last.x)
+                if progress is not None:
+                    progress(f"refining m = {last.m:.5g} directly failed ({exc}); continuing in m on the finer line")
                 levels.append(reach(last.params, m=last.m, dx=0.5 * float(d.max()), x_min=None,
                                     dx_front=0.5 * float(d.min()), progress=progress))
-            except SolitonError as again:
-                raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max"
-                                   f" ({again}); give --dx and --dx-front explicitly") from None
+        except SolitonError as exc:
+            raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
+                               " give --dx and --dx-front explicitly") from None
