@@ -2,14 +2,15 @@
 
 ``direct``: SuperLU on the assembled block matrix (small problems).
 ``amg``: restarted GMRES, right-preconditioned by a block lower-triangular (Gauss-Seidel)
-sweep whose diagonal blocks are approximated by one classical Ruge-Stueben V-cycle each::
+sweep whose diagonal blocks are approximated by a classical Ruge-Stueben V-cycle (J_hh) and,
+mostly, symmetric Gauss-Seidel (J_AA)::
 
     z_h = AMG(J_hh) r_h,   z_A = AMG(J_AA) (r_A - J_Ah z_h)
 
 J_hh is exactly diagonal on the static deposit (A = 0: no transport), so its AMG works on the
 active rows only and the rest is a diagonal solve; that hierarchy is small and built anew every
 time step. J_AA (a screened Laplacian, m (a0/dt - f_A) + L) changes slowly: its preconditioner (one
-symmetric Gauss-Seidel sweep when the block is diagonally dominant enough, max_i
+or two symmetric Gauss-Seidel sweeps when the block is diagonally dominant enough, max_i
 sum_j!=i |a_ij| / a_ii < SGS_MAX_RHO, as it is for small dt, else an AMG V-cycle) is
 kept for ``reuse_steps`` steps, or until dt has changed by more than a factor 2, a solve
 failed, or the run wrote a checkpoint (so that a restarted run repeats the uninterrupted one).
@@ -27,10 +28,13 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 from .assembly import Blocks
 from .errors import SolveError
 
-# J_AA's preconditioner is one symmetric Gauss-Seidel sweep when max_i sum_j!=i |a_ij| / a_ii is
-# below this (measured on the fluidized benchmark at 800k nodes, rho = 0.67: the AMG set-up it
-# saves, 1.5 s, is worth more than the 1-2 more Krylov iterations it costs; docs/performance.md).
+# J_AA's preconditioner is symmetric Gauss-Seidel when max_i sum_j!=i |a_ij| / a_ii is below
+# SGS_MAX_RHO: the AMG set-up it saves is worth more than the Krylov iterations it costs. Above
+# SGS_TWO_SWEEPS_RHO it takes two sweeps (measured on the fluidized benchmark,
+# docs/performance.md: rho = 0.67 at 200k nodes, where one sweep is best, and 0.89 at 800k, where
+# two sweeps save 3 of 13 Krylov iterations of a solve to 1e-9).
 SGS_MAX_RHO = 0.9
+SGS_TWO_SWEEPS_RHO = 0.8
 
 
 class LinearSolveError(SolveError):
@@ -110,8 +114,8 @@ class LinearSolver:
             K = J.AA
             d = K.diagonal()
             rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
-            if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): a symmetric GS sweep does
-                self._amg_A = _SymmetricGaussSeidel(K)
+            if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): symmetric GS does
+                self._amg_A = _SymmetricGaussSeidel(K, 1 if rho < SGS_TWO_SWEEPS_RHO else 2)
             else:
                 self._amg_A = _rs_cycle(K)
             self._age, self._dt = 0, self._dt_now
@@ -183,22 +187,29 @@ class LinearSolver:
 
 
 def _rs_cycle(K):
-    """One classical Ruge-Stueben V-cycle as a preconditioner; the coarsest level is solved by a
-    sparse LU (pyamg's default pseudo-inverse costs an SVD at every build)."""
+    """One classical Ruge-Stueben V-cycle as a preconditioner. Smoothing: symmetric Gauss-Seidel
+    before and after on the finest level, as pyamg's default; on the coarser levels (about 2/3 of
+    the cycle's work: RS operator complexity 2.85) one forward sweep before and one backward
+    after, half the sweeps, and still a symmetric cycle for symmetric K. The coarsest level is
+    solved by a sparse LU (pyamg's default pseudo-inverse costs an SVD at every build)."""
     import pyamg
 
-    return pyamg.ruge_stuben_solver(K, max_coarse=500, coarse_solver="splu").aspreconditioner(cycle="V")
+    sym = ("gauss_seidel", {"sweep": "symmetric"})
+    ml = pyamg.ruge_stuben_solver(K, max_coarse=500, coarse_solver="splu",
+                                  presmoother=[sym, ("gauss_seidel", {"sweep": "forward"})],
+                                  postsmoother=[sym, ("gauss_seidel", {"sweep": "backward"})])
+    return ml.aspreconditioner(cycle="V")
 
 
 class _SymmetricGaussSeidel:
-    """One symmetric Gauss-Seidel sweep from zero: a fixed linear preconditioner."""
+    """``sweeps`` symmetric Gauss-Seidel sweeps from zero: a fixed linear preconditioner."""
 
-    def __init__(self, K):
+    def __init__(self, K, sweeps: int = 1):
         from pyamg.relaxation.relaxation import gauss_seidel
 
-        self.K, self._gs = K, gauss_seidel
+        self.K, self.sweeps, self._gs = K, sweeps, gauss_seidel
 
     def __matmul__(self, r):
         x = np.zeros_like(r)
-        self._gs(self.K, x, np.ascontiguousarray(r), iterations=1, sweep="symmetric")
+        self._gs(self.K, x, np.ascontiguousarray(r), iterations=self.sweeps, sweep="symmetric")
         return x

@@ -53,3 +53,24 @@ def test_direct_solve_is_independent_of_the_node_numbering(newton_system):
     xp, rep_p = LinearSolver("direct").solve(Jp, bp)
     assert rep.residual < 1e-12 and rep_p.residual < 1e-12
     assert np.allclose(xp, np.concatenate([x[:n][perm], x[n:][perm]]), rtol=0, atol=1e-10 * np.abs(x).max())
+
+
+def test_amg_gmres_agrees_with_direct_with_one_or_two_sweeps_on_J_AA(newton_system, monkeypatch):
+    """J_AA's symmetric Gauss-Seidel takes two sweeps above SGS_TWO_SWEEPS_RHO; either way the
+    solve meets its true residual and agrees with the direct one, and two sweeps leave a
+    smaller residual of J_AA than one."""
+    import fem_avalanche.linalg as la
+
+    J, b = newton_system
+    x_d, _ = LinearSolver("direct").solve(J, b)
+    left = {}
+    for above in (0.0, 1.0):  # every rho lies above 0 (two sweeps), none above 1 (one)
+        monkeypatch.setattr(la, "SGS_TWO_SWEEPS_RHO", above)
+        s = LinearSolver("amg", rtol=1e-10)
+        x_a, rep = s.solve(J, b)
+        assert isinstance(s._amg_A, la._SymmetricGaussSeidel)
+        r = b[J.n:]
+        left[s._amg_A.sweeps] = np.linalg.norm(r - J.AA @ (s._amg_A @ r)) / np.linalg.norm(r)
+        assert rep.residual <= 1e-9
+        assert np.abs(x_a - x_d).max() <= 1e-7 * np.abs(x_d).max()
+    assert set(left) == {1, 2} and left[2] < 0.5 * left[1]
