@@ -47,23 +47,32 @@ class AdaptError(SolveError):
 
 def locate(mesh, pts: np.ndarray):
     """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``; element -1 (weights
-    0) for a point outside. Candidates are the 8 elements with the nearest centroids (a k-d tree,
+    0) for a point outside. A point on a node of the mesh gets one of that node's elements; for
+    the others, candidates are the 8 elements with the nearest centroids (a k-d tree,
     as scikit-fem's ``element_finder`` does); a point none of them contains goes to matplotlib's
     trapezoid-map TriFinder, which is exact but slow to build (1.2 s at 70k triangles)."""
     p, t = mesh.p, mesh.t
     n = pts.shape[1]
     elem, w = np.full(n, -1), np.zeros((3, n))
     k = min(8, t.shape[1])
-    if n:
-        _, cand = cKDTree(p[:, t].mean(1).T).query(pts.T, k=k)
-        cand = cand.reshape(n, k)
-        todo = np.arange(n)
+    # Two meshes refined from one base share most of their nodes: a point on a node takes that
+    # node's element and weight 1 there, and only the others are searched.
+    node = _on_nodes(p, pts)
+    node[node >= 0] = np.where(_element_of_node(mesh, node[node >= 0]) >= 0, node[node >= 0], -1)
+    on = np.flatnonzero(node >= 0)
+    elem[on] = _element_of_node(mesh, node[on])
+    w[:, on] = t[:, elem[on]] == node[on]
+    todo = np.flatnonzero(node < 0)
+    if len(todo):
+        _, cand = cKDTree(p[:, t].mean(1).T).query(pts[:, todo].T, k=k)
+        cand = cand.reshape(len(todo), k)
+        pos = np.arange(len(todo))  # rows of cand still to place
         for j in range(k):
-            e = cand[todo, j]
+            e = cand[pos, j]
             lam = _barycentric(p, t, e, pts[:, todo])
             inside = lam.min(0) >= -1e-12
             elem[todo[inside]], w[:, todo[inside]] = e[inside], lam[:, inside]
-            todo = todo[~inside]
+            todo, pos = todo[~inside], pos[~inside]
             if not len(todo):
                 break
         if len(todo):
@@ -74,6 +83,23 @@ def locate(mesh, pts: np.ndarray):
             elem[todo[found]] = e[found]
             w[:, todo[found]] = _barycentric(p, t, e[found], pts[:, todo[found]])
     return elem, w
+
+
+def _on_nodes(p: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The node of p each point lies on, or -1. Coordinates are compared on a grid of 2^-30 of
+    the extent: a point that round-off puts across a grid line is merely left to the search."""
+    lo = np.minimum(p.min(1), pts.min(1, initial=np.inf))
+    ext = max(float(np.max(np.maximum(p.max(1), pts.max(1, initial=-np.inf)) - lo)), 1e-300)
+
+    def keys(q):
+        i = np.rint((q - lo[:, None]) / ext * 2**30).astype(np.int64)
+        return (i[0] << 31) | i[1]
+
+    kp = keys(p)
+    order = np.argsort(kp, kind="stable")
+    kq = keys(pts)
+    j = np.minimum(np.searchsorted(kp[order], kq), len(order) - 1)
+    return np.where(kp[order][j] == kq, order[j], -1)
 
 
 def _barycentric(p, t, e, pts):
@@ -146,8 +172,8 @@ class Adapter:
         self._tags = self._base_tag_segments()
 
     # -- when -------------------------------------------------------------------------------
-    def marked(self, domain: Domain, u: np.ndarray) -> np.ndarray:
-        """Centroids (2, k) of the elements the criteria mark."""
+    def marked(self, domain: Domain, u: np.ndarray, among: np.ndarray | None = None) -> np.ndarray:
+        """Centroids (2, k) of the elements the criteria mark (of those in the mask ``among``)."""
         s, mesh, n = self.s, domain.mesh, domain.ndof
         h, A = u[:n][domain.dof], u[n:][domain.dof]
         p, t = mesh.p, mesh.t
@@ -155,13 +181,14 @@ class Adapter:
         # Gradients count where the layer is fluidized: a static deposit does not move, whatever
         # its roughness (initial noise would otherwise mark it at every level of refinement).
         fluid = A_el > FLUIDIZED
-        mark = np.zeros(t.shape[1], bool)
-        if s.grad_h > 0:
-            mark |= fluid & (element_gradients(p, t, h) > s.grad_h)
-        if s.grad_A > 0:
-            mark |= fluid & (element_gradients(p, t, A) > s.grad_A)
-        if s.A_above > 0:
-            mark |= A_el > s.A_above
+        mark = A_el > s.A_above if s.A_above > 0 else np.zeros(t.shape[1], bool)
+        if among is not None:
+            mark &= among
+            fluid &= among
+        e = np.flatnonzero(fluid)  # the gradients only where they can mark
+        for limit, f in ((s.grad_h, h), (s.grad_A, A)):
+            if limit > 0 and len(e):
+                mark[e[element_gradients(p, t[:, e], f) > limit]] = True
         return p[:, t[:, mark]].mean(1)
 
     def due(self, domain: Domain, u: np.ndarray, steps_since: int) -> bool:
@@ -169,13 +196,16 @@ class Adapter:
         farther than trigger x buffer from those the mesh was made for."""
         if self.s.interval:
             return steps_since >= self.s.interval
-        core = self.marked(domain, u)
         if self.core is None or not self.core.shape[1]:
-            return core.shape[1] > 0
-        if not core.shape[1]:
-            return False
-        d, _ = self._core_tree.query(self._wrap(core).T, distance_upper_bound=self.s.trigger * self.s.buffer)
-        return bool(np.isinf(d).any())
+            return self.marked(domain, u).shape[1] > 0
+        # Which elements of this mesh lie within trigger x buffer of the core is fixed until the
+        # next adaptation: found once, so that each step looks only at the elements outside.
+        if self._safe is None or self._safe[0] is not domain:
+            t = domain.mesh.t
+            d, _ = self._core_tree.query(self._wrap(domain.mesh.p[:, t].mean(1)).T,
+                                         distance_upper_bound=self.s.trigger * self.s.buffer)
+            self._safe = (domain, np.isfinite(d))
+        return self.marked(domain, u, among=~self._safe[1]).shape[1] > 0
 
     @property
     def core(self) -> np.ndarray | None:
@@ -185,6 +215,7 @@ class Adapter:
     def core(self, core: np.ndarray | None) -> None:
         self._core = core
         self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
+        self._safe = None  # (domain, its elements within trigger x buffer of the core), for ``due``
 
     # -- how --------------------------------------------------------------------------------
     def target(self, pts: np.ndarray, core_tree: cKDTree | None) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 
 from fem_avalanche import mesh as M
 from fem_avalanche import render
-from fem_avalanche.adapt import Adapter, element_sizes, transfer
+from fem_avalanche.adapt import Adapter, element_sizes, locate, transfer
 from fem_avalanche.analysis import sampling_matrix
 from fem_avalanche.assembly import P1System
 from fem_avalanche.output import read_diagnostics
@@ -99,6 +99,31 @@ def test_size_field_is_met_and_coarsening_follows_the_front():
     moved = ad.adapted(dom, Initial(x_center=50.0, width=10.0)(dom))  # the stripe has moved on
     c2, h2 = moved.mesh.p[:, moved.mesh.t].mean(1), element_sizes(moved.mesh.p, moved.mesh.t)
     assert h2[np.abs(c2[0] - 15.0) < 1].min() >= 2.0 and h2[np.abs(c2[0] - 45.0) < 1].max() <= 0.5 * 1.05
+
+
+def test_locate_agrees_with_matplotlibs_trifinder_on_nodes_inside_and_outside(rng):
+    """Points on nodes of the mesh, inside elements and outside it: each lies in the element
+    found (or is reported outside), with the barycentric weights that rebuild it, as matplotlib's
+    TriFinder (another point-location method) says."""
+    from matplotlib.tri import Triangulation
+
+    base = M.rectangle(60.0, 12.0, 2.0)
+    mesh = Adapter(base, AdaptSettings(**ADAPT)).adapted(base, Initial(x_center=20.0, width=10.0)(base)).mesh
+    p, t = mesh.p, mesh.t
+    pts = np.hstack([p[:, rng.choice(p.shape[1], 300, replace=False)],  # on nodes
+                     np.array([rng.uniform(0, 60, 300), rng.uniform(0, 12, 300)]),
+                     np.array([[-1.0, 61.0, 30.0], [5.0, 5.0, 12.5]])])  # outside
+    elem, w = locate(mesh, pts)
+    assert np.all(elem[-3:] == -1) and np.all(w[:, -3:] == 0)
+    inside = elem >= 0
+    assert inside[:-3].all()
+    np.testing.assert_allclose((p[:, t[:, elem[inside]]] * w[None, :, inside]).sum(1), pts[:, inside], atol=1e-12)
+    assert w[:, inside].min() >= -1e-12 and np.allclose(w[:, inside].sum(0), 1.0)
+    ref = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0], pts[1])
+    assert np.all((ref >= 0) == inside)
+    # on a node or an edge several elements contain the point: then the node's weight is 1
+    same = elem == ref
+    assert same[300:-3].mean() > 0.95 and np.all(w[:, :300].max(0) > 1 - 1e-12)
 
 
 def test_transfer_keeps_mass_positivity_and_the_flat_deposit(rng):
