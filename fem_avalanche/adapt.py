@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from skfem import MeshTri
 
 from .errors import SolveError
+from .locate import element_of_node, locate
 from .mesh import Domain, MeshError, _make_domain, check_size
 from .settings import AdaptSettings
 
@@ -43,71 +44,6 @@ MAX_LEVEL_PASSES = 40  # refinement passes per adaptation (two per halving of th
 
 class AdaptError(SolveError):
     """The adaptive mesh cannot be made (too large); the run stops with its state saved."""
-
-
-def locate(mesh, pts: np.ndarray):
-    """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``; element -1 (weights
-    0) for a point outside. A point on a node of the mesh gets one of that node's elements; for
-    the others, candidates are the 8 elements with the nearest centroids (a k-d tree,
-    as scikit-fem's ``element_finder`` does); a point none of them contains goes to matplotlib's
-    trapezoid-map TriFinder, which is exact but slow to build (1.2 s at 70k triangles)."""
-    p, t = mesh.p, mesh.t
-    n = pts.shape[1]
-    elem, w = np.full(n, -1), np.zeros((3, n))
-    k = min(8, t.shape[1])
-    # Two meshes refined from one base share most of their nodes: a point on a node takes that
-    # node's element and weight 1 there, and only the others are searched.
-    node = _on_nodes(p, pts)
-    node[node >= 0] = np.where(_element_of_node(mesh, node[node >= 0]) >= 0, node[node >= 0], -1)
-    on = np.flatnonzero(node >= 0)
-    elem[on] = _element_of_node(mesh, node[on])
-    w[:, on] = t[:, elem[on]] == node[on]
-    todo = np.flatnonzero(node < 0)
-    if len(todo):
-        _, cand = cKDTree(p[:, t].mean(1).T).query(pts[:, todo].T, k=k)
-        cand = cand.reshape(len(todo), k)
-        pos = np.arange(len(todo))  # rows of cand still to place
-        for j in range(k):
-            e = cand[pos, j]
-            lam = _barycentric(p, t, e, pts[:, todo])
-            inside = lam.min(0) >= -1e-12
-            elem[todo[inside]], w[:, todo[inside]] = e[inside], lam[:, inside]
-            todo, pos = todo[~inside], pos[~inside]
-            if not len(todo):
-                break
-        if len(todo):
-            from matplotlib.tri import Triangulation
-
-            e = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0, todo], pts[1, todo])
-            found = e >= 0
-            elem[todo[found]] = e[found]
-            w[:, todo[found]] = _barycentric(p, t, e[found], pts[:, todo[found]])
-    return elem, w
-
-
-def _on_nodes(p: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """The node of p each point lies on, or -1. Coordinates are compared on a grid of 2^-30 of
-    the extent: a point that round-off puts across a grid line is merely left to the search."""
-    lo = np.minimum(p.min(1), pts.min(1, initial=np.inf))
-    ext = max(float(np.max(np.maximum(p.max(1), pts.max(1, initial=-np.inf)) - lo)), 1e-300)
-
-    def keys(q):
-        i = np.rint((q - lo[:, None]) / ext * 2**30).astype(np.int64)
-        return (i[0] << 31) | i[1]
-
-    kp = keys(p)
-    order = np.argsort(kp, kind="stable")
-    kq = keys(pts)
-    j = np.minimum(np.searchsorted(kp[order], kq), len(order) - 1)
-    return np.where(kp[order][j] == kq, order[j], -1)
-
-
-def _barycentric(p, t, e, pts):
-    a, b, c = (p[:, t[k, e]] for k in range(3))
-    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
-    l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
-    l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
-    return np.array([1.0 - l1 - l2, l1, l2])
 
 
 def square_size(Lx: float, Ly: float, dx_max: float) -> float:
@@ -348,7 +284,7 @@ class Transfer:
         lost = elem < 0
         if lost.any():  # a node on the boundary that round-off put outside: its nearest old node
             _, near = cKDTree(old.mesh.p.T).query(pts[:, lost].T)
-            elem[lost] = _element_of_node(old.mesh, near)
+            elem[lost] = element_of_node(old.mesh, near)
             w[:, lost] = (old.mesh.t[:, elem[lost]] == near).astype(float)
         self.w, self.corners = w, old.dof[old.mesh.t[:, elem]]  # (3, n_new) weights and old dofs
         self.copy = w.max(0) > 1.0 - 1e-10
@@ -390,14 +326,6 @@ def transfer(old: Domain, new: Domain, u: np.ndarray, old_mass: np.ndarray, new_
              held: np.ndarray | None = None) -> np.ndarray:
     """One state u = (h, A) from the dofs of ``old`` to those of ``new`` (``Transfer``)."""
     return Transfer(old, new)(u, old_mass, new_mass, held)
-
-
-def _element_of_node(mesh: MeshTri, nodes: np.ndarray) -> np.ndarray:
-    """One element containing each node."""
-    t = mesh.t
-    first = np.full(mesh.p.shape[1], -1)
-    first[t[::-1].ravel()] = np.tile(np.arange(t.shape[1]), 3)
-    return first[nodes]
 
 
 def transfer_error(old: Domain, new: Domain, u_old: np.ndarray, u_new: np.ndarray, atol: float,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapt import locate
+from .locate import locate
 from .mesh import Domain
 
 
