@@ -143,8 +143,12 @@ class Initial(_Section):
         s(x) = (tanh((x - xc + w/2) / e) - tanh((x - xc - w/2) / e)) / 2     (smoothed box)
         h    = (h0 + dh s(x)) (1 + noise xi_h),    A = A0 s(x) (1 + noise xi_A)
 
-    with xi uniform in [-1, 1], drawn per dof from ``seed``. On a periodic x-axis the box is
-    wrapped (the distance to the stripe centre is taken modulo Lx).
+    with xi uniform in [-1, 1], drawn from ``seed``: per dof (``noise_length`` = 0), or at the
+    nodes of a square lattice of spacing about ``noise_length`` over the bounding box (periodic
+    where the domain is) and interpolated bilinearly to the dofs. Per-dof noise is a different
+    field on every mesh, with a power per Fourier mode that falls with the mesh size; lattice
+    noise is the same field on every mesh finer than its spacing, as a resolution study needs.
+    On a periodic x-axis the box is wrapped (the distance to the stripe centre is taken modulo Lx).
     """
 
     section = "initial"
@@ -156,6 +160,8 @@ class Initial(_Section):
     edge: float = doc(1.0, "width of the stripe's tanh edges")
     noise: float = doc(0.0, "relative uniform noise on h and A at every dof")
     seed: int = doc(0, "seed of the noise")
+    noise_length: float = doc(0.0, "0: the noise is drawn at every dof (so it depends on the mesh); > 0: on a"
+                                   " lattice of this spacing, interpolated to the dofs (the same on every mesh)")
 
     def check(self):
         _require(self.h0 > 0, "initial.h0", f"must be > 0 (layer thickness), got {self.h0}")
@@ -166,6 +172,7 @@ class Initial(_Section):
         _require(self.A0 >= 0, "initial.A0", f"must be >= 0, got {self.A0}")
         _require(0 <= self.noise < 1, "initial.noise", f"must be in [0, 1), got {self.noise}")
         _require(0 <= self.seed < 2**63, "initial.seed", f"must be in [0, 2^63), got {self.seed}")
+        _require(self.noise_length >= 0, "initial.noise_length", f"must be >= 0, got {self.noise_length}")
 
     def stripe(self, x: np.ndarray, Lx: float | None) -> np.ndarray:
         d = x - self.x_center
@@ -179,10 +186,35 @@ class Initial(_Section):
         x0, x1, _, _ = domain.bbox
         s = self.stripe(x - x0, (x1 - x0) if "x" in domain.periodic else None)
         rng = np.random.default_rng(self.seed)
-        xi = rng.uniform(-1.0, 1.0, size=(2, len(x)))
+        if self.noise_length > 0:
+            xi = self._lattice_noise(domain, rng)
+        else:
+            xi = rng.uniform(-1.0, 1.0, size=(2, len(x)))
         h = (self.h0 + self.dh * s) * (1.0 + self.noise * xi[0])
         A = self.A0 * s * (1.0 + self.noise * xi[1])
         return np.concatenate([h, A])
+
+    def _lattice_noise(self, domain, rng) -> np.ndarray:
+        """xi_h, xi_A (2, ndof): uniform values at the lattice nodes, bilinear in between."""
+        x0, x1, y0, y1 = domain.bbox
+        n, w = [], []
+        for k, (lo, hi) in enumerate(((x0, x1), (y0, y1))):
+            cells = max(1, int(round((hi - lo) / self.noise_length)))
+            n.append(cells if "xy"[k] in domain.periodic else cells + 1)  # a periodic lattice wraps
+            w.append((cells, lo, (hi - lo) / cells))
+        _require(n[0] * n[1] <= 10**8, "initial.noise_length", f"= {self.noise_length:g} makes a noise lattice"
+                 f" of {n[0]} x {n[1]} nodes (at most 1e8)")
+        xi = rng.uniform(-1.0, 1.0, size=(2, n[1], n[0]))
+        idx, frac = [], []
+        for k, (cells, lo, step) in enumerate(w):
+            u = np.clip((domain.dof_coords[k] - lo) / step, 0.0, cells)
+            i = np.minimum(np.floor(u).astype(int), cells - 1)
+            idx.append((i, (i + 1) % n[k]))
+            frac.append(u - i)
+        (i0, i1), (j0, j1) = idx
+        fx, fy = frac
+        return ((1 - fy) * ((1 - fx) * xi[:, j0, i0] + fx * xi[:, j0, i1])
+                + fy * ((1 - fx) * xi[:, j1, i0] + fx * xi[:, j1, i1]))
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,9 @@ import pytest
 from fem_avalanche import mesh as M
 from fem_avalanche import render
 from fem_avalanche.adapt import Adapter, element_sizes, transfer
-from fem_avalanche.locate import locate
 from fem_avalanche.analysis import sampling_matrix
 from fem_avalanche.assembly import P1System
+from fem_avalanche.locate import locate
 from fem_avalanche.output import read_diagnostics
 from fem_avalanche.settings import AdaptSettings, Initial, Parameters
 from fem_avalanche.simulation import Simulation

@@ -60,3 +60,26 @@ def test_run_keeps_the_final_state(tmp_path):
     np.testing.assert_array_equal(sim.state.u, ck["states"][-1])
     np.testing.assert_array_equal(np.concatenate([sim.h, sim.A]), sim.state.u)
     assert summary["t"] == sim.state.t == 1.0
+
+
+def test_lattice_noise_is_the_same_field_on_every_mesh():
+    """initial.noise_length > 0: the noise is drawn on a lattice and interpolated, so meshes of
+    any size carry the same field where their nodes coincide, periodic or walled; per-dof noise
+    is another field on every mesh."""
+    from fem_avalanche.mesh import rectangle
+
+    def field(ini, dom):
+        u = ini(dom)
+        return dict(zip(map(tuple, np.round(dom.dof_coords.T, 9)), u[: dom.ndof]))
+
+    ini = fa.Initial(noise=0.1, noise_length=8.0, seed=5, x_center=40.0)
+    for walls in ({}, dict(bottom="wall", top="wall")):
+        coarse, fine = field(ini, rectangle(96.0, 48.0, 2.0, **walls)), field(ini, rectangle(96.0, 48.0, 0.5, **walls))
+        assert set(coarse) <= set(fine)
+        assert max(abs(coarse[k] - fine[k]) for k in coarse) < 1e-12
+        # the noise is on: h on the deposit varies by up to the amplitude, not more
+        h = np.array([v for k, v in fine.items() if abs(k[0] - 40.0) > 30])
+        assert 0.02 < h.std() / 2.285 < 0.1 and np.abs(h / 2.285 - 1).max() <= 0.1 + 1e-12
+    per_dof = fa.Initial(noise=0.1, seed=5, x_center=40.0)
+    a, b = field(per_dof, rectangle(96.0, 48.0, 2.0)), field(per_dof, rectangle(96.0, 48.0, 0.5))
+    assert max(abs(a[k] - b[k]) for k in a) > 0.05
