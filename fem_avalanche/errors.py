@@ -26,3 +26,13 @@ class ConfigError(InputError):
 
 class SolveError(AvalancheError, RuntimeError):
     """A computation failed; nothing is returned silently wrong."""
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Whether exc is a stop (Ctrl-C, SIGTERM: KeyboardInterrupt), also when the signal arrived
+    inside a compiled kernel, whose dispatcher then raises a SystemError caused by it."""
+    while exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False

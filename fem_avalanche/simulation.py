@@ -23,7 +23,7 @@ from .adapt import Adapter, AdaptError, Transfer, base_domain, transfer_error
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
-from .errors import InputError, SolveError
+from .errors import InputError, SolveError, interrupted
 from .output import (
     CHECKPOINT,
     DIAGNOSTICS,
@@ -307,7 +307,9 @@ class Simulation:
                 if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
                     writer.write(state.t, state.u, self.point_fields)
                 checkpoint(state)
-        except (TimeStepError, AdaptError, KeyboardInterrupt, OSError) as exc:
+        except (TimeStepError, AdaptError, KeyboardInterrupt, OSError, SystemError) as exc:
+            if isinstance(exc, SystemError) and not interrupted(exc):
+                raise
             state = latest[0]
             if self.adapter is not None and state.u.shape != (2 * self.system.n,):
                 raise RunError(f"{exc}: the adaptation failed, after the last checkpoint in {out_dir};"
@@ -321,7 +323,7 @@ class Simulation:
             finally:
                 log.close()
             self.state = state
-            why = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)
+            why = "interrupted" if interrupted(exc) else str(exc)
             detail = getattr(self.stepper, "last_failure", "")
             raise RunError(f"{why}{'; last Newton failure: ' + detail if detail else ''}."
                            f" The last accepted state (t = {state.t:.6g}, step {state.steps}) is saved in"

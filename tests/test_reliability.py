@@ -223,7 +223,18 @@ def _cfg(t_end=3.0):
                         solver=dict(linear="direct"))
 
 
-@pytest.mark.parametrize("fault", [TimeStepError("time step fell below time.dt_min (injected)"), KeyboardInterrupt()])
+def _signal_in_a_kernel():
+    """What numba's dispatcher raises when SIGTERM's KeyboardInterrupt arrives inside a kernel."""
+    try:
+        raise KeyboardInterrupt("SIGTERM")
+    except KeyboardInterrupt as stop:
+        exc = SystemError("CPUDispatcher(<function transport_blocks>) returned a result with an exception set")
+        exc.__cause__ = stop
+        return exc
+
+
+@pytest.mark.parametrize("fault", [TimeStepError("time step fell below time.dt_min (injected)"), KeyboardInterrupt(),
+                                   _signal_in_a_kernel()])
 def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault, tmp_path):
     Simulation(_cfg()).run(str(tmp_path / "full"))
     full = load_checkpoint(str(tmp_path / "full"))

@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 
-from ..errors import AvalancheError
+from ..errors import AvalancheError, interrupted
 from . import run, solitons, sweeps
 from .common import UsageError
 
@@ -87,6 +87,9 @@ def _main(args) -> int:
     except Exception as exc:
         if args.debug:
             raise
+        if interrupted(exc):  # the signal arrived inside a compiled (numba) kernel
+            print("error: interrupted", file=sys.stderr)
+            return 1
         print(f"internal error: {type(exc).__name__}: {exc} (a bug; rerun with --debug for the traceback)",
               file=sys.stderr)
         return 3
