@@ -158,7 +158,7 @@ class Initial(_Section):
     x_center: float = doc(20.0, "stripe centre (from the mesh's left end)")
     A0: float = doc(1.0, "A in the stripe (0 outside)")
     edge: float = doc(1.0, "width of the stripe's tanh edges")
-    noise: float = doc(0.0, "relative uniform noise on h and A at every dof")
+    noise: float = doc(0.0, "relative noise on h and A (uniform in [-1, 1] at every dof, or at the lattice nodes)")
     seed: int = doc(0, "seed of the noise")
     noise_length: float = doc(0.0, "0: the noise is drawn at every dof (so it depends on the mesh); > 0: on a"
                                    " lattice of this spacing, interpolated to the dofs (the same on every mesh)")
