@@ -208,3 +208,32 @@ def test_adaptive_run_matches_the_uniform_fine_run(tmp_path):
     assert da["nodes"].max() < 0.5 * du["nodes"][0]
     assert abs(da["x0_mean"][-1] - du["x0_mean"][-1]) < 0.02 * (du["x0_mean"][-1] - du["x0_mean"][0])
     assert da["h_max"][-1] == pytest.approx(du["h_max"][-1], rel=2e-3)
+
+
+def _planar_speed(out, sets, window=(30.0, 60.0)):
+    """The Fig. 3 avalanche on a periodic strip 2 wide and without noise (a planar front, as in
+    benchmarks/planar_front.py): the slope of its mean A-centroid over ``window``."""
+    from fem_avalanche import config
+    from fem_avalanche.analysis import fit_slope
+
+    from conftest import EXAMPLES
+
+    base = ["mesh.Ly=2.0", "adapt.dx_max=2.0", "initial.noise=0.0", f"time.t_end={window[1]}",
+            f"output.interval={window[1]}"]
+    Simulation(config.load(os.path.join(EXAMPLES, "fig3_adaptive.toml"), base + sets)).run(out)
+    d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
+    assert np.abs(d["mass_drift"]).max() < 1e-12
+    return fit_slope(d["t"], d["centroid_x_mean"], t_from=window[0], t_to=window[1])
+
+
+@pytest.mark.slow
+def test_planar_front_speed_converges_and_the_adaptive_mesh_adds_no_error(tmp_path):
+    """The front speed at dx_min = 1, 0.5, 0.25 rises monotonically with an observed order
+    between 1 and 2 (docs/adaptive.md: 1.2-1.4), and the adaptive dx_min = 0.5 run moves as the
+    uniform dx = 0.5 one, within a twentieth of the change from 0.5 to 0.25 (measured: 1e-3)."""
+    V = [_planar_speed(str(tmp_path / f"ad{d}"), [f"adapt.dx_min={d}"]) for d in (1.0, 0.5, 0.25)]
+    assert V[0] < V[1] < V[2]
+    order = np.log2((V[1] - V[0]) / (V[2] - V[1]))
+    assert 1.0 < order < 2.0, (V, order)
+    uniform = _planar_speed(str(tmp_path / "uni"), ["adapt.enabled=false", "mesh.dx=0.5"])
+    assert abs(uniform - V[1]) < 0.05 * (V[2] - V[1]), (V, uniform)

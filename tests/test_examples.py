@@ -97,8 +97,14 @@ def test_benchmarks_run_small(tmp_path):
     for script, args, rows in (("step.py", ["--nodes", "3000", "--plain-max", "3000"], 2),
                                ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")], 1),
                                ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", str(tmp_path / "ad")], 1),
-                               ("solitons.py", ["--short", "--out", str(tmp_path / "sol")], 1)):
+                               ("solitons.py", ["--short", "--out", str(tmp_path / "sol")], 1),
+                               ("planar_front.py", ["--dx-min", "2,1,0.5", "--t-end", "0.5",
+                                                    "--out", str(tmp_path / "pl")], 3)):
         proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, script), *args], cwd=tmp_path,
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert len(proc.stdout.strip().splitlines()) == 1 + rows  # a header, then the rows
+    proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, "fig3_observables.py"), str(tmp_path / "ad"),
+                           "--times", "0.1,7"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "onset" in proc.stdout and "not reached" in proc.stdout and "wall time" in proc.stdout
