@@ -36,3 +36,44 @@ def interrupted(exc: BaseException) -> bool:
             return True
         exc = exc.__cause__ or exc.__context__
     return False
+
+
+# A stop (SIGINT, SIGTERM) raises KeyboardInterrupt where the program is. Inside a numba kernel
+# or between two updates of a run's bookkeeping that is a bad place, so a run marks its loop
+# cooperative: there the first signal is only noted, and the loop raises it at its next
+# consistent point (check_stop, after each accepted step). A second signal stops at once.
+_cooperative = 0
+_requested: str | None = None
+
+
+def request_stop(name: str) -> None:
+    """The signal handler's part: note the stop inside a cooperative region, else stop now."""
+    global _requested
+    if _cooperative and _requested is None:
+        _requested = name
+        return
+    _requested = None
+    raise KeyboardInterrupt(name)
+
+
+def check_stop() -> None:
+    """Raise a noted stop (KeyboardInterrupt) here."""
+    global _requested
+    if _requested is not None:
+        name, _requested = _requested, None
+        raise KeyboardInterrupt(name)
+
+
+class cooperative_stop:
+    """``with cooperative_stop():`` a signal inside waits for the next ``check_stop()``. One still
+    pending at the end stays noted: the next check (say, the next run of a sweep) raises it."""
+
+    def __enter__(self):
+        global _cooperative
+        _cooperative += 1
+        return self
+
+    def __exit__(self, *exc):
+        global _cooperative
+        _cooperative -= 1
+        return False

@@ -23,7 +23,7 @@ from .adapt import Adapter, AdaptError, Transfer, base_domain, transfer_error
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
-from .errors import InputError, SolveError, interrupted
+from .errors import InputError, SolveError, check_stop, cooperative_stop, interrupted
 from .output import (
     CHECKPOINT,
     DIAGNOSTICS,
@@ -284,6 +284,7 @@ class Simulation:
             if progress is not None:
                 progress(row, self.cfg.time.t_end)
             since += 1
+            check_stop()  # a signal during the step stops here, with the log and latest state agreeing
             return self.adapter is not None and self.adapter.due(dom, state.u, since)
 
         def adapt(state):
@@ -298,36 +299,38 @@ class Simulation:
             write_csv(os.path.join(out_dir, ADAPTATIONS), adaptations, ADAPT_COLUMNS)
             return state
 
-        try:
-            for k, t_out in self.output_times(next_out):
-                while t_out > state.t + 1e-12 * max(1.0, t_out):
-                    state = self.stepper.advance(state, t_out, on_step)
-                    if t_out > state.t + 1e-12 * max(1.0, t_out):  # paused: the mesh is due
-                        state = adapt(state)
-                if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
-                    writer.write(state.t, state.u, self.point_fields)
-                checkpoint(state)
-        except (TimeStepError, AdaptError, KeyboardInterrupt, OSError, SystemError) as exc:
-            if isinstance(exc, SystemError) and not interrupted(exc):
-                raise
-            state = latest[0]
-            if self.adapter is not None and state.u.shape != (2 * self.system.n,):
-                raise RunError(f"{exc}: the adaptation failed, after the last checkpoint in {out_dir};"
-                               " continue from it with --restart") from exc
+        with cooperative_stop():  # a stop lands after a step (check_stop), not inside one
             try:
-                checkpoint(state)  # steps after the last output are kept: a restart continues from here
-                writer.write_single(stale, state.u, self.point_fields)
-            except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
-                raise RunError(f"{exc}; saving the state failed too ({again}): the last complete checkpoint in"
-                               f" {out_dir} is kept; free space and continue with --restart") from exc
-            finally:
-                log.close()
-            self.state = state
-            why = "interrupted" if interrupted(exc) else str(exc)
-            detail = getattr(self.stepper, "last_failure", "")
-            raise RunError(f"{why}{'; last Newton failure: ' + detail if detail else ''}."
-                           f" The last accepted state (t = {state.t:.6g}, step {state.steps}) is saved in"
-                           f" {out_dir} ({CHECKPOINT}; fields in {STOPPED}); continue with --restart") from exc
+                check_stop()  # one noted before this run began (the previous run of a sweep)
+                for k, t_out in self.output_times(next_out):
+                    while t_out > state.t + 1e-12 * max(1.0, t_out):
+                        state = self.stepper.advance(state, t_out, on_step)
+                        if t_out > state.t + 1e-12 * max(1.0, t_out):  # paused: the mesh is due
+                            state = adapt(state)
+                    if k == 0 or writer.entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
+                        writer.write(state.t, state.u, self.point_fields)
+                    checkpoint(state)
+            except (TimeStepError, AdaptError, KeyboardInterrupt, OSError, SystemError) as exc:
+                if isinstance(exc, SystemError) and not interrupted(exc):
+                    raise
+                state = latest[0]
+                if self.adapter is not None and state.u.shape != (2 * self.system.n,):
+                    raise RunError(f"{exc}: the adaptation failed, after the last checkpoint in {out_dir};"
+                                   " continue from it with --restart") from exc
+                try:
+                    checkpoint(state)  # steps after the last output are kept: a restart continues from here
+                    writer.write_single(stale, state.u, self.point_fields)
+                except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
+                    raise RunError(f"{exc}; saving the state failed too ({again}): the last complete checkpoint in"
+                                   f" {out_dir} is kept; free space and continue with --restart") from exc
+                finally:
+                    log.close()
+                self.state = state
+                why = "interrupted" if interrupted(exc) else str(exc)
+                detail = getattr(self.stepper, "last_failure", "")
+                raise RunError(f"{why}{'; last Newton failure: ' + detail if detail else ''}."
+                               f" The last accepted state (t = {state.t:.6g}, step {state.steps}) is saved in"
+                               f" {out_dir} ({CHECKPOINT}; fields in {STOPPED}); continue with --restart") from exc
         log.close()
         self.state = state
         return self.summary(out_dir, state, mass0)

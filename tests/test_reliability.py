@@ -261,6 +261,40 @@ def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault
     np.testing.assert_allclose(again["states"][-1], full["states"][-1], rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("signals", [1, 2])
+def test_a_signal_during_a_step_stops_after_it_and_a_second_one_at_once(signals, tmp_path):
+    """The run's loop is cooperative: one stop request (what the CLI's signal handler makes)
+    lets the step finish and stops after it; a second one raises where it is."""
+    from fem_avalanche.errors import request_stop
+
+    sim = Simulation(_cfg())
+    step, calls = sim.stepper.step, []
+
+    def signalled(state, dt):
+        calls.append(1)
+        if len(calls) == 41:
+            for _ in range(signals):
+                request_stop("SIGTERM")
+        return step(state, dt)
+    sim.stepper.step = signalled
+    with pytest.raises(RunError, match="interrupted"):
+        sim.run(str(tmp_path / "run"))
+    ck = load_checkpoint(str(tmp_path / "run"))
+    d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
+    assert int(ck["steps"]) == len(d["t"]) == (41 if signals == 1 else 40)
+
+
+def test_a_stop_noted_after_the_last_step_stops_the_next_run(tmp_path):
+    from fem_avalanche import errors
+
+    with errors.cooperative_stop():
+        errors.request_stop("SIGINT")  # too late for this region: it stays noted
+    with pytest.raises(RunError, match="interrupted"):
+        Simulation(_cfg()).run(str(tmp_path / "next"))
+    assert int(load_checkpoint(str(tmp_path / "next"))["steps"]) == 0
+    errors.check_stop()  # nothing is left noted
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path, sig):
     """Ctrl-C, and SIGTERM (a batch system's stop, kill): the run saves its last step, exit 1."""

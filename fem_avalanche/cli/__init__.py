@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 
-from ..errors import AvalancheError, interrupted
+from ..errors import AvalancheError, interrupted, request_stop
 from . import run, solitons, sweeps
 from .common import UsageError
 
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _stop(signum, frame):
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+    request_stop(signal.Signals(signum).name)
 
 
 def main(argv=None) -> int:
