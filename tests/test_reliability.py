@@ -233,20 +233,28 @@ def _signal_in_a_kernel():
         return exc
 
 
+def _before_each_step(sim, action):
+    """Call action(attempt) before each step sim's stepper attempts (counted from 1)."""
+    step, calls = sim.stepper.step, []
+
+    def wrapped(state, dt):
+        calls.append(1)
+        action(len(calls))
+        return step(state, dt)
+    sim.stepper.step = wrapped
+
+
 @pytest.mark.parametrize("fault", [TimeStepError("time step fell below time.dt_min (injected)"), KeyboardInterrupt(),
                                    _signal_in_a_kernel()])
 def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault, tmp_path):
     Simulation(_cfg()).run(str(tmp_path / "full"))
     full = load_checkpoint(str(tmp_path / "full"))
     sim = Simulation(_cfg())
-    step, calls = sim.stepper.step, []
 
-    def failing(state, dt):
-        calls.append(1)
-        if len(calls) > 40:  # mid-interval, after 40 accepted steps
+    def failing(attempt):
+        if attempt > 40:  # mid-interval, after 40 accepted steps
             raise fault
-        return step(state, dt)
-    sim.stepper.step = failing
+    _before_each_step(sim, failing)
     with pytest.raises(RunError, match="continue with --restart"):
         sim.run(str(tmp_path / "split"))
     ck = load_checkpoint(str(tmp_path / "split"))
@@ -268,15 +276,12 @@ def test_a_signal_during_a_step_stops_after_it_and_a_second_one_at_once(signals,
     from fem_avalanche.errors import request_stop
 
     sim = Simulation(_cfg())
-    step, calls = sim.stepper.step, []
 
-    def signalled(state, dt):
-        calls.append(1)
-        if len(calls) == 41:
+    def signalled(attempt):
+        if attempt == 41:
             for _ in range(signals):
                 request_stop("SIGTERM")
-        return step(state, dt)
-    sim.stepper.step = signalled
+    _before_each_step(sim, signalled)
     with pytest.raises(RunError, match="interrupted"):
         sim.run(str(tmp_path / "run"))
     ck = load_checkpoint(str(tmp_path / "run"))
