@@ -7,7 +7,8 @@ quantity per line:
 * the onset (first t with the rms of x0 >= 1), the growth rate of that rms fitted where it lies
   in [0.05, 2] (`sweep.run_quantities`), and the first t with rms >= 5 and >= 10;
 * the speed: the slope of the mean A-centroid over t = 150-300;
-* at each of --times: the rms and peak-to-peak of x0, the number of fingers and h_max;
+* at each of --times: the rms and peak-to-peak of x0, the number of fingers, h_max, the nodes
+  and the step size;
 * the dominant wavelength 2 pi / q from --from-t on, as the times where it changes (a value
   held for less than 5 time units is skipped);
 * nodes (mean, max), steps, mean dt, adaptations (count, seconds, transfer error median and
@@ -68,9 +69,9 @@ def observables(run_dir: str, times: list[float], t_from: float) -> list[tuple[s
         i = int(np.argmin(np.abs(t - T)))
         j = int(np.argmin(np.abs(front["t"] - T)))
         x0 = front["x0"][j]
-        rows.append((f"t = {t[i]:g}: rms / peak-to-peak of x0, fingers, h_max",
+        rows.append((f"t = {t[i]:g}: rms / peak-to-peak of x0, fingers, h_max, nodes, dt",
                      f"{rms[i]:.3g} / {np.nanmax(x0) - np.nanmin(x0):.3g}, {int(d['fingers'][i])},"
-                     f" {d['h_max'][i]:.3g}"))
+                     f" {d['h_max'][i]:.3g}, {int(d['nodes'][i])}, {d['dt'][i]:.3g}"))
     hist = wavelength_history(t, d["x0_q_dominant"], t_from)
     rows.append((f"dominant wavelength from t = {t_from:g}", ", ".join(f"{v:.4g} from t = {a:.0f}" for a, v in hist)))
     nodes = d["nodes"]
