@@ -287,6 +287,10 @@ def test_a_signal_during_a_step_stops_after_it_and_a_second_one_at_once(signals,
     ck = load_checkpoint(str(tmp_path / "run"))
     d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
     assert int(ck["steps"]) == len(d["t"]) == (41 if signals == 1 else 40)
+    Simulation(_cfg()).run(str(tmp_path / "run"), restart=True)
+    Simulation(_cfg()).run(str(tmp_path / "full"))
+    np.testing.assert_allclose(load_checkpoint(str(tmp_path / "run"))["states"][-1],
+                               load_checkpoint(str(tmp_path / "full"))["states"][-1], rtol=0, atol=1e-12)
 
 
 def test_a_stop_noted_after_the_last_step_stops_the_next_run(tmp_path):
