@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-from fem_avalanche import config
+from fem_avalanche import config, verification
 from fem_avalanche.analysis import fit_slope
 from fem_avalanche.errors import InputError
 from fem_avalanche.output import read_diagnostics
@@ -52,16 +52,19 @@ def summarize(run_dir: str) -> dict:
 
 
 def richardson(rows: list[dict], key: str) -> None:
-    """Observed order and extrapolation from each run and the two before it (halving dx_min)."""
+    """Observed order and extrapolation (verification.richardson) from each run and the two
+    before it, where the three sizes halve."""
     for i, r in enumerate(rows):
         r["order"] = r["V_extrapolated"] = math.nan
-        if i < 2 or not all(math.isclose(rows[j]["dx_min"], 2 * rows[j + 1]["dx_min"], rel_tol=0.05)
-                            for j in (i - 2, i - 1)):
+        if i < 2:
             continue
-        v4, v2, v1 = (rows[j][key] for j in (i - 2, i - 1, i))
-        if (v4 - v2) * (v2 - v1) > 0:  # monotone: an order exists
-            p = math.log2(abs(v4 - v2) / abs(v2 - v1))
-            r["order"], r["V_extrapolated"] = p, v1 + (v1 - v2) / (2 ** p - 1) if p > 0 else math.nan
+        trio = rows[i - 2: i + 1]
+        try:
+            p, v = verification.richardson([t["dx_min"] for t in trio], [t[key] for t in trio])
+        except verification.VerificationError:  # not one refinement ratio
+            continue
+        if p > 0:  # nan (not monotone) or diverging: no extrapolation
+            r["order"], r["V_extrapolated"] = p, v
 
 
 def main(argv=None):
