@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
@@ -97,16 +98,24 @@ class LinearSolver:
         return self._gmres(J, b, self.rtol if rtol is None else max(rtol, self.rtol))
 
     def _direct(self, J: Blocks, b: np.ndarray) -> np.ndarray:
-        # SuperLU's minimum-degree ordering depends on the node numbering: on gmsh's numbering it
-        # fills in 4x more (10x slower) than on a bandwidth-reducing one, so renumber first
-        # (reverse Cuthill-McKee of the node graph, which all four blocks share).
-        key = (J.n, J.hh.nnz, hash(J.hh.indices.tobytes()))
-        if self._order is None or self._order[0] != key:
-            r = reverse_cuthill_mckee(J.hh.tocsr(), symmetric_mode=True)
-            self._order = (key, np.concatenate([r, r + J.n]))
-        p = self._order[1]
+        if not all(_same_pattern(K, J.hh) for K in (J.hA, J.Ah, J.AA)):  # blocks not built by P1System
+            p = _renumbering(J)
+            M = J.full()[p][:, p].tocsc()
+        else:
+            key = (J.n, J.hh.nnz, hash(J.hh.indices.tobytes()))
+            if self._order is None or self._order[0] != key:
+                # where each entry of the four blocks' data lands in the renumbered CSC matrix: found
+                # once per pattern, so that a solve gathers the values instead of stacking and slicing
+                p, nnz = _renumbering(J), J.hh.nnz
+                codes = [sp.csr_matrix((np.arange(k * nnz, (k + 1) * nnz) + 1.0, K.indices, K.indptr), shape=K.shape)
+                         for k, K in enumerate((J.hh, J.hA, J.Ah, J.AA))]
+                P = sp.bmat([codes[:2], codes[2:]], format="csr")[p][:, p].tocsc()
+                self._order = (key, p, P.indices, P.indptr, P.data.astype(np.int64) - 1)
+            _, p, indices, indptr, gather = self._order
+            data = np.concatenate([J.hh.data, J.hA.data, J.Ah.data, J.AA.data])[gather]
+            M = sp.csc_matrix((data, indices, indptr), shape=(2 * J.n, 2 * J.n))
         x = np.empty_like(b)
-        x[p] = spla.spsolve(J.full()[p][:, p].tocsc(), b[p], permc_spec="MMD_AT_PLUS_A")
+        x[p] = spla.splu(M, permc_spec="MMD_AT_PLUS_A").solve(b[p])
         return x
 
     def _hierarchies(self, J: Blocks):
@@ -184,6 +193,20 @@ class LinearSolver:
             self._amg_A = self._amg_h = None
             self._base_its = None
         return x, LinearReport("amg", count[0], r)
+
+
+def _renumbering(J: Blocks) -> np.ndarray:
+    """The direct solver's numbering of the 2n unknowns. SuperLU's minimum-degree ordering depends
+    on the numbering it starts from: on gmsh's it fills in 4x more (10x slower) than on a
+    bandwidth-reducing one. So: reverse Cuthill-McKee of the node graph (which all four blocks
+    share), each node's h and A next to each other (2x2 blocks, which SuperLU's supernodes use)."""
+    r = reverse_cuthill_mckee(J.hh.tocsr(), symmetric_mode=True)
+    return np.column_stack([r, r + J.n]).ravel()
+
+
+def _same_pattern(K, L) -> bool:
+    return (K.indices is L.indices or np.array_equal(K.indices, L.indices)) and \
+        (K.indptr is L.indptr or np.array_equal(K.indptr, L.indptr))
 
 
 def _rs_cycle(K):

@@ -55,6 +55,31 @@ def test_direct_solve_is_independent_of_the_node_numbering(newton_system):
     assert np.allclose(xp, np.concatenate([x[:n][perm], x[n:][perm]]), rtol=0, atol=1e-10 * np.abs(x).max())
 
 
+def test_direct_solve_on_a_changed_system_and_on_blocks_of_different_patterns(newton_system):
+    """The direct solver gathers the values of the shared-pattern blocks into its renumbered matrix
+    (found once per pattern). Against scipy's spsolve of the stacked matrix: for the system, for
+    new values on the same pattern (a second solve with the same solver), and for blocks whose
+    patterns differ (an explicit zero dropped), which take the stacking route."""
+    import scipy.sparse.linalg as spla
+
+    from fem_avalanche.assembly import Blocks
+
+    J, b = newton_system
+    solver = LinearSolver("direct")
+    AA = J.AA.copy()
+    AA.data *= np.linspace(1.0, 2.0, AA.nnz)  # the same pattern, new values
+    scaled = Blocks(J.hh, 2.0 * J.hA, J.Ah, AA)
+    Ah = J.Ah.copy()
+    Ah.data[np.flatnonzero(Ah.data)[:5]] = 0.0
+    Ah.eliminate_zeros()
+    pruned = Blocks(J.hh, J.hA, Ah, J.AA)
+    for system in (J, scaled, pruned):
+        x, rep = solver.solve(system, b)
+        ref = spla.spsolve(system.full().tocsc(), b)
+        assert rep.residual < 1e-12
+        assert np.abs(x - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
 def test_amg_gmres_agrees_with_direct_with_one_or_two_sweeps_on_J_AA(newton_system, monkeypatch):
     """J_AA's symmetric Gauss-Seidel takes two sweeps above SGS_TWO_SWEEPS_RHO; either way the
     solve meets its true residual and agrees with the direct one, and two sweeps leave a
