@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import element_terms, transport_blocks
+from .kernels import element_terms, threads_for, transport_blocks
 from .mesh import Domain
 from .model import Parameters, mobility, reaction_split
 
@@ -145,7 +145,8 @@ class P1System:
         h, A = self.split(u)
         # g, g_h, g_A at the centroids; s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a),
         # the transport test weights (kernels.py)
-        g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
+        with threads_for(self.t.shape[1]):
+            g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
         f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
         Hx = self.Dx @ h
         m = self.mass
@@ -166,8 +167,9 @@ class P1System:
 
         # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
-        d_hh, d_hA = transport_blocks(self._order, self._starts, self.S_area, s, (p.alpha * self.inv_phi) * g,
-                                      g_h / 3.0, g_A / 3.0)
+        with threads_for(self.t.shape[1]):
+            d_hh, d_hA = transport_blocks(self._order, self._starts, self.S_area, s, (p.alpha * self.inv_phi) * g,
+                                          g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
         d_Ah = -q[self.rows] * self.Dx.data

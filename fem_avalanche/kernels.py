@@ -12,10 +12,32 @@ The slots' entry lists come from the sort that builds the pattern (``assembly.P1
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
+import numba
 import numpy as np
 from numba import njit, prange
 
 from .model import mobility
+
+# Below this many elements the kernels run on one thread: a threaded region then saves a fraction
+# of a millisecond and, on a machine whose other core is busy (an ensemble, a second run, a
+# parallel test suite), waits for it, 2-3x the serial time (docs/performance.md).
+SERIAL_BELOW = 20_000
+
+
+@contextmanager
+def threads_for(ne: int):
+    """Run the kernels inside on one thread if the mesh has fewer than SERIAL_BELOW elements."""
+    before = numba.get_num_threads()
+    if ne >= SERIAL_BELOW or before == 1:
+        yield
+        return
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 @njit(parallel=True, cache=True)
