@@ -1,9 +1,15 @@
 import os
 
-import numpy as np
-import pytest
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One test per core (pytest -n 2): each on one thread, as the members of a sweep are, so that
+    # two workers do not wait for each other's threads (the variables reach subprocesses too).
+    for var in ("NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
 
-from fem_avalanche import config
+import numpy as np  # noqa: E402  (after the thread settings, which numpy and numba read at import)
+import pytest  # noqa: E402
+
+from fem_avalanche import config  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MESHES = os.path.join(ROOT, "meshes")

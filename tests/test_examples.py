@@ -93,17 +93,25 @@ def test_toml_examples_load_and_run_shortened(name, tmp_path):
 BENCHMARKS = os.path.join(os.path.dirname(EXAMPLES), "benchmarks")
 
 
-def test_benchmarks_run_small(tmp_path):
-    for script, args, rows in (("step.py", ["--nodes", "3000", "--plain-max", "3000"], 2),
-                               ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", str(tmp_path / "fig3")], 1),
-                               ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", str(tmp_path / "ad")], 1),
-                               ("solitons.py", ["--short", "--out", str(tmp_path / "sol")], 1),
-                               ("planar_front.py", ["--dx-min", "2,1,0.5", "--t-end", "0.5",
-                                                    "--out", str(tmp_path / "pl")], 3)):
-        proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, script), *args], cwd=tmp_path,
-                              capture_output=True, text=True, timeout=300)
-        assert proc.returncode == 0, proc.stderr[-2000:]
-        assert len(proc.stdout.strip().splitlines()) == 1 + rows  # a header, then the rows
+BENCHMARK_RUNS = {  # script, arguments (DIR: the test's directory), rows printed after the header
+    "step": ("step.py", ["--nodes", "3000", "--plain-max", "3000"], 2),
+    "fig3": ("fig3.py", ["--dx", "15", "--t-end", "0.5", "--out", "DIR/fig3"], 1),
+    "fig3-adaptive": ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", "DIR/ad"], 1),
+    "solitons": ("solitons.py", ["--short", "--out", "DIR/sol"], 1),
+    "planar_front": ("planar_front.py", ["--dx-min", "2,1,0.5", "--t-end", "0.5", "--out", "DIR/pl"], 3),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BENCHMARK_RUNS))
+def test_benchmarks_run_small(tmp_path, name):
+    script, args, rows = BENCHMARK_RUNS[name]
+    args = [a.replace("DIR", str(tmp_path)) for a in args]
+    proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, script), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert len(proc.stdout.strip().splitlines()) == 1 + rows  # a header, then the rows
+    if name != "fig3-adaptive":
+        return
     proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, "fig3_observables.py"), str(tmp_path / "ad"),
                            "--times", "0.1,7"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -68,9 +68,10 @@ def test_positivity_and_mass_over_the_quickstart(tmp_path):
 
 def test_structured_and_unstructured_meshes_give_the_same_front_speed(tmp_path):
     speeds = {}
+    # a strip 2 wide (4 cells across): the planar front's speed is that of the quickstart's 4 wide
     for kind, dx in (("rectangle", 0.5), ("unstructured", 0.55)):
         cfg = config.load(os.path.join(EXAMPLES, "quickstart.toml"),
-                          [f'mesh.kind="{kind}"', f"mesh.dx={dx}", "time.t_end=30.0"])
+                          [f'mesh.kind="{kind}"', f"mesh.dx={dx}", "mesh.Ly=2.0", "time.t_end=30.0"])
         speeds[kind] = Simulation(cfg).run(str(tmp_path / kind))["front_speed"]
     assert speeds["rectangle"] > 1.0
     assert abs(speeds["unstructured"] / speeds["rectangle"] - 1) < 0.02, speeds
