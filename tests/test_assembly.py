@@ -113,3 +113,34 @@ def test_fast_step_equals_the_plain_skfem_step():
         if np.abs(du).max() < 1e-13 * np.abs(u).max():
             break
     assert np.abs(fast - u).max() <= 1e-8 * np.abs(u).max()
+
+
+def test_small_and_large_meshes_assemble_the_same_on_one_thread_and_on_two():
+    """The kernels run on one thread below kernels.SERIAL_BELOW elements, and on all of them above;
+    either way F and dF/du are bit for bit those of a one-thread run, and the caller's thread
+    count is left as it was. In a subprocess with two numba threads (a test worker has one)."""
+    import subprocess
+    import sys
+
+    code = """
+import numba, numpy as np
+from fem_avalanche import assembly, kernels, mesh, model
+p = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
+for dx in (1.0, 0.25):  # 2304 and 36 864 elements: one below the threshold, one above
+    S = assembly.P1System(mesh.rectangle(48, 24, dx), p)
+    ne = S.t.shape[1]
+    rng = np.random.default_rng(0)
+    u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) - 0.2])
+    out = {}
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        F, B = S.evaluate(u)
+        assert numba.get_num_threads() == threads
+        out[threads] = np.concatenate([F, B.hh.data, B.hA.data, B.Ah.data, B.AA.data])
+    assert np.array_equal(out[1], out[2]), dx
+    print(ne >= kernels.SERIAL_BELOW)
+"""
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["False", "True"]  # one mesh on each side of the threshold
