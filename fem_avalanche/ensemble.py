@@ -55,7 +55,8 @@ def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, re
     if todo:
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            # the scheduler's HTTP server on a free port: two sweeps at once do not compete for 8787
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
         try:
             with Client(scheduler or cluster) as client:
                 _submit(client, todo, spec, out, retries, progress, as_completed)
