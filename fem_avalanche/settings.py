@@ -258,8 +258,8 @@ class SolverOptions(_Section):
     krylov_forcing: float = doc(1e-2, "the loosest: Newton iteration k solves to max(krylov_rtol, min(this,"
                                       " 0.9 (|R_k| / |R_k-1|)^2)) (Eisenstat-Walker); = krylov_rtol: fixed")
     krylov_maxiter: int = doc(400, "GMRES iteration limit")
-    newton_tol: float = doc(1e-2, "Newton stops when the weighted update (in units of the local error"
-                                  " tolerance) is below this, or is predicted to be")
+    newton_tol: float = doc(0.1, "Newton stops when the weighted update (in units of the local error"
+                                 " tolerance) is below this, or what is left is predicted to be (CVODE: 0.1)")
     newton_max_iter: int = doc(12, "Newton iteration limit (then the step is retried smaller)")
     clip_negative_A: bool = doc(True, "set A = max(A, 0) after each step (the amount is logged as"
                                       " `A_min_raw`)")

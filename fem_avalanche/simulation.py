@@ -179,7 +179,8 @@ class Simulation:
         S = self.system
         state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]),
                       dt_next=float(ck["dt_next"]), steps=int(ck["steps"]), rejected=int(ck["rejected"]),
-                      error=float(ck["error"]))
+                      error=float(ck["error"]), newton_ratio=float(ck.get("newton_ratio", np.inf)),
+                      ratio_age=int(ck.get("ratio_age", 0)))
         if state.u.shape != (2 * S.n,):
             raise InputError(f"{path} has {state.u.shape[0]} unknowns, this mesh {2 * S.n}: not this run's")
         if not self.cfg.time.t_end > state.t * (1 + 1e-12):
@@ -251,6 +252,7 @@ class Simulation:
                             adapt_count=self.adapter.adaptations, adapt_since=since)
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
                             dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
+                            newton_ratio=state.newton_ratio, ratio_age=state.ratio_age,
                             front=tracker.previous if tracker.previous is not None else np.zeros(0),
                             edge=edge.previous if edge.previous is not None else np.zeros(0),
                             entry_t=np.array([e[0] for e in writer.entries]),

@@ -9,8 +9,14 @@ Each step solves, for u = (h, A) at t_{n+1} = t_n + k, with omega = k / k_{n-1},
 u = u_D. The load b(t) is zero unless a ``source`` is given (manufactured solutions).
 Newton uses the exact Jacobian a0 M / k + dF/du, halves the step while the residual
 grows, and stops when the weighted update ||du / (atol + rtol |u|)||_inf <= newton_tol, or when
-the observed contraction theta = |du_k| / |du_k-1| bounds what is left, theta / (1 - theta) |du_k|,
-by newton_tol (the last solve would only confirm it).
+the contraction theta bounds what is left, theta / (1 - theta) |du_k| <= newton_tol (the last
+solve would only confirm it). From the second iteration on theta = |du_k| / |du_k-1|. At the
+first, theta is predicted from the residual's decrease, theta_1 = c |R_1| / |R_0|, with
+c = theta_2 / (|R_1| / |R_0|) observed on a recent step that iterated twice (as CVODE and RADAU5
+carry the contraction over): such a step costs one linear solve. After ``RATIO_STEPS`` steps
+without a new c, a step iterates at least twice to measure it again. Only on closed domains: there
+the mass balance is linear in u and holds exactly after any iterate; with an outflow it holds to
+the Newton residual, which a second iteration makes negligible.
 
 Local error (Milne device): with the quadratic extrapolant u_p through the last three states,
     err ~ r / (1 + r) ||u - u_p||,   r = k (1 + omega) / ((1 + 2 omega)(k + k_{n-1} + k_{n-2})),
@@ -20,6 +26,7 @@ zero-stability bound for increasing steps).
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,6 +45,12 @@ def bdf_coefficients(times) -> tuple[float, float, float]:
         return 1.0, -1.0, 0.0
     w = (times[-1] - times[-2]) / (times[-2] - times[-3])
     return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
+
+
+# A step may skip Newton's second solve (its contraction predicted) only if the prediction's
+# factor c was measured within this many steps: CVODE likewise resets its rate estimate when it
+# refreshes the Jacobian, at most every 20 steps.
+RATIO_STEPS = 20
 
 
 class NewtonError(SolveError):
@@ -71,6 +84,8 @@ class State:
     steps: int = 0
     rejected: int = 0
     error: float = 1.0  # last accepted error estimate, for the PI controller
+    newton_ratio: float = math.inf  # c = theta_2 / (|R_1| / |R_0|) of the last step that iterated twice
+    ratio_age: int = 0  # steps since newton_ratio was measured
 
     @property
     def t(self) -> float:
@@ -176,7 +191,9 @@ class BDF2:
             np.maximum(u[self.system.n:], 0.0, out=u[self.system.n:])
         new = State(times=(state.times + [state.t + dt])[-3:], states=(state.states + [u])[-3:],
                     dt_next=dt_next, steps=state.steps + 1, rejected=state.rejected + rejected,
-                    error=float(err) if np.isfinite(err) and err > 0 else state.error)
+                    error=float(err) if np.isfinite(err) and err > 0 else state.error,
+                    newton_ratio=rep.get("ratio", state.newton_ratio),
+                    ratio_age=0 if "ratio" in rep else state.ratio_age + 1)
         report = StepReport(t=new.t, dt=dt, newton_iterations=rep["newton"], krylov_iterations=rep["krylov"],
                             residuals=rep["residuals"], error=float(err), rejected=rejected,
                             A_min_raw=a_min, seconds=time.perf_counter() - start)
@@ -250,7 +267,7 @@ class BDF2:
         self.linear.new_step(dt)
         R, J = self.residual(u, hist, a0, dt, True)
         residuals = [float(np.linalg.norm(R))]
-        krylov, previous, eta = 0, None, opts.krylov_forcing
+        krylov, previous, eta, ratio = 0, None, opts.krylov_forcing, {}
         for it in range(1, opts.newton_max_iter + 1):
             if it > 1:  # Eisenstat-Walker (choice 2): as tight as the residual's own decrease needs
                 eta = min(opts.krylov_forcing, max(0.9 * (residuals[-1] / residuals[-2]) ** 2, 0.9 * eta**2))
@@ -267,22 +284,34 @@ class BDF2:
                 ok = np.all(np.isfinite(trial)) and trial[: S.n].min() > 0
                 if ok:
                     w = self.weighted_norm(du, trial)
-                    # Converged if this update is below the tolerance, or if the contraction
-                    # theta = |du_k| / |du_k-1| predicts that all later ones add up to less:
-                    # theta / (1 - theta) |du_k| <= tol (so no solve is spent only to confirm).
+                    # Converged if this update is below the tolerance, or if the contraction theta
+                    # predicts that all later ones add up to less: theta / (1 - theta) |du_k| <= tol
+                    # (so no solve is spent only to confirm it).
                     theta = w / previous if previous else 1.0
-                    converged = s == 1.0 and (w <= opts.newton_tol
-                                              or (theta < 1.0 and theta / (1.0 - theta) * w <= opts.newton_tol))
-                    R_t, J_t = self.residual(trial, hist, a0, dt, not converged)
+                    converged = s == 1.0 and (w <= opts.newton_tol or _bounded(theta, w, opts.newton_tol))
+                    predict = (it == 1 and s == 1.0 and not converged and S.closed
+                               and state.ratio_age < RATIO_STEPS and math.isfinite(state.newton_ratio))
+                    R_t, J_t = self.residual(trial, hist, a0, dt, not (converged or predict))
                     r_t = float(np.linalg.norm(R_t))
+                    if predict:  # theta_1 from the residual's decrease, scaled as on the last step
+                        converged = _bounded(state.newton_ratio * r_t / rnorm, w, opts.newton_tol)
                     if r_t < rnorm or converged or s < 1.0 / 8.0:
+                        if J_t is None and not converged:
+                            J_t = self.residual(trial, hist, a0, dt, True)[1]
                         break
                 s *= 0.5
                 if s < 1.0 / 64.0:
                     raise NewtonError(f"Newton line search failed at iteration {it} (residual {rnorm:.3e})")
+            if it == 2 and previous and s == 1.0 and residuals[1] > 0:
+                ratio = dict(ratio=theta * residuals[0] / residuals[1])
             u, R, J = trial, R_t, J_t
             previous = w if s == 1.0 else None
             residuals.append(r_t)
             if converged:
-                return u, dict(newton=it, krylov=krylov, residuals=residuals)
+                return u, dict(newton=it, krylov=krylov, residuals=residuals, **ratio)
         raise NewtonError(f"Newton did not converge in {opts.newton_max_iter} iterations; residuals {residuals}")
+
+
+def _bounded(theta: float, w: float, tol: float) -> bool:
+    """Whether the updates after one of size w, contracting by theta, add up to at most tol."""
+    return theta < 1.0 and theta / (1.0 - theta) * w <= tol

@@ -56,6 +56,38 @@ def test_newton_converges_quadratically():
     assert orders[-1] > 1.8, (r, orders)
 
 
+def test_a_step_of_one_solve_is_newtons_solution_within_newton_tol():
+    """A step accepted after one linear solve (its contraction predicted from the residual's
+    decrease and the last step's) lies within newton_tol of the converged Newton solution."""
+    import dataclasses
+    import math
+
+    from fem_avalanche.timestep import BDF2
+
+    cfg = small_config(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
+                       solver=dict(newton_tol=0.1))
+    sim = Simulation(cfg)
+    st = sim.stepper
+    exact = BDF2(sim.system, cfg.time, dataclasses.replace(cfg.solver, newton_tol=1e-10), u_dirichlet=(1.0, 0.0))
+    state = st.initial_state(sim.initial(sim.domain))
+    one = 0
+    for _ in range(60):
+        new, rep = st.step(state, state.dt_next)
+        if rep.newton_iterations == 1 and rep.rejected == 0:
+            u, _ = exact.solve_step(dataclasses.replace(state, newton_ratio=math.inf), rep.dt)  # no prediction
+            assert st.weighted_norm(new.u - u, u) <= cfg.solver.newton_tol
+            one += 1
+        state = new
+    assert np.isfinite(state.newton_ratio)
+    assert one >= 20  # most steps took one solve
+    for dt in (0.15, 0.2):  # 4-6x the controller's step: one solve would not do
+        u, _ = exact.solve_step(dataclasses.replace(state, newton_ratio=math.inf), dt)
+        blind, _ = st.solve_step(dataclasses.replace(state, newton_ratio=0.0), dt)  # theta_1 = 0: one solve
+        assert st.weighted_norm(blind - u, u) > cfg.solver.newton_tol
+        predicted, rep = st.solve_step(state, dt)
+        assert rep["newton"] > 1 and st.weighted_norm(predicted - u, u) <= cfg.solver.newton_tol
+
+
 def test_positivity_and_mass_over_the_quickstart(tmp_path):
     cfg = config.load(os.path.join(EXAMPLES, "quickstart.toml"), ["time.t_end=20.0"])
     Simulation(cfg).run(str(tmp_path))
