@@ -175,7 +175,11 @@ class Adapter:
         for _ in range(MAX_LEVEL_PASSES):
             p, t = mesh.p, mesh.t
             hT = element_sizes(p, t)
-            mark = hT > 1.05 * np.maximum(self.target(p[:, t].mean(1), core_tree), self.dx_fine)
+            # elements already at the finest size cannot be marked: the size field is asked
+            # only for the others (most of the elements, in the fine band, are not)
+            e = np.flatnonzero(hT > 1.05 * self.dx_fine)
+            mark = np.zeros(t.shape[1], bool)
+            mark[e] = hT[e] > 1.05 * np.maximum(self.target(p[:, t[:, e]].mean(1), core_tree), self.dx_fine)
             if not mark.any():
                 break
             if p.shape[1] + 1.5 * mark.sum() > limit:  # each refined element adds about 1.5 nodes
