@@ -29,7 +29,10 @@ so the mass sum_i m_i h_i is kept to round-off and a flat (static) deposit is no
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 from skfem import MeshTri
 
@@ -72,6 +75,29 @@ def element_gradients(p: np.ndarray, t: np.ndarray, f: np.ndarray) -> np.ndarray
     gx = ((fb - fa) * (c[1] - a[1]) - (fc - fa) * (b[1] - a[1])) / det
     gy = ((fc - fa) * (b[0] - a[0]) - (fb - fa) * (c[0] - a[0])) / det
     return np.hypot(gx, gy)
+
+
+@njit(cache=True)
+def _any_marked(p, t, elements, h, A, A_above, grad_h, grad_A):
+    """Whether ``Adapter.marked`` marks any of the elements: the same tests, in the same floating
+    point operations as ``element_gradients``, stopping at the first (one pass, no temporaries)."""
+    for k in elements:
+        i, j, m = t[0, k], t[1, k], t[2, k]
+        a_el = max(A[i], max(A[j], A[m]))
+        if A_above > 0 and a_el > A_above:
+            return True
+        if a_el <= FLUIDIZED:
+            continue
+        bx, by = p[0, j] - p[0, i], p[1, j] - p[1, i]
+        cx, cy = p[0, m] - p[0, i], p[1, m] - p[1, i]
+        det = bx * cy - cx * by
+        for limit, f in ((grad_h, h), (grad_A, A)):
+            if limit > 0:
+                gx = ((f[j] - f[i]) * cy - (f[m] - f[i]) * by) / det
+                gy = ((f[m] - f[i]) * bx - (f[j] - f[i]) * cx) / det
+                if math.hypot(gx, gy) > limit:
+                    return True
+    return False
 
 
 def base_domain(mesh_settings, adapt: AdaptSettings) -> Domain:
@@ -140,8 +166,10 @@ class Adapter:
             t = domain.mesh.t
             d, _ = self._core_tree.query(self._wrap(domain.mesh.p[:, t].mean(1)).T,
                                          distance_upper_bound=self.s.trigger * self.s.buffer)
-            self._safe = (domain, np.isfinite(d))
-        return self.marked(domain, u, among=~self._safe[1]).shape[1] > 0
+            self._safe = (domain, np.flatnonzero(~np.isfinite(d)))
+        s, n = self.s, domain.ndof
+        return bool(_any_marked(domain.mesh.p, domain.mesh.t, self._safe[1], u[:n][domain.dof], u[n:][domain.dof],
+                                float(s.A_above), float(s.grad_h), float(s.grad_A)))
 
     @property
     def core(self) -> np.ndarray | None:
@@ -151,7 +179,7 @@ class Adapter:
     def core(self, core: np.ndarray | None) -> None:
         self._core = core
         self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
-        self._safe = None  # (domain, its elements within trigger x buffer of the core), for ``due``
+        self._safe = None  # (domain, its elements farther than trigger x buffer from the core), for ``due``
 
     # -- how --------------------------------------------------------------------------------
     def target(self, pts: np.ndarray, core_tree: cKDTree | None) -> np.ndarray:

@@ -102,6 +102,45 @@ def test_size_field_is_met_and_coarsening_follows_the_front():
     assert h2[np.abs(c2[0] - 15.0) < 1].min() >= 2.0 and h2[np.abs(c2[0] - 45.0) < 1].max() <= 0.5 * 1.05
 
 
+@pytest.mark.parametrize("criteria", [dict(grad_h=0.05, grad_A=0.02), dict(grad_h=0.1, grad_A=0.0, A_above=0.3)])
+def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
+    """``Adapter.due`` asks a compiled one-pass kernel whether any element outside the safe zone
+    is marked: it must answer as ``marked`` does, on random states and element sets, and at
+    the edges: a gradient equal to its threshold, A equal to the fluidized level."""
+    import dataclasses
+
+    from fem_avalanche.adapt import FLUIDIZED, _any_marked, element_gradients
+
+    base = M.rectangle(40.0, 8.0, 2.0)
+    ad = Adapter(base, AdaptSettings(**{**ADAPT, **criteria}))
+    dom = ad.adapted(base, Initial(x_center=20.0, width=10.0)(base))
+    p, t, ne, n = dom.mesh.p, dom.mesh.t, dom.mesh.t.shape[1], dom.ndof
+
+    def agree(u, among, s):
+        ad.s = s
+        mask = np.zeros(ne, bool)
+        mask[among] = True
+        expected = ad.marked(dom, u, among=mask).shape[1] > 0
+        got = _any_marked(p, t, among, u[:n][dom.dof], u[n:][dom.dof], float(s.A_above), float(s.grad_h),
+                          float(s.grad_A))
+        assert got == expected
+        return expected
+
+    s0, answers = ad.s, set()
+    for _ in range(40):
+        u = np.concatenate([1.0 + rng.random(n), np.where(rng.random(n) < 0.5, 0.0, rng.random(n))])
+        u[n:] *= rng.choice([1e-4, 0.01, 1.0])  # all static, barely moving, or fluid
+        among = np.flatnonzero(rng.random(ne) < rng.choice([0.0, 0.002, 0.05, 1.0]))
+        answers.add(agree(u, among, s0))
+    assert answers == {True, False}
+    u = np.concatenate([1.0 + rng.random(n), rng.random(n)])
+    every = np.arange(ne)
+    top = element_gradients(p, t, u[:n][dom.dof]).max()  # threshold = the largest gradient: none exceeds it
+    assert not agree(u, every, dataclasses.replace(s0, grad_h=float(top), grad_A=0.0, A_above=0.0))
+    u[n:] = np.where(u[n:] < 0.5, 0.0, FLUIDIZED)  # A at the fluidized level: nothing counts as moving
+    assert not agree(u, every, dataclasses.replace(s0, grad_h=1e-9, A_above=0.0))
+
+
 def test_locate_agrees_with_matplotlibs_trifinder_on_nodes_inside_and_outside(rng):
     """Points on nodes of the mesh, inside elements and outside it: each lies in the element
     found (or is reported outside), with the barycentric weights that rebuild it, as matplotlib's
