@@ -185,10 +185,11 @@ class Adapter:
     def target(self, pts: np.ndarray, core_tree: cKDTree | None) -> np.ndarray:
         """The size field s at the points (2, k), for the marked centroids in ``core_tree``."""
         s = self.s
-        out = np.full(pts.shape[1], max(s.dx_max, self.base_size))
-        if core_tree is None:
+        coarse = max(s.dx_max, self.base_size)
+        out = np.full(pts.shape[1], coarse)
+        if core_tree is None or not pts.shape[1]:
             return out
-        far = s.buffer + (out[0] - s.dx_min) / s.grading
+        far = s.buffer + (coarse - s.dx_min) / s.grading
         d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far)
         near = np.isfinite(d)
         out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))

@@ -141,6 +141,14 @@ def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
     assert not agree(u, every, dataclasses.replace(s0, grad_h=1e-9, A_above=0.0))
 
 
+def test_dx_min_at_the_base_size_leaves_the_base_mesh():
+    """dx_min = dx_max: every element is already at the finest size; the base comes back unchanged."""
+    base = M.rectangle(40.0, 8.0, 2.0)
+    ad = Adapter(base, AdaptSettings(**{**ADAPT, "dx_min": 2.0}))
+    dom = ad.adapted(base, Initial(x_center=20.0, width=10.0)(base))
+    assert np.array_equal(dom.mesh.p, base.mesh.p) and np.array_equal(dom.mesh.t, base.mesh.t)
+
+
 def test_locate_agrees_with_matplotlibs_trifinder_on_nodes_inside_and_outside(rng):
     """Points on nodes of the mesh, inside elements and outside it: each lies in the element
     found (or is reported outside), with the barycentric weights that rebuild it, as matplotlib's
