@@ -79,7 +79,7 @@ def element_gradients(p: np.ndarray, t: np.ndarray, f: np.ndarray) -> np.ndarray
 
 @njit(cache=True)
 def _any_marked(p, t, elements, h, A, A_above, grad_h, grad_A):
-    """Whether ``Adapter.marked`` marks any of the elements: the same tests, in the same floating
+    """Whether ``Adapter.marks`` marks any of the elements: the same tests, in the same floating
     point operations as ``element_gradients``, stopping at the first (one pass, no temporaries)."""
     for k in elements:
         i, j, m = t[0, k], t[1, k], t[2, k]
@@ -134,8 +134,8 @@ class Adapter:
         self._tags = self._base_tag_segments()
 
     # -- when -------------------------------------------------------------------------------
-    def marked(self, domain: Domain, u: np.ndarray, among: np.ndarray | None = None) -> np.ndarray:
-        """Centroids (2, k) of the elements the criteria mark (of those in the mask ``among``)."""
+    def marks(self, domain: Domain, u: np.ndarray) -> np.ndarray:
+        """The elements the criteria mark (a mask)."""
         s, mesh, n = self.s, domain.mesh, domain.ndof
         h, A = u[:n][domain.dof], u[n:][domain.dof]
         p, t = mesh.p, mesh.t
@@ -144,14 +144,16 @@ class Adapter:
         # its roughness (initial noise would otherwise mark it at every level of refinement).
         fluid = A_el > FLUIDIZED
         mark = A_el > s.A_above if s.A_above > 0 else np.zeros(t.shape[1], bool)
-        if among is not None:
-            mark &= among
-            fluid &= among
         e = np.flatnonzero(fluid)  # the gradients only where they can mark
         for limit, f in ((s.grad_h, h), (s.grad_A, A)):
             if limit > 0 and len(e):
                 mark[e[element_gradients(p, t[:, e], f) > limit]] = True
-        return p[:, t[:, mark]].mean(1)
+        return mark
+
+    def marked(self, domain: Domain, u: np.ndarray) -> np.ndarray:
+        """Centroids (2, k) of the elements the criteria mark."""
+        p, t = domain.mesh.p, domain.mesh.t
+        return p[:, t[:, self.marks(domain, u)]].mean(1)
 
     def due(self, domain: Domain, u: np.ndarray, steps_since: int) -> bool:
         """Whether to adapt now: every ``interval`` steps, or (automatic) when a marked element lies

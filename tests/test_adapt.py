@@ -105,7 +105,7 @@ def test_size_field_is_met_and_coarsening_follows_the_front():
 @pytest.mark.parametrize("criteria", [dict(grad_h=0.05, grad_A=0.02), dict(grad_h=0.1, grad_A=0.0, A_above=0.3)])
 def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
     """``Adapter.due`` asks a compiled one-pass kernel whether any element outside the safe zone
-    is marked: it must answer as ``marked`` does, on random states and element sets, and at
+    is marked: it must answer as ``marks`` does, on random states and element sets, and at
     the edges: a gradient equal to its threshold, A equal to the fluidized level."""
     import dataclasses
 
@@ -118,9 +118,7 @@ def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
 
     def agree(u, among, s):
         ad.s = s
-        mask = np.zeros(ne, bool)
-        mask[among] = True
-        expected = ad.marked(dom, u, among=mask).shape[1] > 0
+        expected = bool(ad.marks(dom, u)[among].any())
         got = _any_marked(p, t, among, u[:n][dom.dof], u[n:][dom.dof], float(s.A_above), float(s.grad_h),
                           float(s.grad_A))
         assert got == expected
