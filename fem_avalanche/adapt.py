@@ -253,8 +253,7 @@ class Adapter:
         """Elements of ``mesh`` whose seam facet must be split too, so that both images match."""
         x0, x1, y0, y1 = self.base.bbox
         tol = 1e-8 * max(x1 - x0, y1 - y0)
-        extra = []
-        bf = mesh.boundary_facets()
+        extra, bf = [], None
         for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
             if "xy"[k] not in self.base.periodic:
                 continue
@@ -267,6 +266,8 @@ class Adapter:
                 missing = a[near > tol]
                 if not len(missing):
                     continue
+                if bf is None:  # built only when needed: it costs the facet-to-element map
+                    bf = mesh.boundary_facets()
                 f = bf[np.all(np.abs(mesh.p[k, mesh.facets[:, bf]] - v) < tol, axis=0)]
                 ends = np.sort(mesh.p[o, mesh.facets[:, f]], axis=0)
                 for y in missing:
