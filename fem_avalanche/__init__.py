@@ -14,7 +14,7 @@ Parameters())`` -> ``BDF2(system, TimeOptions(), SolverOptions())`` -> ``advance
 Adaptive meshes: ``Adapter(base, AdaptSettings(...)).adapted(domain, u)`` and ``Transfer(old, new)``.
 """
 from . import chutes, plots, settings
-from .adapt import Adapter, AdaptError, Transfer
+from .adapt import Adapter, AdaptError
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .branches import both_members, branch_of
@@ -38,6 +38,7 @@ from .soliton import (
 from .stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
 from .stability import analyze as analyze_stability
 from .timestep import BDF2, State, StepReport, TimeStepError
+from .transfer import Transfer
 
 __version__ = "0.1.0"
 

@@ -17,15 +17,8 @@ until both images of the seam carry the same nodes. Boundary tags pass to the fa
 a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
 base mesh's polygon).
 
-Transfer (``transfer``): P1 interpolation at the new nodes, written v_a + l_b (v_b - v_a) +
-l_c (v_c - v_a) so that a constant is copied bit for bit, and a node that coincides with an old
-one copies its value. Interpolation keeps A >= 0 (a convex combination). Where the meshes are not
-nested it changes the integral of h; the defect D is added back at the interpolated dofs, in
-proportion to the variation of h about them (m_i the lumped masses):
-
-    h_i += D w_i / sum_j m_j w_j,   w_i = max - min of old h over the old element(s) at dof i,
-
-so the mass sum_i m_i h_i is kept to round-off and a flat (static) deposit is not touched.
+The size field also keeps, where asked (``keep_sizes``), the sizes at which a coarsening would
+have changed the fields by more than adapt.transfer_tol (the transfer of states: transfer.py).
 """
 from __future__ import annotations
 
@@ -37,7 +30,6 @@ from scipy.spatial import cKDTree
 from skfem import MeshTri
 
 from .errors import SolveError
-from .locate import element_of_node, locate
 from .mesh import Domain, MeshError, _make_domain, check_size
 from .settings import AdaptSettings
 
@@ -130,6 +122,7 @@ class Adapter:
         self.levels = max(0, int(np.ceil(np.log2(self.base_size / settings.dx_min) - 0.05)))
         self.dx_fine = self.base_size / 2**self.levels  # what dx_min becomes on this base
         self.core = None  # marked-element centroids the current mesh was made for
+        self.keep = np.zeros((3, 0))  # (x, y, size): where a coarsening would change the fields too much
         self.adaptations = 0
         self._tags = self._base_tag_segments()
 
@@ -183,23 +176,44 @@ class Adapter:
         self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
         self._safe = None  # (domain, its elements farther than trigger x buffer from the core), for ``due``
 
+    @property
+    def keep(self) -> np.ndarray:
+        return self._keep
+
+    @keep.setter
+    def keep(self, keep: np.ndarray) -> None:
+        self._keep = np.asarray(keep, float).reshape(3, -1)
+        self._keep_tree = self._tree(self._keep[:2]) if self._keep.shape[1] else None
+
+    def keep_sizes(self, pts: np.ndarray, sizes: np.ndarray) -> None:
+        """From now on, the mesh is nowhere coarser than ``sizes`` at the points (2, k), graded around them."""
+        self.keep = np.concatenate([self.keep, np.vstack([pts, sizes])], axis=1)
+
     # -- how --------------------------------------------------------------------------------
     def target(self, pts: np.ndarray, core_tree: cKDTree | None) -> np.ndarray:
-        """The size field s at the points (2, k), for the marked centroids in ``core_tree``."""
+        """The size field s at the points (2, k), for the marked centroids in ``core_tree`` and
+        the kept sizes (``keep_sizes``)."""
         s = self.s
         coarse = max(s.dx_max, self.base_size)
         out = np.full(pts.shape[1], coarse)
-        if core_tree is None or not pts.shape[1]:
+        if not pts.shape[1]:
             return out
-        far = s.buffer + (coarse - s.dx_min) / s.grading
-        d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far)
-        near = np.isfinite(d)
-        out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))
+        if core_tree is not None:
+            far = s.buffer + (coarse - s.dx_min) / s.grading
+            d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far)
+            near = np.isfinite(d)
+            out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))
+        if self._keep_tree is not None:  # s <= size_k + grading d_k at the nearest kept point k
+            reach = (coarse - self.keep[2].min()) / s.grading
+            d, k = self._keep_tree.query(self._wrap(pts).T, distance_upper_bound=reach)
+            near = np.isfinite(d)
+            out[near] = np.minimum(out[near], self.keep[2, k[near]] + s.grading * d[near])
         return out
 
-    def adapted(self, domain: Domain, u: np.ndarray) -> Domain:
-        """A new mesh made for the state u (dof values on ``domain``): the base refined to the size field."""
-        core = self.marked(domain, u)
+    def adapted(self, domain: Domain, u: np.ndarray, again: bool = False) -> Domain:
+        """A new mesh made for the state u (dof values on ``domain``): the base refined to the size
+        field. ``again``: remade for the same marked elements as the last one (after ``keep_sizes``)."""
+        core = self.core if again and self.core is not None else self.marked(domain, u)
         core_tree = self._tree(core) if core.shape[1] else None  # once for all the passes
         mesh = MeshTri(self.base.mesh.p, self.base.mesh.t)
         limit = self.s.max_nodes
@@ -219,7 +233,7 @@ class Adapter:
             check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
             mesh = self._refine(mesh, mark)
         self.core = core
-        self.adaptations += 1
+        self.adaptations += 0 if again else 1
         return self.domain_of(mesh.p, mesh.t)
 
     def domain_of(self, p: np.ndarray, t: np.ndarray) -> Domain:
@@ -307,74 +321,3 @@ class Adapter:
         on = dist[np.arange(len(bf)), best] < 1e-8 * max(x1 - x0, y1 - y0)
         tag = names[cand[np.arange(len(bf)), best]]
         return {name: e[:, on & (tag == name)].T for name in np.unique(tag[on])}
-
-
-class Transfer:
-    """The map of states from the dofs of ``old`` to those of ``new`` (module docstring): the points
-    are located once, then ``T(u, old_mass, new_mass, held)`` maps each state of the history."""
-
-    def __init__(self, old: Domain, new: Domain):
-        self.old, self.new = old, new
-        pts = new.dof_coords
-        elem, w = locate(old.mesh, pts)
-        lost = elem < 0
-        if lost.any():  # a node on the boundary that round-off put outside: its nearest old node
-            _, near = cKDTree(old.mesh.p.T).query(pts[:, lost].T)
-            elem[lost] = element_of_node(old.mesh, near)
-            w[:, lost] = (old.mesh.t[:, elem[lost]] == near).astype(float)
-        self.w, self.corners = w, old.dof[old.mesh.t[:, elem]]  # (3, n_new) weights and old dofs
-        self.copy = w.max(0) > 1.0 - 1e-10
-        self.pick_node = old.mesh.t[w.argmax(0), elem]
-        self.pick = old.dof[self.pick_node]
-
-    def __call__(self, u: np.ndarray, old_mass: np.ndarray, new_mass: np.ndarray,
-                 held: np.ndarray | None = None) -> np.ndarray:
-        """u = (h, A) on the new dofs, the mass of h kept; ``held``: new dofs not to correct (inflow)."""
-        old, w, copy = self.old, self.w, self.copy
-        n_old, n_new = old.ndof, self.new.ndof
-        out = np.empty(2 * n_new)
-        for off_old, off_new in ((0, 0), (n_old, n_new)):
-            v = u[off_old:off_old + n_old][self.corners]
-            val = v[0] + w[1] * (v[1] - v[0]) + w[2] * (v[2] - v[0])
-            val[copy] = u[off_old + self.pick[copy]]
-            out[off_new:off_new + n_new] = val
-        if not np.all(np.isfinite(out)):
-            raise AdaptError("the transfer to the adapted mesh produced non-finite values")
-        # the variation of old h over the element of each point (about an old node: all its elements)
-        v = u[:n_old][self.corners]
-        h_old = u[:n_old][old.dof[old.mesh.t]]
-        around = np.zeros(old.mesh.p.shape[1])
-        np.maximum.at(around, old.mesh.t, np.broadcast_to(h_old.max(0) - h_old.min(0), old.mesh.t.shape))
-        h_var = np.where(copy, around[self.pick_node], v.max(0) - v.min(0))
-        h = out[:n_new]
-        if held is not None and len(held):
-            h_var[held] = 0.0
-        defect = float(old_mass @ u[:n_old]) - float(new_mass @ h)
-        weight = float(new_mass @ h_var)
-        if defect and weight > 0:
-            h += defect * h_var / weight
-        if h.min() <= 0:
-            raise AdaptError(f"the transfer to the adapted mesh made h <= 0 ({h.min():.3g})")
-        return out
-
-
-def transfer(old: Domain, new: Domain, u: np.ndarray, old_mass: np.ndarray, new_mass: np.ndarray,
-             held: np.ndarray | None = None) -> np.ndarray:
-    """One state u = (h, A) from the dofs of ``old`` to those of ``new`` (``Transfer``)."""
-    return Transfer(old, new)(u, old_mass, new_mass, held)
-
-
-def transfer_error(old: Domain, new: Domain, u_old: np.ndarray, u_new: np.ndarray, atol: float,
-                   rtol: float) -> float:
-    """What a transfer changed, in the step error's units: max over the old dofs of
-    |u_new(x) - u_old(x)| / (atol + rtol |u_old|), u_new interpolated at the old dofs (0 where the
-    new mesh contains the old one's function exactly)."""
-    elem, w = locate(new.mesh, old.dof_coords)
-    ok = elem >= 0
-    out = 0.0
-    for off_old, off_new, n_old, n_new in ((0, 0, old.ndof, new.ndof), (old.ndof, new.ndof, old.ndof, new.ndof)):
-        v = u_new[off_new:off_new + n_new][new.dof[new.mesh.t[:, elem[ok]]]]
-        back = (w[:, ok] * v).sum(0)
-        ref = u_old[off_old:off_old + n_old][ok]
-        out = max(out, float(np.max(np.abs(back - ref) / (atol + rtol * np.abs(ref)), initial=0.0)))
-    return out

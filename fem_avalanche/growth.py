@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adapt import Adapter, Transfer
+from .adapt import Adapter
 from .analysis import FrontTracker, fit_slope, sampling_matrix
 from .assembly import P1System
 from .errors import SolveError
@@ -34,6 +34,7 @@ from .settings import AdaptSettings, SolverOptions, TimeOptions
 from .stability import TransverseStability
 from .steady import Soliton
 from .timestep import BDF2
+from .transfer import Transfer
 
 
 class GrowthError(SolveError):

@@ -319,6 +319,9 @@ class AdaptSettings(_Section):
     interval: int = doc(0, "steps between adaptations; 0: automatic, when the marked region has moved"
                            " `trigger` x buffer from where the mesh was made for it")
     trigger: float = doc(0.5, "fraction of the buffer used up that triggers an automatic adaptation")
+    transfer_tol: float = doc(1.0, "largest change of h or A at an old node that a new mesh may make, in the"
+                                   " step error's units (du / (atol + rtol u), in size); where coarsening would"
+                                   " change more, the old size is kept from then on (0: off)")
     max_nodes: int = doc(2_000_000, "largest adaptive mesh; beyond it the run stops (exit 1, restartable)")
 
     def check(self):
@@ -328,7 +331,7 @@ class AdaptSettings(_Section):
                  f" {self.dx_min}")
         _require(self.dx_max / self.dx_min <= 2.0**12, "adapt.dx_min", f"gives more than 12 levels below dx_max"
                  f" = {self.dx_max}, got {self.dx_min}")
-        for k in ("grad_h", "grad_A", "A_above"):
+        for k in ("grad_h", "grad_A", "A_above", "transfer_tol"):
             _require(getattr(self, k) >= 0, f"adapt.{k}", f"must be >= 0 (0: off), got {getattr(self, k)}")
         if self.enabled:
             _require(self.grad_h > 0 or self.grad_A > 0 or self.A_above > 0, "adapt.grad_h",

@@ -19,7 +19,7 @@ import numpy as np
 from . import config as config_mod
 from . import fields as fields_mod
 from . import mesh as mesh_mod
-from .adapt import Adapter, AdaptError, Transfer, base_domain, transfer_error
+from .adapt import Adapter, AdaptError, base_domain
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
 from .assembly import P1System
 from .config import Config
@@ -42,6 +42,7 @@ from .output import (
     write_csv,
 )
 from .timestep import BDF2, State, TimeStepError, bdf_coefficients
+from .transfer import Transfer, dof_sizes, transfer_errors
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
            "h_min", "h_max", "A_max", "A_min_raw",
@@ -52,6 +53,7 @@ COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass
 
 ADAPTATIONS = "adaptations.csv"  # one row per mesh adaptation of an adaptive run
 ADAPT_COLUMNS = ["t", "step", "nodes_before", "nodes", "transfer_error", "seconds"]
+KEEP_PASSES = 3  # meshes made again with kept sizes, at most, per adaptation
 
 
 class RunError(SolveError):
@@ -94,20 +96,27 @@ class Simulation:
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
 
     def _adapt(self, state: State) -> tuple[State, dict]:
-        """The state (all its BDF2 history) on a mesh adapted to it, mass kept (adapt.Transfer), and
-        the row of adaptations.csv."""
+        """The state (all its BDF2 history) on a mesh adapted to it, mass kept (transfer.Transfer), and
+        the row of adaptations.csv. Where the new mesh changes h or A at an old dof by more than
+        adapt.transfer_tol, the old size there is kept (Adapter.keep_sizes) and the mesh made again."""
         start = time.perf_counter()
         old, S_old = self.domain, self.system
+        opts, tol = self.cfg.time, self.cfg.adapt.transfer_tol
         new = self.adapter.adapted(old, state.u)
-        self._build(new)
-        S = self.system
-        T = Transfer(old, new)
-        states = [self.stepper.apply_dirichlet_values(T(u, S_old.mass, S.mass, held=S.dirichlet))
-                  for u in state.states]
-        opts = self.cfg.time
+        for attempt in range(KEEP_PASSES + 1):
+            self._build(new)
+            S = self.system
+            T = Transfer(old, new)
+            states = [self.stepper.apply_dirichlet_values(T(u, S_old.mass, S.mass, held=S.dirichlet))
+                      for u in state.states]
+            err = transfer_errors(old, new, state.u, states[-1], opts.atol, opts.rtol)
+            bad = err > tol
+            if not tol or not bad.any() or attempt == KEEP_PASSES:
+                break
+            self.adapter.keep_sizes(old.dof_coords[:, bad], dof_sizes(old)[bad])
+            new = self.adapter.adapted(old, state.u, again=True)
         row = dict(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
-                   transfer_error=transfer_error(old, new, state.u, states[-1], opts.atol, opts.rtol),
-                   seconds=time.perf_counter() - start)
+                   transfer_error=float(err.max(initial=0.0)), seconds=time.perf_counter() - start)
         return dataclasses.replace(state, states=states), row
 
     def _initial_state(self) -> np.ndarray:
@@ -176,6 +185,7 @@ class Simulation:
                 raise InputError(f"{path}: its adaptive mesh is not one of this base mesh ({exc})") from None
             self._build(domain)
             self.adapter.core, self.adapter.adaptations = ck["adapt_core"], int(ck["adapt_count"])
+            self.adapter.keep = ck.get("adapt_keep", np.zeros((3, 0)))  # older checkpoints kept none
         S = self.system
         state = State(times=[float(t) for t in ck["times"]], states=list(ck["states"]),
                       dt_next=float(ck["dt_next"]), steps=int(ck["steps"]), rejected=int(ck["rejected"]),
@@ -249,7 +259,7 @@ class Simulation:
             if self.adapter is not None:
                 core = self.adapter.core if self.adapter.core is not None else np.zeros((2, 0))
                 mesh = dict(mesh_p=self.domain.mesh.p, mesh_t=self.domain.mesh.t, adapt_core=core,
-                            adapt_count=self.adapter.adaptations, adapt_since=since)
+                            adapt_keep=self.adapter.keep, adapt_count=self.adapter.adaptations, adapt_since=since)
             save_checkpoint(out_dir, times=np.array(state.times), states=np.array(state.states),
                             dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
                             newton_ratio=state.newton_ratio, ratio_age=state.ratio_age,

@@ -1,6 +1,7 @@
 """Adaptive meshes (adapt.py): conforming, non-obtuse, matched seams, tags kept; the transfer
 keeps mass and A >= 0 and leaves a flat deposit alone; adaptive runs conserve mass with both
 solvers and restart exactly."""
+import csv
 import glob
 import os
 
@@ -10,13 +11,14 @@ import pytest
 
 from fem_avalanche import mesh as M
 from fem_avalanche import render
-from fem_avalanche.adapt import Adapter, element_sizes, transfer
+from fem_avalanche.adapt import Adapter, element_sizes
 from fem_avalanche.analysis import sampling_matrix
 from fem_avalanche.assembly import P1System
 from fem_avalanche.locate import locate
 from fem_avalanche.output import read_diagnostics
 from fem_avalanche.settings import AdaptSettings, Initial, Parameters
 from fem_avalanche.simulation import Simulation
+from fem_avalanche.transfer import transfer
 
 from conftest import MESHES, small_config
 
@@ -238,6 +240,32 @@ def test_adaptive_restart_repeats_the_run(tmp_path):
     a = read_diagnostics(os.path.join(part, "diagnostics.csv"))
     b = read_diagnostics(os.path.join(str(tmp_path / "whole"), "diagnostics.csv"))
     np.testing.assert_array_equal(a["nodes"], b["nodes"])
+
+
+def test_coarsening_never_changes_the_fields_by_more_than_transfer_tol(tmp_path):
+    """A rough deposit (noise 0.2) that the front leaves behind is coarsened: without the check a
+    transfer changes h by several times the step's tolerance; with it (the default, 1) by at most
+    that, the old sizes kept where needed. A restart carries the kept sizes and repeats the run."""
+    def errors(out):
+        with open(os.path.join(out, "adaptations.csv")) as f:
+            return np.array([float(r["transfer_error"]) for r in csv.DictReader(f)])
+
+    rough = adaptive_config(initial=dict(noise=0.2))
+    off = str(tmp_path / "off")
+    Simulation(rough.updated(adapt=dict(transfer_tol=0.0))).run(off)
+    assert errors(off).max() > 2.0
+    on = str(tmp_path / "on")
+    whole = Simulation(rough)
+    whole.run(on)
+    assert errors(on).max() <= 1.0 and whole.adapter.keep.shape[1] > 0
+    part = str(tmp_path / "part")
+    first = Simulation(rough.updated(time=dict(t_end=2.0)))
+    first.run(part)
+    assert first.adapter.keep.shape[1] > 0  # the checkpoint at t = 2 has kept sizes to carry
+    again = Simulation(rough)
+    again.run(part, restart=True)
+    np.testing.assert_array_equal(again.adapter.keep, whole.adapter.keep)
+    np.testing.assert_allclose(again.state.u, whole.state.u, rtol=0, atol=1e-12)
 
 
 def test_adaptive_run_matches_the_uniform_fine_run(tmp_path):
