@@ -92,12 +92,6 @@ def transfer_errors(old: Domain, new: Domain, u_old: np.ndarray, u_new: np.ndarr
     return out
 
 
-def transfer_error(old: Domain, new: Domain, u_old: np.ndarray, u_new: np.ndarray, atol: float,
-                   rtol: float) -> float:
-    """The largest of ``transfer_errors``."""
-    return float(transfer_errors(old, new, u_old, u_new, atol, rtol).max(initial=0.0))
-
-
 def dof_sizes(domain: Domain) -> np.ndarray:
     """The size h_T = sqrt(2 |T|) of the smallest element at each dof."""
     mesh = domain.mesh
