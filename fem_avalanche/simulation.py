@@ -248,6 +248,8 @@ class Simulation:
             os.unlink(stale)
         latest = [state]  # the last accepted state, whatever stops the run
         adaptations = []
+        if self.adapter is not None and not restart:  # a new run: no rows from an earlier one
+            write_csv(os.path.join(out_dir, ADAPTATIONS), adaptations, ADAPT_COLUMNS)
         if restart and os.path.exists(os.path.join(out_dir, ADAPTATIONS)):
             with open(os.path.join(out_dir, ADAPTATIONS)) as f:
                 adaptations = [r for r in csv.DictReader(f) if int(r["step"]) <= state.steps]
@@ -360,4 +362,13 @@ class Simulation:
                     newton_per_step=float(np.mean(d["newton_iterations"])) if len(d["t"]) else 0.0,
                     krylov_per_step=float(np.mean(d["krylov_iterations"])) if len(d["t"]) else 0.0,
                     wall_seconds=float(d["wall_seconds"][-1]) if len(d["t"]) else 0.0,
-                    mesh=self.domain.describe(), out_dir=out_dir)
+                    mesh=self.domain.describe(), out_dir=out_dir, **self._adaptations(out_dir))
+
+    def _adaptations(self, out_dir: str) -> dict:
+        """For an adaptive run: how many meshes were made, and the largest transfer error."""
+        path = os.path.join(out_dir, ADAPTATIONS)
+        if self.adapter is None or not os.path.exists(path):
+            return {}
+        with open(path) as f:
+            errors = [float(r["transfer_error"]) for r in csv.DictReader(f)]
+        return dict(adaptations=len(errors), transfer_error_max=max(errors, default=0.0))

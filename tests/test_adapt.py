@@ -252,12 +252,13 @@ def test_coarsening_never_changes_the_fields_by_more_than_transfer_tol(tmp_path)
 
     rough = adaptive_config(initial=dict(noise=0.2))
     off = str(tmp_path / "off")
-    Simulation(rough.updated(adapt=dict(transfer_tol=0.0))).run(off)
-    assert errors(off).max() > 2.0
+    summary = Simulation(rough.updated(adapt=dict(transfer_tol=0.0))).run(off)
+    assert errors(off).max() > 2.0 and summary["transfer_error_max"] == errors(off).max()
     on = str(tmp_path / "on")
     whole = Simulation(rough)
-    whole.run(on)
+    summary = whole.run(on)
     assert errors(on).max() <= 1.0 and whole.adapter.keep.shape[1] > 0
+    assert summary["adaptations"] == len(errors(on)) and summary["transfer_error_max"] == errors(on).max()
     part = str(tmp_path / "part")
     first = Simulation(rough.updated(time=dict(t_end=2.0)))
     first.run(part)
@@ -310,3 +311,23 @@ def test_planar_front_speed_converges_and_the_adaptive_mesh_adds_no_error(tmp_pa
     assert 1.0 < order < 2.0, (V, order)
     uniform = _planar_speed(str(tmp_path / "uni"), ["adapt.enabled=false", "mesh.dx=0.5"])
     assert abs(uniform - V[1]) < 0.05 * (V[2] - V[1]), (V, uniform)
+
+
+def test_run_reports_the_transfer_error_and_warns_when_the_check_could_not_meet_it(tmp_path, capsys, monkeypatch):
+    """`fem-avalanche run` prints the adaptations and the largest transfer error; if remaking the mesh
+    could not bring it under adapt.transfer_tol (here: no remakes allowed), a warning line. A forced
+    rerun without [adapt] does not leave the old adaptations.csv behind."""
+    from fem_avalanche import simulation
+    from fem_avalanche.cli import main
+
+    path = tmp_path / "rough.toml"
+    path.write_text(adaptive_config(initial=dict(noise=0.2)).to_toml())
+    out = str(tmp_path / "run")
+    assert main(["run", str(path), "--out", out]) == 0
+    said = capsys.readouterr().out
+    assert "adaptations (adaptations.csv); largest transfer error" in said and "warning" not in said
+    monkeypatch.setattr(simulation, "KEEP_PASSES", 0)
+    assert main(["run", str(path), "--out", out, "--force"]) == 0
+    assert "warning: a new mesh changed the fields by" in capsys.readouterr().out
+    assert main(["run", str(path), "--out", out, "--force", "--set", "adapt.enabled=false"]) == 0
+    assert not os.path.exists(os.path.join(out, "adaptations.csv"))

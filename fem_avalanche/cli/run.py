@@ -8,6 +8,7 @@ from ..output import run_lock, write_csv
 from .common import Progress, UsageError, log, parse_levels, prepare_out
 
 RUN_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz", "front.npz", "stopped.vtu",
+             "adaptations.csv",
              # what analyze/render derived from the old run would be stale
              "front_frames.csv", "front_frames.npz", "front.png", "h.gif")
 CONVERGENCE_NAMES = ("convergence.csv", "convergence.png")
@@ -49,6 +50,14 @@ def cmd_run(args) -> int:
           f"  front speed {s['front_speed']:.4g}; Newton {s['newton_per_step']:.2f}/step,"
           f" Krylov {s['krylov_per_step']:.1f}/step\n"
           f"  output: {os.path.join(args.out, 'fields.pvd')} (open in ParaView), diagnostics.csv")
+    if "adaptations" in s:
+        tol = sim.cfg.adapt.transfer_tol
+        print(f"  {s['adaptations']} adaptations (adaptations.csv); largest transfer error"
+              f" {s['transfer_error_max']:.2g} of the step's tolerance")
+        if tol and s["transfer_error_max"] > tol:
+            print(f"warning: a new mesh changed the fields by {s['transfer_error_max']:.2g} tolerances, more than"
+                  f" adapt.transfer_tol = {tol:g} allows, after three remakes of the mesh (see adaptations.csv);"
+                  " lower adapt.dx_max")
     return 0
 
 
