@@ -15,6 +15,7 @@ CONVERGENCE_NAMES = ("convergence.csv", "convergence.png")
 
 
 def cmd_run(args) -> int:
+    from .. import simulation
     from ..simulation import RunError, Simulation
 
     cfg = config_mod.load(args.config, args.set)
@@ -56,8 +57,8 @@ def cmd_run(args) -> int:
               f" {s['transfer_error_max']:.2g} of the step's tolerance")
         if tol and s["transfer_error_max"] > tol:
             print(f"warning: a new mesh changed the fields by {s['transfer_error_max']:.2g} tolerances, more than"
-                  f" adapt.transfer_tol = {tol:g} allows, after three remakes of the mesh (see adaptations.csv);"
-                  " lower adapt.dx_max")
+                  f" adapt.transfer_tol = {tol:g} allows, after {simulation.KEEP_PASSES} remakes of the mesh"
+                  " (see adaptations.csv); lower adapt.dx_max")
     return 0
 
 
