@@ -254,7 +254,7 @@ class Adapter:
 
     def _refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
         """mesh.refined(marked), repeated with seam partners marked until periodic images match."""
-        mark = mark.copy()
+        mark = self._with_seam_partners(mesh, mark)
         for _ in range(MAX_LEVEL_PASSES):
             fine = mesh.refined(np.flatnonzero(mark))
             extra = self._seam_mismatch(mesh, fine)
@@ -263,11 +263,33 @@ class Adapter:
             mark[extra] = True
         raise MeshError("periodic seams could not be matched by the refinement")
 
+    def _with_seam_partners(self, mesh: MeshTri, mark: np.ndarray) -> np.ndarray:
+        """mark, and the periodic image of each marked element on a seam (the seams match on entry),
+        so that most refinements match across the seams at the first try."""
+        mark = mark.copy()
+        x0, x1, y0, y1 = self.base.bbox
+        tol = 1e-8 * max(x1 - x0, y1 - y0)
+        for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
+            if "xy"[k] not in self.base.periodic:
+                continue
+            sides = []
+            for v in (lo, hi):
+                elem, ends = _side_edges(mesh, k, v, tol)
+                order = np.argsort(ends.mean(0))
+                sides.append((elem[order], ends.mean(0)[order]))
+            (e_lo, c_lo), (e_hi, c_hi) = sides
+            if len(c_lo) != len(c_hi) or np.abs(c_lo - c_hi).max(initial=0.0) > tol:
+                continue  # not matched edge for edge: left to _seam_mismatch
+            both = mark[e_lo] | mark[e_hi]
+            mark[e_lo] |= both
+            mark[e_hi] |= both
+        return mark
+
     def _seam_mismatch(self, mesh: MeshTri, fine: MeshTri) -> np.ndarray:
         """Elements of ``mesh`` whose seam facet must be split too, so that both images match."""
         x0, x1, y0, y1 = self.base.bbox
         tol = 1e-8 * max(x1 - x0, y1 - y0)
-        extra, bf = [], None
+        extra = []
         for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
             if "xy"[k] not in self.base.periodic:
                 continue
@@ -280,13 +302,10 @@ class Adapter:
                 missing = a[near > tol]
                 if not len(missing):
                     continue
-                if bf is None:  # built only when needed: it costs the facet-to-element map
-                    bf = mesh.boundary_facets()
-                f = bf[np.all(np.abs(mesh.p[k, mesh.facets[:, bf]] - v) < tol, axis=0)]
-                ends = np.sort(mesh.p[o, mesh.facets[:, f]], axis=0)
+                elem, ends = _side_edges(mesh, k, v, tol)
                 for y in missing:
                     inside = (ends[0] < y - tol) & (ends[1] > y + tol)
-                    extra.append(mesh.f2t[0, f[inside]])
+                    extra.append(elem[inside])
         return np.unique(np.concatenate(extra)) if extra else np.zeros(0, int)
 
     def _base_tag_segments(self):
@@ -321,3 +340,12 @@ class Adapter:
         on = dist[np.arange(len(bf)), best] < 1e-8 * max(x1 - x0, y1 - y0)
         tag = names[cand[np.arange(len(bf)), best]]
         return {name: e[:, on & (tag == name)].T for name in np.unique(tag[on])}
+
+
+def _side_edges(mesh: MeshTri, k: int, v: float, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """The elements with an edge on the line x_k = v (a side of the rectangle), and that edge's
+    ends along the line (2, m), lower first."""
+    at = (np.abs(mesh.p[k] - v) < tol)[mesh.t]
+    elem = np.flatnonzero(at.sum(0) == 2)
+    ends = mesh.p[1 - k, mesh.t[:, elem]].T[at[:, elem].T].reshape(-1, 2)
+    return elem, np.sort(ends, axis=1).T

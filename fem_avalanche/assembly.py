@@ -42,6 +42,16 @@ class Blocks:
         return sp.bmat([[self.hh, self.hA], [self.Ah, self.AA]], format="csr")
 
 
+def lumped_mass(domain: Domain) -> np.ndarray:
+    """m_i = sum of |K| / 3 over the elements K at dof i: the vertex rule of int u v (``P1System.mass``;
+    alone, for a mesh that is only being tried)."""
+    p, t = domain.mesh.p, domain.mesh.t
+    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    (j00, j10), (j01, j11) = b - a, c - a
+    area = 0.5 * np.abs(j00 * j11 - j01 * j10)
+    return np.bincount(domain.dof[t].ravel(), np.tile(area / 3.0, 3), minlength=domain.ndof)
+
+
 class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
@@ -98,7 +108,7 @@ class P1System:
         self.rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
         self.vpos = td.ravel()  # (a, e) -> dof, for vertex-rule terms
 
-        self.mass = np.bincount(self.vpos, np.tile(self.area / 3.0, 3), minlength=n)
+        self.mass = lumped_mass(domain)
         self.laplace = self._scatter(self.S_area)
         self._L = self._csr(self.laplace)
         # Vertex rule of int h_x v: (D_x h)_a = sum_K |K|/3 (h_x)_K. Since f is affine in h_x,

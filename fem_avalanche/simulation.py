@@ -21,7 +21,7 @@ from . import fields as fields_mod
 from . import mesh as mesh_mod
 from .adapt import Adapter, AdaptError, base_domain
 from .analysis import FrontAnalysis, FrontTracker, fit_slope
-from .assembly import P1System
+from .assembly import P1System, lumped_mass
 from .config import Config
 from .errors import InputError, SolveError, check_stop, cooperative_stop, interrupted
 from .output import (
@@ -92,8 +92,12 @@ class Simulation:
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
         self.point_fields = {k: v[domain.dof] for k, v in self.fields.items()}  # written with h and A
         self.system = S = P1System(domain, self.params, fields=self.fields)
-        h_in = cfg.boundary.h_in or self.initial.h0
-        self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=(h_in, 0.0))
+        self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values)
+
+    @property
+    def inflow_values(self) -> tuple[float, float]:
+        """(h, A) held at inflow nodes: boundary.h_in (default: the layer's h0) and A = 0."""
+        return self.cfg.boundary.h_in or self.initial.h0, 0.0
 
     def _adapt(self, state: State) -> tuple[State, dict]:
         """The state (all its BDF2 history) on a mesh adapted to it, mass kept (transfer.Transfer), and
@@ -104,20 +108,27 @@ class Simulation:
         opts, tol = self.cfg.time, self.cfg.adapt.transfer_tol
         new = self.adapter.adapted(old, state.u)
         for attempt in range(KEEP_PASSES + 1):
-            self._build(new)
-            S = self.system
+            # a mesh on trial needs only its mass and inflow dofs: the system is built for the one kept
+            mass, held = lumped_mass(new), new.boundary_dofs("inflow")
             T = Transfer(old, new)
-            states = [self.stepper.apply_dirichlet_values(T(u, S_old.mass, S.mass, held=S.dirichlet))
-                      for u in state.states]
-            err = transfer_errors(old, new, state.u, states[-1], opts.atol, opts.rtol)
+            last = self._hold_inflow(T(state.u, S_old.mass, mass, held=held), held)
+            err = transfer_errors(old, new, state.u, last, opts.atol, opts.rtol)
             bad = err > tol
             if not tol or not bad.any() or attempt == KEEP_PASSES:
                 break
             self.adapter.keep_sizes(old.dof_coords[:, bad], dof_sizes(old)[bad])
             new = self.adapter.adapted(old, state.u, again=True)
+        self._build(new)
+        states = [self._hold_inflow(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]]
         row = dict(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
                    transfer_error=float(err.max(initial=0.0)), seconds=time.perf_counter() - start)
-        return dataclasses.replace(state, states=states), row
+        return dataclasses.replace(state, states=states + [last]), row
+
+    def _hold_inflow(self, u: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """u with the inflow values the stepper holds (h_in, A = 0; BDF2.apply_dirichlet_values)."""
+        n = len(u) // 2
+        u[held], u[n + held] = self.inflow_values
+        return u
 
     def _initial_state(self) -> np.ndarray:
         """u0 of [initial], refused if the stripe lies off the mesh or is too narrow for it."""
