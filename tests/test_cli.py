@@ -43,6 +43,30 @@ def test_run_writes_a_paraview_series(tmp_path, capsys):
         assert col in header
 
 
+def test_progress_line_gives_nodes_and_the_time_left_at_the_recent_rate():
+    """A run that took 2 wall s per unit of t, then 1 s: the time left is read from the last
+    Progress.WINDOW seconds, not from the start."""
+    import io
+
+    from fem_avalanche.cli.common import Progress, duration
+
+    stream = io.StringIO()
+    progress = Progress(stream, interval=0.0)
+    row = dict(dt=0.1, step=0, newton_iterations=1, krylov_iterations=3, mass_drift=0.0, nodes=1234)
+    wall = 0.0
+    for k in range(1, 5001):  # t = 0.1 .. 500: 2 s per unit of t up to t = 50, then 1 s (450 s)
+        wall += 0.2 if k <= 500 else 0.1
+        progress(dict(row, t=0.1 * k, wall_seconds=wall, step=k), 1000.0)
+    last = stream.getvalue().splitlines()[-1]
+    assert "nodes=1234" in last
+    # 500 units of t to go at 1 s each: the last 300 s saw only the faster part (from the
+    # start it would read 1.1 s each, 9m10s)
+    assert last.split("left=")[1] == "8m20s", last
+    assert [duration(s) for s in (45, 725, 11220)] == ["45s", "12m05s", "3h07m"]
+    progress(dict(row, t=1000.0, wall_seconds=wall + 500.0), 1000.0)
+    assert "left=" not in stream.getvalue().splitlines()[-1]  # done: nothing left
+
+
 # Bad config values and keys: tests/test_reliability.py (BAD_RUN).
 
 

@@ -6,6 +6,7 @@ import os
 import re
 import sys
 import time
+from collections import deque
 
 from ..errors import InputError
 from ..output import LOCK
@@ -16,28 +17,50 @@ class UsageError(InputError):
 
 
 class Progress:
-    """One status line on stderr: simulated time, dt, Newton and Krylov iterations."""
+    """One status line on stderr: simulated time, dt, Newton and Krylov iterations, mass drift,
+    nodes, and the wall time left at the rate of the last ``WINDOW`` seconds."""
 
-    def __init__(self, stream=sys.stderr):
+    WINDOW = 300.0  # wall seconds over which the rate for the time left is measured
+
+    def __init__(self, stream=sys.stderr, interval: float | None = None):
         self.stream, self.tty = stream, stream.isatty()
-        self.last = 0.0
+        self.interval = (0.2 if self.tty else 10.0) if interval is None else interval
+        self.last = -math.inf
+        self.samples = deque()  # (wall seconds, t) of the rows seen, the oldest WINDOW or more ago
 
     def __call__(self, row: dict, t_end: float):
+        wall, t = row["wall_seconds"], row["t"]
+        self.samples.append((wall, t))
+        while len(self.samples) > 2 and wall - self.samples[1][0] >= self.WINDOW:
+            self.samples.popleft()
         now = time.perf_counter()
-        if now - self.last < (0.2 if self.tty else 10.0) and row["t"] < t_end:
+        if now - self.last < self.interval and t < t_end:
             return
         self.last = now
-        frac = min(1.0, row["t"] / t_end)
+        frac = min(1.0, t / t_end)
         bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        line = (f"[{bar}] t={row['t']:.4g}/{t_end:g} dt={row['dt']:.2e} step={row['step']}"
+        line = (f"[{bar}] t={t:.4g}/{t_end:g} dt={row['dt']:.2e} step={row['step']}"
                 f" newton={row['newton_iterations']} krylov={row['krylov_iterations']}"
-                f" mass_drift={row['mass_drift']:+.1e}")
+                f" mass_drift={row['mass_drift']:+.1e} nodes={row['nodes']}")
+        wall0, t0 = self.samples[0]
+        if t < t_end and t > t0 and wall > wall0:
+            line += f" left={duration((t_end - t) * (wall - wall0) / (t - t0))}"
         self.stream.write(("\r" + line) if self.tty else line + "\n")
         self.stream.flush()
 
     def close(self):
         if self.tty:
             self.stream.write("\n")
+
+
+def duration(seconds: float) -> str:
+    """45s, 12m05s, 3h07m."""
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"
 
 
 def log(message: str) -> None:

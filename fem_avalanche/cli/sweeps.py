@@ -5,7 +5,7 @@ import os
 import sys
 import time
 
-from .common import UsageError, log
+from .common import UsageError, duration, log
 
 
 class SweepProgress:
@@ -15,7 +15,7 @@ class SweepProgress:
         self.stream, self.start = stream, time.perf_counter()
 
     def __call__(self, done, running, failed, total, eta):
-        eta_text = "" if eta is None else f", ETA {eta:.0f} s"
+        eta_text = "" if eta is None else f", ETA {duration(eta)}"
         self.stream.write(f"[sweep] {done}/{total} done, {running} running, {failed} failed{eta_text}"
                           f" ({time.perf_counter() - self.start:.0f} s)\n")
         self.stream.flush()
