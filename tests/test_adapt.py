@@ -227,6 +227,20 @@ def test_adaptive_run_conserves_mass_and_writes_each_frame_on_its_mesh(tmp_path,
         assert rows[-1]["x0_mean"] == pytest.approx(d["x0_mean"][-1], abs=1e-9)
 
 
+def test_adaptive_run_on_an_open_domain_keeps_the_mass_balance_and_the_inflow(tmp_path):
+    """Inflow on the left, outflow on the right: across every adaptation the mass changes only by
+    the boundary fluxes (the held inflow dofs take no part in the transfer's correction), and
+    the inflow keeps h_in and A = 0."""
+    cfg = adaptive_config(mesh=dict(left="inflow", right="outflow", bottom="wall", top="wall"))
+    sim = Simulation(cfg)
+    sim.run(str(tmp_path / "run"))
+    d = read_diagnostics(os.path.join(str(tmp_path / "run"), "diagnostics.csv"))
+    assert len(np.unique(d["nodes"])) > 5 and d["flux_in"][-1] > 0
+    assert np.abs(d["mass_balance"]).max() < 1e-12
+    held = sim.system.dirichlet
+    assert len(held) and np.all(sim.h[held] == sim.inflow_values[0]) and np.abs(sim.A[held]).max() < 1e-12
+
+
 def test_adaptive_restart_repeats_the_run(tmp_path):
     cfg = adaptive_config()
     whole = Simulation(cfg)
