@@ -46,6 +46,9 @@ class FrontTracker:
         # + 1e-9: a node on a strip boundary (y = j Ly/strips, up to round-off) belongs to strip j
         self.strip = np.minimum(np.floor((y - y0) / (y1 - y0) * strips + 1e-9).astype(int), strips - 1)
         self.mass = mass
+        if self.Lx is not None:  # the circular mean's weights: fixed for the mesh, used every step
+            k = 2.0 * np.pi / self.Lx
+            self._cos, self._sin = np.cos(k * self.x), np.sin(k * self.x)
         self.previous: np.ndarray | None = None  # unwrapped x0 of the last call
 
     @staticmethod
@@ -64,8 +67,8 @@ class FrontTracker:
                 x0 = np.bincount(self.strip, w * self.x, minlength=self.strips) / total
             else:
                 k = 2.0 * np.pi / self.Lx
-                z = (np.bincount(self.strip, w * np.cos(k * self.x), minlength=self.strips)
-                     + 1j * np.bincount(self.strip, w * np.sin(k * self.x), minlength=self.strips))
+                z = (np.bincount(self.strip, w * self._cos, minlength=self.strips)
+                     + 1j * np.bincount(self.strip, w * self._sin, minlength=self.strips))
                 x0 = np.mod(np.angle(z) / k, self.Lx)
                 if self.previous is not None:
                     x0 = x0 + self.Lx * np.round((self.previous - x0) / self.Lx)
@@ -96,12 +99,63 @@ def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
                          shape=(len(inside), mesh.p.shape[1]))
 
 
+def row_sampling_matrix(mesh, y: np.ndarray, xs: np.ndarray):
+    """``sampling_matrix`` of the points (xs, y_j), when each line y = y_j is a chain of mesh edges
+    across the whole mesh (the node rows of a structured rectangle and of its refinements): a P1
+    field is linear along an edge, so sampling is interpolation between the line's consecutive
+    nodes, and no point is located. None where some line is not such a chain."""
+    import scipy.sparse as sp
+
+    p, t = mesh.p, mesh.t
+    x0, x1 = p[0].min(), p[0].max()
+    tol = 1e-9 * max(x1 - x0, p[1].max() - p[1].min())
+    if len(y) < 1 or len(xs) < 1:
+        return None
+    dy = (y[-1] - y[0]) / (len(y) - 1) if len(y) > 1 else 1.0
+    r = (p[1] - y[0]) / dy
+    row = np.rint(r).astype(np.int64)
+    row[(np.abs(r - row) * dy > tol) | (row < 0) | (row >= len(y))] = -1
+    if len(y) > 1 and np.abs(y[0] + dy * np.arange(len(y)) - y).max() > tol:
+        return None  # not equally spaced
+    on = np.flatnonzero(row >= 0)
+    order = on[np.lexsort((p[0, on], row[on]))]  # the nodes on the lines, line by line, in x
+    r_on = row[order]
+    starts = np.searchsorted(r_on, np.arange(len(y)))
+    ends = np.searchsorted(r_on, np.arange(len(y)), side="right") - 1  # each line's last node
+    if np.any(ends - starts < 1) or np.abs(p[0, order[starts]] - x0).max() > tol \
+            or np.abs(p[0, order[ends]] - x1).max() > tol:
+        return None  # a line without nodes across the whole mesh
+    # every pair of consecutive nodes on a line must be an edge of the mesh
+    n = p.shape[1]
+    a, b = t.ravel().astype(np.int64), t[[1, 2, 0]].ravel().astype(np.int64)  # every element's edges
+    same = (row[a] >= 0) & (row[a] == row[b])
+    edges = np.unique(np.minimum(a[same], b[same]) * n + np.maximum(a[same], b[same]))
+    nxt = np.flatnonzero(r_on[1:] == r_on[:-1])
+    order = order.astype(np.int64)
+    pairs = np.minimum(order[nxt], order[nxt + 1]) * n + np.maximum(order[nxt], order[nxt + 1])
+    if not np.isin(pairs, edges).all():
+        return None
+    # the left node of each sample's edge, within its line
+    xn = p[0, order]
+    j = np.repeat(np.arange(len(y)), len(xs))
+    X = np.tile(np.clip(xs, x0, x1), len(y))
+    span = 2.0 * (x1 - x0) + 1.0
+    k = np.searchsorted(r_on * span + (xn - x0), j * span + (X - x0), side="right") - 1
+    k = np.clip(k, starts[j], ends[j] - 1)
+    s = (X - xn[k]) / (xn[k + 1] - xn[k])
+    rows = np.arange(len(X))
+    return sp.csr_matrix((np.concatenate([1.0 - s, s]), (np.concatenate([rows, rows]),
+                          np.concatenate([order[k], order[k + 1]]))), shape=(len(X), n))
+
+
 class FrontAnalysis:
     """The leading edge x0(y) of the avalanche and what is measured on it (paper Fig. 3).
 
     The P1 fields are sampled along ``lines`` horizontal lines y_j = y0 + j Ly/lines (shifted by
     half a spacing when y is not periodic) at spacing ``spacing`` (default: half the mesh size; on a
-    structured mesh whose node rows are the lines, at the nodes). Along each line the front is
+    structured mesh whose node rows are the lines, at the nodes). Where the lines are chains of
+    mesh edges (structured and adapted rectangles), the samples interpolate along them
+    (``row_sampling_matrix``); elsewhere each point is located. Along each line the front is
     the first point downhill of the line's maximum where the field falls below ``threshold``
     (field "A": A itself; field "h": h - h0), located by linear interpolation between samples
     (exact for a field linear between samples) and searched cyclically when x is periodic. x0 is
@@ -127,12 +181,14 @@ class FrontAnalysis:
         self.Lx = x1 - x0
         nxs = int(round(self.Lx / spacing))
         self.xs = np.linspace(x0, x1, nxs + 1)[: nxs if self.periodic else None]
-        X, Y = np.meshgrid(self.xs, self.y)
-        # keep the sample points strictly inside the mesh (probes need an element)
-        pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * self.Lx, x1 - 1e-12 * self.Lx), Y.ravel()])
-        # lines may cross holes (obstacles) or leave a curved or converging chute: there the
-        # fields sample as 0 (no avalanche) and m(y) skips the points
-        self.sample = sampling_matrix(domain.mesh, pts, outside="zero")
+        self.sample = row_sampling_matrix(domain.mesh, self.y, self.xs)
+        if self.sample is None:
+            X, Y = np.meshgrid(self.xs, self.y)
+            # keep the sample points strictly inside the mesh (probes need an element)
+            pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * self.Lx, x1 - 1e-12 * self.Lx), Y.ravel()])
+            # lines may cross holes (obstacles) or leave a curved or converging chute: there the
+            # fields sample as 0 (no avalanche) and m(y) skips the points
+            self.sample = sampling_matrix(domain.mesh, pts, outside="zero")
         self.inside = (np.asarray(abs(self.sample).sum(1)).ravel() > 0).reshape(self.lines, len(self.xs))
         self.previous = None
 

@@ -133,3 +133,31 @@ def test_front_tracker_puts_every_node_row_in_its_own_strip():
     tracker = FrontTracker(dom, P1System(dom, model.Parameters()).mass, strips=32)
     counts = np.bincount(tracker.strip, minlength=32)
     assert np.all(counts == counts[0])
+
+
+@pytest.mark.parametrize("periodic", ["xy", "y"])
+def test_sampling_along_node_rows_equals_point_location(rng, periodic):
+    """On an adapted rectangle the lines are chains of mesh edges: interpolation between the
+    nodes of each row (``row_sampling_matrix``) gives what locating each point does. Lines off
+    the rows, or a mesh whose rows are not edge chains, are left to point location (None)."""
+    from fem_avalanche.adapt import Adapter
+    from fem_avalanche.analysis import row_sampling_matrix, sampling_matrix
+    from fem_avalanche.settings import AdaptSettings
+
+    sides = {} if periodic == "xy" else dict(left="inflow", right="outflow")
+    base = mesh.rectangle(LX, LY, 2.0, **sides)
+    ad = Adapter(base, AdaptSettings(enabled=True, dx_min=0.5, dx_max=2.0))
+    m = base.mesh
+    for _ in range(2):
+        m = ad._refine(m, rng.random(m.t.shape[1]) < 0.3)
+    y = np.arange(15) * 2.0
+    xs = np.linspace(0.0, LX, 241)[:-1] if periodic == "xy" else np.linspace(0.0, LX, 241)
+    fast = row_sampling_matrix(m, y, xs)
+    assert fast is not None
+    X, Y = np.meshgrid(xs, y)
+    pts = np.array([np.clip(X.ravel(), 1e-12 * LX, LX * (1 - 1e-12)), Y.ravel()])
+    f = rng.standard_normal(m.p.shape[1])
+    np.testing.assert_allclose(fast @ f, sampling_matrix(m, pts) @ f, rtol=0, atol=1e-12)
+    assert row_sampling_matrix(m, y + 0.3, xs) is None  # the lines cross elements
+    gm = mesh.gmsh_rectangle(LX, LY, 2.0).mesh
+    assert row_sampling_matrix(gm, y, xs) is None
