@@ -275,8 +275,9 @@ class Adapter:
             sides = []
             for v in (lo, hi):
                 elem, ends = _side_edges(mesh, k, v, tol)
-                order = np.argsort(ends.mean(0))
-                sides.append((elem[order], ends.mean(0)[order]))
+                mid = ends.mean(0)
+                order = np.argsort(mid)
+                sides.append((elem[order], mid[order]))
             (e_lo, c_lo), (e_hi, c_hi) = sides
             if len(c_lo) != len(c_hi) or np.abs(c_lo - c_hi).max(initial=0.0) > tol:
                 continue  # not matched edge for edge: left to _seam_mismatch

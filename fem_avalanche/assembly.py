@@ -42,13 +42,14 @@ class Blocks:
         return sp.bmat([[self.hh, self.hA], [self.Ah, self.AA]], format="csr")
 
 
-def lumped_mass(domain: Domain) -> np.ndarray:
+def lumped_mass(domain: Domain, area: np.ndarray | None = None) -> np.ndarray:
     """m_i = sum of |K| / 3 over the elements K at dof i: the vertex rule of int u v (``P1System.mass``;
-    alone, for a mesh that is only being tried)."""
+    alone, for a mesh that is only being tried). ``area``: the element areas, if known."""
     p, t = domain.mesh.p, domain.mesh.t
-    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
-    (j00, j10), (j01, j11) = b - a, c - a
-    area = 0.5 * np.abs(j00 * j11 - j01 * j10)
+    if area is None:
+        a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+        (j00, j10), (j01, j11) = b - a, c - a
+        area = 0.5 * np.abs(j00 * j11 - j01 * j10)
     return np.bincount(domain.dof[t].ravel(), np.tile(area / 3.0, 3), minlength=domain.ndof)
 
 
@@ -108,7 +109,7 @@ class P1System:
         self.rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
         self.vpos = td.ravel()  # (a, e) -> dof, for vertex-rule terms
 
-        self.mass = lumped_mass(domain)
+        self.mass = lumped_mass(domain, self.area)
         self.laplace = self._scatter(self.S_area)
         self._L = self._csr(self.laplace)
         # Vertex rule of int h_x v: (D_x h)_a = sum_K |K|/3 (h_x)_K. Since f is affine in h_x,
