@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import element_terms, threads_for, transport_blocks
+from .kernels import element_terms, slot_entries, threads_for, transport_blocks
 from .mesh import Domain
 from .model import Parameters, mobility, reaction_split
 
@@ -101,7 +101,8 @@ class P1System:
         self.pos = np.empty(len(keys), np.int64)
         self.pos[order] = np.cumsum(new) - 1
         # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
-        self._order, self._starts = order, np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
+        self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
+        self._entries = slot_entries(order, self.S_area)
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
@@ -179,7 +180,7 @@ class P1System:
         # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
         with threads_for(self.t.shape[1]):
-            d_hh, d_hA = transport_blocks(self._order, self._starts, self.S_area, s, (p.alpha * self.inv_phi) * g,
+            d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
                                           g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).

@@ -6,7 +6,7 @@ The transport blocks of the Jacobian are sums over elements of local 3x3 entries
 
 (S the element stiffness |K| grad phi_a . grad phi_b, s the transport test weights, g = h^3 A+
 at the centroid). ``transport_blocks`` computes each entry where it is summed: every CSR slot of
-the node graph gathers the local entries that fall on it (``slot_order``), so the threads never
+the node graph gathers the local entries that fall on it (``slot_entries``), so the threads never
 write to the same place and the result is the same in every run and on any number of threads.
 The slots' entry lists come from the sort that builds the pattern (``assembly.P1System``).
 """
@@ -41,28 +41,34 @@ def threads_for(ne: int):
 
 
 @njit(parallel=True, cache=True)
-def transport_blocks(order, starts, S, s, c_g, gh3, gA3):
-    """(hh, hA) data on the CSR pattern: slot k sums the local entries i = order[j], j = starts[k]
-    .. starts[k + 1] - 1, flat (a, b, e) indices (i = (3 a + b) ne + e). S: (3, 3, ne) stiffness
-    |K| grad phi_a . grad phi_b; s: (3, ne) test weights; c_g = (alpha / phi) g per element;
-    gh3, gA3 = g_h / 3, g_A / 3 per element."""
+def transport_blocks(starts, elem, vert, S, s, c_g, gh3, gA3):
+    """(hh, hA) data on the CSR pattern: slot k sums the local entries j = starts[k] .. starts[k + 1]
+    - 1, entry j being (a, b, e) = (vert[j], ., elem[j]) with stiffness S[j] = |K| grad phi_a .
+    grad phi_b (all three gathered in slot order once per mesh: ``slot_entries``). s: (3, ne)
+    test weights; c_g = (alpha / phi) g per element; gh3, gA3 = g_h / 3, g_A / 3 per element."""
     nnz = starts.shape[0] - 1
-    ne = s.shape[1]
-    Sf = S.reshape(-1)
     hh = np.empty(nnz)
     hA = np.empty(nnz)
     for k in prange(nnz):
         x = 0.0
         y = 0.0
         for j in range(starts[k], starts[k + 1]):
-            i = order[j]
-            e = i % ne
-            w = s[i // (3 * ne), e]
-            x += Sf[i] * c_g[e] + w * gh3[e]
+            e = elem[j]
+            w = s[vert[j], e]
+            x += S[j] * c_g[e] + w * gh3[e]
             y += w * gA3[e]
         hh[k] = x
         hA[k] = y
     return hh, hA
+
+
+def slot_entries(order: np.ndarray, S: np.ndarray):
+    """For ``transport_blocks``: the element, the vertex a and the stiffness S[a, b, e] of each
+    local entry i = (3 a + b) ne + e, in the slot order ``order``. Gathered once per mesh, so that
+    the kernel streams them instead of dividing indices (two integer divisions an entry cost more
+    than the sums)."""
+    ne = S.shape[2]
+    return ((order % ne).astype(np.int32), (order // (3 * ne)).astype(np.int8), S.reshape(-1)[order])
 
 
 _mobility = njit(mobility)  # the model's own g = h^3 A+ (model.py), compiled for the element loop
