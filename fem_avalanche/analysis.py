@@ -11,6 +11,7 @@ straight front has rms 0, a bulging one a growing rms. ``FrontAnalysis`` locates
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .locate import locate
 from .mesh import Domain
@@ -148,6 +149,36 @@ def row_sampling_matrix(mesh, y: np.ndarray, xs: np.ndarray):
                           np.concatenate([order[k], order[k + 1]]))), shape=(len(X), n))
 
 
+@njit(cache=True)
+def _crossings(f, xs, inside, periodic, Lx):
+    """Per line j of f (lines, n): the first zero crossing downhill of the line's maximum (searched
+    cyclically if periodic), interpolated linearly between samples; nan where the line has no
+    positive value, no crossing, or crosses outside the domain (``inside``)."""
+    lines, n = f.shape
+    x0 = np.full(lines, np.nan)
+    for j in range(lines):
+        k = 0
+        for i in range(1, n):
+            if f[j, i] > f[j, k]:
+                k = i
+        if not f[j, k] > 0:
+            continue
+        i1 = -1
+        for step in range(1, n if periodic else n - k):
+            i = (k + step) % n
+            if f[j, i] <= 0:
+                i1 = i
+                break
+        if i1 < 0 or not inside[j, i1]:
+            continue
+        i0 = (i1 - 1) % n
+        xa, xb = xs[i0], xs[i1]
+        if periodic and xb < xa:
+            xb += Lx
+        x0[j] = xa + f[j, i0] / (f[j, i0] - f[j, i1]) * (xb - xa)
+    return x0
+
+
 class FrontAnalysis:
     """The leading edge x0(y) of the avalanche and what is measured on it (paper Fig. 3).
 
@@ -206,25 +237,7 @@ class FrontAnalysis:
         """x0 on each line (nan where nothing exceeds the threshold), from nodal values on the
         unfolded mesh (``u[dof]``, or a VTU file's point data)."""
         f = self._lines(A_nodes if self.field == "A" else h_nodes - self.h0) - self.threshold
-        n = f.shape[1]
-        x0 = np.full(self.lines, np.nan)
-        for j, row in enumerate(f):
-            k = int(np.argmax(row))
-            if row[k] <= 0:
-                continue
-            order = (k + np.arange(n)) % n if self.periodic else np.arange(k, n)
-            below = np.flatnonzero(row[order] <= 0)
-            if not len(below):
-                continue  # the whole line is above threshold (or the front left the domain)
-            i1 = order[below[0]]
-            i0 = order[below[0] - 1]
-            if not self.inside[j, i1]:
-                continue  # the avalanche reaches a bank or an obstacle here: no free front on this line
-            xa, xb = self.xs[i0], self.xs[i1]
-            if self.periodic and xb < xa:
-                xb += self.Lx
-            x0[j] = xa + row[i0] / (row[i0] - row[i1]) * (xb - xa)
-        return self._unwrap(x0)
+        return self._unwrap(_crossings(f, self.xs, self.inside, self.periodic, self.Lx))
 
     def _unwrap(self, x0):
         if not self.periodic:

@@ -33,6 +33,33 @@ def test_sinusoidal_front_is_located_exactly(dom):
     assert fa.fingers(x0) == 3
 
 
+def test_compiled_crossing_search_follows_its_rule(rng):
+    """analysis._crossings against the rule written out in numpy, on random lines (ties, zeros,
+    lines without a crossing, points outside, cyclic and not)."""
+    from fem_avalanche.analysis import _crossings
+
+    def rule(f, xs, inside, periodic, Lx):
+        x0 = np.full(len(f), np.nan)
+        for j, row in enumerate(f):
+            k = int(np.argmax(row))
+            order = (k + np.arange(len(row))) % len(row) if periodic else np.arange(k, len(row))
+            below = np.flatnonzero(row[order] <= 0)
+            if row[k] <= 0 or not len(below) or not inside[j, order[below[0]]]:
+                continue
+            i0, i1 = order[below[0] - 1], order[below[0]]
+            xb = xs[i1] + (Lx if periodic and xs[i1] < xs[i0] else 0.0)
+            x0[j] = xs[i0] + row[i0] / (row[i0] - row[i1]) * (xb - xs[i0])
+        return x0
+
+    for _ in range(500):
+        lines, n = rng.integers(1, 6), rng.integers(2, 30)
+        f = np.round(rng.normal(size=(lines, n)) + rng.normal(), int(rng.integers(0, 3)))
+        xs, inside = np.sort(rng.random(n)) * 10.0, rng.random((lines, n)) < 0.8
+        for periodic in (True, False):
+            np.testing.assert_array_equal(_crossings(f, xs, inside, periodic, 10.0),
+                                          rule(f, xs, inside, periodic, 10.0))
+
+
 def test_fingers_of_a_broken_front_are_counted(dom):
     """Three tips, and between two of them no avalanche at all (A = 0 on those lines)."""
     front = lambda y: 30.0 + 2.5 * np.cos(2 * np.pi * 3 * y / LY)
