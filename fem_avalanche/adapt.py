@@ -27,10 +27,10 @@ import math
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
-from skfem import MeshTri
 
 from .errors import SolveError
 from .mesh import Domain, MeshError, _make_domain, check_size
+from .meshtri import MeshTri
 from .settings import AdaptSettings
 
 FLUIDIZED = 1e-3  # A above which an element counts as moving

@@ -22,9 +22,9 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
-from skfem import MeshTri
 
 from .errors import InputError
+from .meshtri import MeshTri
 
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")

@@ -154,3 +154,21 @@ def test_refined_domain_keeps_periodicity_and_tags():
     from fem_avalanche.assembly import P1System
     from fem_avalanche.model import Parameters
     assert np.isclose(P1System(g, Parameters()).mass.sum(), 18.0)
+
+
+def test_meshtri_facets_are_scikit_fems(rng):
+    """The integer-key facets (meshtri.py) are skfem's own, numbering included, on a structured
+    mesh, a gmsh mesh and random red-green-blue refinements of both."""
+    import skfem
+
+    from fem_avalanche.meshtri import MeshTri
+
+    for d in (mesh.rectangle(10, 4, 0.5), mesh.gmsh_rectangle(10, 4, 0.7)):
+        m = MeshTri(d.mesh.p, d.mesh.t)
+        for _ in range(3):
+            m = m.refined(np.flatnonzero(rng.random(m.t.shape[1]) < 0.2))
+            assert type(m) is MeshTri
+            ref = skfem.MeshTri(m.p, m.t)
+            np.testing.assert_array_equal(m.facets, ref.facets)
+            np.testing.assert_array_equal(m.t2f, ref.t2f)
+            np.testing.assert_array_equal(m.boundary_facets(), ref.boundary_facets())
