@@ -29,6 +29,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from .errors import SolveError
+from .kernels import workers
 from .mesh import Domain, MeshError, _make_domain, check_size
 from .meshtri import MeshTri
 from .settings import AdaptSettings
@@ -160,7 +161,7 @@ class Adapter:
         if self._safe is None or self._safe[0] is not domain:
             t = domain.mesh.t
             d, _ = self._core_tree.query(self._wrap(domain.mesh.p[:, t].mean(1)).T,
-                                         distance_upper_bound=self.s.trigger * self.s.buffer)
+                                         distance_upper_bound=self.s.trigger * self.s.buffer, workers=workers())
             self._safe = (domain, np.flatnonzero(~np.isfinite(d)))
         s, n = self.s, domain.ndof
         return bool(_any_marked(domain.mesh.p, domain.mesh.t, self._safe[1], u[:n][domain.dof], u[n:][domain.dof],
@@ -200,12 +201,12 @@ class Adapter:
             return out
         if core_tree is not None:
             far = s.buffer + (coarse - s.dx_min) / s.grading
-            d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far)
+            d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far, workers=workers())
             near = np.isfinite(d)
             out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))
         if self._keep_tree is not None:  # s <= size_k + grading d_k at the nearest kept point k
             reach = (coarse - self.keep[2].min()) / s.grading
-            d, k = self._keep_tree.query(self._wrap(pts).T, distance_upper_bound=reach)
+            d, k = self._keep_tree.query(self._wrap(pts).T, distance_upper_bound=reach, workers=workers())
             near = np.isfinite(d)
             out[near] = np.minimum(out[near], self.keep[2, k[near]] + s.grading * d[near])
         return out

@@ -40,6 +40,12 @@ def threads_for(ne: int):
         numba.set_num_threads(before)
 
 
+def workers() -> int:
+    """Threads for scipy's k-d tree queries (``cKDTree.query(workers=...)``): as many as numba's
+    (NUMBA_NUM_THREADS, docs/performance.md), so that one setting bounds a run's threads."""
+    return numba.get_num_threads()
+
+
 @njit(parallel=True, cache=True)
 def transport_blocks(starts, elem, vert, S, s, c_g, gh3, gA3):
     """(hh, hA) data on the CSR pattern: slot k sums the local entries j = starts[k] .. starts[k + 1]

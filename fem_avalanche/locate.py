@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .kernels import workers
+
 
 def locate(mesh, pts: np.ndarray):
     """(elements, barycentric weights (3, n)) of the points (2, n) in ``mesh``; element -1 (weights
@@ -25,7 +27,7 @@ def locate(mesh, pts: np.ndarray):
     elem[on], w[:, on] = e_node[on], t[:, e_node[on]] == node[on]
     todo = np.flatnonzero(e_node < 0)
     if len(todo):
-        _, cand = cKDTree(p[:, t].mean(1).T).query(pts[:, todo].T, k=k)
+        _, cand = cKDTree(p[:, t].mean(1).T).query(pts[:, todo].T, k=k, workers=workers())
         cand = cand.reshape(len(todo), k)
         pos = np.arange(len(todo))  # rows of cand still to place
         for j in range(k):
