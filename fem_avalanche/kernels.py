@@ -77,7 +77,10 @@ def slot_entries(order: np.ndarray, S: np.ndarray):
     return ((order % ne).astype(np.int32), (order // (3 * ne)).astype(np.int8), S.reshape(-1)[order])
 
 
-_mobility = njit(mobility)  # the model's own g = h^3 A+ (model.py), compiled for the element loop
+# The model's own g = h^3 A+ (model.py), compiled for the element loop. numba's cache is keyed
+# on this file alone: after editing model.mobility, delete __pycache__/kernels.*.nb[ic], or the
+# cached kernels keep the old g (a fresh install or CI has no cache).
+_mobility = njit(mobility)
 
 
 @njit(parallel=True, cache=True)
