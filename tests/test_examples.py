@@ -1,4 +1,5 @@
 """Every example runs, in its short mode, as a user would start it (so no example rots)."""
+import json
 import os
 import subprocess
 import sys
@@ -116,3 +117,12 @@ def test_benchmarks_run_small(tmp_path, name):
                            "--times", "0.1,7"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "onset" in proc.stdout and "not reached" in proc.stdout and "wall time" in proc.stdout
+    # segment.py continues a copy of the run: twice the same stretch, the same numbers
+    rows = []
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, "segment.py"), str(tmp_path / "ad"),
+                               "--time", "0.05"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        rows.append(json.loads(proc.stdout))
+    assert rows[0]["steps"] > 0 and abs(rows[0]["t"][1] - 0.15) < 1e-9
+    assert (rows[0]["x0_mean"], rows[0]["h_max"]) == (rows[1]["x0_mean"], rows[1]["h_max"])
