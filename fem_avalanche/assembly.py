@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import element_terms, slot_entries, threads_for, transport_blocks
+from .kernels import block_matvec, element_terms, parallel_rows, slot_entries, threads_for, transport_blocks
 from .mesh import Domain
 from .model import Parameters, mobility, reaction_split
 
@@ -36,10 +36,21 @@ class Blocks:
     def matvec(self, x: np.ndarray) -> np.ndarray:
         n = self.n
         xh, xA = x[:n], x[n:]
+        K = self.hh
+        if parallel_rows(n) and all(_same_arrays(L.indices, K.indices) and _same_arrays(L.indptr, K.indptr)
+                                    for L in (self.hA, self.Ah, self.AA)):
+            # P1System's blocks share one pattern: one threaded pass (scipy's is serial, and on
+            # one thread the faster one)
+            return block_matvec(K.indptr, K.indices, K.data, self.hA.data, self.Ah.data, self.AA.data, xh, xA)
         return np.concatenate([self.hh @ xh + self.hA @ xA, self.Ah @ xh + self.AA @ xA])
 
     def full(self) -> sp.csr_matrix:
         return sp.bmat([[self.hh, self.hA], [self.Ah, self.AA]], format="csr")
+
+
+def _same_arrays(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether a and b are the same memory (P1System's blocks are views of one pattern)."""
+    return a.shape == b.shape and a.strides == b.strides and a.ctypes.data == b.ctypes.data
 
 
 def lumped_mass(domain: Domain, area: np.ndarray | None = None) -> np.ndarray:

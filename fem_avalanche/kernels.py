@@ -40,6 +40,11 @@ def threads_for(ne: int):
         numba.set_num_threads(before)
 
 
+def parallel_rows(n: int) -> bool:
+    """Whether a loop over n rows or elements runs threaded (``threads_for``'s rule)."""
+    return n >= SERIAL_BELOW and numba.get_num_threads() > 1
+
+
 def workers() -> int:
     """Threads for scipy's k-d tree queries (``cKDTree.query(workers=...)``): as many as numba's
     (NUMBA_NUM_THREADS, docs/performance.md), so that one setting bounds a run's threads."""
@@ -66,6 +71,29 @@ def transport_blocks(starts, elem, vert, S, s, c_g, gh3, gA3):
         hh[k] = x
         hA[k] = y
     return hh, hA
+
+
+@njit(parallel=True, cache=True)
+def block_matvec(indptr, indices, hh, hA, Ah, AA, xh, xA):
+    """(hh xh + hA xA, Ah xh + AA xA) for four CSR blocks on one pattern (indptr, indices): one
+    pass over the pattern, threaded over rows. Each product sums its row in order from 0, as
+    scipy's csr_matvec does, so the result is scipy's to the bit."""
+    n = indptr.shape[0] - 1
+    y = np.empty(2 * n)
+    for i in prange(n):
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        for jj in range(indptr[i], indptr[i + 1]):
+            j = indices[jj]
+            s1 += hh[jj] * xh[j]
+            s2 += hA[jj] * xA[j]
+            s3 += Ah[jj] * xh[j]
+            s4 += AA[jj] * xA[j]
+        y[i] = s1 + s2
+        y[n + i] = s3 + s4
+    return y
 
 
 def slot_entries(order: np.ndarray, S: np.ndarray):

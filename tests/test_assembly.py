@@ -117,7 +117,7 @@ def test_fast_step_equals_the_plain_skfem_step():
 
 def test_small_and_large_meshes_assemble_the_same_on_one_thread_and_on_two():
     """The kernels run on one thread below kernels.SERIAL_BELOW elements, and on all of them above;
-    either way F and dF/du are bit for bit those of a one-thread run, and the caller's thread
+    either way F, dF/du and J x are bit for bit those of a one-thread run, and the caller's thread
     count is left as it was. In a subprocess with two numba threads (a test worker has one)."""
     import subprocess
     import sys
@@ -126,7 +126,7 @@ def test_small_and_large_meshes_assemble_the_same_on_one_thread_and_on_two():
 import numba, numpy as np
 from fem_avalanche import assembly, kernels, mesh, model
 p = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
-for dx in (1.0, 0.25):  # 2304 and 36 864 elements: one below the threshold, one above
+for dx in (1.0, 0.2):  # 2304 and 57 600 elements (28 800 nodes): one below the threshold, one above
     S = assembly.P1System(mesh.rectangle(48, 24, dx), p)
     ne = S.t.shape[1]
     rng = np.random.default_rng(0)
@@ -136,11 +136,17 @@ for dx in (1.0, 0.25):  # 2304 and 36 864 elements: one below the threshold, one
         numba.set_num_threads(threads)
         F, B = S.evaluate(u)
         assert numba.get_num_threads() == threads
+        # J x: scipy's four products, or on two threads (large mesh) the fused kernel, to the bit
+        x = rng.normal(size=2 * S.n)
+        y = B.matvec(x)
+        n = S.n
+        assert np.array_equal(y, np.concatenate([B.hh @ x[:n] + B.hA @ x[n:], B.Ah @ x[:n] + B.AA @ x[n:]]))
         out[threads] = np.concatenate([F, B.hh.data, B.hA.data, B.Ah.data, B.AA.data])
     assert np.array_equal(out[1], out[2]), dx
-    print(ne >= kernels.SERIAL_BELOW)
+    print(ne >= kernels.SERIAL_BELOW, kernels.parallel_rows(S.n))
 """
     env = dict(os.environ, NUMBA_NUM_THREADS="2")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split() == ["False", "True"]  # one mesh on each side of the threshold
+    # one mesh on each side of the threshold; the large one's J x took the threaded kernel
+    assert proc.stdout.split() == ["False", "False", "True", "True"]
