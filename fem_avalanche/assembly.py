@@ -15,7 +15,18 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import block_matvec, element_terms, parallel_rows, slot_entries, threads_for, transport_blocks
+from .kernels import (
+    block_matvec,
+    csr_matvec,
+    element_terms,
+    gathered_sums,
+    parallel_rows,
+    reaction_nodal,
+    row_scaled,
+    slot_entries,
+    threads_for,
+    transport_blocks,
+)
 from .mesh import Domain
 from .model import Parameters, mobility, reaction_split
 
@@ -46,6 +57,13 @@ class Blocks:
 
     def full(self) -> sp.csr_matrix:
         return sp.bmat([[self.hh, self.hA], [self.Ah, self.AA]], format="csr")
+
+
+def csr_dot(K: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
+    """K x: on numba's threads for a large K (kernels.csr_matvec, scipy's bits), else scipy's."""
+    if parallel_rows(K.shape[0]):
+        return csr_matvec(K.indptr, K.indices, K.data, x)
+    return K @ x
 
 
 def _same_arrays(a: np.ndarray, b: np.ndarray) -> bool:
@@ -96,6 +114,7 @@ class P1System:
         self.inv_phi = (1.0 / fields["phi"][td].mean(0)) if "phi" in fields else 1.0 / params.phi
         self._inv_phi = np.atleast_1d(np.asarray(self.inv_phi, float))
         self.delta0 = fields.get("delta0")
+        self._delta0 = np.atleast_1d(np.asarray(params.delta0 if self.delta0 is None else self.delta0, float))
 
         # Sparsity pattern of the dof graph and the scatter map of element-local entries (a, b, e).
         ne = td.shape[1]
@@ -120,6 +139,8 @@ class P1System:
         self.diag = np.searchsorted(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
         self.rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
         self.vpos = td.ravel()  # (a, e) -> dof, for vertex-rule terms
+        self._ventries = np.argsort(self.vpos, kind="stable")  # for gathered_sums: bincount's order
+        self._vstarts = np.searchsorted(self.vpos[self._ventries], np.arange(n + 1)).astype(np.int64)
 
         self.mass = lumped_mass(domain, self.area)
         self.laplace = self._scatter(self.S_area)
@@ -170,12 +191,16 @@ class P1System:
         # the transport test weights (kernels.py)
         with threads_for(self.t.shape[1]):
             g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
-        f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
-        Hx = self.Dx @ h
-        m = self.mass
-
-        Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
-        FA = self._L @ A - (m * f0 + q * Hx)
+        m, threaded = self.mass, parallel_rows(self.n)
+        if threaded:  # the same bits as the numpy lines below, on numba's threads
+            f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
+            Hx = csr_dot(self.Dx, h)
+            Fh = gathered_sums(self._vstarts, self._ventries, (g * s).ravel(), self.n)
+        else:
+            f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
+            Hx = self.Dx @ h
+            Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
+        FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
         if self.out is not None:
             o = self.out
             gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
@@ -195,7 +220,7 @@ class P1System:
                                           g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
-        d_Ah = -q[self.rows] * self.Dx.data
+        d_Ah = row_scaled(self.indptr, -q, self.Dx.data) if threaded else -q[self.rows] * self.Dx.data
         d_Ah[self.diag] -= m * f0_h
         d_AA = self.laplace.copy()
         d_AA[self.diag] -= m * f0_A + q_A * Hx

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .model import mobility
+from .model import mobility, reaction_terms
 
 # Below this many elements the kernels run on one thread: a threaded region then saves a fraction
 # of a millisecond and, on a machine whose other core is busy (an ensemble, a second run, a
@@ -96,6 +96,43 @@ def block_matvec(indptr, indices, hh, hA, Ah, AA, xh, xA):
     return y
 
 
+@njit(parallel=True, cache=True)
+def csr_matvec(indptr, indices, data, x):
+    """K x for the CSR matrix (indptr, indices, data), threaded over rows; scipy's bits (each row
+    summed in order from 0)."""
+    n = indptr.shape[0] - 1
+    y = np.empty(n)
+    for i in prange(n):
+        s = 0.0
+        for jj in range(indptr[i], indptr[i + 1]):
+            s += data[jj] * x[indices[jj]]
+        y[i] = s
+    return y
+
+
+@njit(parallel=True, cache=True)
+def gathered_sums(starts, entries, w, n):
+    """out[i] = the sum of w[entries[j]], j = starts[i] .. starts[i + 1] - 1, in that order: with
+    ``entries`` the stable sort of an index array, np.bincount(index, w)'s bits, threaded."""
+    out = np.empty(n)
+    for i in prange(n):
+        s = 0.0
+        for j in range(starts[i], starts[i + 1]):
+            s += w[entries[j]]
+        out[i] = s
+    return out
+
+
+@njit(parallel=True, cache=True)
+def row_scaled(indptr, c, data):
+    """The data of diag(c) K for the CSR matrix (indptr, data), threaded over rows."""
+    out = np.empty(data.shape[0])
+    for i in prange(indptr.shape[0] - 1):
+        for jj in range(indptr[i], indptr[i + 1]):
+            out[jj] = c[i] * data[jj]
+    return out
+
+
 def slot_entries(order: np.ndarray, S: np.ndarray):
     """For ``transport_blocks``: the element, the vertex a and the stiffness S[a, b, e] of each
     local entry i = (3 a + b) ne + e, in the slot order ``order``. Gathered once per mesh, so that
@@ -106,9 +143,22 @@ def slot_entries(order: np.ndarray, S: np.ndarray):
 
 
 # The model's own g = h^3 A+ (model.py), compiled for the element loop. numba's cache is keyed
-# on this file alone: after editing model.mobility, delete __pycache__/kernels.*.nb[ic], or the
+# on this file alone: after editing model.mobility or model.reaction_terms, delete __pycache__/kernels.*.nb[ic], or the
 # cached kernels keep the old g (a fresh install or CI has no cache).
 _mobility = njit(mobility)
+_reaction = njit(reaction_terms)  # the same, for model.reaction_terms (the same note applies)
+
+
+@njit(parallel=True, cache=True)
+def reaction_nodal(A, h, d0, beta):
+    """``model.reaction_terms`` at every dof, threaded: (f0, f0_A, f0_h, q, q_A). d0: one value,
+    or one per dof."""
+    n = A.shape[0]
+    f0, f0_A, f0_h, q, q_A = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    per_dof = d0.shape[0] > 1
+    for i in prange(n):
+        f0[i], f0_A[i], f0_h[i], q[i], q_A[i] = _reaction(A[i], h[i], d0[i] if per_dof else d0[0], beta)
+    return f0, f0_A, f0_h, q, q_A
 
 
 @njit(parallel=True, cache=True)

@@ -26,7 +26,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-from .assembly import Blocks
+from .assembly import Blocks, csr_dot
 from .errors import SolveError
 
 # J_AA's preconditioner is symmetric Gauss-Seidel when max_i sum_j!=i |a_ij| / a_ii is below
@@ -151,7 +151,7 @@ class LinearSolver:
             zh = r[:n] / dh  # exact on the static rows
             if _count(idx, J.hh):
                 zh[idx] = Mh @ r[:n][idx] if Mh is not None else lu.solve(r[:n][idx])
-            zA = MA @ (r[n:] - J.Ah @ zh)
+            zA = MA @ (r[n:] - csr_dot(J.Ah, zh))
             return np.concatenate([zh, zA])
 
         # Right preconditioning: GMRES on J P y = b, x = P y. Its residual is the true one, so it

@@ -45,14 +45,18 @@ def reaction_split(A, h, p: Parameters, delta0=None):
     """f is affine in h_x: f(A, h, h_x) = f0(A, h) + h_x q(A), with f0 taken at delta = delta0
     and q = beta (A - 8/(3 pi) A^2). Returns (f0, df0/dA, df0/dh, q, dq/dA).
     ``delta0``: values at the points of A and h (a varying inclination), default p.delta0."""
-    d0 = p.delta0 if delta0 is None else delta0
+    return reaction_terms(A, h, p.delta0 if delta0 is None else delta0, p.beta)
+
+
+def reaction_terms(A, h, d0, beta):
+    """``reaction_split`` with delta0 = d0 and beta as numbers (or arrays); numba compiles it too."""
     lam0 = d0 - 1.0 - math.pi**2 / (4.0 * h**2)
     c2 = C2_SLOPE * (2.0 - d0)
     f0 = A * (lam0 + A * (c2 - 0.75 * A))
     f0_A = lam0 + A * (2.0 * c2 - 2.25 * A)
-    f0_h = (0.5 * math.pi**2) * A / h**3
-    q = p.beta * A * (1.0 - C2_SLOPE * A)
-    q_A = p.beta * (1.0 - 2.0 * C2_SLOPE * A)
+    f0_h = (0.5 * math.pi**2) * A / h**3.0  # 3.0: numba then calls pow() as numpy does (3 would multiply)
+    q = beta * A * (1.0 - C2_SLOPE * A)
+    q_A = beta * (1.0 - 2.0 * C2_SLOPE * A)
     return f0, f0_A, f0_h, q, q_A
 
 

@@ -126,8 +126,11 @@ def test_small_and_large_meshes_assemble_the_same_on_one_thread_and_on_two():
 import numba, numpy as np
 from fem_avalanche import assembly, kernels, mesh, model
 p = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
-for dx in (1.0, 0.2):  # 2304 and 57 600 elements (28 800 nodes): one below the threshold, one above
-    S = assembly.P1System(mesh.rectangle(48, 24, dx), p)
+for dx, varying in ((1.0, False), (0.2, False), (0.2, True)):  # 2304 and 57 600 elements: each side of the threshold
+    dom = mesh.rectangle(48, 24, dx)
+    x = dom.dof_coords[0]
+    fields = dict(phi=0.5 + 0.1 * np.sin(x / 7), delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
+    S = assembly.P1System(dom, p, fields=fields)
     ne = S.t.shape[1]
     rng = np.random.default_rng(0)
     u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) - 0.2])
@@ -142,11 +145,11 @@ for dx in (1.0, 0.2):  # 2304 and 57 600 elements (28 800 nodes): one below the 
         n = S.n
         assert np.array_equal(y, np.concatenate([B.hh @ x[:n] + B.hA @ x[n:], B.Ah @ x[:n] + B.AA @ x[n:]]))
         out[threads] = np.concatenate([F, B.hh.data, B.hA.data, B.Ah.data, B.AA.data])
-    assert np.array_equal(out[1], out[2]), dx
+    assert np.array_equal(out[1], out[2]), (dx, varying)
     print(ne >= kernels.SERIAL_BELOW, kernels.parallel_rows(S.n))
 """
     env = dict(os.environ, NUMBA_NUM_THREADS="2")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     # one mesh on each side of the threshold; the large one's J x took the threaded kernel
-    assert proc.stdout.split() == ["False", "False", "True", "True"]
+    assert proc.stdout.split() == ["False", "False", "True", "True", "True", "True"]
