@@ -1,4 +1,4 @@
-"""Compiled, threaded kernels of the P1 assembly (numba).
+"""Compiled, threaded kernels of the P1 assembly and of its matrix-vector products (numba).
 
 The transport blocks of the Jacobian are sums over elements of local 3x3 entries,
 
@@ -142,11 +142,12 @@ def slot_entries(order: np.ndarray, S: np.ndarray):
     return ((order % ne).astype(np.int32), (order // (3 * ne)).astype(np.int8), S.reshape(-1)[order])
 
 
-# The model's own g = h^3 A+ (model.py), compiled for the element loop. numba's cache is keyed
-# on this file alone: after editing model.mobility or model.reaction_terms, delete __pycache__/kernels.*.nb[ic], or the
-# cached kernels keep the old g (a fresh install or CI has no cache).
+# The model's own g = h^3 A+ and lumped reaction (model.py), compiled for the loops below.
+# numba's cache is keyed on this file alone: after editing model.mobility or
+# model.reaction_terms, delete __pycache__/kernels.*.nb[ic], or the cached kernels keep the old
+# functions (a fresh install or CI has no cache).
 _mobility = njit(mobility)
-_reaction = njit(reaction_terms)  # the same, for model.reaction_terms (the same note applies)
+_reaction = njit(reaction_terms)
 
 
 @njit(parallel=True, cache=True)
