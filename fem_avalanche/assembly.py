@@ -194,12 +194,11 @@ class P1System:
         m, threaded = self.mass, parallel_rows(self.n)
         if threaded:  # the same bits as the numpy lines below, on numba's threads
             f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
-            Hx = csr_dot(self.Dx, h)
             Fh = gathered_sums(self._vstarts, self._ventries, (g * s).ravel(), self.n)
         else:
             f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
-            Hx = self.Dx @ h
             Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
+        Hx = csr_dot(self.Dx, h)
         FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
         if self.out is not None:
             o = self.out

@@ -133,11 +133,10 @@ class LinearSolver:
         active = np.zeros(K.shape[0], bool)
         active[rows[(K.data != 0.0) & (K.indices != rows)]] = True
         idx = np.flatnonzero(active)
-        if len(idx) == K.shape[0]:
-            idx = slice(None)  # every row transports (A > 0 everywhere): no copies of K or of r
-        if self._amg_h is None or not _same_rows(idx, self._amg_h[0]):
-            sub = (K if isinstance(idx, slice) else K[idx][:, idx].tocsr()) if _count(idx, K) else None
-            ml = _rs_cycle(sub) if _count(idx, K) > 500 else None
+        if self._amg_h is None or not np.array_equal(idx, self._amg_h[0]):
+            # every row transports (A > 0 everywhere, as in Fig. 3 runs): K itself, not a copy
+            sub = (K if len(idx) == K.shape[0] else K[idx][:, idx].tocsr()) if len(idx) else None
+            ml = _rs_cycle(sub) if len(idx) > 500 else None
             lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
             self._amg_h, self._base_its = (idx, ml, lu), None
         # the static rows are diagonal: solved exactly with the current diagonal
@@ -149,8 +148,9 @@ class LinearSolver:
 
         def precondition(r):
             zh = r[:n] / dh  # exact on the static rows
-            if _count(idx, J.hh):
-                zh[idx] = Mh @ r[:n][idx] if Mh is not None else lu.solve(r[:n][idx])
+            rows = slice(None) if len(idx) == n else idx  # all of them: no copies of r
+            if len(idx):
+                zh[rows] = Mh @ r[:n][rows] if Mh is not None else lu.solve(r[:n][rows])
             zA = MA @ (r[n:] - csr_dot(J.Ah, zh))
             return np.concatenate([zh, zA])
 
@@ -204,17 +204,6 @@ def _renumbering(J: Blocks) -> np.ndarray:
     share), each node's h and A next to each other (2x2 blocks, which SuperLU's supernodes use)."""
     r = reverse_cuthill_mckee(J.hh.tocsr(), symmetric_mode=True)
     return np.column_stack([r, r + J.n]).ravel()
-
-
-def _count(idx, K) -> int:
-    """The number of J_hh rows in the index ``idx`` (an array, or slice(None) for all of them)."""
-    return K.shape[0] if isinstance(idx, slice) else len(idx)
-
-
-def _same_rows(a, b) -> bool:
-    if isinstance(a, slice) or isinstance(b, slice):
-        return isinstance(a, slice) and isinstance(b, slice)
-    return np.array_equal(a, b)
 
 
 def _same_pattern(K, L) -> bool:
