@@ -58,6 +58,11 @@ class GrowthMeasurement:
     newton_iterations: int
     seconds: float
 
+    @property
+    def exponential(self) -> bool:
+        """Whether the two halves of the fit window agree within 5%: one exponential, no transient."""
+        return abs(self.rate_early - self.rate_late) < 0.05 * abs(self.rate)
+
 
 def _initial(sol: Soliton, q: float, start: str, shift: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The extruded soliton, perturbed at wavenumber q ("shift" of the front, or the "mode")."""
@@ -260,9 +265,9 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
         return adapter.due(dom, st.u, since)
 
     t0 = time.perf_counter()
-    times, coef = [], []
+    times, coef, k = [], [], 1
     while state.t < t_end - 1e-9:
-        target = min(t_end, state.t + every)
+        target = min(t_end, k * every)  # the samples' times do not depend on when the mesh adapts
         state = stepper.advance(state, target, on_step=on_step)
         if state.t < target - 1e-9:
             new = adapter.adapted(dom, state.u)
@@ -273,6 +278,7 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
             dom, S, sample, since = new, S_new, sample_new, 0
             nodes = max(nodes, dom.mesh.p.shape[1])
             continue
+        k += 1
         x0 = front(sample, state.u, S.n)
         if not np.all(np.isfinite(x0)):
             raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")

@@ -89,7 +89,7 @@ def test_2d_growth_rate_follows_the_linear_theory(soliton_alpha008, q):
     g = growth.measure(sol, q, dx=0.5, x_min=-150.0, x_max=12.0, dt=0.1, t_end=20.0, start="mode",
                        every=0.5, fit_from=0.25)
     assert g.sin_ratio < 1e-8
-    assert abs(g.rate_early - g.rate_late) < 0.05 * abs(g.rate)  # exponential
+    assert g.exponential
     assert np.sign(g.rate) == np.sign(lam)
     assert abs(g.rate / lam - 1) < 0.3, (g.rate, lam)
 
@@ -105,7 +105,7 @@ def test_2d_growth_rate_within_5_percent_at_dx_025(soliton_alpha008, q, t_end):
     lam = stability.TransverseStability(fine).leading(q).lam.real
     g = growth.measure(sol, q, dx=0.25, x_min=-150.0, x_max=12.0, dt=0.05, t_end=t_end, start="mode",
                        every=0.5, fit_from=0.25, half=True)
-    assert lam > 0 and abs(g.rate_early - g.rate_late) < 0.05 * g.rate
+    assert lam > 0 and g.exponential
     assert abs(g.rate / lam - 1) < 0.05, (g.rate, lam)
 
 
@@ -130,12 +130,14 @@ def soliton_fig3():
 def test_adaptive_growth_rate_equals_the_uniform_one_short(soliton_fig3):
     """Issue 16's check, coarse and brief: the rate of the cos(q y) mode on an adaptive mesh
     (dx 1 at the front, 2 elsewhere; the mesh follows the front) equals the one on the uniform
-    dx = 1 mesh (moving window) within 1%, with fewer nodes."""
+    dx = 1 mesh (moving window) within 1%, with fewer nodes. The samples are every 0.5 although
+    the mesh adapts in between."""
     kw = dict(x_min=-150.0, x_max=12.0, dt=0.1, t_end=8.0, fit_from=0.25)
     uni = growth.measure(soliton_fig3, 0.06, dx=1.0, start="mode", half=True, every=0.5, **kw)
     ad = growth.measure_adaptive(soliton_fig3, 0.06, AdaptSettings(enabled=True, dx_min=1.0, dx_max=2.0),
                                  every=0.5, **kw)
     assert ad.nodes < 0.75 * uni.nodes and ad.dx == pytest.approx(1.0, rel=0.01)
+    np.testing.assert_allclose(ad.times, 0.5 * np.arange(1, 17), rtol=0, atol=1e-9)
     assert uni.rate > 0 and abs(ad.rate / uni.rate - 1) < 0.01, (ad.rate, uni.rate)
 
 
@@ -150,16 +152,18 @@ def soliton_fig3_fine():
 def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3_fine, q):
     """Issue 16's target: dx_min = 0.25 (dx_max 2) against uniform dx = 0.25, both on the walled
     half-strip, dt = 0.05, t = 12 (5-6 min each): within 1%, with at most 1/4 of the nodes, for
-    the front-only criteria (grad_h 0.1, grad_A 0.05; measured +0.70% and +0.96% with 15% of the
-    nodes); the default criteria, which refine the body too, within 0.1% (measured 0.01-0.02%
-    with 36%), from the soliton of the line mesh at dx = 0.125. (From dx = 0.25 the default
-    criteria gave -1.3% and -0.6%: a transient of the less exact start. docs/adaptive.md.)"""
+    the front-only criteria (grad_h 0.1, grad_A 0.05; measured +0.71% and +0.99% with 15% of the
+    nodes); the default criteria, which refine the body too, within 0.1% (measured -0.01% and
+    -0.03% with 36%), from the soliton of the line mesh at dx = 0.125; each one exponential (an
+    adaptation can kick the mode: docs/adaptive.md). (From dx = 0.25 the default criteria gave
+    -1.3% and -0.6%: a transient of the less exact start.)"""
     sol = soliton_fig3_fine
     kw = dict(x_min=-150.0, x_max=12.0, dt=0.05, t_end=12.0)
     uni = growth.measure(sol, q, dx=0.25, start="mode", half=True, **kw)
     front = AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0, grad_h=0.1, grad_A=0.05)
     ad = growth.measure_adaptive(sol, q, front, **kw)
-    assert ad.nodes <= 0.25 * uni.nodes
+    assert ad.nodes <= 0.25 * uni.nodes and ad.exponential and uni.exponential
     assert abs(ad.rate / uni.rate - 1) < 0.01, (ad.rate, uni.rate)
     full = growth.measure_adaptive(sol, q, AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0), **kw)
-    assert full.nodes < 0.4 * uni.nodes and abs(full.rate / uni.rate - 1) < 1e-3, (full.rate, uni.rate)
+    assert full.nodes < 0.4 * uni.nodes and full.exponential
+    assert abs(full.rate / uni.rate - 1) < 1e-3, (full.rate, uni.rate)
