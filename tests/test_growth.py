@@ -151,7 +151,7 @@ def soliton_fig3_fine():
 @pytest.mark.parametrize("q", [0.06, 0.08])
 def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3_fine, q):
     """Issue 16's target: dx_min = 0.25 (dx_max 2) against uniform dx = 0.25, both on the walled
-    half-strip, dt = 0.05, t = 12 (5-6 min each): within 1%, with at most 1/4 of the nodes, for
+    half-strip, dt = 0.05, t = 12 (3-4 min each): within 1%, with at most 1/4 of the nodes, for
     the front-only criteria (grad_h 0.1, grad_A 0.05; measured +0.71% and +0.99% with 15% of the
     nodes); the default criteria, which refine the body too, within 0.1% (measured -0.01% and
     -0.03% with 36%), from the soliton of the line mesh at dx = 0.125; each one exponential (an
