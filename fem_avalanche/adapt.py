@@ -12,8 +12,9 @@ size h_T = sqrt(2 |T|) (the leg of a right isosceles triangle) is refined while
 where d is the distance (periodic where the domain is) to the *marked* elements: fluidized ones
 (A > 1e-3 at a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above.
 The Lipschitz size field bounds the grading (neighbours differ by at most 2x). On a periodic
-side the refinement is repeated with the partners of split seam facets marked
-until both images of the seam carry the same nodes. Boundary tags pass to the facets that lie on
+side the refinement's closure passes across the seam (``MeshTri.refined_across``): a split seam
+facet splits its image, so the seam is refined like any interior line and both images carry the
+same nodes. Boundary tags pass to the facets that lie on
 a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
 base mesh's polygon).
 
@@ -254,8 +255,18 @@ class Adapter:
         return cKDTree(self._wrap(pts).T, boxsize=self.box)
 
     def _refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
-        """mesh.refined(marked), repeated with seam partners marked until periodic images match."""
-        mark = self._with_seam_partners(mesh, mark)
+        """mesh.refined(marked), with the closure across matched periodic seams
+        (``MeshTri.refined_across``); seams not matched facet for facet are refined again with
+        the elements of unmatched facets marked until both images carry the same nodes."""
+        if not self.base.periodic:
+            return mesh.refined(np.flatnonzero(mark))
+        pairs = self._seam_pairs(mesh)
+        if pairs is not None:
+            fine = mesh.refined_across(np.flatnonzero(mark), pairs)
+            if len(self._seam_mismatch(mesh, fine)):
+                raise MeshError("the periodic seams differ after a refinement across them")
+            return fine
+        mark = mark.copy()
         for _ in range(MAX_LEVEL_PASSES):
             fine = mesh.refined(np.flatnonzero(mark))
             extra = self._seam_mismatch(mesh, fine)
@@ -264,28 +275,28 @@ class Adapter:
             mark[extra] = True
         raise MeshError("periodic seams could not be matched by the refinement")
 
-    def _with_seam_partners(self, mesh: MeshTri, mark: np.ndarray) -> np.ndarray:
-        """mark, and the periodic image of each marked element on a seam (the seams match on entry),
-        so that most refinements match across the seams at the first try."""
-        mark = mark.copy()
+    def _seam_pairs(self, mesh: MeshTri) -> np.ndarray | None:
+        """(2, k): the facets on the low and the high side of each periodic seam, pair by pair,
+        or None if a seam's two sides do not match facet for facet."""
         x0, x1, y0, y1 = self.base.bbox
         tol = 1e-8 * max(x1 - x0, y1 - y0)
+        bf = mesh.boundary_facets()
+        ends = mesh.p[:, mesh.facets[:, bf]]  # (2, 2, nb)
+        pairs = []
         for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
             if "xy"[k] not in self.base.periodic:
                 continue
             sides = []
             for v in (lo, hi):
-                elem, ends = _side_edges(mesh, k, v, tol)
-                mid = ends.mean(0)
+                on = np.flatnonzero((np.abs(ends[k] - v) < tol).all(0))
+                mid = ends[1 - k][:, on].mean(0)
                 order = np.argsort(mid)
-                sides.append((elem[order], mid[order]))
-            (e_lo, c_lo), (e_hi, c_hi) = sides
+                sides.append((bf[on[order]], mid[order]))
+            (f_lo, c_lo), (f_hi, c_hi) = sides
             if len(c_lo) != len(c_hi) or np.abs(c_lo - c_hi).max(initial=0.0) > tol:
-                continue  # not matched edge for edge: left to _seam_mismatch
-            both = mark[e_lo] | mark[e_hi]
-            mark[e_lo] |= both
-            mark[e_hi] |= both
-        return mark
+                return None
+            pairs.append(np.array([f_lo, f_hi]))
+        return np.concatenate(pairs, axis=1)
 
     def _seam_mismatch(self, mesh: MeshTri, fine: MeshTri) -> np.ndarray:
         """Elements of ``mesh`` whose seam facet must be split too, so that both images match."""

@@ -5,8 +5,14 @@ columns as structured records: at 120 000 elements that is about 150 ms, and eve
 ``refined(marked)`` of an adaptation needs it (the red-green-blue refinement walks the facets).
 The key min * n + max of each edge sorts in the same order (lexicographic in the sorted vertex
 pair), so ``np.unique`` on the keys gives the same ``facets`` and ``t2f``, about 10x faster.
+
+``refined_across`` is ``refined(marked)`` on a periodic mesh: the closure of the red-green-blue
+refinement also passes between the two images of each seam facet, as between the two elements
+of an interior facet, so that a seam is refined like any other line of the mesh.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import skfem
@@ -22,3 +28,23 @@ class MeshTri(skfem.MeshTri):
         keys, inverse = np.unique(lo * n + hi, return_inverse=True)
         self._facets = np.ascontiguousarray(np.array([keys // n, keys % n], dtype=t.dtype))
         self._t2f = inverse.reshape(len(self.elem.refdom.facets), t.shape[1])
+
+    def refined_across(self, marked: np.ndarray, pairs: np.ndarray) -> "MeshTri":
+        """``refined(marked)`` where facet pairs[0, i] and pairs[1, i] are one facet (a periodic
+        seam's two images): skfem's closure (split an element's longest edge when any of its
+        edges is split), with a split image splitting its partner."""
+        m = dataclasses.replace(self, t=self._adaptive_sort_mesh(self.p, self.t), sort_t=False)
+        if not np.array_equal(m.facets, self.facets):  # the pairs are numbered on self
+            raise ValueError("sorting the elements renumbered the facets")
+        facets = np.zeros(m.facets.shape[1], dtype=np.int32)
+        facets[m.t2f[:, marked].flatten("F")] = 1
+        a, b = pairs
+        prev = -1
+        while np.count_nonzero(facets) > prev:
+            prev = np.count_nonzero(facets)
+            t2facets = facets[m.t2f]
+            t2facets[2, t2facets[0] + t2facets[1] > 0] = 1  # row 2: the longest edge, after sorting
+            facets[m.t2f[t2facets == 1]] = 1
+            facets[a] = facets[b] = facets[a] | facets[b]
+        doflocs, t, subdomains = self._adaptive_split_elements(m, facets, self._subdomains)
+        return dataclasses.replace(self, doflocs=doflocs, t=t, _boundaries=None, _subdomains=subdomains)

@@ -345,3 +345,21 @@ def test_run_reports_the_transfer_error_and_warns_when_the_check_could_not_meet_
     assert "warning: a new mesh changed the fields by" in capsys.readouterr().out
     assert main(["run", str(path), "--out", out, "--force", "--set", "adapt.enabled=false"]) == 0
     assert not os.path.exists(os.path.join(out, "adaptations.csv"))
+
+
+def test_a_marking_uniform_across_gives_a_mesh_that_repeats_across_the_seam_too():
+    """A stripe (uniform in y) on a periodic base: every adapted mesh repeats with the base cell
+    in y, the rows at the seam y = 0 = Ly included (the closure of the refinement passes across
+    the seam as across any interior line; refining the partner of a split seam facet whole
+    instead gave the rows at the seam 2 nodes more)."""
+    b = 2.0
+    base = M.rectangle(60.0, 16.0, b)
+    ad = Adapter(base, AdaptSettings(**{**ADAPT, "dx_min": 0.25, "buffer": 2.0}))
+    c = b / 16
+    dom = base
+    for x_center in (20.0, 23.0, 27.0):
+        dom = ad.adapted(dom, Initial(x_center=x_center, width=10.0)(dom))
+        cells = {(round(x / c), round(y / c) % round(16.0 / c)) for x, y in dom.mesh.p.T}
+        shifted = {(i, (j + 16) % round(16.0 / c)) for i, j in cells}
+        assert cells == shifted, len(cells ^ shifted)
+        check_mesh(dom, base)
