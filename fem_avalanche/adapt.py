@@ -36,7 +36,7 @@ from .meshtri import MeshTri
 from .settings import AdaptSettings
 
 FLUIDIZED = 1e-3  # A above which an element counts as moving
-MAX_LEVEL_PASSES = 40  # refinement passes per adaptation (two per halving of the size, plus seams)
+MAX_LEVEL_PASSES = 40  # refinement passes per adaptation (two per halving of the size)
 
 
 class AdaptError(SolveError):
@@ -255,29 +255,15 @@ class Adapter:
         return cKDTree(self._wrap(pts).T, boxsize=self.box)
 
     def _refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
-        """mesh.refined(marked), with the closure across matched periodic seams
-        (``MeshTri.refined_across``); seams not matched facet for facet are refined again with
-        the elements of unmatched facets marked until both images carry the same nodes."""
+        """mesh.refined(marked), with the closure across the periodic seams
+        (``MeshTri.refined_across``), so that both images of a seam carry the same nodes."""
         if not self.base.periodic:
             return mesh.refined(np.flatnonzero(mark))
-        pairs = self._seam_pairs(mesh)
-        if pairs is not None:
-            fine = mesh.refined_across(np.flatnonzero(mark), pairs)
-            if len(self._seam_mismatch(mesh, fine)):
-                raise MeshError("the periodic seams differ after a refinement across them")
-            return fine
-        mark = mark.copy()
-        for _ in range(MAX_LEVEL_PASSES):
-            fine = mesh.refined(np.flatnonzero(mark))
-            extra = self._seam_mismatch(mesh, fine)
-            if not len(extra):
-                return fine
-            mark[extra] = True
-        raise MeshError("periodic seams could not be matched by the refinement")
+        return mesh.refined_across(np.flatnonzero(mark), self._seam_pairs(mesh))
 
-    def _seam_pairs(self, mesh: MeshTri) -> np.ndarray | None:
-        """(2, k): the facets on the low and the high side of each periodic seam, pair by pair,
-        or None if a seam's two sides do not match facet for facet."""
+    def _seam_pairs(self, mesh: MeshTri) -> np.ndarray:
+        """(2, k): the facets on the low and the high side of each periodic seam, pair by pair.
+        The sides match node for node (every Domain's do, and refining across keeps it)."""
         x0, x1, y0, y1 = self.base.bbox
         tol = 1e-8 * max(x1 - x0, y1 - y0)
         bf = mesh.boundary_facets()
@@ -294,32 +280,9 @@ class Adapter:
                 sides.append((bf[on[order]], mid[order]))
             (f_lo, c_lo), (f_hi, c_hi) = sides
             if len(c_lo) != len(c_hi) or np.abs(c_lo - c_hi).max(initial=0.0) > tol:
-                return None
+                raise MeshError(f"the periodic sides in {'xy'[k]} do not match facet for facet")
             pairs.append(np.array([f_lo, f_hi]))
         return np.concatenate(pairs, axis=1)
-
-    def _seam_mismatch(self, mesh: MeshTri, fine: MeshTri) -> np.ndarray:
-        """Elements of ``mesh`` whose seam facet must be split too, so that both images match."""
-        x0, x1, y0, y1 = self.base.bbox
-        tol = 1e-8 * max(x1 - x0, y1 - y0)
-        extra = []
-        for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
-            if "xy"[k] not in self.base.periodic:
-                continue
-            o = 1 - k
-            side = {s: np.sort(fine.p[o, np.abs(fine.p[k] - v) < tol]) for s, v in (("lo", lo), ("hi", hi))}
-            for this, other, v in (("lo", "hi", hi), ("hi", "lo", lo)):
-                a, b = side[this], side[other]
-                j = np.clip(np.searchsorted(b, a), 1, max(1, len(b) - 1))
-                near = np.minimum(np.abs(a - b[j - 1]), np.abs(a - b[np.minimum(j, len(b) - 1)]))
-                missing = a[near > tol]
-                if not len(missing):
-                    continue
-                elem, ends = _side_edges(mesh, k, v, tol)
-                for y in missing:
-                    inside = (ends[0] < y - tol) & (ends[1] > y + tol)
-                    extra.append(elem[inside])
-        return np.unique(np.concatenate(extra)) if extra else np.zeros(0, int)
 
     def _base_tag_segments(self):
         segs, names = [], []
@@ -354,11 +317,3 @@ class Adapter:
         tag = names[cand[np.arange(len(bf)), best]]
         return {name: e[:, on & (tag == name)].T for name in np.unique(tag[on])}
 
-
-def _side_edges(mesh: MeshTri, k: int, v: float, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """The elements with an edge on the line x_k = v (a side of the rectangle), and that edge's
-    ends along the line (2, m), lower first."""
-    at = (np.abs(mesh.p[k] - v) < tol)[mesh.t]
-    elem = np.flatnonzero(at.sum(0) == 2)
-    ends = mesh.p[1 - k, mesh.t[:, elem]].T[at[:, elem].T].reshape(-1, 2)
-    return elem, np.sort(ends, axis=1).T
