@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from fem_avalanche import config
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.config import loader as config
+from fem_avalanche.runner.simulation import Simulation
 
 
 def timed(obj, name, log):

@@ -12,9 +12,9 @@ import dataclasses
 
 import numpy as np
 
-from fem_avalanche import config
-from fem_avalanche.adapt import Adapter, base_domain
-from fem_avalanche.output import load_checkpoint
+from fem_avalanche.config import loader as config
+from fem_avalanche.meshing.adapt import Adapter, base_domain
+from fem_avalanche.runner.output import load_checkpoint
 
 SETTINGS = [("default", 8.0, 0.5), ("default", 4.0, 0.5), ("default", 2.0, 1.0),
             ("front only", 8.0, 0.5), ("front only", 4.0, 0.5), ("front only", 2.0, 1.0)]

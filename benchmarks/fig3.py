@@ -16,8 +16,8 @@ import csv
 import os
 import sys
 
-from fem_avalanche import config
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.config import loader as config
+from fem_avalanche.runner.simulation import Simulation
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIG3 = os.path.join(HERE, "..", "examples", "fig3.toml")

@@ -20,9 +20,9 @@ import sys
 
 import numpy as np
 
-from fem_avalanche.analysis import fit_slope
-from fem_avalanche.output import read_diagnostics
-from fem_avalanche.sweep import run_quantities
+from fem_avalanche.runner.analysis import fit_slope
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.study.sweep import run_quantities
 
 HOLD = 5.0  # shortest time a dominant wavelength must last to count as a change
 

@@ -24,11 +24,12 @@ import sys
 
 import numpy as np
 
-from fem_avalanche import config, verification
-from fem_avalanche.analysis import fit_slope
+from fem_avalanche.config import loader as config
 from fem_avalanche.errors import InputError
-from fem_avalanche.output import read_diagnostics
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.runner.analysis import fit_slope
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
+from fem_avalanche.study import verification
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIG3 = os.path.join(HERE, "..", "examples", "fig3_adaptive.toml")

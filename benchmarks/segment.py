@@ -31,9 +31,9 @@ def main():
     import numpy as np
 
     import fem_avalanche
-    from fem_avalanche import config
-    from fem_avalanche.output import load_checkpoint
-    from fem_avalanche.simulation import Simulation
+    from fem_avalanche.config import loader as config
+    from fem_avalanche.runner.output import load_checkpoint
+    from fem_avalanche.runner.simulation import Simulation
 
     scratch = args.scratch or tempfile.mkdtemp(prefix="segment_")
     out = os.path.join(scratch, "run")

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 import fem_avalanche as fa
-from fem_avalanche.assembly import reference_evaluate
+from fem_avalanche.solver.assembly import reference_evaluate
 
 
 def best_of(f, repeat=3):

@@ -19,7 +19,8 @@ import meshio
 import numpy as np
 
 from fem_avalanche.cli import main as cli
-from fem_avalanche.output import read_diagnostics, write_csv
+from fem_avalanche.files import write_csv
+from fem_avalanche.runner.output import read_diagnostics
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TIMES = {"obstacle": "0,16,30", "runout": "0,20,80", "converging": "0,14,30"}
@@ -47,7 +48,7 @@ if __name__ == "__main__":
         sys.exit(rc)
     cli(["render", args.out, "--times", "0,1,2" if args.short else TIMES[args.name]])
     if args.name == "runout":
-        from fem_avalanche import config
+        from fem_avalanche.config import loader as config
         h0 = config.load(os.path.join(args.out, "config.toml")).initial.h0
         xb, hb = deposit(args.out, h0)
         write_csv(os.path.join(args.out, "deposit.csv"), [dict(x=a, h_mean=b) for a, b in zip(xb, hb)])

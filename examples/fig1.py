@@ -12,7 +12,8 @@ to the paper's value. Prints one row per (phi, case).
 """
 import argparse
 
-from fem_avalanche import model, soliton
+from fem_avalanche.onedim import soliton
+from fem_avalanche.solver import model
 
 CASES = [(1.0, 0.08, 147.7, 2.72), (1.0, 0.08, 211.0, 3.12), (1.15, 0.025, 62.0, 0.86)]
 

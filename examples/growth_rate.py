@@ -15,7 +15,9 @@ import csv
 import os
 import sys
 
-from fem_avalanche import growth, model, soliton, stability
+from fem_avalanche.onedim import soliton, stability
+from fem_avalanche.solver import model
+from fem_avalanche.study import growth
 
 
 def main(argv=None):

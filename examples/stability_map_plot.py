@@ -10,7 +10,7 @@ import csv
 import os
 import sys
 
-from fem_avalanche import plots
+from fem_avalanche.viz import plots
 
 
 def rows(sweep_dir: str) -> list[dict]:

@@ -13,19 +13,18 @@ Parameters())`` -> ``BDF2(system, TimeOptions(), SolverOptions())`` -> ``advance
 (and ``branch_of``); their stability: ``analyze_stability``.
 Adaptive meshes: ``Adapter(base, AdaptSettings(...)).adapted(domain, u)`` and ``Transfer(old, new)``.
 """
-from . import chutes, plots, settings
-from .adapt import Adapter, AdaptError
-from .analysis import FrontAnalysis, FrontTracker, fit_slope
-from .assembly import P1System
-from .branches import both_members, branch_of
-from .config import Config
-from .config import load as load_config
+from .config import settings
+from .config.loader import Config
+from .config.loader import load as load_config
+from .config.settings import *  # noqa: F403  (the section dataclasses: settings.__all__)
 from .errors import AvalancheError, ConfigError, InputError, SolveError
-from .mesh import Domain, MeshError, from_settings, rectangle, refined
-from .mesh import load as load_mesh
-from .settings import *  # noqa: F403  (the section dataclasses: settings.__all__)
-from .simulation import RunError, Simulation
-from .soliton import (
+from .meshing import chutes
+from .meshing.adapt import Adapter, AdaptError
+from .meshing.domain import Domain, MeshError, from_settings, rectangle, refined
+from .meshing.domain import load as load_mesh
+from .meshing.transfer import Transfer
+from .onedim.branches import both_members, branch_of
+from .onedim.soliton import (
     Soliton,
     SolitonError,
     continue_parameters,
@@ -35,10 +34,13 @@ from .soliton import (
     soliton_with_mass,
     velocity_slope,
 )
-from .stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
-from .stability import analyze as analyze_stability
-from .timestep import BDF2, State, StepReport, TimeStepError
-from .transfer import Transfer
+from .onedim.stability import StabilityResult, TransverseStability, reduced_theory, scan_alpha
+from .onedim.stability import analyze as analyze_stability
+from .runner.analysis import FrontAnalysis, FrontTracker, fit_slope
+from .runner.simulation import RunError, Simulation
+from .solver.assembly import P1System
+from .solver.timestep import BDF2, State, StepReport, TimeStepError
+from .viz import plots
 
 __version__ = "0.1.0"
 

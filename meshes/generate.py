@@ -5,7 +5,8 @@ obstacles; change a dimension with ``fem-avalanche mesh NAME --size S --set L=20
 """
 import os
 
-from fem_avalanche import chutes, mesh
+from fem_avalanche.meshing import chutes
+from fem_avalanche.meshing import domain as mesh
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

@@ -9,7 +9,7 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 import numpy as np  # noqa: E402  (after the thread settings, which numpy and numba read at import)
 import pytest  # noqa: E402
 
-from fem_avalanche import config  # noqa: E402
+from fem_avalanche.config import loader as config  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MESHES = os.path.join(ROOT, "meshes")

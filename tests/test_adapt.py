@@ -9,16 +9,16 @@ import meshio
 import numpy as np
 import pytest
 
-from fem_avalanche import mesh as M
-from fem_avalanche import render
-from fem_avalanche.adapt import Adapter, element_sizes
-from fem_avalanche.analysis import sampling_matrix
-from fem_avalanche.assembly import P1System
-from fem_avalanche.locate import locate
-from fem_avalanche.output import read_diagnostics
-from fem_avalanche.settings import AdaptSettings, Initial, Parameters
-from fem_avalanche.simulation import Simulation
-from fem_avalanche.transfer import transfer
+from fem_avalanche.config.settings import AdaptSettings, Initial, Parameters
+from fem_avalanche.meshing import domain as M
+from fem_avalanche.meshing.adapt import Adapter, element_sizes
+from fem_avalanche.meshing.locate import locate
+from fem_avalanche.meshing.transfer import transfer
+from fem_avalanche.runner.analysis import sampling_matrix
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
+from fem_avalanche.solver.assembly import P1System
+from fem_avalanche.viz import render
 
 from conftest import MESHES, small_config
 
@@ -111,7 +111,7 @@ def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
     the edges: a gradient equal to its threshold, A equal to the fluidized level."""
     import dataclasses
 
-    from fem_avalanche.adapt import FLUIDIZED, _any_marked, element_gradients
+    from fem_avalanche.meshing.adapt import FLUIDIZED, _any_marked, element_gradients
 
     base = M.rectangle(40.0, 8.0, 2.0)
     ad = Adapter(base, AdaptSettings(**{**ADAPT, **criteria}))
@@ -301,8 +301,8 @@ def test_adaptive_run_matches_the_uniform_fine_run(tmp_path):
 def _planar_speed(out, sets, window=(30.0, 60.0)):
     """The Fig. 3 avalanche on a periodic strip 2 wide and without noise (a planar front, as in
     benchmarks/planar_front.py): the slope of its mean A-centroid over ``window``."""
-    from fem_avalanche import config
-    from fem_avalanche.analysis import fit_slope
+    from fem_avalanche.config import loader as config
+    from fem_avalanche.runner.analysis import fit_slope
 
     from conftest import EXAMPLES
 
@@ -331,8 +331,8 @@ def test_run_reports_the_transfer_error_and_warns_when_the_check_could_not_meet_
     """`fem-avalanche run` prints the adaptations and the largest transfer error; if remaking the mesh
     could not bring it under adapt.transfer_tol (here: no remakes allowed), a warning line. A forced
     rerun without [adapt] does not leave the old adaptations.csv behind."""
-    from fem_avalanche import simulation
     from fem_avalanche.cli import main
+    from fem_avalanche.runner import simulation
 
     path = tmp_path / "rough.toml"
     path.write_text(adaptive_config(initial=dict(noise=0.2)).to_toml())

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from fem_avalanche import mesh, model
-from fem_avalanche.analysis import FrontAnalysis
+from fem_avalanche.meshing import domain as mesh
+from fem_avalanche.runner.analysis import FrontAnalysis
+from fem_avalanche.solver import model
 
 LX, LY, DX = 60.0, 30.0, 0.5
 
@@ -36,7 +37,7 @@ def test_sinusoidal_front_is_located_exactly(dom):
 def test_compiled_crossing_search_follows_its_rule(rng):
     """analysis._crossings against the rule written out in numpy, on random lines (ties, zeros,
     lines without a crossing, points outside, cyclic and not)."""
-    from fem_avalanche.analysis import _crossings
+    from fem_avalanche.runner.analysis import _crossings
 
     def rule(f, xs, inside, periodic, Lx):
         x0 = np.full(len(f), np.nan)
@@ -122,9 +123,10 @@ def test_unstructured_mesh_front_within_interpolation_error():
 def test_analyze_and_render_a_run(tmp_path, capsys):
     """A short 2D run with a modulated stripe: the run's own front columns, the offline analysis of
     its frames, and the pictures. The offline x0 of the last frame equals the in-run one."""
-    from fem_avalanche import analysis, cli
-    from fem_avalanche.output import load_front, read_diagnostics
-    from fem_avalanche.simulation import Simulation
+    from fem_avalanche import cli
+    from fem_avalanche.runner import analysis
+    from fem_avalanche.runner.output import load_front, read_diagnostics
+    from fem_avalanche.runner.simulation import Simulation
 
     from conftest import small_config
 
@@ -153,8 +155,8 @@ def test_analyze_and_render_a_run(tmp_path, capsys):
 
 def test_front_tracker_puts_every_node_row_in_its_own_strip():
     """With one strip per row of nodes (rows at j Ly/ny up to round-off), no strip is empty."""
-    from fem_avalanche.analysis import FrontTracker
-    from fem_avalanche.assembly import P1System
+    from fem_avalanche.runner.analysis import FrontTracker
+    from fem_avalanche.solver.assembly import P1System
 
     dom = mesh.rectangle(20.0, 2 * np.pi / 0.1, 0.5, 2 * np.pi / 0.1 / 32)
     tracker = FrontTracker(dom, P1System(dom, model.Parameters()).mass, strips=32)
@@ -167,9 +169,9 @@ def test_sampling_along_node_rows_equals_point_location(rng, periodic):
     """On an adapted rectangle the lines are chains of mesh edges: interpolation between the
     nodes of each row (``row_sampling_matrix``) gives what locating each point does. Lines off
     the rows, or a mesh whose rows are not edge chains, are left to point location (None)."""
-    from fem_avalanche.adapt import Adapter
-    from fem_avalanche.analysis import row_sampling_matrix, sampling_matrix
-    from fem_avalanche.settings import AdaptSettings
+    from fem_avalanche.config.settings import AdaptSettings
+    from fem_avalanche.meshing.adapt import Adapter
+    from fem_avalanche.runner.analysis import row_sampling_matrix, sampling_matrix
 
     sides = {} if periodic == "xy" else dict(left="inflow", right="outflow")
     base = mesh.rectangle(LX, LY, 2.0, **sides)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import fem_avalanche as fa
-from fem_avalanche.output import load_checkpoint
+from fem_avalanche.runner.output import load_checkpoint
 
 from conftest import MESHES, small_config
 
@@ -66,7 +66,7 @@ def test_lattice_noise_is_the_same_field_on_every_mesh():
     """initial.noise_length > 0: the noise is drawn on a lattice and interpolated, so meshes of
     any size carry the same field where their nodes coincide, periodic or walled; per-dof noise
     is another field on every mesh."""
-    from fem_avalanche.mesh import rectangle
+    from fem_avalanche.meshing.domain import rectangle
 
     def field(ini, dom):
         u = ini(dom)

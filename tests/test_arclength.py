@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from fem_avalanche import arclength, branches, model, soliton
-from fem_avalanche.steady import SolitonProblem
+from fem_avalanche.onedim import arclength, branches, soliton
+from fem_avalanche.onedim.steady import SolitonProblem
+from fem_avalanche.solver import model
 
 PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
 

@@ -4,7 +4,8 @@ import os
 import numpy as np
 import pytest
 
-from fem_avalanche import assembly, mesh, model
+from fem_avalanche.meshing import domain as mesh
+from fem_avalanche.solver import assembly, model
 
 from conftest import MESHES, random_state
 
@@ -25,7 +26,7 @@ def domain(request):
 
 def varying_inclination(domain):
     """phi and delta0 that vary in x and y (a chute flattening downhill)."""
-    from fem_avalanche import fields
+    from fem_avalanche.config import fields
     return fields.evaluate(dict(phi="0.5 - 0.2 * tanh((x - 6) / 2) + 0.05 * sin(y)",
                                 delta0="1.16 - 0.3 / (1 + exp(-(x - 8)))"), domain.dof_coords)
 
@@ -88,9 +89,9 @@ def test_fast_step_equals_the_plain_skfem_step():
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from fem_avalanche.assembly import P1System, reference_evaluate, reference_mass
-    from fem_avalanche.settings import SolverOptions, TimeOptions
-    from fem_avalanche.timestep import BDF2
+    from fem_avalanche.config.settings import SolverOptions, TimeOptions
+    from fem_avalanche.solver.assembly import P1System, reference_evaluate, reference_mass
+    from fem_avalanche.solver.timestep import BDF2
 
     dom = mesh.rectangle(200.0, 200.0, 200.0 / 40)
     params = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
@@ -116,7 +117,7 @@ def test_fast_step_equals_the_plain_skfem_step():
 
 
 def test_small_and_large_meshes_assemble_the_same_on_one_thread_and_on_two():
-    """The kernels run on one thread below kernels.SERIAL_BELOW elements, and on all of them above;
+    """The kernels run on one thread below parallel.SERIAL_BELOW elements, and on all of them above;
     either way F, dF/du and J x are bit for bit those of a one-thread run, and the caller's thread
     count is left as it was. In a subprocess with two numba threads (a test worker has one)."""
     import subprocess
@@ -124,7 +125,10 @@ def test_small_and_large_meshes_assemble_the_same_on_one_thread_and_on_two():
 
     code = """
 import numba, numpy as np
-from fem_avalanche import assembly, kernels, mesh, model
+from fem_avalanche.solver import assembly
+from fem_avalanche import parallel
+from fem_avalanche.meshing import domain as mesh
+from fem_avalanche.solver import model
 p = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
 for dx, varying in ((1.0, False), (0.2, False), (0.2, True)):  # 2304 and 57 600 elements: each side of the threshold
     dom = mesh.rectangle(48, 24, dx)
@@ -146,7 +150,7 @@ for dx, varying in ((1.0, False), (0.2, False), (0.2, True)):  # 2304 and 57 600
         assert np.array_equal(y, np.concatenate([B.hh @ x[:n] + B.hA @ x[n:], B.Ah @ x[:n] + B.AA @ x[n:]]))
         out[threads] = np.concatenate([F, B.hh.data, B.hA.data, B.Ah.data, B.AA.data])
     assert np.array_equal(out[1], out[2]), (dx, varying)
-    print(ne >= kernels.SERIAL_BELOW, kernels.parallel_rows(S.n))
+    print(ne >= parallel.SERIAL_BELOW, parallel.parallel_rows(S.n))
 """
     env = dict(os.environ, NUMBA_NUM_THREADS="2")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)

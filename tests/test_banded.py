@@ -4,8 +4,9 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from fem_avalanche import banded, model, soliton
-from fem_avalanche.stability import TransverseStability
+from fem_avalanche.onedim import banded, soliton
+from fem_avalanche.onedim.stability import TransverseStability
+from fem_avalanche.solver import model
 
 
 @pytest.fixture(scope="module")

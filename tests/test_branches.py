@@ -4,8 +4,8 @@ import os
 
 import pytest
 
-from fem_avalanche import branches, soliton
-from fem_avalanche.settings import Parameters
+from fem_avalanche.config.settings import Parameters
+from fem_avalanche.onedim import branches, soliton
 
 PARAMS = Parameters()  # the Fig. 3 parameters: alpha 0.14, phi 0.5, delta0 1.16, beta -2
 H0 = 2.158  # far ahead of the Fig. 3 avalanche once it runs over its own wake

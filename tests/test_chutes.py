@@ -7,10 +7,12 @@ import meshio
 import numpy as np
 import pytest
 
-from fem_avalanche import chutes, fields, mesh
 from fem_avalanche.cli import main
-from fem_avalanche.output import read_diagnostics
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.config import fields
+from fem_avalanche.meshing import chutes
+from fem_avalanche.meshing import domain as mesh
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
 
 from conftest import EXAMPLES, MESHES, small_config
 
@@ -153,7 +155,7 @@ def test_bad_field_in_a_config_exits_2(tmp_path, capsys):
 def test_runout_example_stops(tmp_path):
     """examples/runout.toml: the avalanche enters the flattening zone (x > 70) and stops there:
     A -> 0 everywhere, nothing reaches the outflow, and the deposit no longer changes."""
-    from fem_avalanche import config
+    from fem_avalanche.config import loader as config
     cfg = config.load(os.path.join(EXAMPLES, "runout.toml"))
     summary, d, out = _run(tmp_path, cfg)
     assert summary["A_max"] < 1e-8 and d["flux_out"].max() < 1e-9  # only the exponential tail of A
@@ -172,7 +174,7 @@ def test_runout_example_stops(tmp_path):
 def test_obstacle_example_splits_and_notches_the_front(tmp_path):
     """examples/obstacle.toml (about 2 min): the front passes the cylinder on both sides and,
     at t = 30, lags behind it (measured: 3.3 grains)."""
-    from fem_avalanche import config
+    from fem_avalanche.config import loader as config
     cfg = config.load(os.path.join(EXAMPLES, "obstacle.toml"))
     summary, d, out = _run(tmp_path, cfg)
     fr = np.load(os.path.join(out, "front.npz"))

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from fem_avalanche import config
+from fem_avalanche.config import loader as config
 
 from conftest import ROOT
 

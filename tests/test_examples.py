@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from fem_avalanche import config
-from fem_avalanche.output import read_diagnostics
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.config import loader as config
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
 
 from conftest import EXAMPLES
 
@@ -71,7 +71,7 @@ RUNS = [f for f in TOMLS if f not in SWEEPS]
 def test_sweep_examples_expand_and_validate(name):
     """Their short mode: every member expanded and checked as its own command would be (the
     sweep machinery itself runs in tests/test_sweep.py)."""
-    from fem_avalanche import sweep
+    from fem_avalanche.study import sweep
     spec = sweep.load(os.path.join(EXAMPLES, name))
     assert len(spec["members"]) >= 4
     for member in spec["members"]:

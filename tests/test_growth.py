@@ -2,10 +2,12 @@
 import numpy as np
 import pytest
 
-from fem_avalanche import growth, model, soliton, stability
-from fem_avalanche.assembly import P1System
-from fem_avalanche.mesh import rectangle
-from fem_avalanche.settings import AdaptSettings
+from fem_avalanche.config.settings import AdaptSettings
+from fem_avalanche.meshing.domain import rectangle
+from fem_avalanche.onedim import soliton, stability
+from fem_avalanche.solver import model
+from fem_avalanche.solver.assembly import P1System
+from fem_avalanche.study import growth
 
 
 def test_moving_window_is_a_symmetry_of_the_discretization(rng):
@@ -45,9 +47,9 @@ def test_modulation_decays_below_alpha_c_and_mass_is_exact():
     """alpha = 0.005, far below alpha_c (between 0.01 and 0.02 at delta0 = 1.15, README): a
     stripe whose position is modulated by cos(q y) straightens out in the 2D solver (periodic
     domain, checkerboard mesh), while the total mass stays exact."""
-    from fem_avalanche.analysis import FrontTracker
-    from fem_avalanche.settings import Initial, SolverOptions, TimeOptions
-    from fem_avalanche.timestep import BDF2
+    from fem_avalanche.config.settings import Initial, SolverOptions, TimeOptions
+    from fem_avalanche.runner.analysis import FrontTracker
+    from fem_avalanche.solver.timestep import BDF2
 
     q, Lx = 0.1, 60.0
     Ly = 2 * np.pi / q

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from fem_avalanche.linalg import LinearSolveError, LinearSolver
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.runner.simulation import Simulation
+from fem_avalanche.solver.linalg import LinearSolveError, LinearSolver
 
 from conftest import small_config
 
@@ -41,7 +41,7 @@ def test_direct_solve_is_independent_of_the_node_numbering(newton_system):
     of the same system gives the same solution, permuted."""
     import scipy.sparse as sp
 
-    from fem_avalanche.assembly import Blocks
+    from fem_avalanche.solver.assembly import Blocks
 
     J, b = newton_system
     n = J.n
@@ -62,7 +62,7 @@ def test_direct_solve_on_a_changed_system_and_on_blocks_of_different_patterns(ne
     patterns differ (an explicit zero dropped), which take the stacking route."""
     import scipy.sparse.linalg as spla
 
-    from fem_avalanche.assembly import Blocks
+    from fem_avalanche.solver.assembly import Blocks
 
     J, b = newton_system
     solver = LinearSolver("direct")
@@ -84,7 +84,7 @@ def test_amg_gmres_agrees_with_direct_with_one_or_two_sweeps_on_J_AA(newton_syst
     """J_AA's symmetric Gauss-Seidel takes two sweeps above SGS_TWO_SWEEPS_RHO; either way the
     solve meets its true residual and agrees with the direct one, and two sweeps leave a
     smaller residual of J_AA than one."""
-    import fem_avalanche.linalg as la
+    from fem_avalanche.solver import linalg as la
 
     J, b = newton_system
     x_d, _ = LinearSolver("direct").solve(J, b)

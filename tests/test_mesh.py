@@ -5,7 +5,7 @@ import meshio
 import numpy as np
 import pytest
 
-from fem_avalanche import mesh
+from fem_avalanche.meshing import domain as mesh
 
 from conftest import MESHES
 
@@ -151,8 +151,8 @@ def test_refined_domain_keeps_periodicity_and_tags():
     for axis, L in ((x, 6.0), (y, 3.0)):
         lo, hi = np.flatnonzero(np.isclose(axis, 0)), np.flatnonzero(np.isclose(axis, L))
         assert len(lo) == len(hi) and set(g.dof[lo]) == set(g.dof[hi])
-    from fem_avalanche.assembly import P1System
-    from fem_avalanche.model import Parameters
+    from fem_avalanche.solver.assembly import P1System
+    from fem_avalanche.solver.model import Parameters
     assert np.isclose(P1System(g, Parameters()).mass.sum(), 18.0)
 
 
@@ -161,7 +161,7 @@ def test_meshtri_facets_are_scikit_fems(rng):
     mesh, a gmsh mesh and random red-green-blue refinements of both."""
     import skfem
 
-    from fem_avalanche.meshtri import MeshTri
+    from fem_avalanche.meshing.meshtri import MeshTri
 
     for d in (mesh.rectangle(10, 4, 0.5), mesh.gmsh_rectangle(10, 4, 0.7)):
         m = MeshTri(d.mesh.p, d.mesh.t)

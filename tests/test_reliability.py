@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from fem_avalanche import cli
-from fem_avalanche.output import LOCK, load_checkpoint, read_diagnostics
-from fem_avalanche.simulation import RunError, Simulation
-from fem_avalanche.timestep import TimeStepError
+from fem_avalanche.runner.output import LOCK, load_checkpoint, read_diagnostics
+from fem_avalanche.runner.simulation import RunError, Simulation
+from fem_avalanche.solver.timestep import TimeStepError
 
 from conftest import EXAMPLES, MESHES, small_config
 

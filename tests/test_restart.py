@@ -1,8 +1,8 @@
 """A run stopped at a checkpoint and restarted repeats the uninterrupted run to round-off."""
 import numpy as np
 
-from fem_avalanche.output import load_checkpoint, load_front, read_diagnostics
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.runner.output import load_checkpoint, load_front, read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
 
 from conftest import small_config
 

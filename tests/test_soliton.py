@@ -5,10 +5,12 @@ import os
 import numpy as np
 import pytest
 
-from fem_avalanche import mesh, model, soliton
-from fem_avalanche.assembly import P1System
-from fem_avalanche.settings import SolverOptions, TimeOptions
-from fem_avalanche.timestep import BDF2
+from fem_avalanche.config.settings import SolverOptions, TimeOptions
+from fem_avalanche.meshing import domain as mesh
+from fem_avalanche.onedim import soliton
+from fem_avalanche.solver import model
+from fem_avalanche.solver.assembly import P1System
+from fem_avalanche.solver.timestep import BDF2
 
 PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
 H0 = 2.285

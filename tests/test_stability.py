@@ -4,7 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from fem_avalanche import cli, model, soliton, stability
+from fem_avalanche import cli
+from fem_avalanche.onedim import soliton, stability
+from fem_avalanche.solver import model
 
 FIG2 = model.Parameters(alpha=0.08, phi=0.5, delta0=1.15, beta=-2.0)  # the paper's Fig. 2, m = 102
 M = 102.0

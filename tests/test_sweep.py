@@ -9,7 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from fem_avalanche import cli, sweep
+from fem_avalanche import cli
+from fem_avalanche.study import sweep
 
 from conftest import EXAMPLES
 
@@ -167,7 +168,7 @@ def test_run_quantities_of_a_growing_front_and_of_one_that_dies():
 
 def test_a_one_at_a_time_sweep_is_drawn_member_by_member(tmp_path):
     """A zip of several keys is no grid: each member is a tick, labelled by what it changes."""
-    from fem_avalanche import plots
+    from fem_avalanche.viz import plots
 
     varied = ["initial.seed", "parameters.phi"]
     rows = [{"initial.seed": s, "parameters.phi": p, "status": "ok", "fingers": f}
@@ -180,7 +181,7 @@ def test_a_one_at_a_time_sweep_is_drawn_member_by_member(tmp_path):
 def test_the_eta_counts_the_members_that_computed():
     """Three members that only reread finished runs (1 s) and one that ran (500 s): four left on
     two workers are two rounds of 500 s."""
-    from fem_avalanche.ensemble import _eta
+    from fem_avalanche.study.ensemble import _eta
 
     assert _eta([1.0, 1.0, 1.0, 500.0], left=4, workers=2) == pytest.approx(1000.0)
     assert _eta([], left=3, workers=2) == 0.0

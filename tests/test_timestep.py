@@ -5,9 +5,9 @@ import os
 import numpy as np
 import pytest
 
-from fem_avalanche import config
-from fem_avalanche.output import read_diagnostics
-from fem_avalanche.simulation import Simulation
+from fem_avalanche.config import loader as config
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
 
 from conftest import EXAMPLES, MESHES, small_config
 
@@ -36,7 +36,7 @@ def test_static_deposit_stays_exactly_still(dh, tmp_path):
     sim = Simulation(cfg)
     u0 = sim.initial(sim.domain)
     sim.run(str(tmp_path))
-    from fem_avalanche.output import load_checkpoint
+    from fem_avalanche.runner.output import load_checkpoint
     u = load_checkpoint(str(tmp_path))["states"][-1]
     assert np.array_equal(u, u0)
 
@@ -62,7 +62,7 @@ def test_a_step_of_one_solve_is_newtons_solution_within_newton_tol():
     import dataclasses
     import math
 
-    from fem_avalanche.timestep import BDF2
+    from fem_avalanche.solver.timestep import BDF2
 
     cfg = small_config(mesh=dict(Lx=40.0, Ly=4.0, dx=0.5), initial=dict(x_center=10.0, noise=0.02),
                        solver=dict(newton_tol=0.1))
@@ -116,7 +116,7 @@ def test_open_chute_holds_the_inflow_state(tmp_path):
                        time=dict(t_end=8.0, rtol=1e-2, atol=1e-2), output=dict(interval=4.0))
     sim = Simulation(cfg)
     sim.run(str(tmp_path))
-    from fem_avalanche.output import load_checkpoint
+    from fem_avalanche.runner.output import load_checkpoint
     u = load_checkpoint(str(tmp_path))["states"][-1]
     S = sim.system
     assert len(S.dirichlet) > 0

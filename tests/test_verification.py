@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from fem_avalanche import verification as V
-from fem_avalanche.model import Parameters
+from fem_avalanche.solver.model import Parameters
+from fem_avalanche.study import verification as V
 
 
 @pytest.fixture(scope="module", params=[False, True], ids=["periodic", "walled"])

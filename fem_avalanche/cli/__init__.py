@@ -13,8 +13,8 @@ import signal
 import sys
 import threading
 
+from ..cli import run, solitons, sweeps
 from ..errors import AvalancheError, interrupted, request_stop
-from . import run, solitons, sweeps
 from .common import UsageError
 
 __all__ = ["main", "build_parser", "UsageError"]

@@ -9,7 +9,7 @@ import time
 from collections import deque
 
 from ..errors import InputError
-from ..output import LOCK
+from ..runner.output import LOCK
 
 
 class UsageError(InputError):

@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import os
 
-from .. import config as config_mod
-from ..output import run_lock, write_csv
+from ..config import loader as config_mod
+from ..files import write_csv
+from ..runner.output import run_lock
 from .common import Progress, UsageError, log, parse_levels, prepare_out
 
 RUN_NAMES = ("fields.pvd", "diagnostics.csv", "config.toml", "checkpoint.npz", "front.npz", "stopped.vtu",
@@ -15,8 +16,8 @@ CONVERGENCE_NAMES = ("convergence.csv", "convergence.png")
 
 
 def cmd_run(args) -> int:
-    from .. import simulation
-    from ..simulation import RunError, Simulation
+    from ..runner import simulation
+    from ..runner.simulation import RunError, Simulation
 
     cfg = config_mod.load(args.config, args.set)
     if args.restart:
@@ -69,8 +70,8 @@ def _run_dir(path: str) -> str:
 
 
 def cmd_analyze(args) -> int:
-    from .. import render
-    from ..analysis import fit_slope
+    from ..runner.analysis import fit_slope
+    from ..viz import render
 
     if args.threshold is not None and not args.threshold > 0:
         raise UsageError(f"--threshold must be > 0, got {args.threshold}")
@@ -87,7 +88,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from .. import render
+    from ..viz import render
 
     _run_dir(args.dir)
     try:
@@ -107,7 +108,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_mesh(args) -> int:
-    from .. import chutes
+    from ..meshing import chutes
 
     if args.name not in chutes.CHUTES:
         raise UsageError(f"unknown chute {args.name!r}; available: {', '.join(chutes.CHUTES)}")
@@ -131,7 +132,8 @@ def cmd_mesh(args) -> int:
 
 
 def cmd_convergence(args) -> int:
-    from .. import plots, verification
+    from ..study import verification
+    from ..viz import plots
 
     def progress(row):
         keep = ("quantity", "size", "dt", "dofs", "L2_h", "L2_A", "value", "seconds")

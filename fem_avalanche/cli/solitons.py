@@ -4,8 +4,8 @@ from __future__ import annotations
 import os
 from dataclasses import fields
 
-from ..output import write_csv, write_json
-from ..settings import Parameters
+from ..config.settings import Parameters
+from ..files import write_csv, write_json
 from .common import UsageError, log, parse_range, prepare_out
 
 SOLITON_NAMES = ("soliton.json", "profile.csv")
@@ -80,7 +80,7 @@ def _reach(args, params):
 
     On a deposit (--h0) both members of the family are looked for, and --branch (default: large,
     the one time evolution selects) is taken; at a mass (--m) the member's branch is reported."""
-    from .. import branches, soliton
+    from ..onedim import branches, soliton
     auto = args.dx is None
     s = soliton.reach(params, h0=args.h0, m=args.m, dx=args.dx or 0.25, x_min=args.x_min, dx_front=args.dx_front,
                       progress=_say)
@@ -131,7 +131,7 @@ def _spacing(s) -> dict:
 
 
 def cmd_soliton(args) -> int:
-    from .. import soliton
+    from ..onedim import soliton
 
     params = _parameters(args)
     _check_soliton_args(args)
@@ -150,7 +150,8 @@ def cmd_soliton(args) -> int:
 def cmd_soliton_family(args) -> int:
     import numpy as np
 
-    from .. import plots, soliton
+    from ..onedim import soliton
+    from ..viz import plots
 
     params = _parameters(args)
     a, b, n = parse_range(args.h0_range, "--h0-range")
@@ -201,7 +202,8 @@ def _wavenumbers(text: str):
 def cmd_stability(args) -> int:
     import numpy as np
 
-    from .. import plots, soliton, stability
+    from ..onedim import soliton, stability
+    from ..viz import plots
 
     params = _parameters(args)
     _check_soliton_args(args)
@@ -263,7 +265,8 @@ def _scan_line(row):
 
 def cmd_stability_scan(args) -> int:
 
-    from .. import plots, stability
+    from ..onedim import stability
+    from ..viz import plots
 
     params = _parameters(args)
     _check_soliton_args(args)

@@ -22,8 +22,9 @@ class SweepProgress:
 
 
 def cmd_sweep(args) -> int:
-    from .. import ensemble, plots
-    from .. import sweep as sweep_mod
+    from ..study import ensemble
+    from ..study import sweep as sweep_mod
+    from ..viz import plots
 
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")

@@ -1,0 +1,171 @@
+"""Run configuration: TOML in, validated, with ``section.key=value`` overrides; TOML out.
+
+The sections and their defaults are the dataclasses of ``settings`` (a config names only what it
+changes). An unknown section or key, a value of the wrong type, or a value out of range is a
+ConfigError naming ``section.key``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+from dataclasses import dataclass, field, fields
+
+from ..errors import ConfigError
+from .settings import (
+    MAX_FRAMES,
+    SCHEMA,
+    SECTIONS,
+    AdaptSettings,
+    AnalysisSettings,
+    BoundarySettings,
+    FieldSettings,
+    Initial,
+    MeshSettings,
+    OutputSettings,
+    Parameters,
+    SolverOptions,
+    TimeOptions,
+)
+
+__all__ = ["Config", "ConfigError", "load", "defaults", "reference_table", "SCHEMA"]
+
+# What a restart may change; anything else must match the checkpointed run.
+RESTART_MUTABLE = {"time": {"t_end", "dt_min", "dt_max", "rtol", "atol"}, "output": {"interval"},
+                   "solver": set(SCHEMA["solver"])}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole run's settings, one validated dataclass per section (``cfg.mesh.dx``)."""
+
+    mesh: MeshSettings = field(default_factory=MeshSettings)
+    parameters: Parameters = field(default_factory=Parameters)
+    fields: FieldSettings = field(default_factory=FieldSettings)
+    initial: Initial = field(default_factory=Initial)
+    boundary: BoundarySettings = field(default_factory=BoundarySettings)
+    time: TimeOptions = field(default_factory=TimeOptions)
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    output: OutputSettings = field(default_factory=OutputSettings)
+    analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
+    adapt: AdaptSettings = field(default_factory=AdaptSettings)
+
+    def __post_init__(self):
+        frames = self.time.t_end / self.output.interval
+        if not frames <= MAX_FRAMES:
+            raise ConfigError(f"output.interval = {self.output.interval:g} with time.t_end = {self.time.t_end:g}"
+                              f" gives {frames:.3g} output frames; at most {MAX_FRAMES}")
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Config:
+        """From {section: {key: value}} (missing keys take their defaults), checked."""
+        for section, entries in data.items():
+            if section not in SECTIONS:
+                raise ConfigError(f"unknown config section [{section}]; expected one of {list(SECTIONS)}")
+            if not isinstance(entries, dict):
+                raise ConfigError(f"[{section}] must be a table")
+            for key in entries:
+                if key not in SCHEMA[section]:
+                    raise ConfigError(f"unknown config key {section}.{key}; expected one of {sorted(SCHEMA[section])}")
+        return cls(**{name: sec(**data.get(name, {})) for name, sec in SECTIONS.items()})
+
+    def to_dict(self) -> dict:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+
+    def updated(self, **sections: dict) -> Config:
+        """A copy with some entries changed: ``cfg.updated(mesh=dict(Lx=40), time=dict(t_end=5))``."""
+        data = self.to_dict()
+        for section, entries in sections.items():
+            if section not in SECTIONS:
+                raise ConfigError(f"unknown config section [{section}]; expected one of {list(SECTIONS)}")
+            data[section].update(entries)
+        return Config.from_dict(data)
+
+    def to_toml(self) -> str:
+        """The config as TOML (flat tables of str, bool, int, float), as ``load`` reads it."""
+        def val(v):
+            if isinstance(v, bool):
+                return "true" if v else "false"
+            if isinstance(v, str):
+                return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            return repr(v)
+        parts = []
+        for section, entries in self.to_dict().items():
+            parts.append(f"[{section}]")
+            parts += [f"{k} = {val(v)}" for k, v in entries.items()]
+            parts.append("")
+        return "\n".join(parts)
+
+    def restart_differences(self, new: Config) -> list[str]:
+        """Keys that differ between this (checkpointed) config and a restart's, outside RESTART_MUTABLE."""
+        old_d, new_d = self.to_dict(), new.to_dict()
+        return [f"{s}.{k}: {old_d[s][k]!r} -> {new_d[s][k]!r}"
+                for s, entries in SCHEMA.items() for k in entries
+                if k not in RESTART_MUTABLE.get(s, ()) and old_d[s][k] != new_d[s][k]]
+
+
+def defaults() -> Config:
+    return Config()
+
+
+def load(path: str | None, overrides=()) -> Config:
+    """Read a TOML file (or only defaults if path is None), then apply overrides.
+
+    ``overrides``: ``"section.key=value"`` strings (values are TOML; a bare word is a string),
+    or a dict ``{"section.key": value}``.
+    """
+    data: dict = {}
+    base = os.getcwd()
+    if path is not None:
+        if not os.path.isfile(path):
+            raise ConfigError(f"config file not found: {path}")
+        try:
+            with open(path, "rb") as f:
+                data = tomllib.load(f)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path}: not a TOML text file (not UTF-8 text)") from None
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+        base = os.path.dirname(os.path.abspath(path))
+        for section, entries in data.items():
+            if not isinstance(entries, dict):
+                raise ConfigError(f"[{section}] must be a table")
+    items = overrides.items() if isinstance(overrides, dict) else (_parse_override(s) for s in overrides)
+    for name, value in items:
+        section, _, key = name.partition(".")
+        if section not in SECTIONS or not key:
+            raise ConfigError(f"unknown config section in --set {name}: [{section}]")
+        data.setdefault(section, {})[key] = value
+    mesh = data.get("mesh", {})
+    if mesh.get("kind") == "file" and isinstance(mesh.get("file"), str) and mesh["file"] \
+            and not os.path.isabs(mesh["file"]):
+        mesh["file"] = os.path.normpath(os.path.join(base, mesh["file"]))
+    return Config.from_dict(data)
+
+
+def _parse_override(item: str):
+    if "=" not in item or "." not in item.split("=", 1)[0]:
+        raise ConfigError(f"--set expects section.key=value, got {item!r}")
+    name, raw = item.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare string
+    return name.strip(), value
+
+
+def reference_table() -> str:
+    """The configuration reference (a Markdown table), from the section dataclasses."""
+    def show(v):
+        if isinstance(v, bool):
+            return "`true`" if v else "`false`"
+        if isinstance(v, str):
+            return f'`"{v}"`'
+        return f"{v:g}" if isinstance(v, float) else str(v)
+    rows = ["| key | default | meaning |", "|---|---|---|"]
+    for name, cls in SECTIONS.items():
+        rows += [f"| `{name}.{f.name}` | {show(f.default)} | {f.metadata['doc']} |" for f in fields(cls)]
+    return "\n".join(rows) + "\n"
+

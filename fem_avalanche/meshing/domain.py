@@ -1,0 +1,429 @@
+"""Meshes: structured and gmsh rectangles, chute meshes from files, and the periodic DOF map.
+
+A periodic domain is a plain scikit-fem ``MeshTri`` on the *unfolded* geometry (periodic images
+are separate nodes, so facets, boundary tags and VTK output keep working) plus a DOF map
+``dof[node]`` that identifies the images. Assembly runs directly in DOF space; the restriction
+matrix ``P`` (P[node, dof[node]] = 1) gives the same thing as ``P^T K P``.
+
+Boundary tags: ``wall`` (no mass flux: the natural condition), ``inflow`` (h = h_in, A = 0 held),
+``outflow`` (material leaves with the advective flux, zero diffusive flux). Every boundary facet
+that is not periodic must carry one of them.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import tempfile
+import threading
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+from .meshtri import MeshTri
+
+BOUNDARY_TAGS = ("wall", "inflow", "outflow")
+SIDES = ("left", "right", "bottom", "top")
+BYTES_PER_NODE = 3000  # a run's peak memory per node, measured (docs/performance.md: 1.9-2.8 GB at 800k)
+
+
+def check_size(nodes: float, key: str) -> None:
+    """Refuse, before allocating, a mesh whose run would not fit in this machine's memory."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        total = 16 * 2**30
+    need = nodes * BYTES_PER_NODE
+    if not need <= 0.8 * total:
+        raise MeshError(f"{key} gives about {nodes:.3g} nodes, which would need about {need / 2**30:.3g} GB;"
+                        f" this machine has {total / 2**30:.3g} GB")
+
+
+class MeshError(InputError):
+    """A mesh that cannot be used: bad tags, non-matching periodic sides, bad elements."""
+
+
+@dataclass
+class Domain:
+    """A triangulated chute: unfolded mesh, periodic DOF map and tagged boundary facets."""
+
+    mesh: MeshTri
+    dof: np.ndarray  # node -> dof
+    periodic: str = ""  # subset of "xy"
+    boundaries: dict = field(default_factory=dict)  # tag -> facet indices
+    source: str = ""
+
+    @property
+    def ndof(self) -> int:
+        return int(self.dof.max()) + 1
+
+    @cached_property
+    def P(self) -> sp.csr_matrix:
+        """Restriction matrix, nodes x dofs."""
+        n = self.mesh.p.shape[1]
+        return sp.csr_matrix((np.ones(n), (np.arange(n), self.dof)), shape=(n, self.ndof))
+
+    @cached_property
+    def bbox(self):
+        p = self.mesh.p
+        return p[0].min(), p[0].max(), p[1].min(), p[1].max()
+
+    @cached_property
+    def dof_coords(self) -> np.ndarray:
+        """Coordinates of one representative node per dof (the first one)."""
+        rep = np.full(self.ndof, -1)
+        rep[self.dof[::-1]] = np.arange(len(self.dof))[::-1]
+        return self.mesh.p[:, rep]
+
+    def boundary_nodes(self, tag: str) -> np.ndarray:
+        facets = self.boundaries.get(tag)
+        if facets is None or not len(facets):  # without building the mesh's facets
+            return np.zeros(0, dtype=int)
+        return np.unique(self.mesh.facets[:, facets])
+
+    def boundary_dofs(self, tag: str) -> np.ndarray:
+        return np.unique(self.dof[self.boundary_nodes(tag)])
+
+    def quality(self) -> dict:
+        """Element count, smallest and largest angle (degrees), number of obtuse triangles."""
+        p, t = self.mesh.p, self.mesh.t
+        ang = []
+        for k in range(3):
+            a, b, c = p[:, t[k]], p[:, t[(k + 1) % 3]], p[:, t[(k + 2) % 3]]
+            u, v = b - a, c - a
+            cos = (u * v).sum(0) / np.sqrt((u * u).sum(0) * (v * v).sum(0))
+            ang.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+        ang = np.array(ang)
+        return dict(nodes=p.shape[1], dofs=self.ndof, elements=t.shape[1],
+                    min_angle=float(ang.min()), max_angle=float(ang.max()),
+                    obtuse=int((ang.max(0) > 90.0 + 1e-9).sum()))
+
+    def describe(self) -> str:
+        q = self.quality()
+        tags = ", ".join(f"{k}: {len(v)} facets" for k, v in self.boundaries.items() if len(v))
+        return (f"{self.source}: {q['elements']} triangles, {q['dofs']} dofs"
+                f" (periodic: {self.periodic or 'none'}; {tags or 'no tagged boundary'});"
+                f" angles {q['min_angle']:.1f}-{q['max_angle']:.1f} deg, {q['obtuse']} obtuse")
+
+
+# --- building domains -------------------------------------------------------------------------
+
+def rectangle(Lx: float, Ly: float, dx: float, dy: float | None = None, diagonals: str = "parallel",
+              **sides) -> Domain:
+    """Structured rectangle [0, Lx] x [0, Ly] of right triangles (non-obtuse for any dx, dy).
+
+    ``diagonals``: "parallel" (every cell cut the same way) or "checker" (alternating like a
+    checkerboard: the mesh is then symmetric under y -> -y for an even number of rows, which
+    matters on very elongated cells, where parallel diagonals make transverse modes drift in y).
+    ``sides``: left/right/bottom/top = "periodic" (default) | "wall" | "inflow" | "outflow".
+    """
+    dy_key = "dx" if dy is None else "dy"
+    dy = dx if dy is None else dy
+    for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", dx), (dy_key, dy)):
+        if not val > 0:
+            raise MeshError(f"mesh.{name} must be > 0, got {val}")
+    if diagonals not in ("parallel", "checker"):
+        raise MeshError(f"mesh diagonals must be 'parallel' or 'checker', got {diagonals!r}")
+    check_size((Lx / dx + 1) * (Ly / dy + 1), "mesh.dx" if dx <= dy else f"mesh.{dy_key}")
+    for name, L, h in (("dx", Lx, dx), (dy_key, Ly, dy)):
+        if h > L:
+            raise MeshError(f"mesh.{name} = {h:g} is larger than the domain ({L:g})")
+    nx, ny = max(1, round(Lx / dx)), max(1, round(Ly / dy))
+    mesh = MeshTri.init_tensor(np.linspace(0, Lx, nx + 1), np.linspace(0, Ly, ny + 1))
+    if diagonals == "checker":
+        gx, gy = np.meshgrid(np.linspace(0, Lx, nx + 1), np.linspace(0, Ly, ny + 1), indexing="ij")
+        node = np.arange((nx + 1) * (ny + 1)).reshape(nx + 1, ny + 1)
+        i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+        a, b, c, d = node[i, j], node[i + 1, j], node[i + 1, j + 1], node[i, j + 1]
+        up = (i + j) % 2 == 0  # cut along a-c, else along b-d
+        t = np.concatenate([np.where(up, [a, b, c], [a, b, d]), np.where(up, [a, c, d], [b, c, d])], axis=1)
+        mesh = MeshTri(np.array([gx.ravel(), gy.ravel()]), t)
+    kind = "structured" if diagonals == "parallel" else "structured checkerboard"
+    return _domain_from_sides(mesh, _sides(sides), f"{kind} {nx}x{ny} rectangle {Lx:g}x{Ly:g}")
+
+
+def gmsh_rectangle(Lx: float, Ly: float, size: float, path: str | None = None, **sides) -> Domain:
+    """Unstructured (Frontal-Delaunay) rectangle from gmsh, periodic sides made with setPeriodic.
+
+    The mesh is written as a .msh file (``path``, or a temporary file) and read back through
+    meshio, so generated and user-supplied meshes take the same road.
+    """
+    for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", size)):
+        if not val > 0:
+            raise MeshError(f"mesh.{name} must be > 0, got {val}")
+    check_size(1.2 * Lx * Ly / (0.87 * size**2), "mesh.dx")  # about 1.15 nodes per size^2 from gmsh
+    if size > min(Lx, Ly):
+        raise MeshError(f"mesh.dx = {size:g} is larger than the domain ({Lx:g} x {Ly:g})")
+    sides = _sides(sides)
+    with gmsh_session() as gmsh:
+        gmsh.model.add("rectangle")
+        g = gmsh.model.geo
+        pts = [g.addPoint(x, y, 0) for x, y in ((0, 0), (Lx, 0), (Lx, Ly), (0, Ly))]
+        # Opposite sides share an orientation so that setPeriodic's translation maps them.
+        bottom, right = g.addLine(pts[0], pts[1]), g.addLine(pts[1], pts[2])
+        top, left = g.addLine(pts[3], pts[2]), g.addLine(pts[0], pts[3])
+        surf = g.addPlaneSurface([g.addCurveLoop([bottom, right, -top, -left])])
+        g.synchronize()
+        if sides["left"] == "periodic":
+            gmsh.model.mesh.setPeriodic(1, [right], [left], [1, 0, 0, Lx, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])
+        if sides["bottom"] == "periodic":
+            gmsh.model.mesh.setPeriodic(1, [top], [bottom], [1, 0, 0, 0, 0, 1, 0, Ly, 0, 0, 1, 0, 0, 0, 0, 1])
+        for tag in BOUNDARY_TAGS:
+            curves = [c for c, s in zip((left, right, bottom, top), SIDES) if sides[s] == tag]
+            if curves:
+                gmsh.model.setPhysicalName(1, gmsh.model.addPhysicalGroup(1, curves), tag)
+        gmsh.model.setPhysicalName(2, gmsh.model.addPhysicalGroup(2, [surf]), "domain")
+        gmsh.option.setNumber("Mesh.MeshSizeMin", size)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", size)
+        gmsh.option.setNumber("Mesh.Algorithm", 6)
+        gmsh.model.mesh.generate(2)
+        with tempfile.TemporaryDirectory() as tmp:
+            target = path or os.path.join(tmp, "rectangle.msh")
+            gmsh.write(target)
+            periodic = ("x" if sides["left"] == "periodic" else "") + ("y" if sides["bottom"] == "periodic" else "")
+            dom = load(target, periodic=periodic)
+    dom.source = f"gmsh rectangle {Lx:g}x{Ly:g}, size {size:g}"
+    return dom
+
+
+@contextlib.contextmanager
+def gmsh_session():
+    """gmsh, initialized for one mesh. Ctrl-C interrupts it (gmsh's own handler ends the process
+    before anything is written); Python's handler is restored afterwards, so a run that follows
+    still saves its state on Ctrl-C."""
+    import gmsh
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT) if main else None
+    gmsh.initialize(interruptible=main)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        yield gmsh
+    finally:
+        gmsh.finalize()
+        if main:
+            signal.signal(signal.SIGINT, previous)
+
+
+def refined(domain: Domain, times: int = 1) -> Domain:
+    """Uniform refinement (every triangle into four), keeping the periodic sides and the tags.
+
+    A refined family is nested and keeps the angles of the coarse mesh, which is what an
+    observed order of convergence on an unstructured mesh needs.
+    """
+    source = f"{domain.source}, refined {times}x"
+    for _ in range(times):
+        mesh = domain.mesh
+        n = mesh.p.shape[1]
+        fine = MeshTri(mesh.p, mesh.t).refined()  # nodes: the old ones, then one per facet midpoint
+        tagged = {}
+        for tag, facets in domain.boundaries.items():
+            if len(facets):
+                e, mid = mesh.facets[:, facets], n + np.asarray(facets)
+                tagged[tag] = np.hstack([np.stack([e[0], mid]), np.stack([mid, e[1]])]).T
+        domain = _make_domain(fine, tagged, domain.periodic, source)
+    return domain
+
+
+def load(path: str, periodic: str = "") -> Domain:
+    """Read a triangle mesh (any meshio format; gmsh physical names give the boundary tags).
+
+    ``periodic``: directions ("x", "y", "xy") in which the bounding-box sides are identified.
+    """
+    import meshio
+
+    if not os.path.isfile(path):
+        raise MeshError(f"mesh file not found: {path}")
+    try:
+        m = meshio.read(path)
+    except (Exception, SystemExit) as exc:  # meshio raises a zoo of types, and exits on some files
+        raise MeshError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
+    kinds = {c.type for c in m.cells}
+    if "triangle" not in kinds:
+        raise MeshError(f"{path}: no linear triangles (element types found: {sorted(kinds) or 'none'})")
+    bad = kinds - {"triangle", "line", "vertex"}
+    if bad:
+        raise MeshError(f"{path}: unsupported element types {sorted(bad)}; only linear triangles are supported")
+    if m.points.shape[1] > 2 and np.abs(m.points[:, 2]).max() > 1e-12 * max(1.0, np.abs(m.points).max()):
+        raise MeshError(f"{path}: the mesh is not planar (z != 0)")
+    tri = np.vstack([c.data for c in m.cells if c.type == "triangle"])
+    used, t = np.unique(tri, return_inverse=True)
+    t = t.reshape(tri.shape)
+    renum = np.full(len(m.points), -1)
+    renum[used] = np.arange(len(used))
+    p = m.points[used, :2]
+
+    names = {int(v[0]): k for k, v in m.field_data.items() if len(v) > 1 and int(v[1]) == 1}
+    tagged: dict[str, list] = {}
+    phys = m.cell_data.get("gmsh:physical")
+    for i, c in enumerate(m.cells):
+        if c.type != "line":
+            continue
+        if phys is None:
+            raise MeshError(f"{path}: line elements carry no physical tags")
+        for tag_id in np.unique(phys[i]):
+            name = names.get(int(tag_id), str(int(tag_id)))
+            if name not in BOUNDARY_TAGS:
+                raise MeshError(f"{path}: unknown boundary tag {name!r}; expected one of {BOUNDARY_TAGS}")
+            edges = renum[c.data[phys[i] == tag_id]]
+            if (edges < 0).any():
+                raise MeshError(f"{path}: boundary tag {name!r} has edges off the triangulation")
+            tagged.setdefault(name, []).append(edges)
+    tagged = {k: np.vstack(v) for k, v in tagged.items()}
+    mesh = _oriented_mesh(p, t, path)
+    return _make_domain(mesh, tagged, periodic, source=os.path.basename(path))
+
+
+# --- internals --------------------------------------------------------------------------------
+
+def from_settings(m) -> Domain:
+    """The domain a ``[mesh]`` section (settings.MeshSettings) describes."""
+    sides = {s: getattr(m, s) for s in SIDES}
+    if m.kind == "rectangle":
+        return rectangle(m.Lx, m.Ly, m.dx, m.dy or None, **sides)
+    if m.kind == "unstructured":
+        return gmsh_rectangle(m.Lx, m.Ly, m.dx, **sides)
+    return load(m.file, periodic=m.periodic)
+
+
+def _sides(sides: dict) -> dict:
+    out = {s: sides.pop(s, "periodic") for s in SIDES}
+    if sides:
+        raise MeshError(f"unknown mesh side(s) {sorted(sides)}; expected {SIDES}")
+    for s, v in out.items():
+        if v not in BOUNDARY_TAGS + ("periodic",):
+            raise MeshError(f"mesh.{s} must be one of {BOUNDARY_TAGS + ('periodic',)}, got {v!r}")
+    for a, b in (("left", "right"), ("bottom", "top")):
+        if (out[a] == "periodic") != (out[b] == "periodic"):
+            raise MeshError(f"mesh.{a} and mesh.{b} must both be periodic or neither ({out[a]!r}, {out[b]!r})")
+    return out
+
+
+def _domain_from_sides(mesh: MeshTri, sides: dict, source: str) -> Domain:
+    periodic = ("x" if sides["left"] == "periodic" else "") + ("y" if sides["bottom"] == "periodic" else "")
+    if periodic == "xy":  # no tagged side, and every boundary facet periodic by construction
+        return _make_domain(mesh, {}, periodic, source, check_boundary=False)
+    x0, x1 = mesh.p[0].min(), mesh.p[0].max()
+    y0, y1 = mesh.p[1].min(), mesh.p[1].max()
+    tol = 1e-9 * max(x1 - x0, y1 - y0)
+    mid = mesh.p[:, mesh.facets].mean(1)
+    bf = mesh.boundary_facets()
+    on = dict(left=np.abs(mid[0, bf] - x0) < tol, right=np.abs(mid[0, bf] - x1) < tol,
+              bottom=np.abs(mid[1, bf] - y0) < tol, top=np.abs(mid[1, bf] - y1) < tol)
+    tagged = {}
+    for s in SIDES:
+        if sides[s] != "periodic":
+            tagged.setdefault(sides[s], []).append(mesh.facets[:, bf[on[s]]].T)
+    tagged = {k: np.vstack(v) for k, v in tagged.items()}
+    return _make_domain(mesh, tagged, periodic, source)
+
+
+def _oriented_mesh(p: np.ndarray, t: np.ndarray, where: str) -> MeshTri:
+    """Check element areas; a uniformly clockwise mesh is accepted, a mixed one is not."""
+    a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+    area = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    scale = np.median(np.abs(area))
+    degenerate = np.abs(area) <= 1e-10 * scale
+    if degenerate.any():
+        k = int(np.flatnonzero(degenerate)[0])
+        raise MeshError(f"{where}: {degenerate.sum()} degenerate triangle(s) (zero area),"
+                        f" first is element {k} at {a[k]}")
+    if (area < 0).any() and (area > 0).any():
+        k = int(np.flatnonzero(area < 0 if (area < 0).sum() < (area > 0).sum() else area > 0)[0])
+        raise MeshError(f"{where}: inverted triangle(s) (orientation differs from its neighbours),"
+                        f" first is element {k} at {a[k]}")
+    return MeshTri(np.ascontiguousarray(p.T, dtype=float), np.ascontiguousarray(t.T))
+
+
+def _make_domain(mesh: MeshTri, tagged: dict, periodic: str, source: str, check_boundary: bool = True) -> Domain:
+    if set(periodic) - set("xy"):
+        raise MeshError(f"mesh.periodic must be made of 'x' and 'y', got {periodic!r}")
+    p = mesh.p
+    x0, x1, y0, y1 = p[0].min(), p[0].max(), p[1].min(), p[1].max()
+    tol = 1e-8 * max(x1 - x0, y1 - y0)
+    dof = _periodic_dof_map(p, periodic, (x0, x1, y0, y1), tol, source)
+    if not check_boundary:
+        return Domain(mesh=mesh, dof=dof, periodic="".join(d for d in "xy" if d in periodic),
+                      boundaries={k: np.zeros(0, dtype=int) for k in BOUNDARY_TAGS}, source=source)
+
+    # Boundary facets: tagged by the file, or periodic, and nothing else.
+    bf = mesh.boundary_facets()
+    fkeys = _edge_keys(mesh.facets[:, bf].T, p.shape[1])
+    order = np.argsort(fkeys)
+    tag_of = np.full(len(bf), "", dtype=object)
+    boundaries = {}
+    for name, edges in tagged.items():
+        keys = _edge_keys(edges, p.shape[1])
+        pos = np.searchsorted(fkeys, keys, sorter=order)
+        pos = np.minimum(pos, len(bf) - 1)
+        hit = fkeys[order[pos]] == keys
+        if not hit.all():
+            raise MeshError(f"{source}: {(~hit).sum()} edge(s) tagged {name!r} are not on the boundary")
+        idx = order[pos]
+        tag_of[idx] = name
+        boundaries[name] = np.sort(bf[idx])
+    mid = p[:, mesh.facets[:, bf]].mean(1)
+    is_periodic = np.zeros(len(bf), bool)
+    if "x" in periodic:
+        is_periodic |= (np.abs(mid[0] - x0) < tol) | (np.abs(mid[0] - x1) < tol)
+    if "y" in periodic:
+        is_periodic |= (np.abs(mid[1] - y0) < tol) | (np.abs(mid[1] - y1) < tol)
+    clash = is_periodic & (tag_of != "")
+    if clash.any():
+        k = int(np.flatnonzero(clash)[0])
+        raise MeshError(f"{source}: facet at {mid[:, k]} is tagged {tag_of[k]!r} but lies on a periodic side")
+    untagged = ~is_periodic & (tag_of == "")
+    if untagged.any():
+        k = int(np.flatnonzero(untagged)[0])
+        raise MeshError(f"{source}: {untagged.sum()} boundary facet(s) without a tag (wall/inflow/outflow),"
+                        f" e.g. at ({mid[0, k]:g}, {mid[1, k]:g})")
+    mesh = mesh.with_boundaries({k: v for k, v in boundaries.items()})
+    return Domain(mesh=mesh, dof=dof, periodic="".join(d for d in "xy" if d in periodic),
+                  boundaries={k: boundaries.get(k, np.zeros(0, dtype=int)) for k in BOUNDARY_TAGS},
+                  source=source)
+
+
+def _edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
+    e = np.sort(np.asarray(edges, dtype=np.int64), axis=1)
+    return e[:, 0] * n + e[:, 1]
+
+
+def _periodic_dof_map(p, periodic, bbox, tol, source) -> np.ndarray:
+    """Identify the nodes of opposite sides (matched geometrically), then number the classes."""
+    x0, x1, y0, y1 = bbox
+    n = p.shape[1]
+    pairs = []
+    for axis, lo, hi in (("x", x0, x1), ("y", y0, y1)):
+        if axis not in periodic:
+            continue
+        k = 0 if axis == "x" else 1
+        master = np.flatnonzero(np.abs(p[k] - lo) < tol)
+        slave = np.flatnonzero(np.abs(p[k] - hi) < tol)
+        if len(master) != len(slave):
+            raise MeshError(f"{source}: periodic sides in {axis} do not match:"
+                            f" {len(master)} nodes at {axis}={lo:g}, {len(slave)} at {axis}={hi:g}")
+        other = 1 - k
+        tree = cKDTree(p[other, master][:, None])
+        dist, j = tree.query(p[other, slave][:, None])
+        if len(slave) and (dist.max() > tol or len(np.unique(j)) != len(j)):
+            bad = int(np.argmax(dist))
+            raise MeshError(f"{source}: periodic sides in {axis} do not match: the node at"
+                            f" ({p[0, slave[bad]]:g}, {p[1, slave[bad]]:g}) has no partner on {axis}={lo:g}")
+        pairs.append(np.stack([master[j], slave]))
+    cls = np.arange(n)
+    if pairs:
+        pairs = np.hstack(pairs)
+        while True:  # propagate the smallest index through the pairs (corners need two rounds)
+            m = np.minimum(cls[pairs[0]], cls[pairs[1]])
+            new = cls.copy()
+            np.minimum.at(new, pairs[0], m)
+            np.minimum.at(new, pairs[1], m)
+            new = new[new]
+            if np.array_equal(new, cls):
+                break
+            cls = new
+    return np.unique(cls, return_inverse=True)[1].astype(np.int64)

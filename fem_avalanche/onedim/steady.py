@@ -1,0 +1,233 @@
+"""Travelling solitons: steady avalanches in the frame moving with velocity V.
+
+On a line x in [x_min, x_max] (the front near x = 0, the deposit h0 ahead), the steady problem
+is the paper's Eqs. (7)-(8): the h-equation integrated once from the undisturbed deposit ahead,
+
+    V (h - h0) = alpha h^3 A+ (1 - h_x / phi),                                   (7)
+    -V A_x = f(A, h, h_x) + A_xx,     A(x_max) = 0, natural condition behind,    (8)
+
+plus a phase condition A(0) = a_phase that fixes the translation. Given h0, the unknowns are
+(h, A, V); given the trapped mass m = int (h - h0) dx, h0 is an unknown too. P1 elements;
+the A-equation is the model's own weak form (``model.weak_forms``: reaction_A and its
+Jacobian) plus the co-moving term; Eq. (7) is tested with the vertex rule for V (h - h0) and
+the midpoint rule for the flux, the same rules the 2D transport term uses. Integrating the
+h-equation once matters: the differential form in the co-moving frame is pure advection ahead
+of the front (A = 0), where a Galerkin discretization decouples odd and even nodes; Eq. (7) is
+algebraic there and gives h = h0 exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, asm
+from skfem.helpers import grad
+
+from ..errors import SolveError
+from ..onedim import banded
+from ..solver.model import Parameters, mobility, weak_forms
+
+LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
+LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
+
+
+class SolitonError(SolveError):
+    """No soliton: Newton failed, or the avalanche died (A -> 0) or fluidized everything.
+    ``last``: the last soliton a continuation reached before it failed, if any."""
+
+    def __init__(self, message: str, last=None):
+        super().__init__(message)
+        self.last = last
+
+
+@dataclass
+class Soliton:
+    x: np.ndarray
+    h: np.ndarray
+    A: np.ndarray
+    V: float
+    h0: float
+    params: Parameters
+    residual: float
+    newton_residuals: list
+
+    @property
+    def m(self) -> float:
+        """Trapped mass int (h - h0) dx (trapezoid = the vertex rule of the P1 function)."""
+        return float(np.trapezoid(self.h - self.h0, self.x))
+
+    @property
+    def h_max(self) -> float:
+        return float(self.h.max())
+
+    @property
+    def h_minus(self) -> float:
+        """Height far behind the front (at x_min)."""
+        return float(self.h[0])
+
+    def summary(self) -> dict:
+        """The soliton's numbers and parameters (soliton.json)."""
+        p = self.params
+        return dict(V=self.V, m=self.m, h0=self.h0, h_max=self.h_max, h_minus=self.h_minus,
+                    front_width=self.front_width, alpha=p.alpha, delta0=p.delta0, beta=p.beta, phi=p.phi,
+                    residual=self.residual, newton_residuals=list(self.newton_residuals))
+
+    def profile_rows(self) -> list[dict]:
+        return [dict(x=x, h=h, A=a) for x, h, a in zip(self.x.tolist(), self.h.tolist(), self.A.tolist())]
+
+    @property
+    def front_width(self) -> float:
+        """Distance over which h - h0 falls from 90% to 10% of h_max - h0 ahead of the crest."""
+        k = int(np.argmax(self.h))
+        x, d = self.x[k:], (self.h[k:] - self.h0) / (self.h_max - self.h0)
+        return float(np.interp(0.1, d[::-1], x[::-1]) - np.interp(0.9, d[::-1], x[::-1]))
+
+
+def _flux_forms(p: Parameters):
+    """The flux of Eq. (7), alpha g (1 - h_x/phi), g = h^3 A+, and its derivatives."""
+
+    @LinearForm
+    def flux(v, w):
+        g, _, _ = mobility(w.h, w.A)
+        return p.alpha * g * (1.0 - grad(w.h)[0] / p.phi) * v
+
+    @BilinearForm
+    def flux_dh(u, v, w):
+        g, g_h, _ = mobility(w.h, w.A)
+        return p.alpha * (g_h * u * (1.0 - grad(w.h)[0] / p.phi) - g * grad(u)[0] / p.phi) * v
+
+    @BilinearForm
+    def flux_dA(u, v, w):
+        _, _, g_A = mobility(w.h, w.A)
+        return p.alpha * g_A * u * (1.0 - grad(w.h)[0] / p.phi) * v
+
+    @BilinearForm
+    def advection(u, v, w):
+        return grad(u)[0] * v
+
+    return flux, flux_dh, flux_dA, advection
+
+
+class SolitonProblem:
+    """The discrete steady problem on a line mesh (nodes ``x``, front pinned at x = 0)."""
+
+    def __init__(self, params: Parameters, x: np.ndarray, a_phase: float):
+        self.params, self.x = params, np.asarray(x, float)
+        if not (self.x[0] < 0.0 < self.x[-1]):
+            raise ValueError("the line mesh must contain x = 0 (the front) in its interior")
+        mesh = MeshLine(self.x)
+        self.bm = CellBasis(mesh, ElementLineP1(), quadrature=LINE_MIDPOINT)
+        self.bv = CellBasis(mesh, ElementLineP1(), quadrature=LINE_VERTEX)
+        self.N = N = len(self.x)
+        self.forms = weak_forms(params)
+        self.flux, self.flux_dh, self.flux_dA, adv = _flux_forms(params)
+        self.C = asm(adv, self.bv).tocsr()
+        self.mass = np.asarray(asm(self.forms["mass"], self.bv).sum(1)).ravel()
+        self.phase_node = int(np.argmin(np.abs(self.x)))
+        self.a_phase = a_phase
+        self.ahead = N - 1  # A = 0 held here
+
+    def residual_jacobian(self, h, A, V, h0, jacobian=True):
+        """G = (Eq. 7 rows, Eq. 8 rows, phase) and dG/d(h, A, V, h0) as a sparse matrix."""
+        N, bm, bv, f = self.N, self.bm, self.bv, self.forms
+        wm = dict(h=bm.interpolate(h), A=bm.interpolate(A))
+        wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
+        Gh = V * self.mass * (h - h0) - asm(self.flux, bm, **wm)
+        GA = asm(f["reaction_A"], bv, **wv) - V * (self.C @ A)
+        GA[self.ahead] = A[self.ahead]
+        G = np.concatenate([Gh, GA, [A[self.phase_node] - self.a_phase]])
+        if not jacobian:
+            return G, None
+        hh = sp.diags(V * self.mass) - asm(self.flux_dh, bm, **wm)
+        hA = -asm(self.flux_dA, bm, **wm)
+        Ah = asm(f["reaction_dh"], bv, **wv).tolil()
+        AA = (asm(f["reaction_dA"], bv, **wv) - V * self.C).tolil()
+        Ah[self.ahead, :] = 0.0
+        AA[self.ahead, :] = 0.0
+        AA[self.ahead, self.ahead] = 1.0
+        dV = np.concatenate([self.mass * (h - h0), -(self.C @ A)])
+        dV[N + self.ahead] = 0.0
+        dh0 = np.concatenate([-V * self.mass, np.zeros(N)])
+        phase = sp.csr_matrix(([1.0], ([0], [N + self.phase_node])), shape=(1, 2 * N))
+        J = sp.bmat([[sp.bmat([[hh, hA], [Ah.tocsr(), AA.tocsr()]]), dV[:, None], dh0[:, None]],
+                     [phase, None, None]], format="csr")
+        return G, J
+
+    def solve(self, h, A, V, h0, mass: float | None = None, tol=1e-10, max_iter=30,
+              constraint=None) -> Soliton:
+        """Newton on (h, A, V) for given h0, or on (h, A, V, h0) for given trapped mass, or for
+        one linear condition ``constraint`` = (row, value): row . (h, A, V, h0) = value (the
+        pseudo-arclength condition of ``arclength``).
+
+        Converged when ||G|| <= tol (G is O(1): rows are integrals over cells of size dx), or
+        when a full Newton step changes z by at most 1e-9 max|z| (|dz| <= 1e-9 max|z|: the
+        residual has reached its floor)."""
+        N = self.N
+        z = np.concatenate([h, A, [V, h0]])
+        residuals = []
+        for _ in range(max_iter):
+            G, J = self._system(z, mass, constraint=constraint)
+            residuals.append(float(np.linalg.norm(G)))
+            if not np.isfinite(residuals[-1]):
+                raise SolitonError(f"Newton diverged (residuals {residuals})")
+            if residuals[-1] <= tol:
+                sol = Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]), self.params,
+                              residuals[-1], residuals)
+                return self._check(sol)
+            d = banded.solve(J, -G, N)
+            step = 1.0
+            while True:  # damping: keep h > 0 and V > 0, and make the residual decrease
+                trial = z.copy()
+                trial[: len(d)] += step * d
+                if trial[:N].min() > 0 and trial[-2] > 0:
+                    Gt, _ = self._system(trial, mass, jacobian=False, constraint=constraint)
+                    if np.linalg.norm(Gt) < residuals[-1]:
+                        break
+                step *= 0.5
+                if step < 1.0 / 64.0:
+                    raise SolitonError(f"Newton stalled: no decrease of the residual along the step"
+                                       f" (residuals {residuals[-5:]})")
+            z = trial
+            if step == 1.0 and np.abs(d).max() <= 1e-9 * np.abs(z).max():
+                G, _ = self._system(z, mass, jacobian=False, constraint=constraint)
+                residuals.append(float(np.linalg.norm(G)))
+                return self._check(Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]),
+                                           self.params, residuals[-1], residuals))
+        raise SolitonError(f"Newton did not converge in {max_iter} iterations (residuals {residuals[-5:]})")
+
+    def mass_row(self) -> np.ndarray:
+        """m = row . (h, A, V, h0): the trapped mass is linear in the unknowns."""
+        return np.concatenate([self.mass, np.zeros(self.N + 1), [-self.mass.sum()]])
+
+    def _system(self, z, mass, jacobian=True, constraint=None):
+        N = self.N
+        G, J = self.residual_jacobian(z[:N], z[N:2 * N], z[-2], z[-1], jacobian)
+        if mass is not None:
+            if constraint is not None:
+                raise ValueError("give the mass or a constraint, not both")
+            constraint = (self.mass_row(), mass)
+        if constraint is None:
+            return G, (J[:, :-1] if jacobian else None)
+        row, value = constraint
+        G = np.concatenate([G, [float(row @ z) - value]])
+        if not jacobian:
+            return G, None
+        return G, sp.vstack([J, sp.csr_matrix(row[None, :])]).tocsr()
+
+    def _check(self, sol: Soliton) -> Soliton:
+        if sol.A.max() < 1e-3:
+            raise SolitonError("no soliton: the avalanche died (A -> 0 everywhere)")
+        if sol.A[0] > 1e-3 * sol.A.max():
+            raise SolitonError(f"no localized soliton: A = {sol.A[0]:.3g} at the rear end x = {sol.x[0]:g}"
+                               " (the layer stays fluidized; enlarge the domain behind, or the whole layer flows)")
+        return sol
+
+
+def resolve(sol: Soliton, params: Parameters | None = None, h0: float | None = None,
+            mass: float | None = None, guess=None) -> Soliton:
+    """Newton from a neighbouring soliton ``sol`` (same mesh and phase) for changed parameters,
+    h0 or prescribed mass; ``guess`` = (h, A, V) overrides sol's profile as the start."""
+    h, A, V = guess if guess is not None else (sol.h, sol.A, sol.V)
+    prob = SolitonProblem(params or sol.params, sol.x, sol.A[np.argmin(np.abs(sol.x))])
+    return prob.solve(h, A, V, sol.h0 if h0 is None else h0, mass=mass)

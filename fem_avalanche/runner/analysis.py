@@ -1,0 +1,297 @@
+"""Front diagnostics computed during a run.
+
+x0(y): in each strip of y (width about two mesh sizes) the centroid of the fluidized material,
+    x0 = int x A+ dx / int A+ dx,
+taken on the circle (argument of int A+ exp(2 pi i x / Lx)) when x is periodic, and unwrapped in
+time so that x0 keeps increasing as the avalanche passes through the periodic domain again and
+again. centroid_x_mean / centroid_x_rms are the mean over y and the rms deviation from it: a
+straight front has rms 0, a bulging one a growing rms. ``FrontAnalysis`` locates the leading edge
+(a threshold contour, x0_* in diagnostics.csv) instead.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..meshing.domain import Domain
+from ..meshing.locate import locate
+
+
+def fit_slope(t, y, log: bool = False, t_from: float | None = None, t_to: float | None = None,
+              min_points: int = 2) -> float:
+    """Least-squares slope of y (of log y if ``log``) against t over [t_from, t_to] (default: the
+    second half of t); nan if fewer than ``min_points`` finite samples."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    if len(t) == 0:
+        return float("nan")
+    t_from = t[0] + 0.5 * (t[-1] - t[0]) if t_from is None else t_from
+    t_to = t[-1] if t_to is None else t_to
+    ok = (t >= t_from) & (t <= t_to) & np.isfinite(y)
+    if log:
+        ok &= y > 0
+    if ok.sum() < min_points:
+        return float("nan")
+    return float(np.polyfit(t[ok], np.log(y[ok]) if log else y[ok], 1)[0])
+
+
+class FrontTracker:
+    """The centroid of A+ per strip of y (the module's docstring)."""
+
+
+    def __init__(self, domain: Domain, mass: np.ndarray, strips: int | None = None):
+        x, y = domain.dof_coords
+        x0, x1, y0, y1 = domain.bbox
+        self.Lx = (x1 - x0) if "x" in domain.periodic else None
+        self.x, self.x_origin = x - x0, x0
+        self.strips = strips = strips or self.default_strips(domain)
+        # + 1e-9: a node on a strip boundary (y = j Ly/strips, up to round-off) belongs to strip j
+        self.strip = np.minimum(np.floor((y - y0) / (y1 - y0) * strips + 1e-9).astype(int), strips - 1)
+        self.mass = mass
+        if self.Lx is not None:  # the circular mean's weights: fixed for the mesh, used every step
+            k = 2.0 * np.pi / self.Lx
+            self._cos, self._sin = np.cos(k * self.x), np.sin(k * self.x)
+        self.previous: np.ndarray | None = None  # unwrapped x0 of the last call
+
+    @staticmethod
+    def default_strips(domain: Domain) -> int:
+        """Strips about two mean element sizes wide."""
+        x0, x1, y0, y1 = domain.bbox
+        h = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        return max(1, int((y1 - y0) / (2.0 * h)))
+
+    def positions(self, A: np.ndarray) -> np.ndarray:
+        """x0 per strip (nan where nothing is fluidized); updates the unwrapping state."""
+        w = self.mass * np.maximum(A, 0.0)
+        total = np.bincount(self.strip, w, minlength=self.strips)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if self.Lx is None:
+                x0 = np.bincount(self.strip, w * self.x, minlength=self.strips) / total
+            else:
+                k = 2.0 * np.pi / self.Lx
+                z = (np.bincount(self.strip, w * self._cos, minlength=self.strips)
+                     + 1j * np.bincount(self.strip, w * self._sin, minlength=self.strips))
+                x0 = np.mod(np.angle(z) / k, self.Lx)
+                if self.previous is not None:
+                    x0 = x0 + self.Lx * np.round((self.previous - x0) / self.Lx)
+        x0 = np.where(total > 0, x0, np.nan)
+        self.previous = np.where(np.isfinite(x0), x0, self.previous if self.previous is not None else np.nan)
+        return x0 + self.x_origin
+
+    def summary(self, A: np.ndarray) -> tuple[float, float]:
+        x0 = self.positions(A)
+        x0 = x0[np.isfinite(x0)]
+        if len(x0) == 0:
+            return float("nan"), float("nan")
+        return float(x0.mean()), float(np.sqrt(np.mean((x0 - x0.mean()) ** 2)))
+
+
+def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
+    """Sparse matrix taking nodal values of a P1 field on ``mesh`` to its values at the points
+    (2, n) (``locate``). A point outside the mesh is an error, or (``outside="zero"``) gets a zero row."""
+    import scipy.sparse as sp
+
+    elem, w = locate(mesh, pts)
+    if np.any(elem < 0) and outside == "error":
+        bad = pts[:, np.flatnonzero(elem < 0)[0]]
+        raise ValueError(f"sample point ({bad[0]:g}, {bad[1]:g}) is outside the mesh")
+    inside = elem >= 0
+    rows = np.tile(np.flatnonzero(inside), 3)
+    return sp.csr_matrix((w[:, inside].ravel(), (rows, mesh.t[:, elem[inside]].ravel())),
+                         shape=(len(inside), mesh.p.shape[1]))
+
+
+def row_sampling_matrix(mesh, y: np.ndarray, xs: np.ndarray):
+    """``sampling_matrix`` of the points (xs, y_j), when each line y = y_j is a chain of mesh edges
+    across the whole mesh (the node rows of a structured rectangle and of its refinements): a P1
+    field is linear along an edge, so sampling is interpolation between the line's consecutive
+    nodes, and no point is located. None where some line is not such a chain."""
+    import scipy.sparse as sp
+
+    p, t = mesh.p, mesh.t
+    x0, x1 = p[0].min(), p[0].max()
+    tol = 1e-9 * max(x1 - x0, p[1].max() - p[1].min())
+    if len(y) < 1 or len(xs) < 1:
+        return None
+    dy = (y[-1] - y[0]) / (len(y) - 1) if len(y) > 1 else 1.0
+    r = (p[1] - y[0]) / dy
+    row = np.rint(r).astype(np.int64)
+    row[(np.abs(r - row) * dy > tol) | (row < 0) | (row >= len(y))] = -1
+    if len(y) > 1 and np.abs(y[0] + dy * np.arange(len(y)) - y).max() > tol:
+        return None  # not equally spaced
+    on = np.flatnonzero(row >= 0)
+    order = on[np.lexsort((p[0, on], row[on]))]  # the nodes on the lines, line by line, in x
+    r_on = row[order]
+    starts = np.searchsorted(r_on, np.arange(len(y)))
+    ends = np.searchsorted(r_on, np.arange(len(y)), side="right") - 1  # each line's last node
+    if np.any(ends - starts < 1) or np.abs(p[0, order[starts]] - x0).max() > tol \
+            or np.abs(p[0, order[ends]] - x1).max() > tol:
+        return None  # a line without nodes across the whole mesh
+    # every pair of consecutive nodes on a line must be an edge of the mesh
+    n = p.shape[1]
+    a, b = t.ravel().astype(np.int64), t[[1, 2, 0]].ravel().astype(np.int64)  # every element's edges
+    same = (row[a] >= 0) & (row[a] == row[b])
+    edges = np.unique(np.minimum(a[same], b[same]) * n + np.maximum(a[same], b[same]))
+    nxt = np.flatnonzero(r_on[1:] == r_on[:-1])
+    order = order.astype(np.int64)
+    pairs = np.minimum(order[nxt], order[nxt + 1]) * n + np.maximum(order[nxt], order[nxt + 1])
+    if not np.isin(pairs, edges).all():
+        return None
+    # the left node of each sample's edge, within its line
+    xn = p[0, order]
+    j = np.repeat(np.arange(len(y)), len(xs))
+    X = np.tile(np.clip(xs, x0, x1), len(y))
+    span = 2.0 * (x1 - x0) + 1.0
+    k = np.searchsorted(r_on * span + (xn - x0), j * span + (X - x0), side="right") - 1
+    k = np.clip(k, starts[j], ends[j] - 1)
+    s = (X - xn[k]) / (xn[k + 1] - xn[k])
+    rows = np.arange(len(X))
+    return sp.csr_matrix((np.concatenate([1.0 - s, s]), (np.concatenate([rows, rows]),
+                          np.concatenate([order[k], order[k + 1]]))), shape=(len(X), n))
+
+
+@njit(cache=True)
+def _crossings(f, xs, inside, periodic, Lx):
+    """Per line j of f (lines, n): the first zero crossing downhill of the line's maximum (searched
+    cyclically if periodic), interpolated linearly between samples; nan where the line has no
+    positive value, no crossing, or crosses outside the domain (``inside``)."""
+    lines, n = f.shape
+    x0 = np.full(lines, np.nan)
+    for j in range(lines):
+        k = 0
+        for i in range(1, n):
+            if f[j, i] > f[j, k]:
+                k = i
+        if not f[j, k] > 0:
+            continue
+        i1 = -1
+        for step in range(1, n if periodic else n - k):
+            i = (k + step) % n
+            if f[j, i] <= 0:
+                i1 = i
+                break
+        if i1 < 0 or not inside[j, i1]:
+            continue
+        i0 = (i1 - 1) % n
+        xa, xb = xs[i0], xs[i1]
+        if periodic and xb < xa:
+            xb += Lx
+        x0[j] = xa + f[j, i0] / (f[j, i0] - f[j, i1]) * (xb - xa)
+    return x0
+
+
+class FrontAnalysis:
+    """The leading edge x0(y) of the avalanche and what is measured on it (paper Fig. 3).
+
+    The P1 fields are sampled along ``lines`` horizontal lines y_j = y0 + j Ly/lines (shifted by
+    half a spacing when y is not periodic) at spacing ``spacing`` (default: half the mesh size; on a
+    structured mesh whose node rows are the lines, at the nodes). Where the lines are chains of
+    mesh edges (structured and adapted rectangles), the samples interpolate along them
+    (``row_sampling_matrix``); elsewhere each point is located. Along each line the front is
+    the first point downhill of the line's maximum where the field falls below ``threshold``
+    (field "A": A itself; field "h": h - h0), located by linear interpolation between samples
+    (exact for a field linear between samples) and searched cyclically when x is periodic. x0 is
+    unwrapped across the periodic boundary: each line's value is taken within Lx/2 of the
+    previous call's (or of the lines' circular mean).
+    """
+
+    def __init__(self, domain: Domain, threshold: float = 0.1, field: str = "A", h0: float | None = None,
+                 lines: int | None = None, spacing: float | None = None):
+        if field not in ("A", "h"):
+            raise ValueError(f"front field must be 'A' or 'h', got {field!r}")
+        if field == "h" and h0 is None:
+            raise ValueError("a front in h needs the deposit depth h0")
+        self.threshold, self.field, self.h0 = threshold, field, h0
+        x0, x1, y0, y1 = domain.bbox
+        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        self.lines = lines or self.default_lines(domain)
+        self.Ly = y1 - y0
+        # lines at y0 + j Ly/lines: the node rows of a structured mesh periodic in y
+        self.y = y0 + (np.arange(self.lines) + (0.0 if "y" in domain.periodic else 0.5)) * self.Ly / self.lines
+        spacing = spacing or 0.5 * size
+        self.periodic = "x" in domain.periodic
+        self.Lx = x1 - x0
+        nxs = int(round(self.Lx / spacing))
+        self.xs = np.linspace(x0, x1, nxs + 1)[: nxs if self.periodic else None]
+        self.sample = row_sampling_matrix(domain.mesh, self.y, self.xs)
+        if self.sample is None:
+            X, Y = np.meshgrid(self.xs, self.y)
+            # keep the sample points strictly inside the mesh (probes need an element)
+            pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * self.Lx, x1 - 1e-12 * self.Lx), Y.ravel()])
+            # lines may cross holes (obstacles) or leave a curved or converging chute: there the
+            # fields sample as 0 (no avalanche) and m(y) skips the points
+            self.sample = sampling_matrix(domain.mesh, pts, outside="zero")
+        self.inside = (np.asarray(abs(self.sample).sum(1)).ravel() > 0).reshape(self.lines, len(self.xs))
+        self.previous = None
+
+    @staticmethod
+    def default_lines(domain: Domain) -> int:
+        """One line per mean element size across the slope (the node rows of a structured mesh)."""
+        x0, x1, y0, y1 = domain.bbox
+        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        return max(1, int(round((y1 - y0) / size)))
+
+    def _lines(self, nodal: np.ndarray) -> np.ndarray:
+        return (self.sample @ nodal).reshape(self.lines, len(self.xs))
+
+    def positions(self, h_nodes: np.ndarray, A_nodes: np.ndarray) -> np.ndarray:
+        """x0 on each line (nan where nothing exceeds the threshold), from nodal values on the
+        unfolded mesh (``u[dof]``, or a VTU file's point data)."""
+        f = self._lines(A_nodes if self.field == "A" else h_nodes - self.h0) - self.threshold
+        return self._unwrap(_crossings(f, self.xs, self.inside, self.periodic, self.Lx))
+
+    def _unwrap(self, x0):
+        if not self.periodic:
+            return x0
+        ok = np.isfinite(x0)
+        if self.previous is not None and np.isfinite(self.previous).any():
+            ref = np.where(np.isfinite(self.previous), self.previous, np.nanmean(self.previous))
+        else:
+            k = 2 * np.pi / self.Lx
+            mean = np.angle(np.mean(np.exp(1j * k * x0[ok]))) / k if ok.any() else 0.0
+            ref = np.full_like(x0, self.xs[0] + np.mod(mean - self.xs[0], self.Lx))
+        x0 = x0 + self.Lx * np.round((ref - x0) / self.Lx)
+        self.previous = np.where(ok, x0, self.previous if self.previous is not None else np.nan)
+        return x0
+
+    def spectrum(self, x0: np.ndarray):
+        """(q, |x0_hat(q)|) for q = 2 pi k / Ly, k = 1 .. lines/2; x0_hat the Fourier amplitude
+        of x0 - mean (a front x0 = X + a cos(q y) gives a at that q)."""
+        d = x0 - np.nanmean(x0)
+        d = np.where(np.isfinite(d), d, 0.0)
+        Ly = self.Ly
+        c = np.fft.rfft(d)[1: self.lines // 2 + 1] * 2.0 / self.lines
+        if self.lines % 2 == 0 and len(c):
+            c[-1] *= 0.5  # the Nyquist mode is counted once
+        k = np.arange(1, len(c) + 1)
+        return 2 * np.pi * k / Ly, np.abs(c)
+
+    def dominant_wavenumber(self, x0: np.ndarray) -> float:
+        q, a = self.spectrum(x0)
+        return float(q[np.argmax(a)]) if len(q) else float("nan")
+
+    def fingers(self, x0: np.ndarray, prominence: float = 1.0) -> int:
+        """Number of tips: maxima of the (periodic in y) x0 standing out by ``prominence``. Lines
+        without a front (the front broke there, or a bank) count as its deepest trough."""
+        from scipy.signal import find_peaks
+        d = np.where(np.isfinite(x0), x0, np.nanmin(x0))
+        n = len(d)
+        peaks, _ = find_peaks(np.tile(d, 3), prominence=prominence)
+        return int(np.sum((peaks >= n) & (peaks < 2 * n)))
+
+    def mass_per_width(self, h_nodes: np.ndarray, h0: float) -> np.ndarray:
+        """m(y) = int (h - h0) dx along each line (trapezoid over the samples)."""
+        f = np.where(self.inside, self._lines(h_nodes) - h0, 0.0)
+        if self.periodic:
+            return f.sum(1) * (self.Lx / len(self.xs))
+        return np.trapezoid(f, self.xs, axis=1)
+
+    def observe(self, h_nodes, A_nodes, h0: float) -> tuple[dict, np.ndarray]:
+        """(row, x0): mean and rms of x0, dominant q, fingers, mean and spread of m(y)."""
+        x0 = self.positions(h_nodes, A_nodes)
+        ok = np.isfinite(x0)
+        m = self.mass_per_width(h_nodes, h0)
+        mean = float(np.mean(x0[ok])) if ok.any() else float("nan")
+        rms = float(np.sqrt(np.mean((x0[ok] - mean) ** 2))) if ok.any() else float("nan")
+        return dict(x0_mean=mean, x0_rms=rms, x0_q_dominant=self.dominant_wavenumber(x0) if ok.any() else float("nan"),
+                    fingers=self.fingers(x0) if ok.any() else 0, m_mean=float(m.mean()),
+                    m_rms=float(m.std())), x0

@@ -1,0 +1,301 @@
+"""Fast P1 assembly of the model's weak forms (model.py) in periodic DOF space.
+
+For P1 every integral in ``model.weak_forms`` reduces, element by element, to a few products of
+constant gradients with coefficients taken at the centroid or the vertices. Everything that does
+not depend on the state is built once: element gradients and areas, the sparsity pattern of the
+node graph (shared by all four Jacobian blocks), and the position in the CSR data array of every
+element-local entry. A Jacobian assembly is then a handful of vectorised products and one
+``np.bincount`` per block, instead of scikit-fem's COO->CSR conversion. ``tests/test_assembly.py``
+checks this against ``skfem.asm`` of the forms themselves.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..meshing.domain import Domain
+from ..parallel import parallel_rows, threads_for
+from .kernels import (
+    block_matvec,
+    csr_matvec,
+    element_terms,
+    gathered_sums,
+    reaction_nodal,
+    row_scaled,
+    slot_entries,
+    transport_blocks,
+)
+from .model import Parameters, mobility, reaction_split
+
+
+@dataclass
+class Blocks:
+    """The 2x2 block Jacobian dF/du, four CSR matrices on one sparsity pattern."""
+
+    hh: sp.csr_matrix
+    hA: sp.csr_matrix
+    Ah: sp.csr_matrix
+    AA: sp.csr_matrix
+
+    @property
+    def n(self) -> int:
+        return self.hh.shape[0]
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        n = self.n
+        xh, xA = x[:n], x[n:]
+        K = self.hh
+        if parallel_rows(n) and all(_same_arrays(L.indices, K.indices) and _same_arrays(L.indptr, K.indptr)
+                                    for L in (self.hA, self.Ah, self.AA)):
+            # P1System's blocks share one pattern: one threaded pass (scipy's is serial, and on
+            # one thread the faster one)
+            return block_matvec(K.indptr, K.indices, K.data, self.hA.data, self.Ah.data, self.AA.data, xh, xA)
+        return np.concatenate([self.hh @ xh + self.hA @ xA, self.Ah @ xh + self.AA @ xA])
+
+    def full(self) -> sp.csr_matrix:
+        return sp.bmat([[self.hh, self.hA], [self.Ah, self.AA]], format="csr")
+
+
+def csr_dot(K: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
+    """K x: on numba's threads for a large K (kernels.csr_matvec, scipy's bits), else scipy's."""
+    if parallel_rows(K.shape[0]):
+        return csr_matvec(K.indptr, K.indices, K.data, x)
+    return K @ x
+
+
+def _same_arrays(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether a and b are the same memory (P1System's blocks are views of one pattern)."""
+    return a.shape == b.shape and a.strides == b.strides and a.ctypes.data == b.ctypes.data
+
+
+def lumped_mass(domain: Domain, area: np.ndarray | None = None) -> np.ndarray:
+    """m_i = sum of |K| / 3 over the elements K at dof i: the vertex rule of int u v (``P1System.mass``;
+    alone, for a mesh that is only being tried). ``area``: the element areas, if known."""
+    p, t = domain.mesh.p, domain.mesh.t
+    if area is None:
+        a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+        (j00, j10), (j01, j11) = b - a, c - a
+        area = 0.5 * np.abs(j00 * j11 - j01 * j10)
+    return np.bincount(domain.dof[t].ravel(), np.tile(area / 3.0, 3), minlength=domain.ndof)
+
+
+class P1System:
+    """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
+
+    def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
+                 frame_diffusion: float = 0.0, fields: dict | None = None):
+        """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py)."""
+        self.domain, self.params = domain, params
+        # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
+        # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
+        # from the outflow; eps = V dx / 2 (upwinding) damps it. Used only to relax to a soliton.
+        self.frame_velocity, self.frame_diffusion = frame_velocity, frame_diffusion
+        mesh = domain.mesh
+        p, t = mesh.p, mesh.t
+        self.n = n = domain.ndof
+        self.t = td = domain.dof[t]  # (3, ne) dof connectivity
+
+        # Everything element-wise is stored vertex-major, (..., ne), so that each kernel below
+        # works on contiguous length-ne vectors.
+        # Element geometry: gradients G[a, i, e] = d phi_a / d x_i on element e, areas.
+        a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+        (j00, j10), (j01, j11) = b - a, c - a  # columns of the element map's Jacobian
+        det = j00 * j11 - j01 * j10
+        inv_T = np.array([[j11, -j10], [-j01, j00]]) / det  # (J^-T)[i, j]
+        ref = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
+        self.G = np.einsum("aj,ije->aie", ref, inv_T)  # (3, 2, ne)
+        self.area = 0.5 * np.abs(det)
+        self.S_area = self.area * np.einsum("aie,bie->abe", self.G, self.G)  # |K| grad phi_a . grad phi_b
+        fields = fields or {}
+        # 1/phi at the centroid (mean of the nodal values of phi), and delta0 at the dofs
+        self.inv_phi = (1.0 / fields["phi"][td].mean(0)) if "phi" in fields else 1.0 / params.phi
+        self._inv_phi = np.atleast_1d(np.asarray(self.inv_phi, float))
+        self.delta0 = fields.get("delta0")
+        self._delta0 = np.atleast_1d(np.asarray(params.delta0 if self.delta0 is None else self.delta0, float))
+
+        # Sparsity pattern of the dof graph and the scatter map of element-local entries (a, b, e).
+        ne = td.shape[1]
+        rows = np.broadcast_to(td[:, None, :], (3, 3, ne)).ravel()
+        cols = np.broadcast_to(td[None, :, :], (3, 3, ne)).ravel()
+        keys = rows.astype(np.int64) * n + cols
+        # unique keys and each entry's place among them, from one sort (np.unique + searchsorted
+        # is several times slower at a million elements)
+        order = np.argsort(keys)
+        sk = keys[order]
+        new = np.empty(len(sk), bool)
+        new[0], new[1:] = True, sk[1:] != sk[:-1]
+        ukeys = sk[new]
+        self.pos = np.empty(len(keys), np.int64)
+        self.pos[order] = np.cumsum(new) - 1
+        # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
+        self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
+        self._entries = slot_entries(order, self.S_area)
+        self.indices = (ukeys % n).astype(np.int32)
+        self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
+        self.nnz = len(ukeys)
+        self.diag = np.searchsorted(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
+        self.rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
+        self.vpos = td.ravel()  # (a, e) -> dof, for vertex-rule terms
+        self._ventries = np.argsort(self.vpos, kind="stable")  # for gathered_sums: bincount's order
+        self._vstarts = np.searchsorted(self.vpos[self._ventries], np.arange(n + 1)).astype(np.int64)
+
+        self.mass = lumped_mass(domain, self.area)
+        self.laplace = self._scatter(self.S_area)
+        self._L = self._csr(self.laplace)
+        # Vertex rule of int h_x v: (D_x h)_a = sum_K |K|/3 (h_x)_K. Since f is affine in h_x,
+        # the lumped reaction is exactly m f0(A, h) + q(A) D_x h: nodal, no per-element work.
+        self.Dx = self._csr(self._scatter(np.broadcast_to(
+            (self.area / 3.0) * self.G[None, :, 0, :], (3, 3, ne))))
+
+        # Outflow facets: endpoints (dofs), length and outward normal x-component.
+        f = domain.boundaries.get("outflow", np.zeros(0, int))
+        self.out = None
+        if len(f):
+            e = mesh.facets[:, f]
+            d = p[:, e[1]] - p[:, e[0]]
+            length = np.hypot(*d)
+            normal = np.stack([d[1], -d[0]]) / length
+            inward = p[:, t[:, mesh.f2t[0, f]]].mean(1) - p[:, e[0]]
+            normal *= np.sign((normal * inward).sum(0)) * -1.0
+            ed = domain.dof[e]
+            fr = np.repeat(ed.T, 2, axis=1).ravel()
+            fc = np.tile(ed.T, (1, 2)).ravel()
+            self.out = dict(e=ed, w=0.5 * length * normal[0] * params.alpha,
+                            pos=np.searchsorted(ukeys, fr.astype(np.int64) * n + fc))
+
+        self.dirichlet = dn = domain.boundary_dofs("inflow").astype(np.int64)
+        self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _scatter(self, local: np.ndarray) -> np.ndarray:
+        return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
+
+    def _csr(self, data: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def split(self, u):
+        return u[: self.n], u[self.n:]
+
+    # -- the operator --------------------------------------------------------------------------
+    def residual(self, u: np.ndarray) -> np.ndarray:
+        return self.evaluate(u, jacobian=False)[0]
+
+    def evaluate(self, u: np.ndarray, jacobian: bool = True):
+        """F(u) and, if asked, the Blocks of dF/du (before boundary conditions)."""
+        p = self.params
+        h, A = self.split(u)
+        # g, g_h, g_A at the centroids; s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a),
+        # the transport test weights (kernels.py)
+        with threads_for(self.t.shape[1]):
+            g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
+        m, threaded = self.mass, parallel_rows(self.n)
+        if threaded:  # the same bits as the numpy lines below, on numba's threads
+            f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
+            Fh = gathered_sums(self._vstarts, self._ventries, (g * s).ravel(), self.n)
+        else:
+            f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
+            Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
+        Hx = csr_dot(self.Dx, h)
+        FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
+        if self.out is not None:
+            o = self.out
+            gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
+            Fh += np.bincount(o["e"].ravel(), np.tile(o["w"] * gf, 2), minlength=self.n)
+        V, eps = self.frame_velocity, self.frame_diffusion
+        if V:
+            Fh += eps * (self._L @ h) - V * (self.Dx @ h)
+            FA += eps * (self._L @ A) - V * (self.Dx @ A)
+        F = np.concatenate([Fh, FA])
+        if not jacobian:
+            return F, None
+
+        # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
+        # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
+        with threads_for(self.t.shape[1]):
+            d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
+                                          g_h / 3.0, g_A / 3.0)
+        # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
+        # d/dA = diag(m f0_A + q_A D_x h).
+        d_Ah = row_scaled(self.indptr, -q, self.Dx.data) if threaded else -q[self.rows] * self.Dx.data
+        d_Ah[self.diag] -= m * f0_h
+        d_AA = self.laplace.copy()
+        d_AA[self.diag] -= m * f0_A + q_A * Hx
+        if self.out is not None:  # every local (a, b) entry of a facet is equal: d g_f / d u_b = g'/2
+            d_hh += np.bincount(o["pos"], np.repeat(o["w"] * gf_h * 0.5, 4), minlength=self.nnz)
+            d_hA += np.bincount(o["pos"], np.repeat(o["w"] * gf_A * 0.5, 4), minlength=self.nnz)
+        if V:  # Dx and K share the node-graph pattern
+            d_hh += eps * self.laplace - V * self.Dx.data
+            d_AA += eps * self.laplace - V * self.Dx.data
+        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)))
+
+    def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
+        """Mass rates (inflow, outflow) at the state u, both >= 0 for material passing downhill.
+
+        inflow = sum of the h-rows of F over the inflow (Dirichlet) dofs: the flux those held
+        values feed in; outflow = <alpha h^3 A+ n_x, 1>_outflow. Since the transport rows sum to
+        zero, d/dt int h = inflow - outflow holds for the discrete system up to the Newton residual.
+        """
+        inflow = 0.0
+        if len(self.dirichlet):  # one residual evaluation; skipped on walled and periodic domains
+            inflow = float(self.evaluate(u, jacobian=False)[0][self.dirichlet].sum())
+        outflow = 0.0
+        if self.out is not None:
+            o, (h, A) = self.out, self.split(u)
+            outflow = float(np.sum(2.0 * o["w"] * mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))[0]))
+        return inflow, outflow
+
+    def total_mass(self, u: np.ndarray) -> float:
+        """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
+        return float(self.mass @ u[: self.n])
+
+
+
+def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
+                       fields: dict | None = None):
+    """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
+    unfolded mesh, then restricted to periodic dofs, ``P^T K P``. Slow; for tests and benchmarks."""
+    from skfem import CellBasis, ElementTriP1, FacetBasis, asm
+
+    from .model import CENTROID_RULE, MIDPOINT_RULE, VERTEX_RULE, weak_forms
+
+    forms = weak_forms(params)
+    mesh, P, n = domain.mesh, domain.P, domain.ndof
+    h, A = P @ u[:n], P @ u[n:]
+    bc = CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE)
+    bv = CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE)
+    wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
+    wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
+    for name, values in (fields or {}).items():  # P1 fields: at the centroid, their mean
+        wc[name], wv[name] = bc.interpolate(P @ values), bv.interpolate(P @ values)
+    Fh = asm(forms["transport"], bc, **wc)
+    FA = asm(forms["reaction_A"], bv, **wv)
+    out = domain.boundaries.get("outflow", [])
+    if len(out):
+        bf = FacetBasis(mesh, ElementTriP1(), facets=out, quadrature=MIDPOINT_RULE)
+        wf = dict(h=bf.interpolate(h), A=bf.interpolate(A))
+        Fh = Fh + asm(forms["outflow"], bf, **wf)
+    F = np.concatenate([P.T @ Fh, P.T @ FA])
+    if not jacobian:
+        return F, None
+    hh = asm(forms["transport_dh"], bc, **wc)
+    hA = asm(forms["transport_dA"], bc, **wc)
+    if len(out):
+        hh = hh + asm(forms["outflow_dh"], bf, **wf)
+        hA = hA + asm(forms["outflow_dA"], bf, **wf)
+    Ah = asm(forms["reaction_dh"], bv, **wv)
+    AA = asm(forms["reaction_dA"], bv, **wv)
+    r = lambda K: (P.T @ K @ P).tocsr()
+    return F, Blocks(r(hh), r(hA), r(Ah), r(AA))
+
+
+def reference_mass(domain: Domain) -> np.ndarray:
+    """Lumped mass: the vertex rule applied to int u v."""
+    from skfem import CellBasis, ElementTriP1, asm
+
+    from .model import VERTEX_RULE, weak_forms
+
+    bv = CellBasis(domain.mesh, ElementTriP1(), quadrature=VERTEX_RULE)
+    M = asm(weak_forms(Parameters())["mass"], bv)
+    return np.asarray((domain.P.T @ M @ domain.P).sum(1)).ravel()

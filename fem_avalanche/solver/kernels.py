@@ -1,0 +1,153 @@
+"""Compiled, threaded kernels of the P1 assembly and of its matrix-vector products (numba).
+
+The transport blocks of the Jacobian are sums over elements of local 3x3 entries,
+
+    hh[a, b, e] = (alpha / phi) g_e S_ab,e + s_a,e g_h,e / 3,    hA[a, b, e] = s_a,e g_A,e / 3,
+
+(S the element stiffness |K| grad phi_a . grad phi_b, s the transport test weights, g = h^3 A+
+at the centroid). ``transport_blocks`` computes each entry where it is summed: every CSR slot of
+the node graph gathers the local entries that fall on it (``slot_entries``), so the threads never
+write to the same place and the result is the same in every run and on any number of threads.
+The slots' entry lists come from the sort that builds the pattern (``assembly.P1System``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .model import mobility, reaction_terms
+
+
+@njit(parallel=True, cache=True)
+def transport_blocks(starts, elem, vert, S, s, c_g, gh3, gA3):
+    """(hh, hA) data on the CSR pattern: slot k sums the local entries j = starts[k] .. starts[k + 1]
+    - 1, entry j being (a, b, e) = (vert[j], ., elem[j]) with stiffness S[j] = |K| grad phi_a .
+    grad phi_b (all three gathered in slot order once per mesh: ``slot_entries``). s: (3, ne)
+    test weights; c_g = (alpha / phi) g per element; gh3, gA3 = g_h / 3, g_A / 3 per element."""
+    nnz = starts.shape[0] - 1
+    hh = np.empty(nnz)
+    hA = np.empty(nnz)
+    for k in prange(nnz):
+        x = 0.0
+        y = 0.0
+        for j in range(starts[k], starts[k + 1]):
+            e = elem[j]
+            w = s[vert[j], e]
+            x += S[j] * c_g[e] + w * gh3[e]
+            y += w * gA3[e]
+        hh[k] = x
+        hA[k] = y
+    return hh, hA
+
+
+@njit(parallel=True, cache=True)
+def block_matvec(indptr, indices, hh, hA, Ah, AA, xh, xA):
+    """(hh xh + hA xA, Ah xh + AA xA) for four CSR blocks on one pattern (indptr, indices): one
+    pass over the pattern, threaded over rows. Each product sums its row in order from 0, as
+    scipy's csr_matvec does, so the result is scipy's to the bit."""
+    n = indptr.shape[0] - 1
+    y = np.empty(2 * n)
+    for i in prange(n):
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        for jj in range(indptr[i], indptr[i + 1]):
+            j = indices[jj]
+            s1 += hh[jj] * xh[j]
+            s2 += hA[jj] * xA[j]
+            s3 += Ah[jj] * xh[j]
+            s4 += AA[jj] * xA[j]
+        y[i] = s1 + s2
+        y[n + i] = s3 + s4
+    return y
+
+
+@njit(parallel=True, cache=True)
+def csr_matvec(indptr, indices, data, x):
+    """K x for the CSR matrix (indptr, indices, data), threaded over rows; scipy's bits (each row
+    summed in order from 0)."""
+    n = indptr.shape[0] - 1
+    y = np.empty(n)
+    for i in prange(n):
+        s = 0.0
+        for jj in range(indptr[i], indptr[i + 1]):
+            s += data[jj] * x[indices[jj]]
+        y[i] = s
+    return y
+
+
+@njit(parallel=True, cache=True)
+def gathered_sums(starts, entries, w, n):
+    """out[i] = the sum of w[entries[j]], j = starts[i] .. starts[i + 1] - 1, in that order: with
+    ``entries`` the stable sort of an index array, np.bincount(index, w)'s bits, threaded."""
+    out = np.empty(n)
+    for i in prange(n):
+        s = 0.0
+        for j in range(starts[i], starts[i + 1]):
+            s += w[entries[j]]
+        out[i] = s
+    return out
+
+
+@njit(parallel=True, cache=True)
+def row_scaled(indptr, c, data):
+    """The data of diag(c) K for the CSR matrix (indptr, data), threaded over rows."""
+    out = np.empty(data.shape[0])
+    for i in prange(indptr.shape[0] - 1):
+        for jj in range(indptr[i], indptr[i + 1]):
+            out[jj] = c[i] * data[jj]
+    return out
+
+
+def slot_entries(order: np.ndarray, S: np.ndarray):
+    """For ``transport_blocks``: the element, the vertex a and the stiffness S[a, b, e] of each
+    local entry i = (3 a + b) ne + e, in the slot order ``order``. Gathered once per mesh, so that
+    the kernel streams them instead of dividing indices (two integer divisions an entry cost more
+    than the sums)."""
+    ne = S.shape[2]
+    return ((order % ne).astype(np.int32), (order // (3 * ne)).astype(np.int8), S.reshape(-1)[order])
+
+
+# The model's own g = h^3 A+ and lumped reaction (model.py), compiled for the loops below.
+# numba's cache is keyed on this file alone: after editing model.mobility or
+# model.reaction_terms, delete __pycache__/kernels.*.nb[ic], or the cached kernels keep the old
+# functions (a fresh install or CI has no cache).
+_mobility = njit(mobility)
+_reaction = njit(reaction_terms)
+
+
+@njit(parallel=True, cache=True)
+def reaction_nodal(A, h, d0, beta):
+    """``model.reaction_terms`` at every dof, threaded: (f0, f0_A, f0_h, q, q_A). d0: one value,
+    or one per dof."""
+    n = A.shape[0]
+    f0, f0_A, f0_h, q, q_A = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    per_dof = d0.shape[0] > 1
+    for i in prange(n):
+        f0[i], f0_A[i], f0_h[i], q[i], q_A[i] = _reaction(A[i], h[i], d0[i] if per_dof else d0[0], beta)
+    return f0, f0_A, f0_h, q, q_A
+
+
+@njit(parallel=True, cache=True)
+def element_terms(h, A, t, G, area, alpha, inv_phi):
+    """Per element e: g, g_h, g_A at the centroid, and the transport test weights
+    s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a). t: (3, ne) dofs; G: (3, 2, ne);
+    inv_phi: one value, or one per element."""
+    ne = t.shape[1]
+    g = np.empty(ne)
+    g_h = np.empty(ne)
+    g_A = np.empty(ne)
+    s = np.empty((3, ne))
+    per_element = inv_phi.shape[0] > 1
+    for e in prange(ne):
+        h0, h1, h2 = h[t[0, e]], h[t[1, e]], h[t[2, e]]
+        gx = h0 * G[0, 0, e] + h1 * G[1, 0, e] + h2 * G[2, 0, e]
+        gy = h0 * G[0, 1, e] + h1 * G[1, 1, e] + h2 * G[2, 1, e]
+        ge, ghe, gAe = _mobility((h0 + h1 + h2) / 3.0, (A[t[0, e]] + A[t[1, e]] + A[t[2, e]]) / 3.0)
+        g[e], g_h[e], g_A[e] = ge, ghe, gAe
+        ip = inv_phi[e] if per_element else inv_phi[0]
+        w = alpha * area[e]
+        for a in range(3):
+            s[a, e] = w * ((gx * G[a, 0, e] + gy * G[a, 1, e]) * ip - G[a, 0, e])
+    return g, g_h, g_A, s

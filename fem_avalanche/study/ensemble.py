@@ -1,0 +1,99 @@
+"""Running a sweep's members on Dask: a LocalCluster by default, or any cluster by its address.
+
+Each member is one Dask task (``sweep.run_member``), submitted with ``retries`` so that a worker
+that dies is replaced and the member run again (restarting from its checkpoint); a member whose
+computation fails is recorded as failed and the others go on. ``DIR/summary.csv`` is rewritten
+after every member that ends, so an interrupted sweep loses nothing.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from ..files import write_csv
+from ..study import sweep as sweep_mod
+
+MEMBERS = "members"
+
+
+def member_dir(out: str, member: dict) -> str:
+    return os.path.join(out, MEMBERS, member["name"])
+
+
+def _summary_rows(out: str, spec: dict) -> list[dict]:
+    import json
+
+    rows = []
+    for m in spec["members"]:
+        row = dict(name=m["name"], **m["varied"], status="pending", message="", seconds=float("nan"),
+                   **{q: float("nan") for q in spec["extract"]})
+        path = os.path.join(member_dir(out, m), sweep_mod.RESULT)
+        if os.path.exists(path):
+            with open(path) as f:
+                result = json.load(f)
+            row.update({k: v for k, v in result.items() if k in row})
+        rows.append(row)
+    return rows
+
+
+def write_summary(out: str, spec: dict) -> list[dict]:
+    rows = _summary_rows(out, spec)
+    columns = ["name", *spec["varied"], "status", *spec["extract"], "seconds", "message"]
+    write_csv(os.path.join(out, "summary.csv"),
+              [{c: ("" if r[c] is None else r[c]) for c in columns} for r in rows], columns)
+    return rows
+
+
+def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2,
+        progress=None) -> list[dict]:
+    """Run every member not yet finished; returns the summary rows."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    todo = [m for m in spec["members"] if not sweep_mod.finished(member_dir(out, m))]
+    if progress is not None:
+        progress(done=len(spec["members"]) - len(todo), running=0, failed=0, total=len(spec["members"]), eta=None)
+    if todo:
+        cluster = None
+        if scheduler is None:
+            # the scheduler's HTTP server on a free port: two sweeps at once do not compete for 8787
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+        try:
+            with Client(scheduler or cluster) as client:
+                _submit(client, todo, spec, out, retries, progress, as_completed)
+        finally:
+            if cluster is not None:
+                cluster.close()
+    return write_summary(out, spec)
+
+
+def _eta(durations: list[float], left: int, workers: int) -> float:
+    """Seconds to go: the members left, in rounds of ``workers``, at the mean duration of the
+    members that computed (those that only reread a finished run take < 10% of the longest)."""
+    longest = max(durations, default=0.0)
+    computed = [d for d in durations if d >= 0.1 * longest]
+    return (sum(computed) / len(computed) if computed else 0.0) * left / workers
+
+
+def _submit(client, todo, spec, out, retries, progress, as_completed):
+    futures = {client.submit(sweep_mod.run_member, m, os.path.abspath(member_dir(out, m)), retries=retries,
+                             pure=False, key=f"member-{m['name']}-{time.time_ns()}"): m for m in todo}
+    ended, failed, durations = 0, 0, []
+    total = len(spec["members"])
+    base = total - len(todo)
+    if progress is not None:  # the members are submitted: say how many run before the first ends
+        progress(done=base, running=min(len(todo), len(client.nthreads())), failed=0, total=total, eta=None)
+    for future in as_completed(futures):
+        m = futures[future]
+        try:
+            result = future.result()
+        except Exception as exc:  # the worker died more than `retries` times, or could not run it
+            result = sweep_mod.write_result(member_dir(out, m), dict(
+                name=m["name"], **m["varied"], status="failed", message=f"{type(exc).__name__}: {exc}"[:500]))
+        ended += 1
+        failed += result["status"] != "ok"
+        durations.append(float(result.get("seconds") or 0.0))
+        write_summary(out, spec)
+        if progress is not None:
+            workers = max(1, len(client.nthreads()))
+            progress(done=base + ended, running=min(len(todo) - ended, workers), failed=failed,
+                     total=total, eta=_eta(durations, len(todo) - ended, workers))

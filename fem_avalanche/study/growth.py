@@ -1,0 +1,295 @@
+"""The growth rate of a transverse modulation of a soliton, measured with the 2D solver: an
+independent check of the linear theory lambda(q) of ``stability.py``.
+
+The soliton is extruded in y on a strip [x_min, x_max] x [0, 2 pi / q] (periodic in y, so it
+holds exactly one wavelength), its front shifted by s cos(q y), and the 2D solver (its own
+Galerkin operator, BDF2, Newton) runs it in the lab frame: deposit h = h0, A = 0 held at the
+inflow x_max, free outflow at x_min. A moving window keeps the soliton in the strip: whenever
+the front has advanced an even number k of cells, every stored state is shifted back by k
+columns of nodes and fresh deposit enters at x_max. On the checkerboard mesh
+(``mesh.rectangle(diagonals="checker")``, symmetric under y -> -y) a shift by an even number of
+cells is a symmetry of the discretization, so the window changes nothing but the bookkeeping.
+
+The measured quantity is the cos(q y) Fourier coefficient of the front position x0(y) (the
+A-centroid of each row of nodes, ``analysis.FrontTracker``); the rate is the slope of its log.
+
+Why not the co-moving frame, where the soliton is steady and dt could be large: there the
+static deposit becomes pure advection u_t = V u_x, which central (Galerkin) differences carry
+undamped and with reversed group velocity for short waves; at the front tip these sawtooth
+waves grew and swamped the mode. In the lab frame the deposit does not move and has no waves.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config.settings import AdaptSettings, SolverOptions, TimeOptions
+from ..errors import SolveError
+from ..meshing.adapt import Adapter
+from ..meshing.domain import rectangle
+from ..meshing.transfer import Transfer
+from ..onedim.stability import TransverseStability
+from ..onedim.steady import Soliton
+from ..runner.analysis import FrontTracker, fit_slope, sampling_matrix
+from ..solver.assembly import P1System
+from ..solver.timestep import BDF2
+
+
+class GrowthError(SolveError):
+    pass
+
+
+@dataclass
+class GrowthMeasurement:
+    q: float
+    rate: float  # fitted d log |x0_hat(q)| / dt
+    rate_early: float  # the same fit on the first and second half of the fit window,
+    rate_late: float   # to show the growth has become exponential
+    times: np.ndarray
+    amplitudes: np.ndarray
+    sin_ratio: float  # largest |sin(q y) part| / |cos(q y) part|: 0 on the y-symmetric mesh
+    V: float  # mean front speed over the run
+    nodes: int
+    dx: float
+    dy: float
+    steps: int
+    newton_iterations: int
+    seconds: float
+
+    @property
+    def exponential(self) -> bool:
+        """Whether the two halves of the fit window agree within 5%: one exponential, no transient."""
+        return abs(self.rate_early - self.rate_late) < 0.05 * abs(self.rate)
+
+
+def _initial(sol: Soliton, q: float, start: str, shift: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The extruded soliton, perturbed at wavenumber q ("shift" of the front, or the "mode")."""
+    if start == "shift":
+        xs = x - shift * np.cos(q * y)
+        return np.concatenate([np.interp(xs, sol.x, sol.h), np.interp(xs, sol.x, sol.A)])
+    if start == "mode":
+        e = TransverseStability(sol).leading(q)
+        eh, eA = e.h, e.A
+        rot = np.conj(eA[np.argmax(np.abs(eA))]) / np.abs(eA).max()
+        scale = shift * np.abs(np.gradient(sol.A, sol.x)).max()
+        eh, eA = (scale * (v * rot).real for v in (eh, eA))
+        c = np.cos(q * y)
+        return np.concatenate([np.interp(x, sol.x, sol.h) + c * np.interp(x, sol.x, eh),
+                               np.maximum(np.interp(x, sol.x, sol.A) + c * np.interp(x, sol.x, eA), 0.0)])
+    raise GrowthError(f"start must be 'shift' or 'mode', got {start!r}")
+
+
+def _rates(t: np.ndarray, a: np.ndarray, t_from: float) -> dict:
+    """The log-slope of the amplitude a(t) over t >= t_from, and over the two halves of that window."""
+    fit = t >= t_from
+    if fit.sum() < 4:
+        raise GrowthError(f"only {fit.sum()} samples in the fit window; lower 'every' or fit_from")
+    mid = np.flatnonzero(fit)[fit.sum() // 2]
+    idx = np.arange(len(t))
+
+    def slope(sel):
+        return fit_slope(t[sel], a[sel], log=True, t_from=-np.inf)
+
+    return dict(rate=slope(fit), rate_early=slope(fit & (idx <= mid)), rate_late=slope(fit & (idx >= mid)))
+
+
+class MovingWindow:
+    """Shift a state on the structured strip back by k columns of nodes: node (i, j) takes the
+    value of node (i + k, j), and the columns freed at x_max take the deposit u_D. For even k
+    this is a symmetry of the checkerboard discretization (tested)."""
+
+    def __init__(self, dom, dx: float, dy: float, u_D: np.ndarray):
+        x, y = dom.dof_coords
+        self.i, self.j = np.rint(x / dx).astype(int), np.rint(y / dy).astype(int)
+        self.nx, self.u_D, self.n = int(self.i.max()), u_D, dom.ndof
+        self.node = np.full((self.nx + 1, self.j.max() + 1), -1)
+        self.node[self.i, self.j] = np.arange(self.n)
+
+    def shift(self, u: np.ndarray, k: int) -> np.ndarray:
+        if k % 2:
+            raise GrowthError(f"the window moves by an even number of cells, got {k}")
+        n, out = self.n, self.u_D.copy()
+        ok = self.i + k <= self.nx
+        src = self.node[self.i[ok] + k, self.j[ok]]
+        out[:n][ok], out[n:][ok] = u[:n][src], u[n:][src]
+        return out
+
+
+def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
+            x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
+            start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
+            dt: float = 0.1, half: bool = False, solver: str = "auto", diagonals: str = "checker",
+            progress=None) -> GrowthMeasurement:
+    """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
+    (the error controller would follow the front across every node) and fit the growth rate of
+    the cos(q y) part of x0(y) over t >= fit_from t_end.
+
+    ``start``: "shift" moves the front by ``shift`` cos(q y); it excites every mode of
+    wavenumber q, and the slower decaying ones take t ~ 50 to fade. "mode" adds the leading
+    eigenvector of ``stability.TransverseStability`` instead (scaled to a front displacement of
+    about ``shift``), so the exponential sets in at once; the rate is still the 2D solver's.
+
+    ``half``: run on [0, pi/q] with walls (no flux) at y = 0 and pi/q instead. Both are mirror
+    lines of the y-periodic checkerboard mesh (ny even), so the walled half-strip holds the
+    cos(q y) mode exactly, at half the cost (tested); the sin part is then not measured.
+
+    ``diagonals``: "checker" (default) or "parallel", the cut of the cells
+    (``mesh.rectangle``); the parallel mesh has no mirror lines, so not with ``half``."""
+    for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
+        if not val > 0:
+            raise GrowthError(f"{name} must be > 0, got {val}")
+    if half and diagonals != "checker":
+        raise GrowthError(f"the walled half-strip needs the checkerboard mesh, got diagonals={diagonals!r}")
+    Ly = 2 * np.pi / q
+    ny = max(2, 2 * round(Ly / (dx if dy is None else dy) / 2))  # even: the checkerboard's period
+    dy = Ly / ny
+    x_min = float(sol.x[0]) if x_min is None else x_min
+    x_max = float(sol.x[-1]) if x_max is None else x_max
+    nx = round((x_max - x_min) / dx)
+    walls = dict(bottom="wall", top="wall") if half else {}
+    dom = rectangle(nx * dx, Ly / 2 if half else Ly, dx, dy, diagonals=diagonals, left="outflow",
+                    right="inflow", **walls)
+    S = P1System(dom, sol.params)
+    n = S.n
+    x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
+    u0 = _initial(sol, q, start, shift, x, y)
+    u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
+    stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), SolverOptions(linear=solver),
+                   u_dirichlet=u_D)
+
+    window = MovingWindow(dom, dx, dy, u_D)
+    # x0_hat(q) = (2/ny) sum_j x0_j exp(-i q y_j) over the ny rows of a period; on the
+    # half-strip, for x0 even in y, the same sum is (4/ny) sum_j w_j x0_j cos(q y_j) over its
+    # ny/2 + 1 rows, with weight 1/2 on the two wall rows.
+    rows = np.arange(ny // 2 + 1 if half else ny) * dy
+    tracker = FrontTracker(dom, S.mass, strips=len(rows))
+    if half:
+        w = np.ones(len(rows))
+        w[[0, -1]] = 0.5
+        proj = (4.0 / ny) * w * np.cos(q * rows) + 0j
+    else:
+        proj = np.exp(-1j * q * rows) * (2.0 / ny)
+    state = stepper.initial_state(u0)
+    home = float(np.mean(tracker.positions(u0[n:])))
+    newton = 0
+
+    def count(_, report):
+        nonlocal newton
+        newton += report.newton_iterations
+
+    t0 = time.perf_counter()
+    times, coef, offset = [], [], 0.0
+    while state.t < t_end - 1e-9:
+        state = stepper.advance(state, min(t_end, state.t + every), on_step=count)
+        x0 = tracker.positions(state.u[n:])
+        if not np.all(np.isfinite(x0)):
+            raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
+        times.append(state.t)
+        coef.append(complex(proj @ x0))
+        k = 2 * int((np.mean(x0) - home) // (2 * dx))
+        if k >= nx // 4:  # the window must stay well inside the strip
+            raise GrowthError(f"the front moved {k} cells in one window; lower 'every'")
+        if k > 0:
+            state.states = [window.shift(u, k) for u in state.states]
+            tracker.previous = None
+            offset += k * dx
+        if progress is not None:
+            progress(state, abs(coef[-1]))
+    t, c = np.array(times), np.array(coef)
+    a = np.abs(c)
+    V = float((np.mean(x0) + offset - home) / t_end)
+    return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a,
+                             sin_ratio=float(np.max(np.abs(c.imag) / a)), V=V, nodes=n, dx=dx,
+                             dy=dy, steps=state.steps, newton_iterations=newton,
+                             seconds=time.perf_counter() - t0)
+
+
+def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float | None = None,
+                     x_max: float | None = None, shift: float = 0.05, start: str = "mode", t_end: float = 12.0,
+                     fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05, solver: str = "auto",
+                     progress=None) -> GrowthMeasurement:
+    """``measure`` on the walled half-strip [0, pi/q] with an adaptive mesh (adapt.py) instead of
+    the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
+    the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
+    the same points on every mesh); the rate is that of its cos(q y) coefficient."""
+    for name, val in (("q", q), ("dt", dt), ("t_end", t_end)):
+        if not val > 0:
+            raise GrowthError(f"{name} must be > 0, got {val}")
+    W = np.pi / q
+    x_min = float(sol.x[0]) if x_min is None else x_min
+    x_max = float(sol.x[-1]) if x_max is None else x_max
+    L = x_max - x_min + abs(sol.V) * t_end + 2 * adapt.buffer
+    nyb = max(1, round(W / adapt.dx_max))
+    nxb = int(np.ceil(L / adapt.dx_max))
+    base = rectangle(nxb * adapt.dx_max, W, adapt.dx_max, W / nyb, diagonals="checker", left="outflow",
+                     right="inflow", bottom="wall", top="wall")
+    adapter = Adapter(base, adapt)
+    ny = nyb * 2**adapter.levels
+    rows = np.arange(ny + 1) * (W / ny)
+    wts = np.ones(ny + 1)
+    wts[[0, -1]] = 0.5
+    proj = (2.0 / ny) * wts * np.cos(q * rows)
+    xs = np.arange(0.0, nxb * adapt.dx_max, 0.5 * adapter.dx_fine)
+    X, Y = np.meshgrid(xs, rows)
+    grid = np.array([np.clip(X.ravel(), 1e-9, xs[-1]), np.clip(Y.ravel(), 1e-9, W - 1e-9)])
+
+    def setup(dom):
+        S = P1System(dom, sol.params)
+        u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
+        stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False),
+                       SolverOptions(linear=solver), u_dirichlet=u_D)
+        sample = sampling_matrix(dom.mesh, grid, outside="zero") @ dom.P
+        return S, stepper, sample
+
+    def front(sample, u, n):
+        A = np.maximum(sample @ u[n:], 0.0).reshape(len(rows), len(xs))
+        return (A * xs).sum(1) / A.sum(1)
+
+    def u_on(dom):
+        return _initial(sol, q, start, shift, dom.dof_coords[0] + x_min, dom.dof_coords[1])
+
+    dom = base
+    for _ in range(3):
+        dom = adapter.adapted(dom, u_on(dom))
+    S, stepper, sample = setup(dom)
+    state = stepper.initial_state(u_on(dom))
+    home = float(np.mean(front(sample, state.u, S.n)))
+    newton, nodes, since = 0, dom.mesh.p.shape[1], 0
+
+    def on_step(st, report):
+        nonlocal newton, since
+        newton += report.newton_iterations
+        since += 1
+        return adapter.due(dom, st.u, since)
+
+    t0 = time.perf_counter()
+    times, coef, k = [], [], 1
+    while state.t < t_end - 1e-9:
+        target = min(t_end, k * every)  # the samples' times do not depend on when the mesh adapts
+        state = stepper.advance(state, target, on_step=on_step)
+        if state.t < target - 1e-9:
+            new = adapter.adapted(dom, state.u)
+            S_new, stepper, sample_new = setup(new)
+            T = Transfer(dom, new)
+            state.states = [stepper.apply_dirichlet_values(T(u, S.mass, S_new.mass, held=S_new.dirichlet))
+                            for u in state.states]
+            dom, S, sample, since = new, S_new, sample_new, 0
+            nodes = max(nodes, dom.mesh.p.shape[1])
+            continue
+        k += 1
+        x0 = front(sample, state.u, S.n)
+        if not np.all(np.isfinite(x0)):
+            raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
+        if np.mean(x0) > xs[-1] - adapt.buffer:
+            raise GrowthError("the front reached the end of the strip; a longer t_end needs a longer strip")
+        times.append(state.t)
+        coef.append(complex(proj @ x0))
+        if progress is not None:
+            progress(state, abs(coef[-1]))
+    t, a = np.array(times), np.abs(np.array(coef))
+    return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a, sin_ratio=0.0,
+                             V=float((np.mean(x0) - home) / t_end), nodes=nodes, dx=adapter.dx_fine,
+                             dy=W / ny, steps=state.steps, newton_iterations=newton,
+                             seconds=time.perf_counter() - t0)

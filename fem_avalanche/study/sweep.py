@@ -1,0 +1,245 @@
+"""Sweeps: a family of runs (or soliton / stability computations) from one sweep file.
+
+A sweep file (TOML)::
+
+    [sweep]
+    kind = "run"                       # run | soliton | stability | stability-scan
+    base = "quickstart.toml"           # kind = "run": a run config, relative to the sweep file
+    mode = "product"                   # product (every combination) | zip (in step)
+    [set]                              # fixed for every member
+    "time.t_end" = 20.0
+    [vary]                             # lists, or ranges {start, stop, num}
+    "initial.seed" = [0, 1, 2, 3]
+    "parameters.phi" = {start = 0.4, stop = 0.6, num = 3}
+
+For ``soliton``, ``stability`` and ``stability-scan`` the keys are the command's arguments
+(``alpha``, ``m``, ``q``, ``dx``, ``alpha_range``, ...). Each member is an ordinary output
+directory ``DIR/members/NAME/`` with its own resolved input (``config.toml``, or ``member.json``
+with the equivalent command line), and its ``result.json`` (status, message, extracted
+quantities, wall time) once it has ended.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import time
+import tomllib
+
+import numpy as np
+
+from ..errors import AvalancheError, InputError
+
+KINDS = ("run", "soliton", "stability", "stability-scan")
+MAX_MEMBERS = 10_000
+RESULT = "result.json"
+RUN_QUANTITIES = ("front_speed", "onset_time", "growth_rate", "wavelength", "fingers", "died_at", "mass_drift",
+                  "steps", "nodes")
+DEAD_A = 1e-2  # an avalanche whose largest A falls below this has stopped (A -> 0)
+QUANTITIES = {"run": RUN_QUANTITIES, "soliton": ("V", "m", "h0", "h_max"),
+              "stability": ("q_star", "lambda_star", "V", "m", "h0", "criterion"),
+              "stability-scan": ("alpha_c", "alpha_c_reduced")}
+OUTPUT = {"soliton": "soliton.json", "stability": "stability.json", "stability-scan": "scan.json"}
+
+
+class SweepError(InputError):
+    """A bad sweep file or member; the message names the member and the key."""
+
+
+def _values(key: str, spec) -> list:
+    if isinstance(spec, list):
+        if not spec:
+            raise SweepError(f"vary.{key}: an empty list")
+        return spec
+    if isinstance(spec, dict) and set(spec) == {"start", "stop", "num"}:
+        num = spec["num"]
+        if not isinstance(num, int) or not 1 <= num <= MAX_MEMBERS:
+            raise SweepError(f"vary.{key}.num must be an integer in [1, {MAX_MEMBERS}], got {num!r}")
+        start, stop = float(spec["start"]), float(spec["stop"])
+        if not (math.isfinite(start) and math.isfinite(stop)):
+            raise SweepError(f"vary.{key}: start and stop must be finite")
+        return np.linspace(start, stop, num).tolist()
+    raise SweepError(f"vary.{key} must be a list or a table {{start, stop, num}}, got {spec!r}")
+
+
+def load(path: str) -> dict:
+    """The sweep file, read and expanded into members (not yet validated against the model)."""
+    if not os.path.isfile(path):
+        raise SweepError(f"sweep file not found: {path}")
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SweepError(f"{path}: not a valid TOML file ({exc})") from None
+    unknown = set(data) - {"sweep", "set", "vary", "base"}
+    if unknown:
+        raise SweepError(f"{path}: unknown section(s) {sorted(unknown)}; expected [sweep], [set], [vary], [base]")
+    sw = data.get("sweep", {})
+    bad = set(sw) - {"kind", "base", "mode", "extract"}
+    if bad:
+        raise SweepError(f"sweep.{sorted(bad)[0]}: unknown key; expected kind, base, mode, extract")
+    kind, mode = sw.get("kind", "run"), sw.get("mode", "product")
+    if kind not in KINDS:
+        raise SweepError(f"sweep.kind must be one of {KINDS}, got {kind!r}")
+    if mode not in ("product", "zip"):
+        raise SweepError(f"sweep.mode must be 'product' or 'zip', got {mode!r}")
+    here = os.path.dirname(os.path.abspath(path))
+    base = sw.get("base")
+    if kind == "run":
+        if not isinstance(base, str):
+            raise SweepError("sweep.base must name the run config (a TOML file) when kind = 'run'")
+        base = os.path.normpath(os.path.join(here, base))
+    else:
+        base = data.get("base", {})
+    vary = data.get("vary", {})
+    if not vary:
+        raise SweepError(f"{path}: [vary] names nothing to vary")
+    lists = {k: _values(k, v) for k, v in vary.items()}
+    if mode == "zip":
+        lengths = {len(v) for v in lists.values()}
+        if len(lengths) > 1:
+            raise SweepError(f"sweep.mode = 'zip' needs lists of one length, got {sorted(lengths)}")
+        combos = list(zip(*lists.values()))
+    else:
+        if math.prod(len(v) for v in lists.values()) > MAX_MEMBERS:
+            raise SweepError(f"[vary] gives more than {MAX_MEMBERS} members")
+        combos = list(itertools.product(*lists.values()))
+    extract = sw.get("extract", list(QUANTITIES[kind]))
+    unknown_q = set(extract) - set(QUANTITIES[kind])
+    if unknown_q:
+        raise SweepError(f"sweep.extract: unknown quantity {sorted(unknown_q)[0]!r}; known: {QUANTITIES[kind]}")
+    members = [dict(name=f"m{i:04d}", kind=kind, base=base, fixed=dict(data.get("set", {})),
+                    varied=dict(zip(lists, combo))) for i, combo in enumerate(combos)]
+    return dict(kind=kind, varied=list(lists), extract=list(extract), members=members)
+
+
+def _argv(member: dict, out: str) -> list[str]:
+    """The soliton / stability command line of a member."""
+    args = dict(member["base"], **member["fixed"], **member["varied"])
+    argv = [member["kind"]]
+    for k, v in args.items():
+        argv.append(f"--{k.replace('_', '-')}={v}")  # one token: a value may start with '-'
+    return argv + ["--out", out]
+
+
+def validate(member: dict):
+    """Check a member's input completely, as its own command would, before anything runs."""
+    where = f"member {member['name']} ({', '.join(f'{k} = {v}' for k, v in member['varied'].items())})"
+    try:
+        if member["kind"] == "run":
+            from ..config import loader as config
+            from ..meshing.domain import check_size
+            cfg = config.load(member["base"], dict(member["fixed"], **member["varied"]))
+            m = cfg.mesh
+            if m.kind != "file":
+                check_size((m.Lx / m.dx + 1) * (m.Ly / (m.dy or m.dx) + 1), "mesh.dx")
+            return cfg
+        import contextlib
+        import io
+
+        from ..cli import build_parser
+        from ..cli.solitons import check_arguments
+        said = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(said):  # argparse's own message goes into ours
+                args = build_parser().parse_args(_argv(member, "unused"))
+        except SystemExit:
+            lines = [ln for ln in said.getvalue().splitlines() if ln.strip()]
+            raise InputError(lines[-1].removeprefix("error: ") if lines else "bad arguments") from None
+        check_arguments(args)
+        return args
+    except AvalancheError as exc:
+        raise SweepError(f"{where}: {exc}") from None
+
+
+def write_result(out: str, result: dict) -> dict:
+    from ..files import write_json
+    write_json(os.path.join(out, RESULT), result)
+    return result
+
+
+def run_member(member: dict, out: str) -> dict:
+    """Run one member into ``out`` (restarting it if it was interrupted); its result dict.
+    A failure of the computation is recorded in the result, not raised. A member runs on one
+    thread: a worker is one core (more threads per member only contend with the other workers)."""
+    import numba
+
+    numba.set_num_threads(1)
+    os.makedirs(out, exist_ok=True)
+    start = time.perf_counter()
+    result = dict(name=member["name"], **member["varied"], status="ok", message="")
+    try:
+        if member["kind"] == "run":
+            values = _run(member, out)
+        else:
+            values = _command(member, out)
+    except AvalancheError as exc:
+        values = {}
+        result.update(status="failed", message=str(exc).splitlines()[0][:500])
+    result.update(values, seconds=time.perf_counter() - start)
+    return write_result(out, result)
+
+
+def _run(member: dict, out: str) -> dict:
+    from ..runner.output import load_checkpoint, load_front, read_diagnostics
+    from ..runner.simulation import Simulation
+    from ..solver.timestep import State
+
+    cfg = validate(member)
+    sim = Simulation(cfg)
+    restart = os.path.exists(os.path.join(out, "checkpoint.npz"))
+    if restart and float(load_checkpoint(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12):
+        ck = load_checkpoint(out)  # the run had ended; only its result was lost
+        state = State(times=list(ck["times"]), states=list(ck["states"]), dt_next=float(ck["dt_next"]),
+                      steps=int(ck["steps"]), rejected=int(ck["rejected"]))
+        summary = sim.summary(out, state, float(ck["mass0"]))
+    else:
+        summary = sim.run(out, restart=restart)
+    d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
+    front = load_front(out)
+    return dict(run_quantities(d, front), front_speed=summary["front_speed"], mass_drift=summary["mass_drift"],
+                steps=summary["steps"], nodes=sim.domain.ndof)
+
+
+def run_quantities(d: dict, front: dict) -> dict:
+    """Onset (first t with rms of x0 >= 1 grain), the growth rate of that rms fitted where it lies
+    in [0.05, 2] (the linear stage), the dominant wavelength and the finger count at the end.
+    If the avalanche stops (max A < DEAD_A), ``died_at`` is that time and the front's quantities
+    are nan: the rms of a dying front's x0 grows as it breaks up, which is no fingering."""
+    from ..runner.analysis import fit_slope
+
+    t, rms = d["t"], d["x0_rms"]
+    dead = np.flatnonzero(d["A_max"] < DEAD_A)
+    if len(dead):
+        nan = float("nan")
+        return dict(onset_time=nan, growth_rate=nan, wavelength=nan, fingers=0, died_at=float(t[dead[0]]))
+    above = np.flatnonzero(rms >= 1.0)
+    linear = (rms >= 0.05) & (rms <= 2.0)
+    q = d["x0_q_dominant"][-1] if len(t) else float("nan")
+    return dict(onset_time=float(t[above[0]]) if len(above) else float("nan"),
+                growth_rate=fit_slope(t[linear], rms[linear], log=True, t_from=-np.inf, min_points=3),
+                wavelength=float(2 * np.pi / q) if q > 0 else float("nan"),
+                fingers=int(d["fingers"][-1]) if len(t) else 0, died_at=float("nan"))
+
+
+def _command(member: dict, out: str) -> dict:
+    from ..cli import build_parser
+
+    argv = _argv(member, out)
+    with open(os.path.join(out, "member.json"), "w") as f:
+        json.dump(dict(command="fem-avalanche " + " ".join(argv), **member["varied"]), f, indent=2)
+    args = build_parser().parse_args(argv + ["--force"])
+    args.func(args)
+    with open(os.path.join(out, OUTPUT[member["kind"]])) as f:
+        info = json.load(f)
+    return {k: info.get(k) for k in QUANTITIES[member["kind"]]}
+
+
+def finished(out: str) -> bool:
+    """A member whose result says it succeeded is not run again."""
+    try:
+        with open(os.path.join(out, RESULT)) as f:
+            return json.load(f).get("status") == "ok"
+    except (OSError, ValueError):
+        return False
