@@ -18,5 +18,5 @@ cfg = fa.load_config(QUICKSTART, {"time.t_end": 5.0 if args.short else 60.0})
 sim = fa.Simulation(cfg)
 summary = sim.run(args.out)                       # fields.pvd (ParaView), diagnostics.csv, checkpoint.npz
 mass = sim.system.total_mass(sim.state.u)         # int h dx, exact up to round-off
-print(f"t = {summary['t']:g}: front speed {summary['front_speed']:.3f}, h_max {sim.h.max():.3f},"
-      f" A_max {sim.A.max():.3f}, mass {mass:.6f} (drift {summary['mass_drift']:+.1e})")
+print(f"t = {summary.t:g}: front speed {summary.front_speed:.3f}, h_max {sim.h.max():.3f},"
+      f" A_max {sim.A.max():.3f}, mass {mass:.6f} (drift {summary.mass_drift:+.1e})")

@@ -2,6 +2,7 @@
 
     AvalancheError
       InputError  (exit 2): a bad config key, mesh, file or argument; the message names it
+        ConfigError, ArgumentError (a library call's argument, by name)
       SolveError  (exit 1): a computation that did not succeed (Newton, a linear solve, a
                   collapsed time step, no soliton); the message says why and what was saved
 """
@@ -13,6 +14,31 @@ class AvalancheError(Exception):
 
     exit_code = 1
 
+    def render(self, name_of) -> str:
+        """The message, with the arguments it names given by ``name_of(name)`` (``Named``)."""
+        return str(self)
+
+
+class Named:
+    """An error whose message names arguments as ``{name}`` fields of ``template``: str() gives the
+    Python names (``dx``, ``overwrite``, ``restart``); ``render(flag)`` lets the command line give its
+    flags instead. ``argument``: the first name, the one at fault."""
+
+    def __init__(self, template: str, /, *names: str, **values):
+        self.template, self.names, self.values = template, names, values
+        self.argument = names[0] if names else ""
+        super().__init__(self.render(lambda name: name))
+
+    def render(self, name_of) -> str:
+        return self.template.format(**{n: name_of(n) for n in self.names}, **self.values)
+
+    def __reduce__(self):  # pickled (a sweep's worker) with its fields, not its message
+        return _named, (type(self), self.template, self.names, self.values)
+
+
+def _named(cls, template, names, values):
+    return cls(template, *names, **values)
+
 
 class InputError(AvalancheError, ValueError):
     """Bad input; the message names the key, argument or file."""
@@ -22,6 +48,11 @@ class InputError(AvalancheError, ValueError):
 
 class ConfigError(InputError):
     """A config section, key or value is wrong; the message names ``section.key``."""
+
+
+
+class ArgumentError(Named, InputError):
+    """A bad argument of a library call, named (``Named``)."""
 
 
 class SolveError(AvalancheError, RuntimeError):

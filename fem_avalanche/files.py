@@ -1,14 +1,35 @@
-"""Result files written atomically: a temporary name in the same directory, then a rename, so a
-crash never leaves a half-written file. CSV cells keep integers exact and floats round-trip."""
+"""Result files: their names, the output-directory rule, and atomic writes.
+
+Every file is written to a temporary name in the same directory and renamed into place, so a
+crash never leaves a half-written file. CSV cells keep integers exact and floats round-trip.
+"""
 from __future__ import annotations
 
 import csv
 import io
 import json
 import os
+import re
 import tempfile
+import xml.etree.ElementTree as ET
 
 import numpy as np
+
+from .errors import ArgumentError
+
+# A run directory
+CONFIG = "config.toml"
+PVD = "fields.pvd"  # the ParaView series (its VTU frames are listed in it)
+DIAGNOSTICS = "diagnostics.csv"
+CHECKPOINT = "checkpoint.npz"
+FRONT = "front.npz"
+ADAPTATIONS = "adaptations.csv"  # one row per mesh adaptation of an adaptive run
+STOPPED = "stopped.vtu"  # the state a stopped run saved (not part of the series)
+LOCK = ".fem-avalanche.lock"
+FRONT_FRAMES = ("front_frames.csv", "front_frames.npz")  # analyze's record of the frames
+RUN_FILES = (PVD, DIAGNOSTICS, CONFIG, CHECKPOINT, FRONT, STOPPED, ADAPTATIONS,
+             # what analyze/render derived from an old run would be stale
+             *FRONT_FRAMES, "front.png", "h.gif")
 
 
 def atomic_write(path: str, write) -> None:
@@ -59,3 +80,40 @@ def write_csv(path: str, rows, columns=None) -> None:
 
 def write_json(path: str, data: dict) -> None:
     atomic_text(path, json.dumps(data, indent=2) + "\n")
+
+
+def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = False) -> None:
+    """The output-directory rule: refuse a non-empty ``out`` unless ``overwrite`` (then remove only
+    ``names`` and, for a run's ``series``, the frames its fields.pvd lists and the pictures render
+    made of them) or ``restart`` (then it must hold a checkpoint). Call it only once the new input
+    is checked: nothing is deleted before."""
+    if not out:
+        raise ArgumentError("{out} must name a directory", "out")
+    if restart:
+        if not os.path.exists(os.path.join(out, CHECKPOINT)):
+            raise ArgumentError("{restart}: no {name} in {path}", "restart", name=CHECKPOINT, path=out)
+        return
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ArgumentError("{out} {path} exists and is not a directory", "out", path=out)
+    present = [n for n in os.listdir(out) if n != LOCK] if os.path.isdir(out) else []
+    if not present:
+        return
+    if not overwrite:
+        raise ArgumentError("output directory {path} is not empty; use {overwrite} to replace its results"
+                            + (" or {restart} to continue the run" if series else ""),
+                            "overwrite", *(("restart",) if series else ()), path=out)
+    remove = set(names)
+    if series:
+        remove |= set(listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
+    for name in present:  # only what the command wrote; anything else stays
+        if name in remove:
+            os.unlink(os.path.join(out, name))
+
+
+def listed_frames(out: str) -> list[str]:
+    """The VTU files an existing fields.pvd lists (none if it is missing or unreadable)."""
+    try:
+        root = ET.parse(os.path.join(out, PVD)).getroot()
+    except (OSError, ET.ParseError):
+        return []
+    return [os.path.basename(d.get("file", "")) for d in root.iter("DataSet") if d.get("file")]

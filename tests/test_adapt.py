@@ -216,13 +216,13 @@ def test_adaptive_run_conserves_mass_and_writes_each_frame_on_its_mesh(tmp_path,
     summary = Simulation(cfg).run(out)
     d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
     assert len(np.unique(d["nodes"])) > 1  # the mesh changed during the run
-    assert np.abs(d["mass_drift"]).max() < 1e-12 and abs(summary["mass_drift"]) < 1e-12
+    assert np.abs(d["mass_drift"]).max() < 1e-12 and abs(summary.mass_drift) < 1e-12
     assert d["A_min_raw"].min() > -1e-8 and d["h_min"].min() > 0
     frames = sorted(glob.glob(os.path.join(out, "fields_*.vtu")))
     sizes = {meshio.read(f).points.shape[0] for f in frames}
     assert len(frames) == 4 and len(sizes) > 1
     if linear == "direct" and not sides:  # the offline analysis reads each frame on its own mesh
-        rows = render.analyze_run(out)["rows"]
+        rows = render.analyze(out).rows
         assert len(rows) == 4 and rows[-1]["x0_mean"] > rows[0]["x0_mean"] + 2.0
         assert rows[-1]["x0_mean"] == pytest.approx(d["x0_mean"][-1], abs=1e-9)
 
@@ -267,12 +267,12 @@ def test_coarsening_never_changes_the_fields_by_more_than_transfer_tol(tmp_path)
     rough = adaptive_config(initial=dict(noise=0.2))
     off = str(tmp_path / "off")
     summary = Simulation(rough.updated(adapt=dict(transfer_tol=0.0))).run(off)
-    assert errors(off).max() > 2.0 and summary["transfer_error_max"] == errors(off).max()
+    assert errors(off).max() > 2.0 and summary.transfer_error_max == errors(off).max()
     on = str(tmp_path / "on")
     whole = Simulation(rough)
     summary = whole.run(on)
     assert errors(on).max() <= 1.0 and whole.adapter.keep.shape[1] > 0
-    assert summary["adaptations"] == len(errors(on)) and summary["transfer_error_max"] == errors(on).max()
+    assert summary.adaptations == len(errors(on)) and summary.transfer_error_max == errors(on).max()
     part = str(tmp_path / "part")
     first = Simulation(rough.updated(time=dict(t_end=2.0)))
     first.run(part)
@@ -332,7 +332,7 @@ def test_run_reports_the_transfer_error_and_warns_when_the_check_could_not_meet_
     could not bring it under adapt.transfer_tol (here: no remakes allowed), a warning line. A forced
     rerun without [adapt] does not leave the old adaptations.csv behind."""
     from fem_avalanche.cli import main
-    from fem_avalanche.runner import simulation
+    from fem_avalanche.runner import adaptive
 
     path = tmp_path / "rough.toml"
     path.write_text(adaptive_config(initial=dict(noise=0.2)).to_toml())
@@ -340,9 +340,9 @@ def test_run_reports_the_transfer_error_and_warns_when_the_check_could_not_meet_
     assert main(["run", str(path), "--out", out]) == 0
     said = capsys.readouterr().out
     assert "adaptations (adaptations.csv); largest transfer error" in said and "warning" not in said
-    monkeypatch.setattr(simulation, "KEEP_PASSES", 0)
+    monkeypatch.setattr(adaptive, "KEEP_PASSES", 0)
     assert main(["run", str(path), "--out", out, "--force"]) == 0
-    assert "warning: a new mesh changed the fields by" in capsys.readouterr().out
+    assert "warning: a new mesh changed the fields by" in capsys.readouterr().err
     assert main(["run", str(path), "--out", out, "--force", "--set", "adapt.enabled=false"]) == 0
     assert not os.path.exists(os.path.join(out, "adaptations.csv"))
 

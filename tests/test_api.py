@@ -59,7 +59,7 @@ def test_run_keeps_the_final_state(tmp_path):
     ck = load_checkpoint(str(tmp_path))
     np.testing.assert_array_equal(sim.state.u, ck["states"][-1])
     np.testing.assert_array_equal(np.concatenate([sim.h, sim.A]), sim.state.u)
-    assert summary["t"] == sim.state.t == 1.0
+    assert summary.t == sim.state.t == 1.0
 
 
 def test_lattice_noise_is_the_same_field_on_every_mesh():

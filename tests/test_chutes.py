@@ -100,7 +100,7 @@ def test_mass_balance_through_inflow_and_outflow(tmp_path, linear):
                        initial=dict(x_center=25.0, width=10.0), time=dict(t_end=8.0),
                        solver=dict(linear=linear), output=dict(interval=8.0))
     summary, d, out = _run(tmp_path, cfg)
-    assert summary["mass_drift"] < -0.05  # a real loss through the outflow ...
+    assert summary.mass_drift < -0.05  # a real loss through the outflow ...
     assert np.abs(d["mass_balance"]).max() < 1e-8  # ... that the fluxes account for
     assert d["flux_out"].max() > 1.0
     m = meshio.read(sorted(glob.glob(os.path.join(out, "fields_*.vtu")))[-1])
@@ -112,7 +112,7 @@ def test_mass_is_conserved_between_walls(tmp_path):
     cfg = small_config(mesh=dict(kind="file", file=os.path.join(MESHES, "strip_walled.msh"), periodic="x"),
                        initial=dict(x_center=15.0, width=10.0), time=dict(t_end=6.0), output=dict(interval=6.0))
     summary, d, _ = _run(tmp_path, cfg)
-    assert abs(summary["mass_drift"]) < 1e-10 and np.abs(d["mass_balance"]).max() < 1e-10
+    assert abs(summary.mass_drift) < 1e-10 and np.abs(d["mass_balance"]).max() < 1e-10
     assert np.all(d["flux_in"] == 0) and np.all(d["flux_out"] == 0)
 
 
@@ -158,7 +158,7 @@ def test_runout_example_stops(tmp_path):
     from fem_avalanche.config import loader as config
     cfg = config.load(os.path.join(EXAMPLES, "runout.toml"))
     summary, d, out = _run(tmp_path, cfg)
-    assert summary["A_max"] < 1e-8 and d["flux_out"].max() < 1e-9  # only the exponential tail of A
+    assert summary.A_max < 1e-8 and d["flux_out"].max() < 1e-9  # only the exponential tail of A
     frames = sorted(glob.glob(os.path.join(out, "fields_*.vtu")))
     m = [meshio.read(f) for f in frames[-3:]]
     h = [f.point_data["h"] for f in m]

@@ -86,7 +86,7 @@ def test_toml_examples_load_and_run_shortened(name, tmp_path):
     short = dict(SHRINK.get(name, {}), **{"time.t_end": 0.5, "output.interval": 0.5})
     cfg = config.load(os.path.join(EXAMPLES, name), short)
     summary = Simulation(cfg).run(str(tmp_path / "run"))
-    assert summary["t"] == 0.5 and summary["steps"] > 0
+    assert summary.t == 0.5 and summary.steps > 0
     d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
     assert np.abs(d["mass_balance"]).max() < 1e-10
 

@@ -255,7 +255,7 @@ def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault
         if attempt > 40:  # mid-interval, after 40 accepted steps
             raise fault
     _before_each_step(sim, failing)
-    with pytest.raises(RunError, match="continue with --restart"):
+    with pytest.raises(RunError, match="continue with restart"):
         sim.run(str(tmp_path / "split"))
     ck = load_checkpoint(str(tmp_path / "split"))
     d = read_diagnostics(str(tmp_path / "split" / "diagnostics.csv"))

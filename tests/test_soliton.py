@@ -207,7 +207,7 @@ def test_cli_stability_of_the_fig3_soliton_m116(tmp_path, capsys, resolution):
         assert data["q_star"] == pytest.approx(0.0649, rel=1e-2)
     else:
         assert 1e-6 < data["translation_relative"] < 2e-3 and data["translation_check"].startswith("not refined")
-        assert "warning: the translation eigenvalue" in io.out
+        assert "warning: the translation eigenvalue" in io.err
 
 
 def test_lengthened_keeps_the_soliton_and_fits_its_tail():

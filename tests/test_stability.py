@@ -123,7 +123,7 @@ def test_cli_stability_writes_its_results(tmp_path, capsys):
     rc = cli.main(["stability", "--alpha", "0.08", "--delta0", "1.15", "--m", "102", "--dx", "0.5",
                    "--q", "0:0.12:7", "--out", str(out)])
     assert rc == 0
-    assert "lambda(q): 7/7 wavenumbers" in capsys.readouterr().out  # the sweep over q shows progress
+    assert "lambda(q): 7/7 wavenumbers" in capsys.readouterr().err  # the sweep over q shows progress
     info = json.loads((out / "stability.json").read_text())
     for key in ("q_star", "lambda_star", "alpha", "delta0", "beta", "phi", "h0", "m", "V", "zeta1", "zeta2",
                 "tau", "V_m"):

@@ -65,5 +65,5 @@ def test_a_bad_alpha_range_exits_2_before_any_member_starts(tmp_path, capsys):
     out = str(tmp_path / "bad")
     assert cli.main(["sweep", str(path), "--out", out]) == 2
     err = capsys.readouterr().err
-    assert "m0000" in err and "--alpha-range" in err and err.count("\n") == 1
+    assert "m0000" in err and "alpha_range" in err and err.count("\n") == 1
     assert not os.path.exists(out)

@@ -104,7 +104,7 @@ def test_structured_and_unstructured_meshes_give_the_same_front_speed(tmp_path):
     for kind, dx in (("rectangle", 0.5), ("unstructured", 0.55)):
         cfg = config.load(os.path.join(EXAMPLES, "quickstart.toml"),
                           [f'mesh.kind="{kind}"', f"mesh.dx={dx}", "mesh.Ly=2.0", "time.t_end=30.0"])
-        speeds[kind] = Simulation(cfg).run(str(tmp_path / kind))["front_speed"]
+        speeds[kind] = Simulation(cfg).run(str(tmp_path / kind)).front_speed
     assert speeds["rectangle"] > 1.0
     assert abs(speeds["unstructured"] / speeds["rectangle"] - 1) < 0.02, speeds
 

@@ -13,9 +13,9 @@ import signal
 import sys
 import threading
 
-from ..cli import run, solitons, sweeps
 from ..errors import AvalancheError, interrupted, request_stop
-from .common import UsageError
+from . import run, solitons, sweeps
+from .common import UsageError, attached, flag
 
 __all__ = ["main", "build_parser", "UsageError"]
 
@@ -68,11 +68,12 @@ def main(argv=None) -> int:
 
 def _main(args) -> int:
     try:
-        return args.func(args)
+        with attached():
+            return args.func(args)
     except AvalancheError as exc:
         if args.debug:
             raise
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {exc.render(flag)}", file=sys.stderr)  # the arguments it names, by their flags
         return exc.exit_code
     except OSError as exc:  # an unwritable, missing or full output location
         if args.debug:

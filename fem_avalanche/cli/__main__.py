@@ -1,6 +1,6 @@
 """python -m fem_avalanche.cli: the fem-avalanche command."""
 import sys
 
-from ..cli import main
+from . import main
 
 sys.exit(main())

@@ -1,32 +1,45 @@
-"""What the commands share: the output-directory rule, progress lines, argument parsing helpers."""
+"""What the commands share: flags for the library's argument names, the progress line, log lines."""
 from __future__ import annotations
 
+import logging
 import math
-import os
-import re
 import sys
 import time
 from collections import deque
 
 from ..errors import InputError
-from ..runner.output import LOCK
+from ..progress import LOGGER, duration
+
+# The command line's flag for each argument name of a library call (the rest: --name-with-dashes)
+FLAGS = {"out": "--out", "out_dir": "--out", "overwrite": "--force", "qs": "--q", "alphas": "--alpha-range",
+         "h0s": "--h0-range", "levels": "--levels", "steps": "--levels", "name": "NAME", "dims": "--set"}
+
+
+def flag(name: str) -> str:
+    return FLAGS.get(name, "--" + name.replace("_", "-"))
 
 
 class UsageError(InputError):
     """A bad command-line argument (exit 2)."""
 
 
-class Progress:
-    """One status line on stderr: simulated time, dt, Newton and Krylov iterations, mass drift,
-    nodes, and the wall time left at the rate of the last ``WINDOW`` seconds."""
+class Progress(logging.Handler):
+    """One status line on stderr for a run's ``step`` events: simulated time, dt, Newton and Krylov
+    iterations, mass drift, nodes, and the wall time left at the rate of the last ``WINDOW`` seconds."""
 
     WINDOW = 300.0  # wall seconds over which the rate for the time left is measured
 
-    def __init__(self, stream=sys.stderr, interval: float | None = None):
-        self.stream, self.tty = stream, stream.isatty()
+    def __init__(self, stream=None, interval: float | None = None):
+        super().__init__()
+        self.stream = stream or sys.stderr  # the one at the command's start (a test's capture too)
+        self.tty = self.stream.isatty()
         self.interval = (0.2 if self.tty else 10.0) if interval is None else interval
         self.last = -math.inf
         self.samples = deque()  # (wall seconds, t) of the rows seen, the oldest WINDOW or more ago
+        self.addFilter(lambda record: getattr(record, "event", None) == "step")
+
+    def emit(self, record):
+        self(record.data["row"], record.data["t_end"])
 
     def __call__(self, row: dict, t_end: float):
         wall, t = row["wall_seconds"], row["t"]
@@ -49,80 +62,41 @@ class Progress:
         self.stream.flush()
 
     def close(self):
-        if self.tty:
+        if self.tty and self.samples:
             self.stream.write("\n")
+        super().close()
 
 
-def duration(seconds: float) -> str:
-    """45s, 12m05s, 3h07m."""
-    s = int(round(seconds))
-    if s < 60:
-        return f"{s}s"
-    if s < 3600:
-        return f"{s // 60}m{s % 60:02d}s"
-    return f"{s // 3600}h{s % 3600 // 60:02d}m"
+class Messages(logging.Handler):
+    """Every other progress event, one indented line on stderr."""
+
+    def __init__(self, stream=None):
+        super().__init__()
+        self.stream = stream or sys.stderr
+        self.addFilter(lambda record: getattr(record, "event", None) != "step")
+
+    def emit(self, record):
+        warning = "warning: " if record.levelno >= logging.WARNING else ""
+        self.stream.write(f"  {warning}{record.getMessage()}\n")
+        self.stream.flush()
+
+
+class attached:
+    """The command's progress handlers on the ``fem_avalanche`` logger, for one command."""
+
+    def __enter__(self):
+        self.level, self.handlers = LOGGER.level, [Progress(), Messages()]
+        for h in self.handlers:
+            LOGGER.addHandler(h)
+        LOGGER.setLevel(logging.INFO)
+        return self
+
+    def __exit__(self, *exc):
+        for h in self.handlers:
+            LOGGER.removeHandler(h)
+            h.close()
+        LOGGER.setLevel(self.level)
 
 
 def log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
-
-
-def prepare_out(out: str, restart: bool, force: bool, names, series: bool = False) -> None:
-    """Refuse a non-empty ``out`` unless ``force`` (then remove only ``names`` and, for a run's
-    ``series``, the frames its fields.pvd lists and the pictures render made of them) or
-    ``restart`` (then it must hold a checkpoint). Call it only once the new input is checked."""
-    if not out:
-        raise UsageError("--out must name a directory")
-    if restart:
-        if not os.path.exists(os.path.join(out, "checkpoint.npz")):
-            raise UsageError(f"--restart: no checkpoint.npz in {out}")
-        return
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise UsageError(f"--out {out} exists and is not a directory")
-    present = [n for n in os.listdir(out) if n != LOCK] if os.path.isdir(out) else []
-    if not present:
-        return
-    if not force:
-        hint = " or --restart to continue the run" if series else ""
-        raise UsageError(f"output directory {out} is not empty; use --force to replace its results{hint}")
-    remove = set(names)
-    if series:
-        remove |= set(_listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
-    for name in present:  # only what the command wrote; anything else stays
-        if name in remove:
-            os.unlink(os.path.join(out, name))
-
-
-def _listed_frames(out: str) -> list[str]:
-    """The VTU files an existing fields.pvd lists (none if it is missing or unreadable)."""
-    import xml.etree.ElementTree as ET
-
-    try:
-        root = ET.parse(os.path.join(out, "fields.pvd")).getroot()
-    except (OSError, ET.ParseError):
-        return []
-    return [os.path.basename(d.get("file", "")) for d in root.iter("DataSet") if d.get("file")]
-
-
-def parse_range(text: str, flag: str):
-    """``a:b:n`` -> (a, b, n), finite with a < b and n >= 2."""
-    try:
-        a, b, n = text.split(":")
-        a, b, n = float(a), float(b), int(n)
-    except ValueError:
-        raise UsageError(f"{flag}: a range must be a:b:n (e.g. 2.1:2.4:7), got {text!r}") from None
-    if n < 2 or not a < b or not (math.isfinite(a) and math.isfinite(b)):
-        raise UsageError(f"{flag}: a range a:b:n needs finite a < b and n >= 2, got {text!r}")
-    return a, b, n
-
-
-def parse_levels(text: str, kind, largest: int):
-    try:
-        vals = [kind(v) for v in text.split(",")]
-    except ValueError:
-        raise UsageError(f"--levels must be comma-separated {kind.__name__}s, got {text!r}") from None
-    if len(vals) < 2 or any(v <= 0 for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
-        raise UsageError(f"--levels needs at least two increasing positive values, got {text!r}")
-    if vals[-1] > largest:
-        raise UsageError(f"--levels: {vals[-1]} is too large for this study; at most {largest}")
-    return vals

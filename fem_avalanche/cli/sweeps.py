@@ -2,48 +2,16 @@
 from __future__ import annotations
 
 import os
-import sys
-import time
 
-from .common import UsageError, duration, log
-
-
-class SweepProgress:
-    """members done / running / failed of total, with an ETA, on stderr."""
-
-    def __init__(self, stream=sys.stderr):
-        self.stream, self.start = stream, time.perf_counter()
-
-    def __call__(self, done, running, failed, total, eta):
-        eta_text = "" if eta is None else f", ETA {duration(eta)}"
-        self.stream.write(f"[sweep] {done}/{total} done, {running} running, {failed} failed{eta_text}"
-                          f" ({time.perf_counter() - self.start:.0f} s)\n")
-        self.stream.flush()
+from ..study import tasks as study_tasks
 
 
 def cmd_sweep(args) -> int:
-    from ..study import ensemble
-    from ..study import sweep as sweep_mod
-    from ..viz import plots
-
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    if args.retries < 0:
-        raise UsageError(f"--retries must be >= 0, got {args.retries}")
-    if not args.out:
-        raise UsageError("--out must name a directory")
-    spec = sweep_mod.load(args.sweep)
-    for member in spec["members"]:  # every member checked before any work is spent
-        sweep_mod.validate(member)
-    os.makedirs(os.path.join(args.out, ensemble.MEMBERS), exist_ok=True)
-    log(f"sweep: {len(spec['members'])} {spec['kind']} members varying {', '.join(spec['varied'])}"
-        f" on {args.scheduler or f'a LocalCluster of {args.workers} processes'}")
-    rows = ensemble.run(spec, args.out, workers=args.workers, scheduler=args.scheduler, retries=args.retries,
-                        progress=SweepProgress())
-    plots.sweep_summary(rows, spec["varied"], spec["extract"], os.path.join(args.out, "summary.png"))
-    failed = [r for r in rows if r["status"] != "ok"]
-    print(f"sweep: {len(rows) - len(failed)} of {len(rows)} members succeeded\n"
-          + "".join(f"  failed: {r['name']} ({', '.join(f'{k} = {r[k]}' for k in spec['varied'])}): {r['message']}\n"
+    done = study_tasks.sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
+                             retries=args.retries)
+    failed = done.failed
+    print(f"sweep: {len(done.rows) - len(failed)} of {len(done.rows)} members succeeded\n"
+          + "".join(f"  failed: {r['name']} ({', '.join(f'{k} = {r[k]}' for k in done.varied)}): {r['message']}\n"
                     for r in failed)
           + f"  written: {os.path.join(args.out, 'summary.csv')}, summary.png, members/")
     return 1 if failed else 0

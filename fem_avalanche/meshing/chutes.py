@@ -18,7 +18,9 @@ import math
 import os
 import tempfile
 
-from ..meshing import domain as mesh_mod
+from ..errors import ArgumentError
+from ..files import atomic_write
+from . import domain as mesh_mod
 from .domain import MeshError
 
 CHUTES = {
@@ -148,7 +150,6 @@ def build(name: str, size: float = 1.0, path: str | None = None, **dims) -> mesh
             gmsh.write(target)
             dom = load(target, name)
             if path is not None:
-                from ..files import atomic_write
                 atomic_write(path, lambda t: os.replace(target, t))
     dom.source = f"{name} chute ({', '.join(f'{k} {v:g}' for k, v in d.items())}), size {size:g}"
     return dom
@@ -162,3 +163,19 @@ def load(path: str, name: str | None = None) -> mesh_mod.Domain:
         raise MeshError(f"{path}: chute mesh{' ' + repr(name) if name else ''} lacks the boundary tag(s)"
                         f" {missing} (a chute needs {', '.join(TAGS)})")
     return dom
+
+
+def mesh(name: str, out: str, size: float = 1.0, overwrite: bool = False, **dims) -> mesh_mod.Domain:
+    """Mesh the chute ``name`` (``CHUTES``) with element size ``size`` into the gmsh file ``out``
+    (.msh); ``dims`` change its dimensions (e.g. L=200, r=8). An existing file is replaced only
+    with ``overwrite``, and only once the new mesh is made."""
+    if name not in CHUTES:
+        raise ArgumentError("unknown chute {name} = {v!r}; available: {k}", "name", v=name, k=", ".join(CHUTES))
+    if not out.endswith(".msh"):
+        raise ArgumentError("{out} must be a .msh file, got {v!r}", "out", v=out)
+    if os.path.exists(out) and not overwrite:
+        raise ArgumentError("{v} exists; use {overwrite} to replace it", "overwrite", v=out)
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(parent):
+        raise ArgumentError("{out} {v}: no directory {d}", "out", v=out, d=parent)
+    return build(name, size, path=out, **dims)

@@ -21,10 +21,9 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
-from ..errors import InputError
 from .meshtri import MeshTri
+from .periodic import MeshError, edge_keys, periodic_dof_map
 
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")
@@ -41,10 +40,6 @@ def check_size(nodes: float, key: str) -> None:
     if not need <= 0.8 * total:
         raise MeshError(f"{key} gives about {nodes:.3g} nodes, which would need about {need / 2**30:.3g} GB;"
                         f" this machine has {total / 2**30:.3g} GB")
-
-
-class MeshError(InputError):
-    """A mesh that cannot be used: bad tags, non-matching periodic sides, bad elements."""
 
 
 @dataclass
@@ -345,19 +340,19 @@ def _make_domain(mesh: MeshTri, tagged: dict, periodic: str, source: str, check_
     p = mesh.p
     x0, x1, y0, y1 = p[0].min(), p[0].max(), p[1].min(), p[1].max()
     tol = 1e-8 * max(x1 - x0, y1 - y0)
-    dof = _periodic_dof_map(p, periodic, (x0, x1, y0, y1), tol, source)
+    dof = periodic_dof_map(p, periodic, (x0, x1, y0, y1), tol, source)
     if not check_boundary:
         return Domain(mesh=mesh, dof=dof, periodic="".join(d for d in "xy" if d in periodic),
                       boundaries={k: np.zeros(0, dtype=int) for k in BOUNDARY_TAGS}, source=source)
 
     # Boundary facets: tagged by the file, or periodic, and nothing else.
     bf = mesh.boundary_facets()
-    fkeys = _edge_keys(mesh.facets[:, bf].T, p.shape[1])
+    fkeys = edge_keys(mesh.facets[:, bf].T, p.shape[1])
     order = np.argsort(fkeys)
     tag_of = np.full(len(bf), "", dtype=object)
     boundaries = {}
     for name, edges in tagged.items():
-        keys = _edge_keys(edges, p.shape[1])
+        keys = edge_keys(edges, p.shape[1])
         pos = np.searchsorted(fkeys, keys, sorter=order)
         pos = np.minimum(pos, len(bf) - 1)
         hit = fkeys[order[pos]] == keys
@@ -385,45 +380,3 @@ def _make_domain(mesh: MeshTri, tagged: dict, periodic: str, source: str, check_
     return Domain(mesh=mesh, dof=dof, periodic="".join(d for d in "xy" if d in periodic),
                   boundaries={k: boundaries.get(k, np.zeros(0, dtype=int)) for k in BOUNDARY_TAGS},
                   source=source)
-
-
-def _edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
-    e = np.sort(np.asarray(edges, dtype=np.int64), axis=1)
-    return e[:, 0] * n + e[:, 1]
-
-
-def _periodic_dof_map(p, periodic, bbox, tol, source) -> np.ndarray:
-    """Identify the nodes of opposite sides (matched geometrically), then number the classes."""
-    x0, x1, y0, y1 = bbox
-    n = p.shape[1]
-    pairs = []
-    for axis, lo, hi in (("x", x0, x1), ("y", y0, y1)):
-        if axis not in periodic:
-            continue
-        k = 0 if axis == "x" else 1
-        master = np.flatnonzero(np.abs(p[k] - lo) < tol)
-        slave = np.flatnonzero(np.abs(p[k] - hi) < tol)
-        if len(master) != len(slave):
-            raise MeshError(f"{source}: periodic sides in {axis} do not match:"
-                            f" {len(master)} nodes at {axis}={lo:g}, {len(slave)} at {axis}={hi:g}")
-        other = 1 - k
-        tree = cKDTree(p[other, master][:, None])
-        dist, j = tree.query(p[other, slave][:, None])
-        if len(slave) and (dist.max() > tol or len(np.unique(j)) != len(j)):
-            bad = int(np.argmax(dist))
-            raise MeshError(f"{source}: periodic sides in {axis} do not match: the node at"
-                            f" ({p[0, slave[bad]]:g}, {p[1, slave[bad]]:g}) has no partner on {axis}={lo:g}")
-        pairs.append(np.stack([master[j], slave]))
-    cls = np.arange(n)
-    if pairs:
-        pairs = np.hstack(pairs)
-        while True:  # propagate the smallest index through the pairs (corners need two rounds)
-            m = np.minimum(cls[pairs[0]], cls[pairs[1]])
-            new = cls.copy()
-            np.minimum.at(new, pairs[0], m)
-            np.minimum.at(new, pairs[1], m)
-            new = new[new]
-            if np.array_equal(new, cls):
-                break
-            cls = new
-    return np.unique(cls, return_inverse=True)[1].astype(np.int64)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..progress import report
 from .steady import Soliton, SolitonError, SolitonProblem, resolve
 
 __all__ = ["path", "to_mass"]
@@ -91,17 +92,16 @@ def path(start: Soliton, up: bool, m_target: float | None = None, grow: bool = F
     raise SolitonError(f"arclength continuation took {MAX_STEPS} steps from m = {start.m:.5g}", last=b)
 
 
-def to_mass(start: Soliton, m: float, grow: bool = False, lengthen=None, progress=None) -> Soliton:
+def to_mass(start: Soliton, m: float, grow: bool = False, lengthen=None) -> Soliton:
     """The soliton of trapped mass m on ``start``'s family, by pseudo-arclength steps (``path``)
     aimed at m, and Newton at fixed mass from the last one. Raises SolitonError, with ``last``,
     at a turning point of m before m is reached (on a coarse line the large branch has a
     spurious one) or when the steps stall."""
-    say = progress or (lambda message: None)
     if abs(m - start.m) <= 1e-9 * m:
         return start
     up, prev = m > start.m, start
     for cur in path(start, up, m_target=m, grow=grow, lengthen=lengthen):
-        say(f"m = {cur.m:.5g}: V = {cur.V:.5g}, h0 = {cur.h0:.5g}")
+        report("soliton", f"m = {cur.m:.5g}: V = {cur.V:.5g}, h0 = {cur.h0:.5g}")
         if abs(cur.m - m) <= 1e-3 * m or (cur.m - m) * (prev.m - m) <= 0:
             sol = resolve(cur, mass=m)
             return lengthen(sol) if grow else sol

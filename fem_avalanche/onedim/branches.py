@@ -8,6 +8,9 @@ to the same deposit, and then solves there at fixed h0.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+from ..progress import report
 from .arclength import path
 from .soliton import lengthened
 from .steady import Soliton, SolitonError, resolve
@@ -35,22 +38,21 @@ def branch_of(sol: Soliton) -> tuple[str, float]:
     return ("large" if s > 0 else "small"), s
 
 
-def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
+def other_member(sol: Soliton, grow: bool = True) -> Soliton:
     """The member on the other side of the fold with the same deposit h0 as ``sol``.
 
     Pseudo-arclength continuation (``arclength.path``) away from ``sol``'s branch: up in m
     from the small-m member, down from the large-m one. h0 first moves away from the deposit,
     passes the fold, and comes back; once it has crossed sol.h0 again, Newton at fixed h0 from
     the nearer of the two bracketing solitons. ``grow``: lengthen the line when the tail reaches its rear end."""
-    say = progress or (lambda message: None)
     target = sol.h0
     branch, s0 = branch_of(sol)
     up = branch == "small"
-    say(f"the soliton m = {sol.m:.5g} is on the {branch}-m branch (dh0/dm = {s0:.3g});"
+    report("soliton", f"the soliton m = {sol.m:.5g} is on the {branch}-m branch (dh0/dm = {s0:.3g});"
         f" walking {'up' if up else 'down'} in m to the other member on h0 = {target:.5g}")
     prev, passed_fold, cur, stop = sol, False, None, ""
     try:
-        for cur in path(sol, up, grow=grow, lengthen=lambda s: lengthened(s, progress=say)):
+        for cur in path(sol, up, grow=grow, lengthen=lengthened):
             if not MIN_MASS <= cur.m <= MAX_MASS or (cur.m > prev.m) != up:
                 cur = None
                 break
@@ -58,7 +60,7 @@ def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
             passed_fold = passed_fold or cur.h0 > prev.h0
             if passed_fold and cur.h0 >= target:
                 break
-            say(f"m = {cur.m:.5g}: h0 = {cur.h0:.5g}, V = {cur.V:.5g}")
+            report("soliton", f"m = {cur.m:.5g}: h0 = {cur.h0:.5g}, V = {cur.V:.5g}")
             prev, cur = cur, None
     except SolitonError as exc:
         cur, stop = None, f" ({exc})"
@@ -68,40 +70,39 @@ def other_member(sol: Soliton, grow: bool = True, progress=None) -> Soliton:
                            + ("" if up else "; the family may end before the small-m member")
                            + (" after passing the fold" if passed_fold else " before h0 turned back") + stop)
     near = cur if abs(cur.h0 - target) < abs(prev.h0 - target) else prev
-    say(f"h0 = {target:.5g} crossed between m = {prev.m:.5g} and {cur.m:.5g}: solving at fixed h0")
+    report("soliton", f"h0 = {target:.5g} crossed between m = {prev.m:.5g} and {cur.m:.5g}: solving at fixed h0")
     found = resolve(near, h0=target)
-    if grow and found is not (longer := lengthened(found, progress=say)):
+    if grow and found is not (longer := lengthened(found)):
         found = resolve(longer, h0=target)  # lengthening keeps the mass: back to this h0
     if (found.m > sol.m) != up or abs(found.m - sol.m) < 1e-3 * sol.m:
         raise SolitonError(f"the solve at h0 = {target:.5g} returned to the same member (m = {found.m:.5g})")
     return found
 
 
-def both_members(sol: Soliton, grow: bool = True, progress=None) -> dict:
-    """{"small": Soliton or None, "large": Soliton or None, "first": branch of ``sol``, "error": str}:
-    ``sol`` and, if it is found, the other member on the same deposit."""
+@dataclass
+class Members:
+    """The two solitons on one deposit: ``small`` and ``large`` (None where not found); ``first``:
+    the branch of the one the search started from; ``error``: why the other was not found."""
+    small: Soliton | None
+    large: Soliton | None
+    first: str
+    error: str | None = None
+
+    def of(self, branch: str) -> Soliton | None:
+        return self.small if branch == "small" else self.large
+
+
+def both_members(sol: Soliton, grow: bool = True) -> Members:
+    """``sol`` and, if it is found, the other member on the same deposit."""
     first, _ = branch_of(sol)
-    out = {"small": None, "large": None, "first": first, "error": None}
-    out[first] = sol
+    out = Members(small=sol if first == "small" else None, large=sol if first == "large" else None, first=first)
     try:
-        out["large" if first == "small" else "small"] = other_member(sol, grow=grow, progress=progress)
+        other = other_member(sol, grow=grow)
     except SolitonError as exc:
-        out["error"] = str(exc)
+        out.error = str(exc)
+    else:
+        if first == "small":
+            out.large = other
+        else:
+            out.small = other
     return out
-
-
-def member_rows(members: dict) -> dict:
-    """The json record of both members: m, V, h0, h_max and the mass mode's lambda(0) of each found."""
-    from .stability import TransverseStability, zero_modes
-
-    rows = {}
-    for b in BRANCHES:
-        s = members[b]
-        if s is None:
-            rows[b] = None
-            continue
-        _, mass, _ = zero_modes(TransverseStability(s), s)
-        rows[b] = dict(m=s.m, V=s.V, h0=s.h0, h_max=s.h_max,
-                       lambda_mass_mode=None if mass is None else float(mass.lam.real))
-    rows["search"] = members["error"] or "both found"
-    return rows

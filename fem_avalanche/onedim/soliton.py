@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config.settings import Parameters
+from ..progress import report
 from .arclength import to_mass
 from .relaxation import relax
 from .steady import Soliton, SolitonError, SolitonProblem, resolve
@@ -188,7 +189,7 @@ def ahead(sol: Soliton) -> float:
     return float(sol.A[sol.x >= sol.x[-1] - AHEAD_BAND].max() / max(sol.A.max(), 1e-300))
 
 
-def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
+def lengthened(sol: Soliton, tol: float = TAIL_TOL) -> Soliton:
     """The same soliton (same mass) on a line grown behind, x_min x 1.5 at a time, until its tail
     is below ``tol`` (``tail``), and ahead, x_max x 1.5, until A near x_max is (``ahead``); the
     spacings of the line are kept."""
@@ -198,9 +199,8 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
         if x_max - x_min > MAX_TAIL:
             raise SolitonError(f"the soliton does not fit a line of {MAX_TAIL:g} (A or h - h0 at the rear"
                                f" end: {tail(sol):.1e} of the peak, A ahead: {ahead(sol):.1e})")
-        if progress is not None:
-            progress(f"lengthening the line to [{x_min:g}, {x_max:g}] (tail {tail(sol):.1e} at {sol.x[0]:g},"
-                     f" A ahead {ahead(sol):.1e})")
+        report("soliton", f"lengthening the line to [{x_min:g}, {x_max:g}] (tail {tail(sol):.1e} at {sol.x[0]:g},"
+                           f" A ahead {ahead(sol):.1e})")
         d = np.diff(sol.x)
         dx, dxf = float(np.max(d)), float(np.min(d))
         x = line_mesh(x_min, x_max, dx, dxf if dxf < 0.99 * dx else None, band=band_of(sol.x))
@@ -217,7 +217,7 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL, progress=None) -> Soliton:
 
 def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx: float = 0.25,
                       x_min: float = -120.0, start: Soliton | None = None,
-                      grow: bool = False, progress=None) -> Soliton:
+                      grow: bool = False) -> Soliton:
     """The soliton of trapped mass m: find the one on h0_guess (or take ``start``), then
     follow the family to m by pseudo-arclength continuation (``arclength.to_mass``): this passes
     the fold of h0(m), where continuation in h0 stops, and reports a turning point of m (raised
@@ -229,7 +229,7 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx:
     try:
         if sol.params != params:  # e.g. rounding at the end of continue_parameters: at the start's mass
             sol = resolve(sol, params, mass=sol.m)
-        return to_mass(sol, m, grow=grow, lengthen=lambda s: lengthened(s, progress=progress), progress=progress)
+        return to_mass(sol, m, grow=grow, lengthen=lengthened)
     except SolitonError as exc:
         raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}): {exc}",
                            last=exc.last) from None
@@ -274,7 +274,7 @@ STALL_REFINEMENTS = 3  # refinements of the start where continuation in m turns 
 
 
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
-          x_min: float | None = -120.0, dx_front: float | None = None, progress=None) -> Soliton:
+          x_min: float | None = -120.0, dx_front: float | None = None) -> Soliton:
     """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that works:
 
     1. directly: relaxation at these parameters at dx = 0.5, refined to ``dx`` (and
@@ -289,15 +289,14 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
     coarse for the front), its start is refined and it runs again (``_to_mass``).
 
     ``x_min`` None: the line starts at -120 and is lengthened whenever the soliton's tail reaches
-    its rear end (``lengthened``). ``progress(message)`` is told each stage."""
+    its rear end (``lengthened``). Each stage is reported (``progress.report``)."""
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
-    say = progress or (lambda message: None)
     grow = x_min is None
     x_min = -120.0 if grow else x_min
 
     def fit(sol):
-        return lengthened(sol, progress=say) if grow else sol
+        return lengthened(sol) if grow else sol
     coarse = max(dx, 0.5)
     fine = dx < coarse or dx_front is not None
     errors = []
@@ -306,35 +305,36 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
         d = np.diff(sol.x)
         if not fine or (d.max() <= dx * (1 + 1e-9) and d.min() <= (dx_front or dx) * (1 + 1e-9)):
             return sol  # already as fine (a continuation that stalled refined it)
-        say(f"refining to dx = {dx:g}" + (f", dx_front = {dx_front:g}" if dx_front else "")
+        report("soliton", f"refining to dx = {dx:g}" + (f", dx_front = {dx_front:g}" if dx_front else "")
             + f" at m = {sol.m:.4g}")
         return find_soliton(params, sol.h0, dx=dx, x_min=float(sol.x[0]) if grow else x_min,
                             guess=(sol.x, sol.h, sol.A, sol.V), mass=mass, dx_front=dx_front,
                             band=front_band(sol))
 
     try:
-        say("route 1: relaxing the stripe at these parameters" + (f", then continuing in m to {m:g}" if m else ""))
+        report("soliton", "route 1: relaxing the stripe at these parameters"
+               + (f", then continuing in m to {m:g}" if m else ""))
         if m is None:
             return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min)), None))
         sol = fit(find_soliton(params, 2.285, dx=coarse, x_min=x_min, at_h0=False))
-        return _to_mass(fit(refined(sol, sol.m)), m, grow, say)
+        return _to_mass(fit(refined(sol, sol.m)), m, grow)
     except SolitonError as exc:
         errors.append(f"directly: {exc}")
     try:
-        say(f"route 2: from the Fig. 3 parameters at m = {ANCHOR_MASS:g}, continued in the parameters")
+        report("soliton", f"route 2: from the Fig. 3 parameters at m = {ANCHOR_MASS:g}, continued in the parameters")
         sol = soliton_with_mass(Parameters(), ANCHOR_MASS, dx=coarse, x_min=x_min)
         sol = fit(refined(continue_parameters(sol, params), ANCHOR_MASS))
-        say(f"continuing in {'m to ' + format(m, 'g') if m is not None else 'h0 to ' + format(h0, 'g')}"
+        report("soliton", f"continuing in {'m to ' + format(m, 'g') if m is not None else 'h0 to ' + format(h0, 'g')}"
             " on this mesh")
         if m is None:
             return fit(continue_h0(sol, h0))
-        return _to_mass(sol, m, grow, say)
+        return _to_mass(sol, m, grow)
     except SolitonError as exc:
         errors.append(f"via the Fig. 3 parameters: {exc}")
     raise SolitonError("no soliton reached. " + " | ".join(errors))
 
 
-def _to_mass(sol: Soliton, m: float, grow: bool, say) -> Soliton:
+def _to_mass(sol: Soliton, m: float, grow: bool) -> Soliton:
     """``soliton_with_mass`` from ``sol``; where the family turns back in m or the steps stall
     (on a coarse line the large branch has a spurious turning point of m: near m = 246 at
     dx = 0.5 with the Fig. 3 parameters), ``sol`` is refined (``refine_once``: a small soliton
@@ -342,12 +342,12 @@ def _to_mass(sol: Soliton, m: float, grow: bool, say) -> Soliton:
     on the finer line, up to ``STALL_REFINEMENTS`` times."""
     for attempt in range(STALL_REFINEMENTS + 1):
         try:
-            return soliton_with_mass(sol.params, m, start=sol, grow=grow, progress=say)
+            return soliton_with_mass(sol.params, m, start=sol, grow=grow)
         except SolitonError as exc:
             if exc.last is None or attempt == STALL_REFINEMENTS:
                 raise
             d = np.diff(sol.x)
-            say(f"continuation stopped at m = {exc.last.m:.5g} on dx = {d.max():g} (front {d.min():g}):"
+            report("soliton", f"continuation stopped at m = {exc.last.m:.5g} on dx = {d.max():g} (front {d.min():g}):"
                 f" refining the start (m = {sol.m:.4g}) and continuing again")
             sol = refine_once(sol, fixed_mass=True)
     raise AssertionError("unreachable")
@@ -370,7 +370,7 @@ def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
     return finer if fixed_mass else resolve(finer, h0=sol.h0)
 
 
-def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -> tuple[Soliton, dict]:
+def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3) -> tuple[Soliton, dict]:
     """Refine (``refine_once``) until V, m (or h0 at fixed mass) and h_max change by less than
     ``tol`` (relative) from one level to the next. Returns the finest soliton and the error
     estimate: Richardson's |Q_k - Q_k-1| / 3 for second order, relative, of each quantity."""
@@ -378,9 +378,8 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -
     levels = [sol]
     while True:
         d = np.diff(levels[-1].x)
-        if progress is not None:
-            progress(f"level {len(levels)}: dx = {np.max(d):g}, front {np.min(d):g}, {len(levels[-1].x)} nodes:"
-                     f" V = {levels[-1].V:.7g}, m = {levels[-1].m:.7g}, h_max = {levels[-1].h_max:.6g}")
+        report("soliton", f"level {len(levels)}: dx = {np.max(d):g}, front {np.min(d):g}, {len(levels[-1].x)} nodes:"
+                           f" V = {levels[-1].V:.7g}, m = {levels[-1].m:.7g}, h_max = {levels[-1].h_max:.6g}")
         if len(levels) >= 2:
             a, b = levels[-2], levels[-1]
             change = {k: abs(getattr(b, k) / getattr(a, k) - 1) for k in names}
@@ -397,10 +396,10 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3, progress=None) -
                 # Newton from the interpolated profile of a large soliton can stall (at m = 300, Fig. 3
                 # parameters, at the toe ahead of the front); continuation on the finer line does not
                 d = np.diff(last.x)
-                if progress is not None:
-                    progress(f"refining m = {last.m:.5g} directly failed ({exc}); continuing in m on the finer line")
+                report("soliton", f"refining m = {last.m:.5g} directly failed ({exc});"
+                                  " continuing in m on the finer line")
                 levels.append(reach(last.params, m=last.m, dx=0.5 * float(d.max()), x_min=None,
-                                    dx_front=0.5 * float(d.min()), progress=progress))
+                                    dx_front=0.5 * float(d.min())))
         except SolitonError as exc:
             raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
-                               " give --dx and --dx-front explicitly") from None
+                               " give dx and dx_front explicitly") from None

@@ -30,6 +30,7 @@ For each q: the generalized eigenproblem lambda B u = L(q) u, solved by shift-in
 from __future__ import annotations
 
 import copy
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +40,10 @@ from skfem import CellBasis, ElementLineP0, ElementLineP1, MeshLine, asm
 from skfem.element.discrete_field import DiscreteField
 
 from ..errors import SolveError
-from ..onedim import banded
+from ..files import write_csv, write_json
+from ..progress import report, warn
 from ..solver.model import weak_forms
+from . import banded
 from .steady import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
 
 LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
@@ -167,17 +170,18 @@ class TransverseStability:
         w = w[np.isfinite(w)]
         return w[np.argsort(-w.real)]
 
-    def dispersion(self, qs, progress=None) -> list[Mode]:
+    def dispersion(self, qs) -> list[Mode]:
         """The leading eigenvalue along qs, each search started from the previous eigenvalue.
-        ``progress(message)`` is told about every sixth of the way."""
+        Progress (``report``) about every sixth of the way."""
         modes, estimate = [], 0.0
         every = max(1, len(qs) // 6)
         for i, q in enumerate(qs):
             mode = self.leading(float(q), estimate)
             modes.append(mode)
             estimate = mode.lam.real
-            if progress is not None and ((i + 1) % every == 0 or i + 1 == len(qs)):
-                progress(f"lambda(q): {i + 1}/{len(qs)} wavenumbers, lambda({q:.4g}) = {estimate:.5g}")
+            if (i + 1) % every == 0 or i + 1 == len(qs):
+                report("stability", f"lambda(q): {i + 1}/{len(qs)} wavenumbers, lambda({q:.4g}) = {estimate:.5g}",
+                       done=i + 1, total=len(qs), q=float(q), lam=float(estimate))
         return modes
 
     def optimum(self, qs, modes: list[Mode]) -> tuple[float, float]:
@@ -313,12 +317,12 @@ class StabilityResult:
                      lambda_reduced=float(lr)) for q, m, lr in zip(self.qs, self.modes, red)]
 
 
-def analyze(sol: Soliton, qs, progress=None) -> StabilityResult:
+def analyze(sol: Soliton, qs) -> StabilityResult:
     """lambda(q) on qs, q* and lambda*, the translation mode, the small-q coefficient, and the
-    reduced theory, for one soliton. ``progress``: see ``dispersion``."""
+    reduced theory, for one soliton."""
     T = TransverseStability(sol)
     qs = np.asarray(qs, float)
-    modes = T.dispersion(qs, progress=progress)
+    modes = T.dispersion(qs)
     q_star, lam_star = T.optimum(qs, modes)
     g, mass, alignment = zero_modes(T, sol)
     small = T.leading(SMALL_Q, g.lam.real).lam.real / SMALL_Q**2
@@ -336,8 +340,35 @@ def _zero_crossing(x, y):
     return None
 
 
+@dataclass
+class AlphaScan:
+    """q*(alpha) at fixed trapped mass m: a row per alpha; alpha_c where the small-q coefficient
+    changes sign (numerical) and where 2 V_h zeta1 / V = 1 (reduced theory), None if not crossed;
+    ``stopped``: why the scan ended early (None: every alpha was reached)."""
+    rows: list[dict]
+    m: float
+    delta0: float
+    beta: float
+    phi: float
+    dx: float
+    dx_front: float | None
+    alpha_c: float | None
+    alpha_c_reduced: float | None
+    stopped: str | None
+
+    def record(self) -> dict:
+        """scan.json: everything but the rows (scan.csv)."""
+        return {k: v for k, v in self.__dict__.items() if k != "rows"}
+
+    def save(self, out: str) -> None:
+        """scan.csv and scan.json (the picture: ``viz.plots.alpha_scan``)."""
+        os.makedirs(out, exist_ok=True)
+        write_csv(os.path.join(out, "scan.csv"), [{k: float(v) for k, v in r.items()} for r in self.rows])
+        write_json(os.path.join(out, "scan.json"), self.record())
+
+
 def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | None = -200.0,
-               dx_front: float | None = None, progress=None) -> dict:
+               dx_front: float | None = None) -> AlphaScan:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m (the other parameters from ``params``),
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
@@ -357,8 +388,7 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
                 sol = lengthened(sol) if x_min is None else sol
             except SolitonError as exc:  # the rows above this alpha stand; say where it stopped
                 stopped = f"no soliton reached at alpha = {alpha:g} and below ({exc})"
-                if progress is not None:
-                    progress(dict(alpha=float(alpha), stopped=stopped))
+                warn("scan", stopped, row=dict(alpha=float(alpha), stopped=stopped))
                 break
         res = analyze(sol, qs)
         row = dict(alpha=float(alpha), h0=sol.h0, V=sol.V, q_star=res.q_star if res.lambda_star > 0 else 0.0,
@@ -366,12 +396,11 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
                    criterion=res.reduced.criterion, zeta1=res.reduced.zeta1, tau=res.reduced.tau,
                    V_m=res.reduced.V_m)
         rows.append(row)
-        if progress is not None:
-            progress(row)
+        report("scan", f"alpha = {alpha:.4g}: q* = {row['q_star']:.4g}, lambda* = {row['lambda_star']:.3g}", row=row)
     a = np.array([r["alpha"] for r in rows])
     o = np.argsort(a)
     c = np.array([r["small_q_coefficient"] for r in rows])[o]
     crit = np.array([r["criterion"] for r in rows])[o] - 1.0
     p = params
-    return dict(rows=rows, m=m, delta0=p.delta0, beta=p.beta, phi=p.phi, dx=dx, dx_front=dx_front,
-                alpha_c=_zero_crossing(a[o], c), alpha_c_reduced=_zero_crossing(a[o], crit), stopped=stopped)
+    return AlphaScan(rows=rows, m=m, delta0=p.delta0, beta=p.beta, phi=p.phi, dx=dx, dx_front=dx_front,
+                     alpha_c=_zero_crossing(a[o], c), alpha_c_reduced=_zero_crossing(a[o], crit), stopped=stopped)

@@ -25,8 +25,8 @@ from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, 
 from skfem.helpers import grad
 
 from ..errors import SolveError
-from ..onedim import banded
 from ..solver.model import Parameters, mobility, weak_forms
+from . import banded
 
 LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
 LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))

@@ -295,3 +295,15 @@ class FrontAnalysis:
         return dict(x0_mean=mean, x0_rms=rms, x0_q_dominant=self.dominant_wavenumber(x0) if ok.any() else float("nan"),
                     fingers=self.fingers(x0) if ok.any() else 0, m_mean=float(m.mean()),
                     m_rms=float(m.std())), x0
+
+
+def front_analysis_of(domain: Domain, settings, h0: float, adapter=None, threshold: float | None = None,
+                      field: str | None = None) -> FrontAnalysis:
+    """A run's leading-edge analysis on ``domain``: ``settings`` its [analysis] section; on an adaptive
+    mesh (``adapter``) the lines and the spacing are the base mesh's, the same on every mesh."""
+    lines, spacing = settings.lines or None, None
+    if adapter is not None:
+        lines = lines or FrontAnalysis.default_lines(adapter.base)
+        spacing = 0.5 * adapter.dx_fine
+    return FrontAnalysis(domain, threshold or settings.front_threshold, field or settings.front_field, h0, lines,
+                         spacing)

@@ -11,20 +11,14 @@ import contextlib
 import csv
 import fcntl
 import os
+import xml.etree.ElementTree as ET
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from ..errors import InputError
-from ..files import atomic_text, atomic_write, csv_cell
+from ..files import CHECKPOINT, FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
 from ..meshing.domain import Domain
-
-CHECKPOINT = "checkpoint.npz"
-STOPPED = "stopped.vtu"  # the state a stopped run saved (not part of the series)
-LOCK = ".fem-avalanche.lock"
-FRONT = "front.npz"
-DIAGNOSTICS = "diagnostics.csv"
-PVD = "fields.pvd"
 
 
 class SeriesWriter:
@@ -192,3 +186,18 @@ def save_front(out_dir: str, t, y, x0) -> None:
 def load_front(out_dir: str) -> dict:
     with np.load(os.path.join(out_dir, FRONT), allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
+
+
+def read_series(run_dir: str) -> list[tuple[float, str]]:
+    """(t, path) of every frame listed in fields.pvd."""
+    path = os.path.join(run_dir, PVD)
+    if not os.path.exists(path):
+        raise InputError(f"no {PVD} in {run_dir}: not a run directory")
+    try:
+        entries = [(float(d.get("timestep")), os.path.join(run_dir, d.get("file")))
+                   for d in ET.parse(path).getroot().iter("DataSet")]
+    except (ET.ParseError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable PVD index ({exc})") from None
+    if not entries:
+        raise InputError(f"{path}: lists no frames")
+    return entries

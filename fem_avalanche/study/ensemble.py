@@ -11,7 +11,8 @@ import os
 import time
 
 from ..files import write_csv
-from ..study import sweep as sweep_mod
+from ..progress import duration, report
+from . import sweep as sweep_mod
 
 MEMBERS = "members"
 
@@ -44,14 +45,18 @@ def write_summary(out: str, spec: dict) -> list[dict]:
     return rows
 
 
-def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2,
-        progress=None) -> list[dict]:
+def _progress(done: int, running: int, failed: int, total: int, eta: float | None) -> None:
+    report("member", f"[sweep] {done}/{total} done, {running} running, {failed} failed"
+                     + ("" if eta is None else f", ETA {duration(eta)}"),
+           done=done, running=running, failed=failed, total=total, eta=eta)
+
+
+def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2) -> list[dict]:
     """Run every member not yet finished; returns the summary rows."""
     from dask.distributed import Client, LocalCluster, as_completed
 
     todo = [m for m in spec["members"] if not sweep_mod.finished(member_dir(out, m))]
-    if progress is not None:
-        progress(done=len(spec["members"]) - len(todo), running=0, failed=0, total=len(spec["members"]), eta=None)
+    _progress(done=len(spec["members"]) - len(todo), running=0, failed=0, total=len(spec["members"]), eta=None)
     if todo:
         cluster = None
         if scheduler is None:
@@ -59,7 +64,7 @@ def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, re
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
         try:
             with Client(scheduler or cluster) as client:
-                _submit(client, todo, spec, out, retries, progress, as_completed)
+                _submit(client, todo, spec, out, retries, as_completed)
         finally:
             if cluster is not None:
                 cluster.close()
@@ -74,14 +79,14 @@ def _eta(durations: list[float], left: int, workers: int) -> float:
     return (sum(computed) / len(computed) if computed else 0.0) * left / workers
 
 
-def _submit(client, todo, spec, out, retries, progress, as_completed):
+def _submit(client, todo, spec, out, retries, as_completed):
     futures = {client.submit(sweep_mod.run_member, m, os.path.abspath(member_dir(out, m)), retries=retries,
                              pure=False, key=f"member-{m['name']}-{time.time_ns()}"): m for m in todo}
     ended, failed, durations = 0, 0, []
     total = len(spec["members"])
     base = total - len(todo)
-    if progress is not None:  # the members are submitted: say how many run before the first ends
-        progress(done=base, running=min(len(todo), len(client.nthreads())), failed=0, total=total, eta=None)
+    # the members are submitted: say how many run before the first ends
+    _progress(done=base, running=min(len(todo), len(client.nthreads())), failed=0, total=total, eta=None)
     for future in as_completed(futures):
         m = futures[future]
         try:
@@ -93,7 +98,6 @@ def _submit(client, todo, spec, out, retries, progress, as_completed):
         failed += result["status"] != "ok"
         durations.append(float(result.get("seconds") or 0.0))
         write_summary(out, spec)
-        if progress is not None:
-            workers = max(1, len(client.nthreads()))
-            progress(done=base + ended, running=min(len(todo) - ended, workers), failed=failed,
-                     total=total, eta=_eta(durations, len(todo) - ended, workers))
+        workers = max(1, len(client.nthreads()))
+        _progress(done=base + ended, running=min(len(todo) - ended, workers), failed=failed, total=total,
+                  eta=_eta(durations, len(todo) - ended, workers))

@@ -29,10 +29,12 @@ from ..config.settings import AdaptSettings, SolverOptions, TimeOptions
 from ..errors import SolveError
 from ..meshing.adapt import Adapter
 from ..meshing.domain import rectangle
-from ..meshing.transfer import Transfer
 from ..onedim.stability import TransverseStability
 from ..onedim.steady import Soliton
+from ..progress import report
+from ..runner.adaptive import AdaptiveMesh, Discretization
 from ..runner.analysis import FrontTracker, fit_slope, sampling_matrix
+from ..runner.loop import Observer, TimeLoop, output_times
 from ..solver.assembly import P1System
 from ..solver.timestep import BDF2
 
@@ -120,8 +122,8 @@ class MovingWindow:
 def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
             start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
-            dt: float = 0.1, half: bool = False, solver: str = "auto", diagonals: str = "checker",
-            progress=None) -> GrowthMeasurement:
+            dt: float = 0.1, half: bool = False, solver: str = "auto",
+            diagonals: str = "checker") -> GrowthMeasurement:
     """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
     (the error controller would follow the front across every node) and fit the growth rate of
     the cos(q y) part of x0(y) over t >= fit_from t_end.
@@ -195,8 +197,8 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             state.states = [window.shift(u, k) for u in state.states]
             tracker.previous = None
             offset += k * dx
-        if progress is not None:
-            progress(state, abs(coef[-1]))
+        report("sample", f"t = {state.t:.4g}: mode amplitude {abs(coef[-1]):.4g}", t=state.t,
+               amplitude=abs(coef[-1]))
     t, c = np.array(times), np.array(coef)
     a = np.abs(c)
     V = float((np.mean(x0) + offset - home) / t_end)
@@ -208,8 +210,8 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
 
 def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float | None = None,
                      x_max: float | None = None, shift: float = 0.05, start: str = "mode", t_end: float = 12.0,
-                     fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05, solver: str = "auto",
-                     progress=None) -> GrowthMeasurement:
+                     fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05,
+                     solver: str = "auto") -> GrowthMeasurement:
     """``measure`` on the walled half-strip [0, pi/q] with an adaptive mesh (adapt.py) instead of
     the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
     the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
@@ -240,12 +242,7 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
         u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
         stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False),
                        SolverOptions(linear=solver), u_dirichlet=u_D)
-        sample = sampling_matrix(dom.mesh, grid, outside="zero") @ dom.P
-        return S, stepper, sample
-
-    def front(sample, u, n):
-        A = np.maximum(sample @ u[n:], 0.0).reshape(len(rows), len(xs))
-        return (A * xs).sum(1) / A.sum(1)
+        return Discretization(dom, S, stepper)
 
     def u_on(dom):
         return _initial(sol, q, start, shift, dom.dof_coords[0] + x_min, dom.dof_coords[1])
@@ -253,43 +250,52 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     dom = base
     for _ in range(3):
         dom = adapter.adapted(dom, u_on(dom))
-    S, stepper, sample = setup(dom)
-    state = stepper.initial_state(u_on(dom))
-    home = float(np.mean(front(sample, state.u, S.n)))
-    newton, nodes, since = 0, dom.mesh.p.shape[1], 0
-
-    def on_step(st, report):
-        nonlocal newton, since
-        newton += report.newton_iterations
-        since += 1
-        return adapter.due(dom, st.u, since)
-
+    disc = setup(dom)
+    state = disc.stepper.initial_state(u_on(dom))
+    samples = _ModeSamples(disc, grid, xs, rows, proj, adapt.buffer)
+    home = float(np.mean(samples.front(state.u)))
+    loop = TimeLoop(disc, [samples], AdaptiveMesh(adapter, setup, (sol.h0, 0.0), check=False))
     t0 = time.perf_counter()
-    times, coef, k = [], [], 1
-    while state.t < t_end - 1e-9:
-        target = min(t_end, k * every)  # the samples' times do not depend on when the mesh adapts
-        state = stepper.advance(state, target, on_step=on_step)
-        if state.t < target - 1e-9:
-            new = adapter.adapted(dom, state.u)
-            S_new, stepper, sample_new = setup(new)
-            T = Transfer(dom, new)
-            state.states = [stepper.apply_dirichlet_values(T(u, S.mass, S_new.mass, held=S_new.dirichlet))
-                            for u in state.states]
-            dom, S, sample, since = new, S_new, sample_new, 0
-            nodes = max(nodes, dom.mesh.p.shape[1])
-            continue
-        k += 1
-        x0 = front(sample, state.u, S.n)
+    # the samples' times (every, 2 every, ...) do not depend on when the mesh adapts
+    state = loop.run(state, output_times(every, t_end, start=1))
+    t, a = np.array(samples.times), np.abs(np.array(samples.coef))
+    return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a, sin_ratio=0.0,
+                             V=float((np.mean(samples.x0) - home) / t_end), nodes=samples.nodes,
+                             dx=adapter.dx_fine, dy=W / ny, steps=state.steps, newton_iterations=samples.newton,
+                             seconds=time.perf_counter() - t0)
+
+
+class _ModeSamples(Observer):
+    """x0(y_j), the A-centroid along the lines y_j on a fixed grid of points, at every sample time,
+    and its coefficient ``proj @ x0`` of the mode; Newton iterations and the largest mesh."""
+
+    def __init__(self, disc, grid, xs, rows, proj, buffer):
+        self.grid, self.xs, self.rows, self.proj, self.buffer = grid, xs, rows, proj, buffer
+        self._sample(disc)
+        self.nodes, self.newton, self.times, self.coef, self.x0 = disc.domain.mesh.p.shape[1], 0, [], [], None
+
+    def _sample(self, disc):
+        self.n = disc.system.n
+        self.sample = sampling_matrix(disc.domain.mesh, self.grid, outside="zero") @ disc.domain.P
+
+    def front(self, u):
+        A = np.maximum(self.sample @ u[self.n:], 0.0).reshape(len(self.rows), len(self.xs))
+        return (A * self.xs).sum(1) / A.sum(1)
+
+    def step(self, loop, state, report):
+        self.newton += report.newton_iterations
+
+    def remeshed(self, loop, adaptation):
+        self._sample(loop.disc)
+        self.nodes = max(self.nodes, adaptation.nodes)
+
+    def output(self, loop, k, state):
+        x0 = self.x0 = self.front(state.u)
         if not np.all(np.isfinite(x0)):
             raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
-        if np.mean(x0) > xs[-1] - adapt.buffer:
+        if np.mean(x0) > self.xs[-1] - self.buffer:
             raise GrowthError("the front reached the end of the strip; a longer t_end needs a longer strip")
-        times.append(state.t)
-        coef.append(complex(proj @ x0))
-        if progress is not None:
-            progress(state, abs(coef[-1]))
-    t, a = np.array(times), np.abs(np.array(coef))
-    return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a, sin_ratio=0.0,
-                             V=float((np.mean(x0) - home) / t_end), nodes=nodes, dx=adapter.dx_fine,
-                             dy=W / ny, steps=state.steps, newton_iterations=newton,
-                             seconds=time.perf_counter() - t0)
+        self.times.append(state.t)
+        self.coef.append(complex(self.proj @ x0))
+        report("sample", f"t = {state.t:.4g}: mode amplitude {abs(self.coef[-1]):.4g}", t=state.t,
+               amplitude=abs(self.coef[-1]))

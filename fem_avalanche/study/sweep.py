@@ -13,13 +13,15 @@ A sweep file (TOML)::
     "parameters.phi" = {start = 0.4, stop = 0.6, num = 3}
 
 For ``soliton``, ``stability`` and ``stability-scan`` the keys are the command's arguments
-(``alpha``, ``m``, ``q``, ``dx``, ``alpha_range``, ...). Each member is an ordinary output
+(``alpha``, ``m``, ``q``, ``dx``, ``alpha_range``, ...; ``q`` and ``alpha_range`` as ``"a:b:n"``),
+and a member calls ``onedim.tasks`` as the command does. Each member is an ordinary output
 directory ``DIR/members/NAME/`` with its own resolved input (``config.toml``, or ``member.json``
-with the equivalent command line), and its ``result.json`` (status, message, extracted
+with the call and its arguments), and its ``result.json`` (status, message, extracted
 quantities, wall time) once it has ended.
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -29,7 +31,19 @@ import tomllib
 
 import numpy as np
 
-from ..errors import AvalancheError, InputError
+from ..config import loader as config
+from ..config.ranges import parse_range
+from ..config.settings import Parameters
+from ..errors import ArgumentError, AvalancheError, InputError
+from ..files import CHECKPOINT, write_json
+from ..meshing.domain import check_size
+from ..onedim import tasks
+from ..onedim.stability import StabilityError
+from ..runner.analysis import fit_slope
+from ..runner.output import load_checkpoint
+from ..runner.simulation import Simulation
+from ..runner.tasks import load_run
+from ..viz import plots
 
 KINDS = ("run", "soliton", "stability", "stability-scan")
 MAX_MEMBERS = 10_000
@@ -40,7 +54,6 @@ DEAD_A = 1e-2  # an avalanche whose largest A falls below this has stopped (A ->
 QUANTITIES = {"run": RUN_QUANTITIES, "soliton": ("V", "m", "h0", "h_max"),
               "stability": ("q_star", "lambda_star", "V", "m", "h0", "criterion"),
               "stability-scan": ("alpha_c", "alpha_c_reduced")}
-OUTPUT = {"soliton": "soliton.json", "stability": "stability.json", "stability-scan": "scan.json"}
 
 
 class SweepError(InputError):
@@ -114,47 +127,72 @@ def load(path: str) -> dict:
     return dict(kind=kind, varied=list(lists), extract=list(extract), members=members)
 
 
-def _argv(member: dict, out: str) -> list[str]:
-    """The soliton / stability command line of a member."""
+LINE_ARGUMENTS = {"soliton": ("h0", "m", "dx", "tol", "x_min", "dx_front", "branch"),
+                  "stability": ("h0", "m", "dx", "tol", "x_min", "dx_front", "branch", "q"),
+                  "stability-scan": ("m", "dx", "tol", "x_min", "dx_front", "q", "alpha_range")}
+CALLS = {"soliton": "fem_avalanche.soliton", "stability": "fem_avalanche.stability",
+         "stability-scan": "fem_avalanche.stability_scan"}
+RANGES = {"q": "qs", "alpha_range": "alphas"}  # a sweep file's name -> the library's (values: a:b:n)
+NAME_IN_FILE = {v: k for k, v in RANGES.items()}
+
+
+def _where(member: dict) -> str:
+    return f"member {member['name']} ({', '.join(f'{k} = {v}' for k, v in member['varied'].items())})"
+
+
+def line_call(member: dict) -> tuple[Parameters, dict]:
+    """A soliton, stability or stability-scan member's Parameters and the keyword arguments of its
+    ``onedim.tasks`` call, checked as the call itself checks them."""
     args = dict(member["base"], **member["fixed"], **member["varied"])
-    argv = [member["kind"]]
+    names = {f.name for f in dataclasses.fields(Parameters)}
+    unknown = sorted(set(args) - names - set(LINE_ARGUMENTS[member["kind"]]))
+    if unknown:
+        raise SweepError(f"{unknown[0]}: not an argument of a {member['kind']} member; known:"
+                         f" {', '.join(sorted(names) + list(LINE_ARGUMENTS[member['kind']]))}")
+    kwargs, values = {}, {}
     for k, v in args.items():
-        argv.append(f"--{k.replace('_', '-')}={v}")  # one token: a value may start with '-'
-    return argv + ["--out", out]
+        if k in RANGES:
+            kwargs[RANGES[k]] = parse_range(str(v), RANGES[k], tasks.MAX_Q)
+        elif k == "branch":
+            kwargs[k] = v
+        else:
+            try:
+                number = float(v)
+            except (TypeError, ValueError):
+                raise SweepError(f"{k} must be a number, got {v!r}") from None
+            if not math.isfinite(number):
+                raise SweepError(f"{k} must be finite, got {v!r}")
+            (values if k in names else kwargs)[k] = number
+    params = Parameters(**values)
+    line = {k: kwargs[k] for k in ("h0", "m", "dx", "dx_front", "x_min", "branch") if k in kwargs}
+    tasks.check_line(tol=kwargs.get("tol", 1e-3), **line)
+    if "qs" in kwargs:
+        tasks.check_values(kwargs["qs"], "qs", tasks.MAX_Q)
+    if "alphas" in kwargs:
+        tasks.check_values(kwargs["alphas"], "alphas", tasks.MAX_FAMILY, strict=True)
+    if member["kind"] == "stability-scan":
+        kwargs.pop("tol", None)
+        kwargs.pop("branch", None)
+    return params, kwargs
 
 
 def validate(member: dict):
-    """Check a member's input completely, as its own command would, before anything runs."""
-    where = f"member {member['name']} ({', '.join(f'{k} = {v}' for k, v in member['varied'].items())})"
+    """Check a member's input completely, as its own call would, before anything runs."""
     try:
         if member["kind"] == "run":
-            from ..config import loader as config
-            from ..meshing.domain import check_size
             cfg = config.load(member["base"], dict(member["fixed"], **member["varied"]))
             m = cfg.mesh
             if m.kind != "file":
                 check_size((m.Lx / m.dx + 1) * (m.Ly / (m.dy or m.dx) + 1), "mesh.dx")
             return cfg
-        import contextlib
-        import io
-
-        from ..cli import build_parser
-        from ..cli.solitons import check_arguments
-        said = io.StringIO()
-        try:
-            with contextlib.redirect_stderr(said):  # argparse's own message goes into ours
-                args = build_parser().parse_args(_argv(member, "unused"))
-        except SystemExit:
-            lines = [ln for ln in said.getvalue().splitlines() if ln.strip()]
-            raise InputError(lines[-1].removeprefix("error: ") if lines else "bad arguments") from None
-        check_arguments(args)
-        return args
+        return line_call(member)
+    except ArgumentError as exc:
+        raise SweepError(f"{_where(member)}: {exc.render(lambda n: NAME_IN_FILE.get(n, n))}") from None
     except AvalancheError as exc:
-        raise SweepError(f"{where}: {exc}") from None
+        raise SweepError(f"{_where(member)}: {exc}") from None
 
 
 def write_result(out: str, result: dict) -> dict:
-    from ..files import write_json
     write_json(os.path.join(out, RESULT), result)
     return result
 
@@ -182,24 +220,17 @@ def run_member(member: dict, out: str) -> dict:
 
 
 def _run(member: dict, out: str) -> dict:
-    from ..runner.output import load_checkpoint, load_front, read_diagnostics
-    from ..runner.simulation import Simulation
-    from ..solver.timestep import State
-
+    """A run member, continued from its checkpoint if it has one (and only reread if it had ended)."""
     cfg = validate(member)
     sim = Simulation(cfg)
-    restart = os.path.exists(os.path.join(out, "checkpoint.npz"))
+    restart = os.path.exists(os.path.join(out, CHECKPOINT))
     if restart and float(load_checkpoint(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12):
-        ck = load_checkpoint(out)  # the run had ended; only its result was lost
-        state = State(times=list(ck["times"]), states=list(ck["states"]), dt_next=float(ck["dt_next"]),
-                      steps=int(ck["steps"]), rejected=int(ck["rejected"]))
-        summary = sim.summary(out, state, float(ck["mass0"]))
-    else:
-        summary = sim.run(out, restart=restart)
-    d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
-    front = load_front(out)
-    return dict(run_quantities(d, front), front_speed=summary["front_speed"], mass_drift=summary["mass_drift"],
-                steps=summary["steps"], nodes=sim.domain.ndof)
+        summary = load_run(out).summary()  # the run had ended; only its result was lost
+    else:  # a member that died before its first checkpoint starts again
+        summary = sim.run(out, restart=restart, overwrite=not restart)
+    record = load_run(out)
+    return dict(run_quantities(record.diagnostics, record.front), front_speed=summary.front_speed,
+                mass_drift=summary.mass_drift, steps=summary.steps, nodes=sim.domain.ndof)
 
 
 def run_quantities(d: dict, front: dict) -> dict:
@@ -207,8 +238,6 @@ def run_quantities(d: dict, front: dict) -> dict:
     in [0.05, 2] (the linear stage), the dominant wavelength and the finger count at the end.
     If the avalanche stops (max A < DEAD_A), ``died_at`` is that time and the front's quantities
     are nan: the rms of a dying front's x0 grows as it breaks up, which is no fingering."""
-    from ..runner.analysis import fit_slope
-
     t, rms = d["t"], d["x0_rms"]
     dead = np.flatnonzero(d["A_max"] < DEAD_A)
     if len(dead):
@@ -224,16 +253,29 @@ def run_quantities(d: dict, front: dict) -> dict:
 
 
 def _command(member: dict, out: str) -> dict:
-    from ..cli import build_parser
-
-    argv = _argv(member, out)
+    """A line member: its ``onedim.tasks`` call, its files as the command writes them, its quantities."""
+    params, kwargs = line_call(member)
     with open(os.path.join(out, "member.json"), "w") as f:
-        json.dump(dict(command="fem-avalanche " + " ".join(argv), **member["varied"]), f, indent=2)
-    args = build_parser().parse_args(argv + ["--force"])
-    args.func(args)
-    with open(os.path.join(out, OUTPUT[member["kind"]])) as f:
-        info = json.load(f)
-    return {k: info.get(k) for k in QUANTITIES[member["kind"]]}
+        arguments = dict(member["base"], **member["fixed"], **member["varied"])
+        json.dump(dict(call=CALLS[member["kind"]], arguments=arguments, **member["varied"]), f, indent=2)
+    kind = member["kind"]
+    if kind == "soliton":
+        rep = tasks.soliton(params, **kwargs)
+        rep.save(out)
+        info = rep.record()
+    elif kind == "stability":
+        rep = tasks.stability(params, **kwargs)
+        rep.save(out)
+        plots.dispersion(rep.result, os.path.join(out, "dispersion.png"))
+        info = rep.record()
+    else:
+        scan = tasks.stability_scan(params, **kwargs)
+        scan.save(out)
+        plots.alpha_scan(scan, os.path.join(out, "scan.png"))
+        if scan.stopped and scan.alpha_c is None:  # the rows are written; the threshold is not found
+            raise StabilityError(f"the scan stopped before q* reached 0: {scan.stopped}")
+        info = scan.record()
+    return {k: info.get(k) for k in QUANTITIES[kind]}
 
 
 def finished(out: str) -> bool:

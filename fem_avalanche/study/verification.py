@@ -37,6 +37,7 @@ import numpy as np
 from ..config.settings import SolverOptions, TimeOptions
 from ..errors import SolveError
 from ..meshing import domain as mesh_mod
+from ..progress import report
 from ..solver.assembly import P1System
 from ..solver.model import Parameters
 from ..solver.timestep import BDF2
@@ -245,8 +246,15 @@ class Study:
         return "\n".join(lines + self.notes)
 
 
+
+def _level(row: dict) -> None:
+    """A study's level is done: one progress event with its row."""
+    keep = ("quantity", "size", "dt", "dofs", "L2_h", "L2_A", "value", "seconds")
+    report("level", "  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                     for k, v in row.items() if k in keep), row=row)
+
 def space_study(kind: str = "structured", levels=(8, 16, 32, 64), params: Parameters | None = None,
-                L: float = 8.0, T: float = 0.5, courant: float = 0.25, progress=None) -> Study:
+                L: float = 8.0, T: float = 0.5, courant: float = 0.25) -> Study:
     """MMS errors at t = T on meshes of size L / n for n in ``levels``, dt = courant * size
     (rounded so that T / dt is an integer: dt then halves exactly with the size)."""
     params = params or Parameters()
@@ -260,14 +268,13 @@ def space_study(kind: str = "structured", levels=(8, 16, 32, 64), params: Parame
         run = solve_mms(ms, dom, T, steps)
         st.rows.append(dict(size=L / n, dofs=dom.ndof, dt=T / steps, **errors(dom, run.u, ms, T),
                             newton=run.newton, residual=run.residual, seconds=run.seconds))
-        if progress:
-            progress(st.rows[-1])
+        _level(st.rows[-1])
     st.add_orders()
     return st
 
 
 def time_study(steps=(4, 8, 16, 32), n: int = 32, kind: str = "structured", params: Parameters | None = None,
-               L: float = 8.0, T: float = 1.0, ref_factor: int = 8, progress=None) -> Study:
+               L: float = 8.0, T: float = 1.0, ref_factor: int = 8) -> Study:
     """MMS with fixed steps T / k on one mesh; errors against the run with ref_factor x more steps."""
     params = params or Parameters()
     ms = manufactured(params, L, walled=kind == "walled")
@@ -284,8 +291,7 @@ def time_study(steps=(4, 8, 16, 32), n: int = 32, kind: str = "structured", para
         st.rows.append(dict(dt=T / k, steps=k, **errors(dom, run.u, None, T, ref=ref.u),
                             exact_L2_h=ex["L2_h"], exact_L2_A=ex["L2_A"],
                             newton=run.newton, residual=run.residual, seconds=run.seconds))
-        if progress:
-            progress(st.rows[-1])
+        _level(st.rows[-1])
     st.add_orders()
     exact = errors(dom, ref.u, ms, T)
     st.notes.append(f"spatial error of this mesh (reference run against h*, A*): L2_h {exact['L2_h']:.3g},"
@@ -315,8 +321,7 @@ def self_rows(quantity: str, sizes, values, extra) -> list[dict]:
     return rows
 
 
-def soliton_speed(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, h0: float = 2.285,
-                  progress=None) -> list[dict]:
+def soliton_speed(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, h0: float = 2.285) -> list[dict]:
     """V of the travelling soliton (deposit h0) on line meshes of spacing ``sizes``."""
     from ..onedim import soliton
 
@@ -328,13 +333,12 @@ def soliton_speed(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, h0
         values.append(s.V)
         extra.append(dict(dofs=len(s.x), newton=len(s.newton_residuals) - 1, residual=s.residual,
                           seconds=time.perf_counter() - start))
-        if progress:
-            progress(dict(quantity="soliton V", size=dx, value=s.V))
+        _level(dict(quantity="soliton V", size=dx, value=s.V))
     return self_rows("soliton V", list(sizes), values, extra)
 
 
 def run_centroid(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, T: float = 5.0,
-                 courant: float = 0.25, Ly: float = 8.0, bend: float = 2.0, progress=None) -> list[dict]:
+                 courant: float = 0.25, Ly: float = 8.0, bend: float = 2.0) -> list[dict]:
     """Centroid X_A = int x A / int A at t = T of a 2D run on a periodic 160 x Ly strip, fixed
     steps dt = courant * size. The start is smooth and the same function on every mesh: the
     soliton on the deposit h0 = 2.285 (line mesh dx = 0.125, cubic spline), its front at x = 130
@@ -359,17 +363,16 @@ def run_centroid(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, T: 
         A = run.u[S.n:]
         values.append(float(S.mass @ (x * A) / (S.mass @ A)))
         extra.append(dict(dofs=dom.ndof, newton=run.newton, residual=run.residual, seconds=run.seconds))
-        if progress:
-            progress(dict(quantity="2D run X_A", size=dx, value=values[-1]))
+        _level(dict(quantity="2D run X_A", size=dx, value=values[-1]))
     return self_rows(f"2D run X_A(t={T:g})", list(sizes), values, extra)
 
 
-def self_study(soliton_sizes=(0.5, 0.25, 0.125), run_sizes=(0.5, 0.25, 0.125), params=None, progress=None) -> Study:
+def self_study(soliton_sizes=(0.5, 0.25, 0.125), run_sizes=(0.5, 0.25, 0.125), params=None) -> Study:
     rows = []
     if soliton_sizes:
-        rows += soliton_speed(soliton_sizes, params, progress=progress)
+        rows += soliton_speed(soliton_sizes, params)
     if run_sizes:
-        rows += run_centroid(run_sizes, params, progress=progress)
+        rows += run_centroid(run_sizes, params)
     st = Study("self-convergence (successive refinements, no exact solution)",
                ["quantity", "size", "dofs", "value", "diff", "order", "richardson", "newton", "seconds"], rows)
     return st

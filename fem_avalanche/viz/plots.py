@@ -67,17 +67,17 @@ def dispersion(res, path: str) -> str:
     return _save(fig, path)
 
 
-def alpha_scan(scan: dict, path: str) -> str:
+def alpha_scan(scan, path: str) -> str:
     """q* against alpha (the paper's Fig. 2 inset)."""
     fig, ax = _pyplot().subplots(figsize=(5, 3.5))
-    a = [r["alpha"] for r in scan["rows"]]
-    ax.plot(a, [r["q_star"] for r in scan["rows"]], "o-", ms=3)
-    if scan["alpha_c"] is not None:
-        ax.axvline(scan["alpha_c"], ls=":", color="0.4", label=f"alpha_c = {scan['alpha_c']:.4g}")
+    a = [r["alpha"] for r in scan.rows]
+    ax.plot(a, [r["q_star"] for r in scan.rows], "o-", ms=3)
+    if scan.alpha_c is not None:
+        ax.axvline(scan.alpha_c, ls=":", color="0.4", label=f"alpha_c = {scan.alpha_c:.4g}")
         ax.legend(fontsize=8)
     ax.set_xlabel("alpha")
     ax.set_ylabel("q*")
-    ax.set_title(f"delta0 = {scan['delta0']:g}, beta = {scan['beta']:g}, phi = {scan['phi']:g}, m = {scan['m']:g}",
+    ax.set_title(f"delta0 = {scan.delta0:g}, beta = {scan.beta:g}, phi = {scan.phi:g}, m = {scan.m:g}",
                  fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

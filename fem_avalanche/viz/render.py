@@ -1,9 +1,10 @@
 """Pictures and offline analysis of a finished (or running) run directory.
 
-* ``analyze_run(run_dir)``: the front analysis (``analysis.FrontAnalysis``) of every saved frame of
+* ``analyze(run_dir)``: the front analysis (``analysis.FrontAnalysis``) of every saved frame of
   fields.pvd, written to ``front_frames.csv`` and ``front_frames.npz``.
 * ``frames(run_dir, times)``: grey-coded h (white = thick) like the paper's Fig. 3, with pyvista
   off-screen, one PNG per requested time (the nearest saved frame); ``animation`` makes a GIF.
+* ``render(run_dir, times)``: those frames and front.png in one call.
 * ``front_plots(run_dir)``: matplotlib plots from front.npz and diagnostics.csv: x0(y) at a few
   times, rms of x0 on a log axis with the fitted exponential rate, and the dominant wavelength
   over time (coarsening).
@@ -11,64 +12,55 @@
 from __future__ import annotations
 
 import os
-import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import loader as config_mod
-from ..errors import InputError
-from ..files import atomic_write, write_csv
-from ..runner.analysis import fit_slope
-from ..runner.output import FRONT, PVD, load_front, read_frame
+from ..errors import ArgumentError
+from ..files import DIAGNOSTICS, FRONT, atomic_write, write_csv
+from ..meshing.adapt import Adapter, base_domain
+from ..meshing.domain import from_settings
+from ..runner.analysis import fit_slope, front_analysis_of
+from ..runner.output import load_front, read_diagnostics, read_frame, read_series
+from ..runner.tasks import load_run
+from . import plots
 
 FRAME_COLUMNS = ["t", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms"]
 
 
-def series(run_dir: str) -> list[tuple[float, str]]:
-    """(t, path) of every frame listed in fields.pvd."""
-    path = os.path.join(run_dir, PVD)
-    if not os.path.exists(path):
-        raise InputError(f"no {PVD} in {run_dir}: not a run directory")
-    try:
-        entries = [(float(d.get("timestep")), os.path.join(run_dir, d.get("file")))
-                   for d in ET.parse(path).getroot().iter("DataSet")]
-    except (ET.ParseError, TypeError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable PVD index ({exc})") from None
-    if not entries:
-        raise InputError(f"{path}: lists no frames")
-    return entries
+
+@dataclass
+class FrontFrames:
+    """The front analysis of every saved frame: ``rows`` (``FRAME_COLUMNS``) and x0[k, j], the
+    leading edge on line y_j in frame k; ``growth_rate``: of the rms of x0, fitted over the second
+    half (nan without growth)."""
+    rows: list[dict]
+    y: np.ndarray
+    x0: np.ndarray
+    growth_rate: float
 
 
-def _run_config(run_dir: str):
-    return config_mod.load(os.path.join(run_dir, "config.toml"))
-
-
-def analyze_run(run_dir: str, threshold: float | None = None, field: str | None = None) -> dict:
-    """Front analysis of each saved frame; writes front_frames.csv and front_frames.npz."""
-    from ..meshing.adapt import Adapter, base_domain
-    from ..meshing.domain import from_settings
-    from ..runner.analysis import FrontAnalysis
-
-    cfg = _run_config(run_dir)
-    a = cfg.analysis
-    h0 = cfg.initial.h0
-    threshold, field = threshold or a.front_threshold, field or a.front_field
-    fa, spacing, lines = None, None, a.lines or None
-    if cfg.adapt.enabled:  # each frame on its own mesh; lines and spacing as in the run
-        adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
-        lines = lines or FrontAnalysis.default_lines(adapter.base)
-        spacing = 0.5 * adapter.dx_fine
-    else:
-        fa = FrontAnalysis(from_settings(cfg.mesh), threshold, field, h0, lines)
+def analyze(run_dir: str, threshold: float | None = None, field: str | None = None) -> FrontFrames:
+    """Front analysis of each saved frame of a run (each on its own mesh if the run adapted it), with
+    the threshold and field of the run's [analysis] unless given; writes front_frames.csv/.npz."""
+    if threshold is not None and not threshold > 0:
+        raise ArgumentError("{threshold} must be > 0, got {v}", "threshold", v=threshold)
+    if field not in (None, "A", "h"):
+        raise ArgumentError("{field} must be 'A' or 'h', got {v!r}", "field", v=field)
+    record = load_run(run_dir)
+    cfg = record.config
+    adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt) if cfg.adapt.enabled else None
+    fa = None if adapter else front_analysis_of(from_settings(cfg.mesh), cfg.analysis, cfg.initial.h0, None,
+                                                threshold, field)
     rows, x0s, nodes = [], [], -1
-    for t, path in series(run_dir):
+    for t, path in record.frames:
         m = read_frame(path)
-        if cfg.adapt.enabled and nodes != len(m.points):
+        if adapter is not None and nodes != len(m.points):  # each frame on its own mesh
             dom = adapter.domain_of(m.points[:, :2].T, m.cells_dict["triangle"].T)
             previous = fa.previous if fa is not None else None
-            fa = FrontAnalysis(dom, threshold, field, h0, lines, spacing)
+            fa = front_analysis_of(dom, cfg.analysis, cfg.initial.h0, adapter, threshold, field)
             fa.previous, nodes = previous, len(m.points)
-        row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], h0)
+        row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], cfg.initial.h0)
         rows.append(dict(t=t, **row))
         x0s.append(x0)
     write_csv(os.path.join(run_dir, "front_frames.csv"), rows, FRAME_COLUMNS)
@@ -77,7 +69,8 @@ def analyze_run(run_dir: str, threshold: float | None = None, field: str | None 
         with open(tmp, "wb") as f:
             np.savez(f, t=np.array([r["t"] for r in rows]), y=fa.y, x0=np.array(x0s))
     atomic_write(os.path.join(run_dir, "front_frames.npz"), write)
-    return dict(rows=rows, y=fa.y, x0=np.array(x0s))
+    rate = fit_slope([r["t"] for r in rows], [r["x0_rms"] for r in rows], log=True, min_points=3)
+    return FrontFrames(rows, fa.y, np.array(x0s), rate)
 
 
 def _nearest(entries, t):
@@ -89,7 +82,7 @@ def frames(run_dir: str, times, out_dir: str | None = None, size=(900, 700)) -> 
     import pyvista as pv
 
     out_dir = out_dir or run_dir
-    entries = series(run_dir)
+    entries = read_series(run_dir)
     lo, hi = _h_range(entries)
     written = []
     for t in times:
@@ -119,7 +112,7 @@ def animation(run_dir: str, path: str | None = None, size=(800, 600), fps: int =
     """A GIF of h over all saved frames."""
     import pyvista as pv
 
-    entries = series(run_dir)
+    entries = read_series(run_dir)
     for _, f in entries:
         read_frame(f)  # every frame whole before the GIF is begun
     lo, hi = _h_range(entries)
@@ -140,13 +133,30 @@ def animation(run_dir: str, path: str | None = None, size=(800, 600), fps: int =
     return path
 
 
-def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> dict:
-    """front.png: x0(y) at a few times, rms(t) (log) with the fitted rate, dominant wavelength vs t."""
-    from ..runner.output import read_diagnostics
-    from ..viz import plots
-
+def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> tuple[str, float]:
+    """front.png: x0(y) at a few times, rms(t) (log) with the fitted rate, dominant wavelength vs t.
+    Returns its path and that rate."""
     fr = load_front(run_dir) if os.path.exists(os.path.join(run_dir, FRONT)) else None
-    d = read_diagnostics(os.path.join(run_dir, "diagnostics.csv"))
+    d = read_diagnostics(os.path.join(run_dir, DIAGNOSTICS))
     rate = fit_slope(d["t"], d["x0_rms"], log=True, min_points=3)
-    path = plots.front_history(fr, d, rate, os.path.join(out_dir or run_dir, "front.png"), curves)
-    return dict(path=path, growth_rate=rate)
+    return plots.front_history(fr, d, rate, os.path.join(out_dir or run_dir, "front.png"), curves), rate
+
+
+@dataclass
+class Rendering:
+    """The pictures ``render`` wrote, and the rms growth rate front.png shows."""
+    paths: list[str]
+    growth_rate: float
+
+
+def render(run_dir: str, times=None, gif: bool = False) -> Rendering:
+    """Pictures of a run: h at the saved frames nearest ``times`` (default: first, middle, last),
+    front.png, and with ``gif`` an animation of every frame (h.gif)."""
+    entries = read_series(run_dir)
+    times = list(times) if times else [entries[0][0], entries[len(entries) // 2][0], entries[-1][0]]
+    written = frames(run_dir, times)
+    path, rate = front_plots(run_dir)
+    written.append(path)
+    if gif:
+        written.append(animation(run_dir))
+    return Rendering(written, rate)

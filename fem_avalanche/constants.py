@@ -1,0 +1,4 @@
+"""Values more than one module starts from."""
+
+H0 = 2.285  # the deposit of the paper's Fig. 3 run (units of grain size)
+LINE_X_MIN = -120.0  # a soliton line's rear end, front at 0, before it is lengthened to fit the tail

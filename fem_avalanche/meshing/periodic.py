@@ -1,0 +1,54 @@
+"""Periodic sides: the nodes of opposite sides matched geometrically, and the DOF map that identifies them."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+
+
+class MeshError(InputError):
+    """A mesh that cannot be used: bad tags, non-matching periodic sides, bad elements."""
+
+
+def edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
+    """One integer per undirected edge (i, j) of a mesh of n nodes: min * n + max."""
+    e = np.sort(np.asarray(edges, dtype=np.int64), axis=1)
+    return e[:, 0] * n + e[:, 1]
+
+
+def periodic_dof_map(p, periodic, bbox, tol, source) -> np.ndarray:
+    """Identify the nodes of opposite sides (matched geometrically), then number the classes."""
+    x0, x1, y0, y1 = bbox
+    n = p.shape[1]
+    pairs = []
+    for axis, lo, hi in (("x", x0, x1), ("y", y0, y1)):
+        if axis not in periodic:
+            continue
+        k = 0 if axis == "x" else 1
+        master = np.flatnonzero(np.abs(p[k] - lo) < tol)
+        slave = np.flatnonzero(np.abs(p[k] - hi) < tol)
+        if len(master) != len(slave):
+            raise MeshError(f"{source}: periodic sides in {axis} do not match:"
+                            f" {len(master)} nodes at {axis}={lo:g}, {len(slave)} at {axis}={hi:g}")
+        other = 1 - k
+        tree = cKDTree(p[other, master][:, None])
+        dist, j = tree.query(p[other, slave][:, None])
+        if len(slave) and (dist.max() > tol or len(np.unique(j)) != len(j)):
+            bad = int(np.argmax(dist))
+            raise MeshError(f"{source}: periodic sides in {axis} do not match: the node at"
+                            f" ({p[0, slave[bad]]:g}, {p[1, slave[bad]]:g}) has no partner on {axis}={lo:g}")
+        pairs.append(np.stack([master[j], slave]))
+    cls = np.arange(n)
+    if pairs:
+        pairs = np.hstack(pairs)
+        while True:  # propagate the smallest index through the pairs (corners need two rounds)
+            m = np.minimum(cls[pairs[0]], cls[pairs[1]])
+            new = cls.copy()
+            np.minimum.at(new, pairs[0], m)
+            np.minimum.at(new, pairs[1], m)
+            new = new[new]
+            if np.array_equal(new, cls):
+                break
+            cls = new
+    return np.unique(cls, return_inverse=True)[1].astype(np.int64)

@@ -1,0 +1,102 @@
+"""The adaptive-mesh component of a run: adapt, transfer, rebuild.
+
+A ``Discretization`` is what a mesh carries: the domain, its ``P1System`` and its ``BDF2``
+stepper, made by a ``build(domain)`` function that the caller owns. ``AdaptiveMesh`` decides when
+the mesh is due (``Adapter.due``) and moves the state, all of its BDF2 history, to a mesh adapted
+to it: the transfer keeps the lumped mass sum_i m_i h_i exactly (``Transfer``), and the inflow
+values (h_in, A_in) are held again. Where the new mesh would change h or A at an old dof by more than
+``transfer_tol`` tolerances of the step's error control, the old size there is kept
+(``Adapter.keep_sizes``) and the mesh made again, ``keep_passes`` times at most.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..meshing.adapt import Adapter
+from ..meshing.domain import Domain
+from ..meshing.transfer import Transfer, dof_sizes, transfer_errors
+from ..solver.assembly import P1System, lumped_mass
+from ..solver.timestep import BDF2, State
+
+KEEP_PASSES = 3  # meshes made again with kept sizes, at most, per adaptation
+ADAPT_COLUMNS = ["t", "step", "nodes_before", "nodes", "transfer_error", "seconds"]
+
+
+@dataclass
+class Discretization:
+    """A mesh and what is built on it."""
+    domain: Domain
+    system: P1System
+    stepper: BDF2
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """One mesh adaptation: a row of adaptations.csv. ``transfer_error``: the largest change of h
+    or A at an old dof, in tolerances (atol + rtol |u|) of the step's error control."""
+    t: float
+    step: int
+    nodes_before: int
+    nodes: int
+    transfer_error: float
+    seconds: float
+
+    def row(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class AdaptiveMesh:
+    """Adapt + transfer + rebuild, for ``TimeLoop`` (and any loop of BDF2 steps).
+
+    ``since`` counts the steps since the last adaptation (a checkpoint keeps it)."""
+
+    def __init__(self, adapter: Adapter, build: Callable[[Domain], Discretization], inflow: tuple[float, float],
+                 transfer_tol: float = 0.0, atol: float = 1.0, rtol: float = 0.0, keep_passes: int | None = None,
+                 check: bool = True):
+        self.adapter, self.build, self.inflow = adapter, build, inflow
+        self.transfer_tol, self.atol, self.rtol = transfer_tol, atol, rtol
+        self.keep_passes = KEEP_PASSES if keep_passes is None else keep_passes
+        self.check = check
+        self.since = 0
+
+    def due(self, disc: Discretization, u: np.ndarray) -> bool:
+        """After an accepted step: whether the mesh should follow the state now."""
+        self.since += 1
+        return self.adapter.due(disc.domain, u, self.since)
+
+    def adapt(self, disc: Discretization, state: State) -> tuple[Discretization, State, Adaptation]:
+        """The state on a mesh adapted to it, the new discretization, and what was done."""
+        start = time.perf_counter()
+        old, S_old = disc.domain, disc.system
+        new = self.adapter.adapted(old, state.u)
+        err = np.zeros(0)
+        for attempt in range(self.keep_passes + 1):
+            # a mesh on trial needs only its mass and inflow dofs: the system is built for the one kept
+            mass, held = lumped_mass(new), new.boundary_dofs("inflow")
+            T = Transfer(old, new)
+            last = self._hold(T(state.u, S_old.mass, mass, held=held), held)
+            if not self.check:
+                break
+            err = transfer_errors(old, new, state.u, last, self.atol, self.rtol)
+            bad = err > self.transfer_tol
+            if not self.transfer_tol or not bad.any() or attempt == self.keep_passes:
+                break
+            self.adapter.keep_sizes(old.dof_coords[:, bad], dof_sizes(old)[bad])
+            new = self.adapter.adapted(old, state.u, again=True)
+        built = self.build(new)
+        states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
+        self.since = 0
+        done = Adaptation(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
+                          transfer_error=float(err.max(initial=0.0)), seconds=time.perf_counter() - start)
+        return built, dataclasses.replace(state, states=states), done
+
+    def _hold(self, u: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """u with the values the stepper holds at the inflow dofs (``BDF2.u_dirichlet``)."""
+        n = len(u) // 2
+        u[held], u[n + held] = self.inflow
+        return u

@@ -1,0 +1,69 @@
+"""The time loop of a run: a stepper, an optional adaptive mesh, and observers.
+
+``TimeLoop(disc, observers, mesh).run(state, times)`` advances the state to each output time
+(k, t_k) of ``times``. After every accepted step each observer's ``step`` is called; then, if
+the mesh is due, it follows the state (``AdaptiveMesh``) and each observer's ``remeshed`` is
+called; at every output time each observer's ``output``. A stop asked for by a signal lands
+after a step (``errors.check_stop``), never inside one; ``latest`` is then the last accepted
+state, whatever stopped the loop.
+"""
+from __future__ import annotations
+
+from typing import Iterable
+
+from ..errors import check_stop
+from ..solver.timestep import State, StepReport
+from .adaptive import Adaptation, AdaptiveMesh, Discretization
+
+
+class Observer:
+    """What watches a ``TimeLoop``; each hook may be left out."""
+
+    def step(self, loop: "TimeLoop", state: State, report: StepReport) -> None:
+        """After an accepted step."""
+
+    def remeshed(self, loop: "TimeLoop", adaptation: Adaptation) -> None:
+        """After the state moved to a new mesh (``loop.disc``)."""
+
+    def output(self, loop: "TimeLoop", k: int, state: State) -> None:
+        """At the output time t_k (state.t == t_k)."""
+
+
+def output_times(interval: float, t_end: float, start: int = 0):
+    """(k, k interval) for k = start, start + 1, ... below t_end, then (k, t_end)."""
+    k = start
+    while k * interval < t_end - 1e-9 * interval:
+        yield k, k * interval
+        k += 1
+    yield k, t_end
+
+
+class TimeLoop:
+    """BDF2 steps through output times, with observers and an optional adaptive mesh."""
+
+    def __init__(self, disc: Discretization, observers: Iterable[Observer] = (), mesh: AdaptiveMesh | None = None):
+        self.disc, self.observers, self.mesh = disc, list(observers), mesh
+        self.latest: State | None = None
+
+    def run(self, state: State, times: Iterable[tuple[int, float]]) -> State:
+        self.latest = state
+        check_stop()  # one noted before this loop began (the previous run of a sweep)
+        for k, t_out in times:
+            while t_out > state.t + 1e-12 * max(1.0, t_out):
+                state = self.disc.stepper.advance(state, t_out, self._after_step)
+                if t_out > state.t + 1e-12 * max(1.0, t_out):  # paused: the mesh is due
+                    self.disc, state, done = self.mesh.adapt(self.disc, state)
+                    self.latest = state
+                    for o in self.observers:
+                        o.remeshed(self, done)
+            for o in self.observers:
+                o.output(self, k, state)
+        return state
+
+    def _after_step(self, state: State, report: StepReport) -> bool:
+        for o in self.observers:
+            o.step(self, state, report)
+        self.latest = state
+        due = self.mesh is not None and self.mesh.due(self.disc, state.u)
+        check_stop()  # the observers' records and the latest state agree
+        return due

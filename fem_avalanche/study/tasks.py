@@ -1,0 +1,118 @@
+"""Studies in one call: ``convergence`` (observed orders) and ``sweep`` (a family on Dask)."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from ..errors import ArgumentError
+from ..files import prepare_out, write_csv
+from ..progress import report
+from ..viz import plots
+from . import ensemble, verification
+from . import sweep as sweep_mod
+from .verification import Study
+
+STUDIES = ("space", "time", "self")
+MESHES = ("structured", "unstructured", "walled")
+LARGEST = {"space": 2048, "time": 100_000}  # cells per side (4 M nodes), or steps
+CONVERGENCE_FILES = ("convergence.csv", "convergence.png")
+MAX_WORKERS = 256  # processes of a LocalCluster (a cluster's own workers: --scheduler)
+SWEEP_FILES = ("summary.csv", "summary.png")
+
+
+def check_convergence(study: str, mesh: str | None = None, levels=None) -> None:
+    if study not in STUDIES:
+        raise ArgumentError("{study} must be one of space, time, self, got {v!r}", "study", v=study)
+    if mesh is not None and mesh not in MESHES:
+        raise ArgumentError("{mesh} must be one of structured, unstructured, walled, got {v!r}", "mesh", v=mesh)
+    if study == "self":
+        if levels or mesh:
+            raise ArgumentError("{levels} and {mesh} apply to a space or time study, not self", "levels", "mesh")
+        return
+    if levels is None:
+        return
+    name = "levels" if study == "space" else "steps"
+    levels = list(levels)
+    if len(levels) < 2 or any(not v > 0 for v in levels) or any(b <= a for a, b in zip(levels, levels[1:])):
+        raise ArgumentError("{" + name + "} needs at least two increasing positive values, got {v}", name, v=levels)
+    if levels[-1] > LARGEST[study]:
+        raise ArgumentError("{" + name + "}: {v} is too large for this study; at most {k}", name, v=levels[-1],
+                            k=LARGEST[study])
+    if study == "space" and (mesh or "structured") == "unstructured":
+        bad = [n for n in levels if n < 8 or n & (n - 1)]
+        if bad:
+            raise ArgumentError("{levels}: on an unstructured mesh, levels must be 8 times a power of 2"
+                                " (8, 16, 32, ...), got {v}", "levels", v=bad)
+
+
+def convergence(study: str, out: str | None = None, mesh: str | None = None, levels=None,
+                overwrite: bool = False) -> Study:
+    """A verification study and its observed orders of convergence.
+
+    Parameters
+    ----------
+    study : "space" (the manufactured solution on meshes of 8, 16, 32, 64 cells per side),
+        "time" (fixed steps 4, 8, 16, 32 to t = 1 on one mesh) or "self" (successive
+        refinements of the soliton's speed and a 2D run's centroid, no exact solution).
+    out : a directory for convergence.csv and convergence.png (none: nothing is written).
+    mesh : space and time: "structured" (periodic, default), "unstructured" (periodic gmsh,
+        refined uniformly) or "walled" (four walls).
+    levels : space: cells per side; time: steps to t = 1.
+
+    Returns
+    -------
+    Study : its ``rows``, ``finest_orders()`` and ``table()``.
+    """
+    check_convergence(study, mesh, levels)
+    if out is not None:
+        prepare_out(out, False, overwrite, CONVERGENCE_FILES)
+    kind = mesh or "structured"
+    if study == "space":
+        st = verification.space_study(kind, **({"levels": list(levels)} if levels else {}))
+    elif study == "time":
+        st = verification.time_study(**({"steps": list(levels)} if levels else {}), kind=kind)
+    else:
+        st = verification.self_study()
+    if out is not None:
+        os.makedirs(out, exist_ok=True)
+        write_csv(os.path.join(out, "convergence.csv"), st.rows, st.columns)
+        plots.convergence(st, os.path.join(out, "convergence.png"))
+    return st
+
+
+@dataclass
+class SweepReport:
+    """A sweep's members: ``rows`` of summary.csv (name, the varied values, status, the extracted
+    quantities, seconds, message); ``failed`` those whose status is not ok."""
+    kind: str
+    varied: list[str]
+    extract: list[str]
+    rows: list[dict]
+
+    @property
+    def failed(self) -> list[dict]:
+        return [r for r in self.rows if r["status"] != "ok"]
+
+
+def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2) -> SweepReport:
+    """Every member of the sweep file ``path`` into ``out``/members/NAME, on Dask: a LocalCluster
+    of ``workers`` processes, or the running scheduler at the address ``scheduler``. Members that
+    ended well before are not run again; the others continue from their checkpoints. Writes
+    summary.csv (after every member) and summary.png. Progress: a ``member`` event per member."""
+    if not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+        raise ArgumentError("{workers} must be an integer in [1, {k}], got {v!r}", "workers", k=MAX_WORKERS,
+                            v=workers)
+    if not isinstance(retries, int) or retries < 0:
+        raise ArgumentError("{retries} must be >= 0, got {v!r}", "retries", v=retries)
+    if not out:
+        raise ArgumentError("{out} must name a directory", "out")
+    spec = sweep_mod.load(path)
+    for member in spec["members"]:  # every member checked before any work is spent
+        sweep_mod.validate(member)
+    os.makedirs(os.path.join(out, ensemble.MEMBERS), exist_ok=True)
+    report("member", f"sweep: {len(spec['members'])} {spec['kind']} members varying {', '.join(spec['varied'])}"
+                     f" on {scheduler or f'a LocalCluster of {workers} processes'}",
+           done=0, running=0, failed=0, total=len(spec["members"]), eta=None)
+    rows = ensemble.run(spec, out, workers=workers, scheduler=scheduler, retries=retries)
+    plots.sweep_summary(rows, spec["varied"], spec["extract"], os.path.join(out, "summary.png"))
+    return SweepReport(spec["kind"], spec["varied"], spec["extract"], rows)
