@@ -3,7 +3,7 @@
     python benchmarks/adapt_cost.py RUN_DIR [--adaptations 3] [--steps 20]
 
 Restores RUN_DIR/checkpoint.npz (a run of ``fem-avalanche run`` with ``[adapt]``), takes
-``--steps`` steps, then ``--adaptations`` times: one adaptation (``Simulation._adapt``) and
+``--steps`` steps, then ``--adaptations`` times: one adaptation (``AdaptiveMesh.adapt``) and
 ``--steps`` more steps. Each row gives the seconds of the adaptation, how many meshes it made
 (more than one where ``adapt.transfer_tol`` made it keep sizes), the nodes and the transfer
 error, and the phases: making meshes (``Adapter.adapted``), building the system and stepper of
@@ -44,27 +44,29 @@ def main():
     a = ap.parse_args()
     cfg = config.load(f"{a.run_dir}/config.toml", overrides=["time.t_end=1e5"])
     sim = Simulation(cfg)
-    _, state, _ = sim.restore(a.run_dir)
+    state = sim.restore(a.run_dir).state
     log = {}
     timed(sim.adapter, "adapted", log)
     timed(sim, "_build", log)
+    mesh, disc = sim.adaptive_mesh(), sim.disc
     digest = hashlib.md5()
     for _ in range(a.steps):
-        state, _ = sim.stepper.step(state, state.dt_next)
+        state, _ = disc.stepper.step(state, state.dt_next)
     print(f"{a.run_dir}: t = {state.t:.4f}, {sim.domain.mesh.p.shape[1]} nodes")
     print("adaptation  seconds  meshes  nodes    transfer_error  making  build  rest")
     total = 0.0
     for k in range(a.adaptations):
         log.clear()
-        state, row = sim._adapt(state)
+        disc, state, done = mesh.adapt(disc, state)
+        row = done.row()
         total += row["seconds"]
         rest = row["seconds"] - log["adapted"] - log["_build"]
         print(f"{k + 1:10d}  {row['seconds']:7.2f}  {log['adapted_calls']:6d}  {row['nodes']:7d}"
               f"  {row['transfer_error']:14.3f}  {log['adapted']:6.2f}  {log['_build']:5.2f}  {rest:4.2f}")
-        digest.update(sim.domain.mesh.t.tobytes())
+        digest.update(disc.domain.mesh.t.tobytes())
         digest.update(np.asarray(state.states).tobytes())
         for _ in range(a.steps):
-            state, _ = sim.stepper.step(state, state.dt_next)
+            state, _ = disc.stepper.step(state, state.dt_next)
     print(f"total {total:.2f} s; digest of meshes and states {digest.hexdigest()}")
 
 

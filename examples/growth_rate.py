@@ -7,20 +7,19 @@ case of docs/stability.md) is extruded on a periodic strip one wavelength 2 pi/q
 perturbed at that wavenumber and run by the 2D solver (growth.measure: lab frame, moving
 window, fixed BDF2 steps). The table compares the fitted rate with lambda(q) from
 stability.py on the line mesh; rate_early / rate_late are the fits on the two halves of the fit
-window (equal when the growth is exponential). About 10-30 minutes per q at dx = 0.5.
+window (equal when the growth is exponential); ``main`` returns the rows. About 10-30 minutes per q at dx = 0.5.
 ``--short`` (the test's mode, seconds): q = 0.15 on a coarse half-strip to t = 4, a smoke test only.
 """
 import argparse
 import csv
 import os
-import sys
 
 from fem_avalanche.onedim import soliton, stability
 from fem_avalanche.solver import model
 from fem_avalanche.study import growth
 
 
-def main(argv=None):
+def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--q", type=float, nargs="+", default=[0.06, 0.08, 0.1, 0.15])
     ap.add_argument("--alpha", type=float, default=0.08)
@@ -67,7 +66,8 @@ def main(argv=None):
         w.writerows(rows)
     os.replace(args.out + ".part", args.out)
     print(f"wrote {args.out}")
+    return rows
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,4 +1,5 @@
 """Every example runs, in its short mode, as a user would start it (so no example rots)."""
+import importlib.util
 import json
 import os
 import subprocess
@@ -7,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+import fem_avalanche as fa
 from fem_avalanche.config import loader as config
 from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import Simulation
@@ -22,27 +24,47 @@ def run_example(script, *args, cwd):
     return proc.stdout
 
 
+def example(script):
+    """An example's module, imported from its file (its ``main(argv)`` returns its numbers)."""
+    spec = importlib.util.spec_from_file_location(script.removesuffix(".py"), os.path.join(EXAMPLES, script))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_script_runs_from_python_and_keeps_the_final_state(tmp_path):
-    out = run_example("script.py", "--short", "--out", str(tmp_path / "run"), cwd=tmp_path)
-    assert "t = 5: front speed" in out
-    d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
-    # the state the script read from memory is the one the run saved: same mass to print precision
-    mass = float(out.split("mass ")[1].split()[0])
-    assert mass == pytest.approx(d["mass"][-1], rel=1e-6)
+    out = str(tmp_path / "run")
+    got = example("script.py").main(["--short", "--out", out])
+    assert got["t"] == 5.0
+    d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
+    # the state the script read from memory is the one the run saved
+    assert got["mass"] == d["mass"][-1] and got["mass_drift"] == d["mass_drift"][-1]
 
 
-def test_fig1_short(tmp_path):
-    out = run_example("fig1.py", "--short", cwd=tmp_path)
-    row = out.strip().splitlines()[-1].split()
-    assert row[:4] == ["0.5", "1.15", "0.025", "62"]
-    assert abs(float(row[5]) / 0.86 - 1) < 0.05  # V within 5% of the paper's 0.86 (docs/solitons.md: -2.5%)
+def test_script_refuses_to_mix_two_runs_in_one_directory(tmp_path):
+    """Run, then run again into the same directory: refused (exit 2, one line) unless --force,
+    which replaces the first run's frames, so fields.pvd lists every VTU file there."""
+    out = str(tmp_path / "run")
+    run_example("script.py", "--short", "--out", out, cwd=tmp_path)
+    proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, "script.py"), "--short", "--out", out],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and "not empty" in proc.stderr and "Traceback" not in proc.stderr
+    example("script.py").main(["--out", out, "--force", "--short"])
+    vtu = sorted(f for f in os.listdir(out) if f.endswith(".vtu"))
+    listed = sorted(os.path.basename(path) for _, path in fa.load_run(out).frames)
+    assert vtu == listed
+
+
+def test_fig1_short():
+    (row,) = example("fig1.py").main(["--short"])
+    assert (row["phi"], row["delta0"], row["alpha"], row["m"]) == (0.5, 1.15, 0.025, 62.0)
+    assert abs(row["V"] / 0.86 - 1) < 0.05  # V within 5% of the paper's 0.86 (docs/solitons.md: -2.5%)
 
 
 def test_growth_rate_short(tmp_path):
-    out = run_example("growth_rate.py", "--short", "--out", str(tmp_path / "g.csv"), cwd=tmp_path)
-    assert (tmp_path / "g.csv").exists() and "wrote" in out
-    rows = np.genfromtxt(tmp_path / "g.csv", delimiter=",", names=True)
-    assert rows["lambda_1d"] < 0 and rows["rate_2d"] < 0  # q = 0.15 lies outside the unstable band
+    (row,) = example("growth_rate.py").main(["--short", "--out", str(tmp_path / "g.csv")])
+    assert (tmp_path / "g.csv").exists()
+    assert row["lambda_1d"] < 0 and row["rate_2d"] < 0  # q = 0.15 lies outside the unstable band
 
 
 @pytest.mark.parametrize("name", ["obstacle", "runout", "converging"])

@@ -151,11 +151,11 @@ def test_q_star_falls_with_alpha_and_vanishes_at_alpha_c():
     """Fig. 2 inset (delta0 = 1.15, m = 102): q* decreases as alpha decreases, and the long-wave
     coefficient of lambda ~ c q^2 changes sign at alpha_c, below which there is no instability."""
     scan = stability.scan_alpha(FIG2, [0.12, 0.08, 0.05, 0.03, 0.02, 0.01], M, np.linspace(0, 0.16, 17), dx=0.5)
-    rows = sorted(scan["rows"], key=lambda r: r["alpha"])
+    rows = sorted(scan.rows, key=lambda r: r["alpha"])
     q = [r["q_star"] for r in rows]
     unstable = [r for r in rows if r["q_star"] > 0]
     assert np.all(np.diff([r["q_star"] for r in unstable]) > 0)
-    assert q[0] == 0.0 and scan["alpha_c"] is not None and rows[0]["alpha"] < scan["alpha_c"] < rows[-1]["alpha"]
+    assert q[0] == 0.0 and scan.alpha_c is not None and rows[0]["alpha"] < scan.alpha_c < rows[-1]["alpha"]
 
 
 def test_a_graded_front_mesh_matches_the_uniform_fine_mesh(default):
