@@ -63,7 +63,7 @@ def test_random_markings_keep_the_mesh_conforming_matched_and_non_obtuse(rng, si
     ad = Adapter(base, AdaptSettings(**ADAPT))
     mesh = base.mesh
     for _ in range(3):
-        mesh = ad._refine(mesh, rng.random(mesh.t.shape[1]) < 0.15)
+        mesh = ad.refine(mesh, rng.random(mesh.t.shape[1]) < 0.15)
         dom = ad.domain_of(mesh.p, mesh.t)  # raises if a seam does not match or a facet lost its tag
         check_mesh(dom, base)
         for tag in ("wall", "inflow", "outflow"):

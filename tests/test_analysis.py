@@ -178,7 +178,7 @@ def test_sampling_along_node_rows_equals_point_location(rng, periodic):
     ad = Adapter(base, AdaptSettings(enabled=True, dx_min=0.5, dx_max=2.0))
     m = base.mesh
     for _ in range(2):
-        m = ad._refine(m, rng.random(m.t.shape[1]) < 0.3)
+        m = ad.refine(m, rng.random(m.t.shape[1]) < 0.3)
     y = np.arange(15) * 2.0
     xs = np.linspace(0.0, LX, 241)[:-1] if periodic == "xy" else np.linspace(0.0, LX, 241)
     fast = row_sampling_matrix(m, y, xs)

@@ -19,7 +19,7 @@ def test_the_bordered_steady_jacobian_is_solved_as_superlu_solves_it(sol):
     phase and mass rows. The interleaved solve agrees with spsolve to round-off."""
     prob = soliton.SolitonProblem(sol.params, sol.x, float(sol.A[np.argmin(np.abs(sol.x))]))
     z = np.concatenate([sol.h, sol.A, [sol.V, sol.h0]])
-    _, J = prob._system(z, sol.m)
+    _, J = prob.system(z, sol.m)
     b = np.random.default_rng(0).standard_normal(J.shape[0])
     x = banded.solve(J, b, prob.N)
     ref = spla.spsolve(J.tocsc(), b)

@@ -93,9 +93,9 @@ def test_amg_gmres_agrees_with_direct_with_one_or_two_sweeps_on_J_AA(newton_syst
         monkeypatch.setattr(la, "SGS_TWO_SWEEPS_RHO", above)
         s = LinearSolver("amg", rtol=1e-10)
         x_a, rep = s.solve(J, b)
-        assert isinstance(s._amg_A, la._SymmetricGaussSeidel)
+        assert isinstance(s.A_preconditioner, la.SymmetricGaussSeidel)
         r = b[J.n:]
-        left[s._amg_A.sweeps] = np.linalg.norm(r - J.AA @ (s._amg_A @ r)) / np.linalg.norm(r)
+        left[s.A_preconditioner.sweeps] = np.linalg.norm(r - J.AA @ (s.A_preconditioner @ r)) / np.linalg.norm(r)
         assert rep.residual <= 1e-9
         assert np.abs(x_a - x_d).max() <= 1e-7 * np.abs(x_d).max()
     assert set(left) == {1, 2} and left[2] < 0.5 * left[1]

@@ -173,7 +173,7 @@ def test_a_one_at_a_time_sweep_is_drawn_member_by_member(tmp_path):
     varied = ["initial.seed", "parameters.phi"]
     rows = [{"initial.seed": s, "parameters.phi": p, "status": "ok", "fingers": f}
             for s, p, f in ((1, 0.5, 2), (2, 0.5, 2), (1, 0.4, 1))]
-    assert plots._member_labels(rows, varied) == ["base", "seed 2", "phi 0.4"]
+    assert plots.member_labels(rows, varied) == ["base", "seed 2", "phi 0.4"]
     path = plots.sweep_summary(rows, varied, ["fingers"], str(tmp_path / "s.png"))
     assert os.path.getsize(path) > 1000
 

@@ -136,18 +136,20 @@ def load(path: str | None, overrides=()) -> Config:
     for name, value in items:
         section, _, key = name.partition(".")
         if section not in SECTIONS or not key:
-            raise ConfigError(f"unknown config section in --set {name}: [{section}]")
+            raise ConfigError(f"unknown config section in the override {name}: [{section}]")
         data.setdefault(section, {})[key] = value
     mesh = data.get("mesh", {})
     if mesh.get("kind") == "file" and isinstance(mesh.get("file"), str) and mesh["file"] \
             and not os.path.isabs(mesh["file"]):
         mesh["file"] = os.path.normpath(os.path.join(base, mesh["file"]))
-    return Config.from_dict(data)
+    cfg = Config.from_dict(data)
+    cfg.mesh.check_file()
+    return cfg
 
 
 def _parse_override(item: str):
     if "=" not in item or "." not in item.split("=", 1)[0]:
-        raise ConfigError(f"--set expects section.key=value, got {item!r}")
+        raise ConfigError(f"an override must be section.key=value, got {item!r}")
     name, raw = item.split("=", 1)
     try:
         value = tomllib.loads(f"v = {raw}")["v"]

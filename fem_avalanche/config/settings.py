@@ -81,11 +81,15 @@ class MeshSettings(_Section):
     periodic: str = doc("", "`kind = \"file\"`: directions (`\"x\"`, `\"y\"`, `\"xy\"`) in which the"
                             " bounding-box sides are identified (nodes matched geometrically)")
 
+    def check_file(self):
+        """A mesh file that is named must exist (checked where a config is read, not when one is made)."""
+        if self.kind == "file":
+            _require(os.path.isfile(self.file), "mesh.file", f"not found: {self.file}")
+
     def check(self):
         _require(self.kind in MESH_KINDS, "mesh.kind", f"must be one of {MESH_KINDS}, got {self.kind!r}")
         if self.kind == "file":
             _require(self.file, "mesh.file", "must name a mesh file when mesh.kind = 'file'")
-            _require(os.path.isfile(self.file), "mesh.file", f"not found: {self.file}")
             return
         for k in ("Lx", "Ly", "dx"):
             _require(getattr(self, k) > 0, f"mesh.{k}", f"must be > 0, got {getattr(self, k)}")

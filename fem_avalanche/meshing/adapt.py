@@ -233,7 +233,7 @@ class Adapter:
                 raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes;"
                                  " raise it, or coarsen adapt.dx_min or the criteria")
             check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
-            mesh = self._refine(mesh, mark)
+            mesh = self.refine(mesh, mark)
         self.core = core
         self.adaptations += 0 if again else 1
         return self.domain_of(mesh.p, mesh.t)
@@ -254,7 +254,7 @@ class Adapter:
     def _tree(self, pts: np.ndarray) -> cKDTree:
         return cKDTree(self._wrap(pts).T, boxsize=self.box)
 
-    def _refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
+    def refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
         """mesh.refined(marked), with the closure across the periodic seams
         (``MeshTri.refined_across``), so that both images of a seam carry the same nodes."""
         if not self.base.periodic:

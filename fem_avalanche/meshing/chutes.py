@@ -82,7 +82,7 @@ def build(name: str, size: float = 1.0, path: str | None = None, **dims) -> mesh
     outer, obstacles = _outline(name, d)
     pts = [p for part in (outer[1:] if outer[0] == "curved" else [outer]) for p in part]
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    mesh_mod.check_size(1.2 * (max(xs) - min(xs)) * (max(ys) - min(ys)) / (0.87 * size**2), "--size")
+    mesh_mod.check_size(1.2 * (max(xs) - min(xs)) * (max(ys) - min(ys)) / (0.87 * size**2), "size")
     with mesh_mod.gmsh_session() as gmsh:
         gmsh.model.add(name)
         g = gmsh.model.geo

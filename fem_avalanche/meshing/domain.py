@@ -22,24 +22,31 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from ..progress import warn
 from .meshtri import MeshTri
-from .periodic import MeshError, edge_keys, periodic_dof_map
+from .periodic import MeshArgumentError, MeshError, edge_keys, periodic_dof_map
 
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")
 BYTES_PER_NODE = 3000  # a run's peak memory per node, measured (docs/performance.md: 1.9-2.8 GB at 800k)
+MAX_NODES = 50_000_000  # the largest mesh made (150 GB at BYTES_PER_NODE): the same bound on every machine
 
 
 def check_size(nodes: float, key: str) -> None:
-    """Refuse, before allocating, a mesh whose run would not fit in this machine's memory."""
+    """Refuse, before allocating, a mesh of more than MAX_NODES nodes (``key``: the argument or
+    config key that sets its size); warn where the run would not fit in this machine's memory."""
+    need = nodes * BYTES_PER_NODE
+    if not nodes <= MAX_NODES:
+        named = key.isidentifier()  # an argument (rendered by the caller), or already a config key
+        raise MeshArgumentError(("{" + key + "}" if named else key) + " gives about {n:.3g} nodes (about {gb:.3g} GB);"
+                                " at most {k:.3g}", *((key,) if named else ()), n=nodes, gb=need / 2**30, k=MAX_NODES)
     try:
         total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):
-        total = 16 * 2**30
-    need = nodes * BYTES_PER_NODE
-    if not need <= 0.8 * total:
-        raise MeshError(f"{key} gives about {nodes:.3g} nodes, which would need about {need / 2**30:.3g} GB;"
-                        f" this machine has {total / 2**30:.3g} GB")
+        return
+    if need > 0.8 * total:
+        warn("mesh", f"about {nodes:.3g} nodes need about {need / 2**30:.3g} GB; this machine has"
+                     f" {total / 2**30:.3g} GB")
 
 
 @dataclass
@@ -120,13 +127,13 @@ def rectangle(Lx: float, Ly: float, dx: float, dy: float | None = None, diagonal
     dy = dx if dy is None else dy
     for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", dx), (dy_key, dy)):
         if not val > 0:
-            raise MeshError(f"mesh.{name} must be > 0, got {val}")
+            raise MeshArgumentError("{" + name + "} must be > 0, got {v}", name, v=val)
     if diagonals not in ("parallel", "checker"):
-        raise MeshError(f"mesh diagonals must be 'parallel' or 'checker', got {diagonals!r}")
-    check_size((Lx / dx + 1) * (Ly / dy + 1), "mesh.dx" if dx <= dy else f"mesh.{dy_key}")
+        raise MeshArgumentError("{diagonals} must be 'parallel' or 'checker', got {v!r}", "diagonals", v=diagonals)
+    check_size((Lx / dx + 1) * (Ly / dy + 1), "dx" if dx <= dy else dy_key)
     for name, L, h in (("dx", Lx, dx), (dy_key, Ly, dy)):
         if h > L:
-            raise MeshError(f"mesh.{name} = {h:g} is larger than the domain ({L:g})")
+            raise MeshArgumentError("{" + name + "} = {h:g} is larger than the domain ({L:g})", name, h=h, L=L)
     nx, ny = max(1, round(Lx / dx)), max(1, round(Ly / dy))
     mesh = MeshTri.init_tensor(np.linspace(0, Lx, nx + 1), np.linspace(0, Ly, ny + 1))
     if diagonals == "checker":
@@ -147,12 +154,13 @@ def gmsh_rectangle(Lx: float, Ly: float, size: float, path: str | None = None, *
     The mesh is written as a .msh file (``path``, or a temporary file) and read back through
     meshio, so generated and user-supplied meshes take the same road.
     """
-    for name, val in (("Lx", Lx), ("Ly", Ly), ("dx", size)):
+    for name, val in (("Lx", Lx), ("Ly", Ly), ("size", size)):
         if not val > 0:
-            raise MeshError(f"mesh.{name} must be > 0, got {val}")
-    check_size(1.2 * Lx * Ly / (0.87 * size**2), "mesh.dx")  # about 1.15 nodes per size^2 from gmsh
+            raise MeshArgumentError("{" + name + "} must be > 0, got {v}", name, v=val)
+    check_size(1.2 * Lx * Ly / (0.87 * size**2), "size")  # about 1.15 nodes per size^2 from gmsh
     if size > min(Lx, Ly):
-        raise MeshError(f"mesh.dx = {size:g} is larger than the domain ({Lx:g} x {Ly:g})")
+        raise MeshArgumentError("{size} = {v:g} is larger than the domain ({Lx:g} x {Ly:g})", "size", v=size, Lx=Lx,
+                                Ly=Ly)
     sides = _sides(sides)
     with gmsh_session() as gmsh:
         gmsh.model.add("rectangle")
@@ -276,13 +284,16 @@ def load(path: str, periodic: str = "") -> Domain:
 # --- internals --------------------------------------------------------------------------------
 
 def from_settings(m) -> Domain:
-    """The domain a ``[mesh]`` section (settings.MeshSettings) describes."""
+    """The domain a ``[mesh]`` section (settings.MeshSettings) describes; errors name its keys."""
     sides = {s: getattr(m, s) for s in SIDES}
-    if m.kind == "rectangle":
-        return rectangle(m.Lx, m.Ly, m.dx, m.dy or None, **sides)
-    if m.kind == "unstructured":
-        return gmsh_rectangle(m.Lx, m.Ly, m.dx, **sides)
-    return load(m.file, periodic=m.periodic)
+    try:
+        if m.kind == "rectangle":
+            return rectangle(m.Lx, m.Ly, m.dx, m.dy or None, **sides)
+        if m.kind == "unstructured":
+            return gmsh_rectangle(m.Lx, m.Ly, m.dx, **sides)
+        return load(m.file, periodic=m.periodic)
+    except MeshArgumentError as exc:
+        raise MeshError(exc.render(lambda name: "mesh." + ("dx" if name == "size" else name))) from None
 
 
 def _sides(sides: dict) -> dict:
@@ -291,10 +302,12 @@ def _sides(sides: dict) -> dict:
         raise MeshError(f"unknown mesh side(s) {sorted(sides)}; expected {SIDES}")
     for s, v in out.items():
         if v not in BOUNDARY_TAGS + ("periodic",):
-            raise MeshError(f"mesh.{s} must be one of {BOUNDARY_TAGS + ('periodic',)}, got {v!r}")
+            raise MeshArgumentError("{" + s + "} must be one of {k}, got {v!r}", s, k=BOUNDARY_TAGS + ("periodic",),
+                                    v=v)
     for a, b in (("left", "right"), ("bottom", "top")):
         if (out[a] == "periodic") != (out[b] == "periodic"):
-            raise MeshError(f"mesh.{a} and mesh.{b} must both be periodic or neither ({out[a]!r}, {out[b]!r})")
+            raise MeshArgumentError("{" + a + "} and {" + b + "} must both be periodic or neither ({va!r}, {vb!r})",
+                                    a, b, va=out[a], vb=out[b])
     return out
 
 

@@ -4,11 +4,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import InputError
+from ..errors import InputError, Named
 
 
 class MeshError(InputError):
     """A mesh that cannot be used: bad tags, non-matching periodic sides, bad elements."""
+
+
+class MeshArgumentError(Named, MeshError):
+    """A bad argument of a mesh function, named (``errors.Named``): ``from_settings`` gives it as
+    the config key (``dx`` -> ``mesh.dx``)."""
 
 
 def edge_keys(edges: np.ndarray, n: int) -> np.ndarray:

@@ -211,7 +211,7 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL) -> Soliton:
             sol = SolitonProblem(sol.params, x, phase).solve(h, A, sol.V, sol.h0, mass=sol.m)
         except SolitonError as exc:
             raise SolitonError(f"lengthening the line to [{x_min:g}, {x_max:g}] at m = {sol.m:.5g} failed ({exc})"
-                               + ("; give --x-min" if x_min < sol.x[0] else "")) from None
+                               + ("; give the line's rear end, x_min" if x_min < sol.x[0] else "")) from None
     return sol
 
 

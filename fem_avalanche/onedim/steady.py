@@ -167,7 +167,7 @@ class SolitonProblem:
         z = np.concatenate([h, A, [V, h0]])
         residuals = []
         for _ in range(max_iter):
-            G, J = self._system(z, mass, constraint=constraint)
+            G, J = self.system(z, mass, constraint=constraint)
             residuals.append(float(np.linalg.norm(G)))
             if not np.isfinite(residuals[-1]):
                 raise SolitonError(f"Newton diverged (residuals {residuals})")
@@ -181,7 +181,7 @@ class SolitonProblem:
                 trial = z.copy()
                 trial[: len(d)] += step * d
                 if trial[:N].min() > 0 and trial[-2] > 0:
-                    Gt, _ = self._system(trial, mass, jacobian=False, constraint=constraint)
+                    Gt, _ = self.system(trial, mass, jacobian=False, constraint=constraint)
                     if np.linalg.norm(Gt) < residuals[-1]:
                         break
                 step *= 0.5
@@ -190,7 +190,7 @@ class SolitonProblem:
                                        f" (residuals {residuals[-5:]})")
             z = trial
             if step == 1.0 and np.abs(d).max() <= 1e-9 * np.abs(z).max():
-                G, _ = self._system(z, mass, jacobian=False, constraint=constraint)
+                G, _ = self.system(z, mass, jacobian=False, constraint=constraint)
                 residuals.append(float(np.linalg.norm(G)))
                 return self._check(Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]),
                                            self.params, residuals[-1], residuals))
@@ -200,7 +200,9 @@ class SolitonProblem:
         """m = row . (h, A, V, h0): the trapped mass is linear in the unknowns."""
         return np.concatenate([self.mass, np.zeros(self.N + 1), [-self.mass.sum()]])
 
-    def _system(self, z, mass, jacobian=True, constraint=None):
+    def system(self, z, mass, jacobian=True, constraint=None):
+        """The bordered Newton system (G, dG/dz) at z = (h, A, V, h0): the steady equations, and
+        the row that fixes the mass (``mass``) or h0 (None), or ``constraint``'s row."""
         N = self.N
         G, J = self.residual_jacobian(z[:N], z[N:2 * N], z[-2], z[-1], jacobian)
         if mass is not None:

@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ArgumentError, InputError
 from ..files import CHECKPOINT, FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
 from ..meshing.domain import Domain
 
@@ -160,8 +160,8 @@ def run_lock(out_dir: str):
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-            raise InputError(f"{out_dir} is in use by another run (pid {other}); wait for it or choose another"
-                             " --out") from None
+            raise ArgumentError("{path} is in use by another run (pid {pid}); wait for it or choose another {out}",
+                                "out", path=out_dir, pid=other) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         _HELD.add(key)

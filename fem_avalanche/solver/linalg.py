@@ -118,13 +118,19 @@ class LinearSolver:
         x[p] = spla.splu(M, permc_spec="MMD_AT_PLUS_A").solve(b[p])
         return x
 
+    @property
+    def A_preconditioner(self):
+        """The preconditioner of the A-block kept for the coming solves (None before the first):
+        ``SymmetricGaussSeidel`` where J_AA is diagonally dominant enough, else a V-cycle."""
+        return self._amg_A
+
     def _hierarchies(self, J: Blocks):
         if self._amg_A is None:
             K = J.AA
             d = K.diagonal()
             rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
             if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): symmetric GS does
-                self._amg_A = _SymmetricGaussSeidel(K, 1 if rho < SGS_TWO_SWEEPS_RHO else 2)
+                self._amg_A = SymmetricGaussSeidel(K, 1 if rho < SGS_TWO_SWEEPS_RHO else 2)
             else:
                 self._amg_A = _rs_cycle(K)
             self._age, self._dt = 0, self._dt_now
@@ -226,7 +232,7 @@ def _rs_cycle(K):
     return ml.aspreconditioner(cycle="V")
 
 
-class _SymmetricGaussSeidel:
+class SymmetricGaussSeidel:
     """``sweeps`` symmetric Gauss-Seidel sweeps from zero: a fixed linear preconditioner."""
 
     def __init__(self, K, sweeps: int = 1):

@@ -140,7 +140,7 @@ def front_history(front: dict | None, diag: dict, rate: float, path: str, curves
     return _save(fig, path, dpi=110)
 
 
-def _member_labels(rows: list[dict], varied: list[str]) -> list[str]:
+def member_labels(rows: list[dict], varied: list[str]) -> list[str]:
     """Each member by the values in which it differs from the first ("base" for the first)."""
     first = rows[0]
     return [", ".join(f"{k.split('.')[-1]} {r[k]:g}" for k in varied if r[k] != first[k]) or "base" for r in rows]
@@ -163,7 +163,7 @@ def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], pa
     def value(r, q):
         return float(r[q]) if r[q] not in ("", None) else np.nan
     x = varied[0]
-    labels = _member_labels(ok, varied) if ok and not grid else []
+    labels = member_labels(ok, varied) if ok and not grid else []
     for ax, q in zip(axes.flat, quantities):
         if not grid:
             ax.plot(range(len(ok)), [value(r, q) for r in ok], "o", ms=4)
