@@ -54,7 +54,7 @@ def test_observed_orders_and_richardson_on_known_sequences():
         V.richardson([0.4, 0.2, 0.05], [1.0, 1.1, 1.2])
 
 
-@pytest.mark.parametrize("kind", V.MESH_KINDS)
+@pytest.mark.parametrize("kind", V.MMS_MESHES)
 def test_space_orders(kind):
     """P1: L2 order 2 and H1 order 1 for h and A on the finest pair, each mesh kind."""
     st = V.space_study(kind, levels=(8, 16, 32, 64))

@@ -12,7 +12,9 @@ from dataclasses import MISSING, dataclass, field, fields
 
 import numpy as np
 
+from ..constants import H0
 from ..errors import ConfigError
+from .fields import FieldError, compile_expression
 
 __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings", "TimeOptions",
            "SolverOptions", "OutputSettings", "AnalysisSettings", "AdaptSettings"]
@@ -127,7 +129,6 @@ class FieldSettings(_Section):
     delta0: str = doc("", "likewise for `parameters.delta0`")
 
     def check(self):
-        from .fields import FieldError, compile_expression
         for f in fields(self):
             text = getattr(self, f.name)
             if text:
@@ -156,7 +157,7 @@ class Initial(_Section):
     """
 
     section = "initial"
-    h0: float = doc(2.285, "deposit thickness")
+    h0: float = doc(H0, "deposit thickness")
     dh: float = doc(2.0, "extra height of the stripe")
     width: float = doc(20.0, "stripe width w")
     x_center: float = doc(20.0, "stripe centre (from the mesh's left end)")

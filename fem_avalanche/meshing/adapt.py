@@ -23,6 +23,7 @@ have changed the fields by more than adapt.transfer_tol (the transfer of states:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -32,7 +33,8 @@ from scipy.spatial import cKDTree
 from ..config.settings import AdaptSettings
 from ..errors import SolveError
 from ..parallel import workers
-from .domain import Domain, MeshError, _make_domain, check_size
+from .domain import Domain, MeshError, _make_domain, check_size, from_settings
+from .geometry import areas, gradients
 from .meshtri import MeshTri
 
 FLUIDIZED = 1e-3  # A above which an element counts as moving
@@ -56,19 +58,12 @@ def square_size(Lx: float, Ly: float, dx_max: float) -> float:
 
 def element_sizes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     """h_T = sqrt(2 |T|): the leg of a right isosceles triangle, about the side of an equilateral one."""
-    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
-    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
-    return np.sqrt(np.abs(det))
+    return np.sqrt(2.0 * areas(p, t))
 
 
 def element_gradients(p: np.ndarray, t: np.ndarray, f: np.ndarray) -> np.ndarray:
     """|grad f| of the P1 field f (nodal values) on each element."""
-    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
-    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
-    fa, fb, fc = f[t[0]], f[t[1]], f[t[2]]
-    gx = ((fb - fa) * (c[1] - a[1]) - (fc - fa) * (b[1] - a[1])) / det
-    gy = ((fc - fa) * (b[0] - a[0]) - (fb - fa) * (c[0] - a[0])) / det
-    return np.hypot(gx, gy)
+    return np.hypot(*gradients(p, t, f))
 
 
 @njit(cache=True)
@@ -97,9 +92,7 @@ def _any_marked(p, t, elements, h, A, A_above, grad_h, grad_A):
 def base_domain(mesh_settings, adapt: AdaptSettings) -> Domain:
     """The base of an adaptive run: the ``[mesh]`` rectangle with square cells of about dx_max
     (``square_size``), gmsh's rectangle at dx_max, or the file's mesh."""
-    import dataclasses
 
-    from .domain import from_settings
 
     m = mesh_settings
     if m.kind == "rectangle":

@@ -19,10 +19,13 @@ import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import meshio
 import numpy as np
 import scipy.sparse as sp
 
+from ..extras import require
 from ..progress import warn
+from .geometry import jacobian
 from .meshtri import MeshTri
 from .periodic import MeshArgumentError, MeshError, edge_keys, periodic_dof_map
 
@@ -198,7 +201,7 @@ def gmsh_session():
     """gmsh, initialized for one mesh. Ctrl-C interrupts it (gmsh's own handler ends the process
     before anything is written); Python's handler is restored afterwards, so a run that follows
     still saves its state on Ctrl-C."""
-    import gmsh
+    gmsh = require("gmsh")
 
     main = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGINT) if main else None
@@ -237,7 +240,6 @@ def load(path: str, periodic: str = "") -> Domain:
 
     ``periodic``: directions ("x", "y", "xy") in which the bounding-box sides are identified.
     """
-    import meshio
 
     if not os.path.isfile(path):
         raise MeshError(f"mesh file not found: {path}")
@@ -332,18 +334,17 @@ def _domain_from_sides(mesh: MeshTri, sides: dict, source: str) -> Domain:
 
 def _oriented_mesh(p: np.ndarray, t: np.ndarray, where: str) -> MeshTri:
     """Check element areas; a uniformly clockwise mesh is accepted, a mixed one is not."""
-    a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
-    area = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    area = 0.5 * jacobian(p.T, t.T)[3]  # signed
     scale = np.median(np.abs(area))
     degenerate = np.abs(area) <= 1e-10 * scale
     if degenerate.any():
         k = int(np.flatnonzero(degenerate)[0])
         raise MeshError(f"{where}: {degenerate.sum()} degenerate triangle(s) (zero area),"
-                        f" first is element {k} at {a[k]}")
+                        f" first is element {k} at {p[t[k, 0]]}")
     if (area < 0).any() and (area > 0).any():
         k = int(np.flatnonzero(area < 0 if (area < 0).sum() < (area > 0).sum() else area > 0)[0])
         raise MeshError(f"{where}: inverted triangle(s) (orientation differs from its neighbours),"
-                        f" first is element {k} at {a[k]}")
+                        f" first is element {k} at {p[t[k, 0]]}")
     return MeshTri(np.ascontiguousarray(p.T, dtype=float), np.ascontiguousarray(t.T))
 
 

@@ -6,6 +6,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..parallel import workers
+from .geometry import barycentric
 
 
 def locate(mesh, pts: np.ndarray):
@@ -66,11 +67,7 @@ def _on_nodes(p: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 def _barycentric(p, t, e, pts):
-    a, b, c = (p[:, t[k, e]] for k in range(3))
-    det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
-    l1 = ((pts[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pts[1] - a[1])) / det
-    l2 = ((b[0] - a[0]) * (pts[1] - a[1]) - (pts[0] - a[0]) * (b[1] - a[1])) / det
-    return np.array([1.0 - l1 - l2, l1, l2])
+    return barycentric(p, t[:, e], pts)
 
 
 def element_of_node(mesh, nodes: np.ndarray) -> np.ndarray:

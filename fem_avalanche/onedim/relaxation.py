@@ -3,11 +3,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config.settings import Parameters
+from ..config.settings import Initial, Parameters, SolverOptions, TimeOptions
+from ..constants import LINE_X_MIN
+from ..meshing.domain import rectangle
+from ..solver.assembly import P1System
+from ..solver.timestep import BDF2, TimeStepError
 from .steady import Soliton, SolitonError
 
 
-def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0, x_max: float = 30.0,
+def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = LINE_X_MIN, x_max: float = 30.0,
           t_relax: float = 60.0, width: float = 20.0, window: float = 2.0, tau: float = 10.0,
           start: Soliton | None = None, upwind: bool = True, log: list | None = None):
     """A first guess by relaxation in the co-moving frame.
@@ -23,10 +27,6 @@ def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = -120.0,
     Returns (x, h, A, V); ``log`` collects (t, x_f, V, m, h behind) per window. Raises
     SolitonError when the avalanche dies, when it leaves the layer behind fluidized (A reaches
     the rear end), or when the front runs out of the domain."""
-    from ..config.settings import Initial, SolverOptions, TimeOptions
-    from ..meshing.domain import rectangle
-    from ..solver.assembly import P1System
-    from ..solver.timestep import BDF2, TimeStepError
 
     dom = rectangle(x_max - x_min, dx, dx, left="outflow", right="inflow")
     S = P1System(dom, params)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config.settings import Parameters
+from ..constants import H0, LINE_X_MIN
 from ..progress import report
 from .arclength import to_mass
 from .relaxation import relax
@@ -20,7 +21,7 @@ __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "fin
            "tail", "ahead", "lengthened", "refine_once", "resolved", "front_band"]
 
 
-def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = -120.0,
+def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = LINE_X_MIN,
                  x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None,
                  dx_front: float | None = None, keep_phase: bool = False, band=None,
                  at_h0: bool = True) -> Soliton:
@@ -215,8 +216,8 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL) -> Soliton:
     return sol
 
 
-def soliton_with_mass(params: Parameters, m: float, h0_guess: float = 2.285, dx: float = 0.25,
-                      x_min: float = -120.0, start: Soliton | None = None,
+def soliton_with_mass(params: Parameters, m: float, h0_guess: float = H0, dx: float = 0.25,
+                      x_min: float = LINE_X_MIN, start: Soliton | None = None,
                       grow: bool = False) -> Soliton:
     """The soliton of trapped mass m: find the one on h0_guess (or take ``start``), then
     follow the family to m by pseudo-arclength continuation (``arclength.to_mass``): this passes
@@ -274,7 +275,7 @@ STALL_REFINEMENTS = 3  # refinements of the start where continuation in m turns 
 
 
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
-          x_min: float | None = -120.0, dx_front: float | None = None) -> Soliton:
+          x_min: float | None = LINE_X_MIN, dx_front: float | None = None) -> Soliton:
     """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that works:
 
     1. directly: relaxation at these parameters at dx = 0.5, refined to ``dx`` (and
@@ -293,7 +294,7 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
     grow = x_min is None
-    x_min = -120.0 if grow else x_min
+    x_min = LINE_X_MIN if grow else x_min
 
     def fit(sol):
         return lengthened(sol) if grow else sol
@@ -316,7 +317,7 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
                + (f", then continuing in m to {m:g}" if m else ""))
         if m is None:
             return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min)), None))
-        sol = fit(find_soliton(params, 2.285, dx=coarse, x_min=x_min, at_h0=False))
+        sol = fit(find_soliton(params, H0, dx=coarse, x_min=x_min, at_h0=False))
         return _to_mass(fit(refined(sol, sol.m)), m, grow)
     except SolitonError as exc:
         errors.append(f"directly: {exc}")
@@ -353,7 +354,7 @@ def _to_mass(sol: Soliton, m: float, grow: bool) -> Soliton:
     raise AssertionError("unreachable")
 
 
-MAX_LINE_NODES = 400_000  # the largest line the automatic resolution refines to
+MAX_REFINED_NODES = 400_000  # the largest line the automatic resolution refines to
 
 
 def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
@@ -362,8 +363,8 @@ def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
     soliton), then, if h0 is what is held, moves to the same h0 on the fine line."""
     d = np.diff(sol.x)
     dx, front = float(np.max(d)), float(np.min(d))
-    if len(sol.x) * 2 > MAX_LINE_NODES:
-        raise SolitonError(f"refining further would exceed {MAX_LINE_NODES} nodes on the line")
+    if len(sol.x) * 2 > MAX_REFINED_NODES:
+        raise SolitonError(f"refining further would exceed {MAX_REFINED_NODES} nodes on the line")
     finer = find_soliton(sol.params, sol.h0, dx=max(0.5 * dx, 1.0 / 16.0), x_min=float(sol.x[0]),
                          x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V), mass=sol.m,
                          dx_front=0.5 * front, keep_phase=True, band=front_band(sol))
@@ -391,7 +392,7 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3) -> tuple[Soliton
             try:
                 levels.append(refine_once(last, fixed_mass))
             except SolitonError as exc:
-                if not fixed_mass or len(last.x) * 2 > MAX_LINE_NODES:
+                if not fixed_mass or len(last.x) * 2 > MAX_REFINED_NODES:
                     raise
                 # Newton from the interpolated profile of a large soliton can stall (at m = 300, Fig. 3
                 # parameters, at the toe ahead of the front); continuation on the finer line does not

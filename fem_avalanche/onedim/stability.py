@@ -31,11 +31,13 @@ from __future__ import annotations
 
 import copy
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.optimize import minimize_scalar
 from skfem import CellBasis, ElementLineP0, ElementLineP1, MeshLine, asm
 from skfem.element.discrete_field import DiscreteField
 
@@ -44,6 +46,7 @@ from ..files import write_csv, write_json
 from ..progress import report, warn
 from ..solver.model import weak_forms
 from . import banded
+from .soliton import continue_parameters, lengthened, reach
 from .steady import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
 
 LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
@@ -164,7 +167,6 @@ class TransverseStability:
 
     def dense_spectrum(self, q: float) -> np.ndarray:
         """All eigenvalues by dense QZ (for checks on small meshes), by real part."""
-        import scipy.linalg as sla
         L, B = self.matrices(q)
         w = sla.eig(L.toarray(), B.toarray(), right=False)
         w = w[np.isfinite(w)]
@@ -186,7 +188,6 @@ class TransverseStability:
 
     def optimum(self, qs, modes: list[Mode]) -> tuple[float, float]:
         """(q*, lambda*): the maximum of Re lambda(q), refined between the grid neighbours."""
-        from scipy.optimize import minimize_scalar
         lam = np.array([m.lam.real for m in modes])
         k = int(np.argmax(lam))
         if k == 0 or k == len(qs) - 1:
@@ -373,9 +374,7 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
     If continuation fails below some alpha, the scan ends there and ``stopped`` says so."""
-    from dataclasses import replace
 
-    from .soliton import continue_parameters, lengthened, reach
 
     rows, sol, stopped = [], None, None
     for alpha in sorted(alphas, reverse=True):  # continuation from large alpha (shock-like, robust) down

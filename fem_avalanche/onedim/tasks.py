@@ -29,7 +29,7 @@ from . import soliton as soliton_mod
 from . import stability as stability_mod
 from .steady import Soliton, SolitonError
 
-MAX_LINE_NODES = 1_000_000  # the largest line an explicit dx may ask for
+MAX_GIVEN_NODES = 1_000_000  # the largest line an explicit dx may ask for
 MAX_Q, MAX_FAMILY = 10_001, 1000  # wavenumbers of a dispersion curve; members of a family or scan
 TRANSLATION_TOL = 1e-6  # |lambda(0)| / max |lambda| that an automatic resolution refines below
 MAX_TRANSLATION_REFINEMENTS = 3
@@ -66,9 +66,9 @@ def check_line(h0=None, m=None, dx=None, dx_front=None, tol=1e-3, x_min=None, br
 
 
 def _check_nodes(dx: float, length: float, name: str) -> None:
-    if length / dx > MAX_LINE_NODES:
+    if length / dx > MAX_GIVEN_NODES:
         raise ArgumentError("{" + name + "} = {v:g} gives {n:.3g} nodes on the line; at most {k}", name, v=dx,
-                            n=length / dx, k=MAX_LINE_NODES)
+                            n=length / dx, k=MAX_GIVEN_NODES)
 
 
 def check_values(values, name: str, largest: int, low: float = 0.0, strict: bool = False) -> np.ndarray:

@@ -11,7 +11,9 @@ straight front has rms 0, a bulging one a growing rms. ``FrontAnalysis`` locates
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from numba import njit
+from scipy.signal import find_peaks
 
 from ..meshing.domain import Domain
 from ..meshing.locate import locate
@@ -88,7 +90,6 @@ class FrontTracker:
 def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
     """Sparse matrix taking nodal values of a P1 field on ``mesh`` to its values at the points
     (2, n) (``locate``). A point outside the mesh is an error, or (``outside="zero"``) gets a zero row."""
-    import scipy.sparse as sp
 
     elem, w = locate(mesh, pts)
     if np.any(elem < 0) and outside == "error":
@@ -105,7 +106,6 @@ def row_sampling_matrix(mesh, y: np.ndarray, xs: np.ndarray):
     across the whole mesh (the node rows of a structured rectangle and of its refinements): a P1
     field is linear along an edge, so sampling is interpolation between the line's consecutive
     nodes, and no point is located. None where some line is not such a chain."""
-    import scipy.sparse as sp
 
     p, t = mesh.p, mesh.t
     x0, x1 = p[0].min(), p[0].max()
@@ -272,7 +272,6 @@ class FrontAnalysis:
     def fingers(self, x0: np.ndarray, prominence: float = 1.0) -> int:
         """Number of tips: maxima of the (periodic in y) x0 standing out by ``prominence``. Lines
         without a front (the front broke there, or a bank) count as its deepest trough."""
-        from scipy.signal import find_peaks
         d = np.where(np.isfinite(x0), x0, np.nanmin(x0))
         n = len(d)
         peaks, _ = find_peaks(np.tile(d, 3), prominence=prominence)

@@ -14,6 +14,7 @@ import os
 import xml.etree.ElementTree as ET
 from xml.sax.saxutils import quoteattr
 
+import meshio
 import numpy as np
 
 from ..errors import ArgumentError, InputError
@@ -31,7 +32,6 @@ class SeriesWriter:
 
     def use(self, domain: Domain) -> None:
         """Write the next frames on this mesh (an adaptive run's mesh changes; the PVD index does not mind)."""
-        import meshio
 
         self.domain, p = domain, domain.mesh.p
         self._mesh = meshio.Mesh(np.vstack([p, np.zeros(p.shape[1])]).T,
@@ -46,7 +46,6 @@ class SeriesWriter:
 
     def write_single(self, path: str, u: np.ndarray, extra: dict | None = None, t: float | None = None) -> None:
         """One VTU of the state u, outside the series unless ``write`` indexes it."""
-        import meshio
 
         n, dof = self.domain.ndof, self.domain.dof
         self._mesh.point_data = {"h": u[:n][dof], "A": u[n:][dof], **(extra or {})}
@@ -86,7 +85,6 @@ class DiagnosticsLog:
 def read_frame(path: str):
     """A VTU frame of a run (meshio.Mesh with point data h and A); an InputError naming the file
     if it is missing or unreadable (meshio exits the interpreter on some corrupt files)."""
-    import meshio
 
     if not os.path.isfile(path):
         raise InputError(f"{path}: missing (listed in the run's fields.pvd)")

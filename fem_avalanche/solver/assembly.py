@@ -14,8 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from skfem import CellBasis, ElementTriP1, FacetBasis, asm
 
 from ..meshing.domain import Domain
+from ..meshing.geometry import areas, jacobian
 from ..parallel import parallel_rows, threads_for
 from .kernels import (
     block_matvec,
@@ -27,7 +29,7 @@ from .kernels import (
     slot_entries,
     transport_blocks,
 )
-from .model import Parameters, mobility, reaction_split
+from .model import CENTROID_RULE, MIDPOINT_RULE, VERTEX_RULE, Parameters, mobility, reaction_split, weak_forms
 
 
 @dataclass
@@ -75,9 +77,7 @@ def lumped_mass(domain: Domain, area: np.ndarray | None = None) -> np.ndarray:
     alone, for a mesh that is only being tried). ``area``: the element areas, if known."""
     p, t = domain.mesh.p, domain.mesh.t
     if area is None:
-        a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
-        (j00, j10), (j01, j11) = b - a, c - a
-        area = 0.5 * np.abs(j00 * j11 - j01 * j10)
+        area = areas(p, t)
     return np.bincount(domain.dof[t].ravel(), np.tile(area / 3.0, 3), minlength=domain.ndof)
 
 
@@ -100,9 +100,7 @@ class P1System:
         # Everything element-wise is stored vertex-major, (..., ne), so that each kernel below
         # works on contiguous length-ne vectors.
         # Element geometry: gradients G[a, i, e] = d phi_a / d x_i on element e, areas.
-        a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
-        (j00, j10), (j01, j11) = b - a, c - a  # columns of the element map's Jacobian
-        det = j00 * j11 - j01 * j10
+        _, (j00, j10), (j01, j11), det = jacobian(p, t)  # columns of the element map's Jacobian
         inv_T = np.array([[j11, -j10], [-j01, j00]]) / det  # (J^-T)[i, j]
         ref = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
         self.G = np.einsum("aj,ije->aie", ref, inv_T)  # (3, 2, ne)
@@ -256,9 +254,7 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
                        fields: dict | None = None):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
     unfolded mesh, then restricted to periodic dofs, ``P^T K P``. Slow; for tests and benchmarks."""
-    from skfem import CellBasis, ElementTriP1, FacetBasis, asm
 
-    from .model import CENTROID_RULE, MIDPOINT_RULE, VERTEX_RULE, weak_forms
 
     forms = weak_forms(params)
     mesh, P, n = domain.mesh, domain.P, domain.ndof
@@ -292,9 +288,7 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
 
 def reference_mass(domain: Domain) -> np.ndarray:
     """Lumped mass: the vertex rule applied to int u v."""
-    from skfem import CellBasis, ElementTriP1, asm
 
-    from .model import VERTEX_RULE, weak_forms
 
     bv = CellBasis(domain.mesh, ElementTriP1(), quadrature=VERTEX_RULE)
     M = asm(weak_forms(Parameters())["mass"], bv)

@@ -22,8 +22,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pyamg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from pyamg.relaxation.relaxation import gauss_seidel
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from ..errors import SolveError
@@ -223,7 +225,6 @@ def _rs_cycle(K):
     the cycle's work: RS operator complexity 2.85) one forward sweep before and one backward
     after, half the sweeps, and still a symmetric cycle for symmetric K. The coarsest level is
     solved by a sparse LU (pyamg's default pseudo-inverse costs an SVD at every build)."""
-    import pyamg
 
     sym = ("gauss_seidel", {"sweep": "symmetric"})
     ml = pyamg.ruge_stuben_solver(K, max_coarse=500, coarse_solver="splu",
@@ -236,7 +237,6 @@ class SymmetricGaussSeidel:
     """``sweeps`` symmetric Gauss-Seidel sweeps from zero: a fixed linear preconditioner."""
 
     def __init__(self, K, sweeps: int = 1):
-        from pyamg.relaxation.relaxation import gauss_seidel
 
         self.K, self.sweeps, self._gs = K, sweeps, gauss_seidel
 

@@ -7,9 +7,11 @@ after every member that ends, so an interrupted sweep loses nothing.
 """
 from __future__ import annotations
 
+import json
 import os
 import time
 
+from ..extras import require
 from ..files import write_csv
 from ..progress import duration, report
 from . import sweep as sweep_mod
@@ -22,7 +24,6 @@ def member_dir(out: str, member: dict) -> str:
 
 
 def _summary_rows(out: str, spec: dict) -> list[dict]:
-    import json
 
     rows = []
     for m in spec["members"]:
@@ -53,7 +54,8 @@ def _progress(done: int, running: int, failed: int, total: int, eta: float | Non
 
 def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2) -> list[dict]:
     """Run every member not yet finished; returns the summary rows."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    distributed = require("dask.distributed")
+    Client, LocalCluster, as_completed = distributed.Client, distributed.LocalCluster, distributed.as_completed
 
     todo = [m for m in spec["members"] if not sweep_mod.finished(member_dir(out, m))]
     _progress(done=len(spec["members"]) - len(todo), running=0, failed=0, total=len(spec["members"]), eta=None)

@@ -29,6 +29,7 @@ import os
 import time
 import tomllib
 
+import numba
 import numpy as np
 
 from ..config import loader as config
@@ -201,7 +202,6 @@ def run_member(member: dict, out: str) -> dict:
     """Run one member into ``out`` (restarting it if it was interrupted); its result dict.
     A failure of the computation is recorded in the result, not raised. A member runs on one
     thread: a worker is one core (more threads per member only contend with the other workers)."""
-    import numba
 
     numba.set_num_threads(1)
     os.makedirs(out, exist_ok=True)

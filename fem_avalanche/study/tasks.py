@@ -13,7 +13,7 @@ from . import sweep as sweep_mod
 from .verification import Study
 
 STUDIES = ("space", "time", "self")
-MESHES = ("structured", "unstructured", "walled")
+MESHES = verification.MMS_MESHES
 LARGEST = {"space": 2048, "time": 100_000}  # cells per side (4 M nodes), or steps
 CONVERGENCE_FILES = ("convergence.csv", "convergence.png")
 MAX_WORKERS = 256  # processes of a LocalCluster (a cluster's own workers: --scheduler)

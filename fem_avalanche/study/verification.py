@@ -33,16 +33,21 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import CubicSpline
+from skfem import CellBasis, ElementTriP1
 
 from ..config.settings import SolverOptions, TimeOptions
+from ..constants import H0, LINE_X_MIN
 from ..errors import SolveError
+from ..extras import require
 from ..meshing import domain as mesh_mod
+from ..onedim import soliton
 from ..progress import report
 from ..solver.assembly import P1System
 from ..solver.model import Parameters
 from ..solver.timestep import BDF2
 
-MESH_KINDS = ("structured", "unstructured", "walled")
+MMS_MESHES = ("structured", "unstructured", "walled")  # the meshes of a convergence study
 
 
 class VerificationError(SolveError):
@@ -70,7 +75,7 @@ class Manufactured:
 
 def manufactured(params: Parameters, L: float = 8.0, walled: bool = False, H0: float | None = None) -> Manufactured:
     """Build h*, A* and derive s_h, s_A with sympy (see the module docstring)."""
-    import sympy as sy
+    sy = require("sympy")
 
     x, y, t = sy.symbols("x y t", real=True)
     k = 2 * sy.pi / L
@@ -141,7 +146,7 @@ def mms_domain(kind: str, L: float, n: int, base: int = 8) -> mesh_mod.Domain:
         return mesh_mod.refined(mesh_mod.gmsh_rectangle(L, L, L / base), times)
     if kind == "walled":
         return mesh_mod.rectangle(L, L, L / n, left="wall", right="wall", bottom="wall", top="wall")
-    raise VerificationError(f"mesh kind must be one of {', '.join(MESH_KINDS)}, got {kind!r}")
+    raise VerificationError(f"mesh kind must be one of {', '.join(MMS_MESHES)}, got {kind!r}")
 
 
 @dataclass
@@ -183,7 +188,6 @@ def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int) -> F
 def errors(dom: mesh_mod.Domain, u: np.ndarray, ms: Manufactured | None, t: float,
            ref: np.ndarray | None = None) -> dict:
     """L2 norm and H1 seminorm of u_h - u (u = h*, A* at t, or the P1 field ``ref``), 4th-order quadrature."""
-    from skfem import CellBasis, ElementTriP1
 
     basis = CellBasis(dom.mesh, ElementTriP1(), intorder=4)
     x, y = np.asarray(basis.global_coordinates())
@@ -321,15 +325,14 @@ def self_rows(quantity: str, sizes, values, extra) -> list[dict]:
     return rows
 
 
-def soliton_speed(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, h0: float = 2.285) -> list[dict]:
+def soliton_speed(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, h0: float = H0) -> list[dict]:
     """V of the travelling soliton (deposit h0) on line meshes of spacing ``sizes``."""
-    from ..onedim import soliton
 
     params = params or Parameters()
     values, extra = [], []
     for dx in sizes:
         start = time.perf_counter()
-        s = soliton.reach(params, h0=h0, dx=dx, x_min=-120.0)
+        s = soliton.reach(params, h0=h0, dx=dx, x_min=LINE_X_MIN)
         values.append(s.V)
         extra.append(dict(dofs=len(s.x), newton=len(s.newton_residuals) - 1, residual=s.residual,
                           seconds=time.perf_counter() - start))
@@ -343,12 +346,10 @@ def run_centroid(sizes=(0.5, 0.25, 0.125), params: Parameters | None = None, T: 
     steps dt = courant * size. The start is smooth and the same function on every mesh: the
     soliton on the deposit h0 = 2.285 (line mesh dx = 0.125, cubic spline), its front at x = 130
     bent by ``bend`` cos(2 pi y / Ly), its tail blended into the deposit over 0 < x < 10."""
-    from scipy.interpolate import CubicSpline
 
-    from ..onedim import soliton
 
     params = params or Parameters()
-    sol = soliton.reach(params, h0=2.285, dx=0.125, x_min=-120.0)
+    sol = soliton.reach(params, h0=H0, dx=0.125, x_min=LINE_X_MIN)
     h_s, A_s = CubicSpline(sol.x, sol.h), CubicSpline(sol.x, sol.A)
     Lx = 160.0
     values, extra = [], []

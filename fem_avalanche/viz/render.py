@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ArgumentError
+from ..extras import require
 from ..files import DIAGNOSTICS, FRONT, atomic_write, write_csv
 from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import from_settings
@@ -79,7 +80,7 @@ def _nearest(entries, t):
 
 def frames(run_dir: str, times, out_dir: str | None = None, size=(900, 700)) -> list[str]:
     """PNG of h (grey, white = large) at the saved frames nearest to ``times``."""
-    import pyvista as pv
+    pv = require("pyvista")
 
     out_dir = out_dir or run_dir
     entries = read_series(run_dir)
@@ -110,7 +111,7 @@ def _h_range(entries):
 
 def animation(run_dir: str, path: str | None = None, size=(800, 600), fps: int = 8) -> str:
     """A GIF of h over all saved frames."""
-    import pyvista as pv
+    pv = require("pyvista")
 
     entries = read_series(run_dir)
     for _, f in entries:
