@@ -122,9 +122,9 @@ def main():
                 t = time.perf_counter()
                 plain_its, _, _ = plain_step(dom, params, stepper, u0, 0.1, max(rel, 1e-8))
                 plain = time.perf_counter() - t
-            its = rep["newton"]
+            its = rep.newton
             print(f"{name:>9} {dom.ndof:>8} {setup:>7.2f} {t_asm:>9.3f} {t_plain:>10.3f} {t_step:>8.2f} {its:>7d}"
-                  f" {t_step / its:>7.3f} {rep['krylov'] / its:>9.1f} {rel:>8.1e} {plain:>10.2f} {plain_its:>9d}"
+                  f" {t_step / its:>7.3f} {rep.krylov / its:>9.1f} {rel:>8.1e} {plain:>10.2f} {plain_its:>9d}"
                   f" {plain / t_step:>6.1f} {peak_gb():>8.2f}", flush=True)
 
 

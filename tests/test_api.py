@@ -83,3 +83,32 @@ def test_lattice_noise_is_the_same_field_on_every_mesh():
     per_dof = fa.Initial(noise=0.1, seed=5, x_center=40.0)
     a, b = field(per_dof, rectangle(96.0, 48.0, 2.0)), field(per_dof, rectangle(96.0, 48.0, 0.5))
     assert max(abs(a[k] - b[k]) for k in a) > 0.05
+
+
+def test_show_progress_prints_a_run_s_steps_from_python(tmp_path):
+    import io
+    import logging
+
+    stream = io.StringIO()
+    handler = fa.show_progress(stream)
+    try:
+        cfg = small_config(mesh=dict(Lx=30.0, Ly=2.0, dx=1.0), initial=dict(x_center=8.0), time=dict(t_end=0.5))
+        summary = fa.Simulation(cfg).run(str(tmp_path))
+    finally:
+        logging.getLogger("fem_avalanche").removeHandler(handler)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("mesh: ")
+    assert sum(line.startswith("t = ") for line in lines) == summary.steps  # one event per step
+
+
+def test_a_missing_optional_package_names_its_extra(monkeypatch, tmp_path, capsys):
+    import sys
+
+    from fem_avalanche.cli import main
+    from fem_avalanche.extras import MissingExtra, require
+
+    monkeypatch.setitem(sys.modules, "gmsh", None)  # import gmsh now raises ImportError
+    with pytest.raises(MissingExtra, match=r'pip install "fem_avalanche\[mesh\]"'):
+        require("gmsh")
+    assert main(["mesh", "straight", "--out", str(tmp_path / "c.msh")]) == 2
+    assert "fem_avalanche[mesh]" in capsys.readouterr().err

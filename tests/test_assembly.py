@@ -102,7 +102,7 @@ def test_fast_step_equals_the_plain_skfem_step():
     stepper = BDF2(P1System(dom, params), TimeOptions(dt_init=dt),
                    SolverOptions(linear="amg", newton_tol=1e-8, direct_max_dofs=1))
     fast, rep = stepper.solve_step(stepper.initial_state(u0), dt)
-    assert rep["krylov"] > rep["newton"]  # GMRES really ran
+    assert rep.krylov > rep.newton  # GMRES really ran
 
     M = sp.diags(np.concatenate([reference_mass(dom)] * 2))
     u = u0.copy()

@@ -49,7 +49,7 @@ def test_newton_converges_quadratically():
     state = st.initial_state(sim.initial(sim.domain))
     state, _ = st.step(state, 0.05)
     _, rep = st.solve_step(state, 0.5)  # a large step: many iterations from a poor guess
-    r = np.array(rep["residuals"])
+    r = np.array(rep.residuals)
     assert len(r) >= 4, r
     above = r[r > 1e-9 * r[0]]  # above round-off
     orders = np.log(above[2:] / above[1:-1]) / np.log(above[1:-1] / above[:-2])
@@ -85,7 +85,7 @@ def test_a_step_of_one_solve_is_newtons_solution_within_newton_tol():
         blind, _ = st.solve_step(dataclasses.replace(state, newton_ratio=0.0), dt)  # theta_1 = 0: one solve
         assert st.weighted_norm(blind - u, u) > cfg.solver.newton_tol
         predicted, rep = st.solve_step(state, dt)
-        assert rep["newton"] > 1 and st.weighted_norm(predicted - u, u) <= cfg.solver.newton_tol
+        assert rep.newton > 1 and st.weighted_norm(predicted - u, u) <= cfg.solver.newton_tol
 
 
 def test_positivity_and_mass_over_the_quickstart(tmp_path):

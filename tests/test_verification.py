@@ -1,4 +1,5 @@
 """Verification: the manufactured sources, and the observed orders of convergence (issue 6)."""
+import dataclasses
 import math
 
 import numpy as np
@@ -23,7 +24,7 @@ def test_sources_satisfy_the_continuous_equations(ms):
     assert np.abs(r_h).max() < 1e-5 * scale_h and np.abs(r_A).max() < 1e-5 * scale_A
     # the check sees an error in a source: the sources of beta = +2 fail it by O(1)
     wrong = V.manufactured(Parameters(beta=2.0), walled=ms.tilt != 0)
-    ms_wrong = V.Manufactured(ms.params, ms.L, ms.tilt, ms.H0, dict(ms.fn, s_A=wrong.s_A))
+    ms_wrong = dataclasses.replace(ms, s_A=wrong.s_A)
     assert np.abs(V.strong_residuals(ms_wrong, x, y, t)[1]).max() > 0.1 * scale_A
 
 

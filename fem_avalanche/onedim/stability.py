@@ -113,9 +113,9 @@ class TransverseStability:
     def transverse(self, q: float):
         """The q-dependent blocks, from the model's forms with d/dy -> i q: (T_h on cells, T_A on nodes)."""
         f = self._forms
-        Th = asm(f["transport_dh"], lift(self._bm, q), lift(self._b0, q), **self._wm)
-        TA = (asm(f["reaction_dA"], lift(self._bv, q), **self._wv)
-              - asm(f["reaction_dA"], lift(self._bv, 0.0), **self._wv))
+        Th = asm(f.transport_dh, lift(self._bm, q), lift(self._b0, q), **self._wm)
+        TA = (asm(f.reaction_dA, lift(self._bv, q), **self._wv)
+              - asm(f.reaction_dA, lift(self._bv, 0.0), **self._wv))
         return Th, TA
 
     def matrices(self, q: float):

@@ -123,7 +123,7 @@ class SolitonProblem:
         self.forms = weak_forms(params)
         self.flux, self.flux_dh, self.flux_dA, adv = _flux_forms(params)
         self.C = asm(adv, self.bv).tocsr()
-        self.mass = np.asarray(asm(self.forms["mass"], self.bv).sum(1)).ravel()
+        self.mass = np.asarray(asm(self.forms.mass, self.bv).sum(1)).ravel()
         self.phase_node = int(np.argmin(np.abs(self.x)))
         self.a_phase = a_phase
         self.ahead = N - 1  # A = 0 held here
@@ -134,15 +134,15 @@ class SolitonProblem:
         wm = dict(h=bm.interpolate(h), A=bm.interpolate(A))
         wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
         Gh = V * self.mass * (h - h0) - asm(self.flux, bm, **wm)
-        GA = asm(f["reaction_A"], bv, **wv) - V * (self.C @ A)
+        GA = asm(f.reaction_A, bv, **wv) - V * (self.C @ A)
         GA[self.ahead] = A[self.ahead]
         G = np.concatenate([Gh, GA, [A[self.phase_node] - self.a_phase]])
         if not jacobian:
             return G, None
         hh = sp.diags(V * self.mass) - asm(self.flux_dh, bm, **wm)
         hA = -asm(self.flux_dA, bm, **wm)
-        Ah = asm(f["reaction_dh"], bv, **wv).tolil()
-        AA = (asm(f["reaction_dA"], bv, **wv) - V * self.C).tolil()
+        Ah = asm(f.reaction_dh, bv, **wv).tolil()
+        AA = (asm(f.reaction_dA, bv, **wv) - V * self.C).tolil()
         Ah[self.ahead, :] = 0.0
         AA[self.ahead, :] = 0.0
         AA[self.ahead, self.ahead] = 1.0

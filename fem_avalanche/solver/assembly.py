@@ -265,23 +265,23 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
     wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
     for name, values in (fields or {}).items():  # P1 fields: at the centroid, their mean
         wc[name], wv[name] = bc.interpolate(P @ values), bv.interpolate(P @ values)
-    Fh = asm(forms["transport"], bc, **wc)
-    FA = asm(forms["reaction_A"], bv, **wv)
+    Fh = asm(forms.transport, bc, **wc)
+    FA = asm(forms.reaction_A, bv, **wv)
     out = domain.boundaries.get("outflow", [])
     if len(out):
         bf = FacetBasis(mesh, ElementTriP1(), facets=out, quadrature=MIDPOINT_RULE)
         wf = dict(h=bf.interpolate(h), A=bf.interpolate(A))
-        Fh = Fh + asm(forms["outflow"], bf, **wf)
+        Fh = Fh + asm(forms.outflow, bf, **wf)
     F = np.concatenate([P.T @ Fh, P.T @ FA])
     if not jacobian:
         return F, None
-    hh = asm(forms["transport_dh"], bc, **wc)
-    hA = asm(forms["transport_dA"], bc, **wc)
+    hh = asm(forms.transport_dh, bc, **wc)
+    hA = asm(forms.transport_dA, bc, **wc)
     if len(out):
-        hh = hh + asm(forms["outflow_dh"], bf, **wf)
-        hA = hA + asm(forms["outflow_dA"], bf, **wf)
-    Ah = asm(forms["reaction_dh"], bv, **wv)
-    AA = asm(forms["reaction_dA"], bv, **wv)
+        hh = hh + asm(forms.outflow_dh, bf, **wf)
+        hA = hA + asm(forms.outflow_dA, bf, **wf)
+    Ah = asm(forms.reaction_dh, bv, **wv)
+    AA = asm(forms.reaction_dA, bv, **wv)
     r = lambda K: (P.T @ K @ P).tocsr()
     return F, Blocks(r(hh), r(hA), r(Ah), r(AA))
 
@@ -291,5 +291,5 @@ def reference_mass(domain: Domain) -> np.ndarray:
 
 
     bv = CellBasis(domain.mesh, ElementTriP1(), quadrature=VERTEX_RULE)
-    M = asm(weak_forms(Parameters())["mass"], bv)
+    M = asm(weak_forms(Parameters()).mass, bv)
     return np.asarray((domain.P.T @ M @ domain.P).sum(1)).ravel()

@@ -25,6 +25,7 @@ M-matrix, so A stays non-negative and the static deposit (A = 0) stays exactly s
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from skfem import BilinearForm, LinearForm
@@ -71,7 +72,24 @@ def reaction(A, h, hx, p: Parameters, delta0=None):
 # --- weak forms (scikit-fem). These are the definition of the discretization; the fast P1
 # kernels in assembly.py compute the same integrals and are tested against these.
 
-def weak_forms(p: Parameters):
+@dataclass(frozen=True)
+class WeakForms:
+    """The residual F = (F_h, F_A) and its Jacobian blocks as scikit-fem forms: ``transport``
+    (F_h's interior part) and its derivatives in h and A, ``outflow`` (the boundary flux of an
+    outflow facet) and its derivatives, ``reaction_A`` (F_A) and its derivatives, ``mass``."""
+    transport: LinearForm
+    transport_dh: BilinearForm
+    transport_dA: BilinearForm
+    outflow: LinearForm
+    outflow_dh: BilinearForm
+    outflow_dA: BilinearForm
+    reaction_A: LinearForm
+    reaction_dA: BilinearForm
+    reaction_dh: BilinearForm
+    mass: BilinearForm
+
+
+def weak_forms(p: Parameters) -> WeakForms:
     """Weak forms of F and of its Jacobian blocks dF/du, as scikit-fem forms.
 
     Fields passed as ``h``, ``A`` (DiscreteFields of the current state), and optionally ``phi``
@@ -131,10 +149,9 @@ def weak_forms(p: Parameters):
     def mass(u, v, w):
         return u * v
 
-    return dict(transport=transport, transport_dh=transport_dh, transport_dA=transport_dA,
-                outflow=outflow, outflow_dh=outflow_dh, outflow_dA=outflow_dA,
-                reaction_A=reaction_A, reaction_dA=reaction_dA, reaction_dh=reaction_dh,
-                mass=mass)
+    return WeakForms(transport=transport, transport_dh=transport_dh, transport_dA=transport_dA,
+                     outflow=outflow, outflow_dh=outflow_dh, outflow_dA=outflow_dA,
+                     reaction_A=reaction_A, reaction_dA=reaction_dA, reaction_dh=reaction_dh, mass=mass)
 
 
 # Reference-triangle quadrature rules (points (2, nq), weights (nq,)); the area is 1/2.

@@ -30,6 +30,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -59,6 +60,22 @@ class NewtonError(SolveError):
 
 class TimeStepError(SolveError):
     """The step size fell below dt_min: the run cannot continue (the last good state is kept)."""
+
+
+@dataclass(frozen=True)
+class NewtonReport:
+    """One Newton solve: iterations, GMRES iterations, the residual norms (the first is the
+    predictor's), and theta, the contraction of the second iteration (None where not measured)."""
+    newton: int
+    krylov: int
+    residuals: list
+    ratio: float | None = None
+
+
+class NewtonSolve(NamedTuple):
+    """``solve_step``'s result: the new state u and how Newton got there."""
+    u: np.ndarray
+    report: NewtonReport
 
 
 @dataclass
@@ -192,10 +209,10 @@ class BDF2:
         new = State(times=(state.times + [state.t + dt])[-3:], states=(state.states + [u])[-3:],
                     dt_next=dt_next, steps=state.steps + 1, rejected=state.rejected + rejected,
                     error=float(err) if np.isfinite(err) and err > 0 else state.error,
-                    newton_ratio=rep.get("ratio", state.newton_ratio),
-                    ratio_age=0 if "ratio" in rep else state.ratio_age + 1)
-        report = StepReport(t=new.t, dt=dt, newton_iterations=rep["newton"], krylov_iterations=rep["krylov"],
-                            residuals=rep["residuals"], error=float(err), rejected=rejected,
+                    newton_ratio=state.newton_ratio if rep.ratio is None else rep.ratio,
+                    ratio_age=0 if rep.ratio is not None else state.ratio_age + 1)
+        report = StepReport(t=new.t, dt=dt, newton_iterations=rep.newton, krylov_iterations=rep.krylov,
+                            residuals=rep.residuals, error=float(err), rejected=rejected,
                             A_min_raw=a_min, seconds=time.perf_counter() - start)
         return new, report
 
@@ -255,8 +272,8 @@ class BDF2:
                 B.AA.data[S.diag[S.dirichlet]] = 1.0
         return R, B
 
-    def solve_step(self, state: State, dt: float):
-        """Newton for one step of size dt (no error control): (u, counts and residuals)."""
+    def solve_step(self, state: State, dt: float) -> NewtonSolve:
+        """Newton for one step of size dt (no error control)."""
         S, opts = self.system, self.solver
         a0, hist = self.history(state, dt)
         u = self._predictor(state, dt)
@@ -267,7 +284,7 @@ class BDF2:
         self.linear.new_step(dt)
         R, J = self.residual(u, hist, a0, dt, True)
         residuals = [float(np.linalg.norm(R))]
-        krylov, previous, eta, ratio = 0, None, opts.krylov_forcing, {}
+        krylov, previous, eta, ratio = 0, None, opts.krylov_forcing, None
         for it in range(1, opts.newton_max_iter + 1):
             if it > 1:  # Eisenstat-Walker (choice 2): as tight as the residual's own decrease needs
                 eta = min(opts.krylov_forcing, max(0.9 * (residuals[-1] / residuals[-2]) ** 2, 0.9 * eta**2))
@@ -303,12 +320,12 @@ class BDF2:
                 if s < 1.0 / 64.0:
                     raise NewtonError(f"Newton line search failed at iteration {it} (residual {rnorm:.3e})")
             if it == 2 and previous and s == 1.0 and residuals[1] > 0:
-                ratio = dict(ratio=theta * residuals[0] / residuals[1])
+                ratio = theta * residuals[0] / residuals[1]
             u, R, J = trial, R_t, J_t
             previous = w if s == 1.0 else None
             residuals.append(r_t)
             if converged:
-                return u, dict(newton=it, krylov=krylov, residuals=residuals, **ratio)
+                return NewtonSolve(u, NewtonReport(it, krylov, residuals, ratio))
         raise NewtonError(f"Newton did not converge in {opts.newton_max_iter} iterations; residuals {residuals}")
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -58,19 +59,20 @@ class VerificationError(SolveError):
 
 @dataclass
 class Manufactured:
-    """h*, A*, their gradients and the sources, as numpy functions of (x, y, t)."""
+    """h*, A*, their gradients and the sources s_h, s_A, as numpy functions f(x, y, t)."""
 
     params: Parameters
     L: float
     tilt: float
     H0: float
-    fn: dict = field(repr=False)  # name -> f(x, y, t)
-
-    def __getattr__(self, name):
-        fn = self.__dict__.get("fn", {})
-        if name in fn:
-            return fn[name]
-        raise AttributeError(name)
+    h: Callable = field(repr=False)
+    A: Callable = field(repr=False)
+    h_x: Callable = field(repr=False)
+    h_y: Callable = field(repr=False)
+    A_x: Callable = field(repr=False)
+    A_y: Callable = field(repr=False)
+    s_h: Callable = field(repr=False)
+    s_A: Callable = field(repr=False)
 
 
 def manufactured(params: Parameters, L: float = 8.0, walled: bool = False, H0: float | None = None) -> Manufactured:
@@ -99,7 +101,7 @@ def manufactured(params: Parameters, L: float = 8.0, walled: bool = False, H0: f
         g = sy.lambdify((x, y, t), e, "numpy")
         # constants lambdify to scalars; broadcast so every function returns an array of x's shape
         fn[name] = (lambda g: lambda X, Y, T: np.broadcast_to(g(X, Y, T), np.shape(X)).astype(float))(g)
-    return Manufactured(params=params, L=L, tilt=tilt, H0=H0, fn=fn)
+    return Manufactured(params=params, L=L, tilt=tilt, H0=H0, **fn)
 
 
 def strong_residuals(ms: Manufactured, x, y, t, eps: float = 1e-3):
