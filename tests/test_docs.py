@@ -41,3 +41,23 @@ def test_readme_is_short_and_its_links_resolve():
 def test_ruff_passes():
     proc = subprocess.run(["ruff", "check", "--quiet", ROOT], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-3000:]
+
+
+def test_python_in_the_docs_compiles_and_names_the_public_api():
+    """Every Python block of the README and the guides compiles, and every ``fa.NAME`` it uses is
+    public (in ``fem_avalanche.__all__``): the docs show the API that exists."""
+    import fem_avalanche as fa
+
+    pages = ["README.md", "docs/user-guide.md", "docs/architecture.md", "docs/solitons.md"]
+    blocks = 0
+    for page in pages:
+        with open(os.path.join(ROOT, page)) as f:
+            text = f.read()
+        for code in re.findall(r"```python\n(.*?)```", text, re.S):
+            compile(code, page, "exec")
+            blocks += 1
+            missing = {n for n in re.findall(r"\bfa\.(\w+)", code)} - set(fa.__all__)
+            assert not missing, (page, missing)
+            for line in re.findall(r"^(?:from fem_avalanche\S* import .*|import fem_avalanche.*)$", code, re.M):
+                exec(line, {})  # the modules and names a block imports exist
+    assert blocks >= 5
