@@ -157,3 +157,30 @@ for dx, varying in ((1.0, False), (0.2, False), (0.2, True)):  # 2304 and 57 600
     assert proc.returncode == 0, proc.stderr[-2000:]
     # one mesh on each side of the threshold; the large one's J x took the threaded kernel
     assert proc.stdout.split() == ["False", "False", "True", "True", "True", "True"]
+
+
+def test_threads_for_changes_only_the_calling_thread_and_restores_it():
+    """numba's thread count is per calling thread: ``parallel.threads_for`` on one thread (a small
+    mesh: one thread) leaves another thread's count as it is, and restores its own on the way out.
+    In a subprocess with two numba threads (a test worker has one)."""
+    import subprocess
+    import sys
+
+    code = """
+import threading, numba
+from fem_avalanche import parallel
+seen = {}
+inside, go = threading.Event(), threading.Event()
+def small():
+    with parallel.threads_for(10):
+        seen["inside"] = numba.get_num_threads()
+        inside.set(); go.wait()
+    seen["after"] = numba.get_num_threads()
+t = threading.Thread(target=small); t.start(); inside.wait()
+seen["other"] = numba.get_num_threads(); go.set(); t.join()
+print(seen["inside"], seen["other"], seen["after"])
+"""
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["1", "2", "2"]

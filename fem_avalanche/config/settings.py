@@ -243,6 +243,11 @@ class TimeOptions(_Section):
     adaptive: bool = doc(True, "false: fixed steps of `dt_init` (for time-convergence studies)")
     max_growth: float = doc(2.0, "largest step ratio (BDF2 needs < 1 + sqrt 2)")
 
+    @classmethod
+    def fixed(cls, dt: float, t_end: float) -> "TimeOptions":
+        """Equal steps dt to t_end, no error control (convergence studies, growth rates)."""
+        return cls(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False)
+
     def check(self):
         _require(self.t_end > 0, "time.t_end", f"must be > 0, got {self.t_end}")
         for k in ("dt_init", "dt_min", "dt_max", "rtol", "atol"):

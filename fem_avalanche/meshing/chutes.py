@@ -67,7 +67,8 @@ def _outline(name: str, d: dict):
 
 
 def build(name: str, size: float = 1.0, path: str | None = None, **dims) -> mesh_mod.Domain:
-    """Mesh the chute ``name`` with element size ``size`` (dims override CHUTES[name])."""
+    """Mesh the chute ``name`` with element size ``size`` (dims override CHUTES[name]). One gmsh
+    session from outline to file (long on purpose: gmsh's calls in the order gmsh needs them)."""
     if name not in CHUTES:
         raise MeshError(f"unknown chute {name!r}; available: {', '.join(CHUTES)}")
     unknown = set(dims) - set(CHUTES[name])
@@ -166,9 +167,19 @@ def load(path: str, name: str | None = None) -> mesh_mod.Domain:
 
 
 def mesh(name: str, out: str, size: float = 1.0, overwrite: bool = False, **dims) -> mesh_mod.Domain:
-    """Mesh the chute ``name`` (``CHUTES``) with element size ``size`` into the gmsh file ``out``
-    (.msh); ``dims`` change its dimensions (e.g. L=200, r=8). An existing file is replaced only
-    with ``overwrite``, and only once the new mesh is made."""
+    """Mesh a chute into a gmsh file.
+
+    Parameters
+    ----------
+    name : one of ``CHUTES``: straight, converging, cylinder, wedge, curved.
+    out : the .msh file; an existing one is replaced only with ``overwrite``, once the mesh is made.
+    size : the element size (refined to size/3 near obstacles).
+    dims : dimensions that differ from ``CHUTES[name]`` (e.g. L=200, r=8).
+
+    Returns
+    -------
+    Domain : the mesh, with its inflow, outflow and wall tags.
+    """
     if name not in CHUTES:
         raise ArgumentError("unknown chute {name} = {v!r}; available: {k}", "name", v=name, k=", ".join(CHUTES))
     if not out.endswith(".msh"):

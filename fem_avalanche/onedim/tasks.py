@@ -291,7 +291,18 @@ class FamilyReport:
 
 
 def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25) -> FamilyReport:
-    """The soliton family on the deposits ``h0s``, continued in h0 from the one found nearest their middle."""
+    """The soliton family on the deposits ``h0s``, continued in h0 from the one found nearest their middle.
+
+    Parameters
+    ----------
+    params : the model's parameters (default: the Fig. 3 ones).
+    h0s : the deposits (at most MAX_FAMILY, each > 0).
+    dx : the line spacing, the same for every member.
+
+    Returns
+    -------
+    FamilyReport : the solitons found (``missing``: the h0 where none was), with dV/dm.
+    """
     params = params or Parameters()
     values = check_values(h0s, "h0s", MAX_FAMILY, strict=True)
     check_line(dx=dx)
@@ -313,7 +324,20 @@ def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25) -
 def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0, qs=DEFAULT_SCAN_QS,
                    dx: float | None = None, x_min: float | None = None,
                    dx_front: float | None = None) -> stability_mod.AlphaScan:
-    """q*(alpha) and lambda*(alpha) at fixed trapped mass m, and alpha_c (``stability.scan_alpha``)."""
+    """q*(alpha) and lambda*(alpha) at fixed trapped mass m, and alpha_c (``stability.scan_alpha``).
+
+    Parameters
+    ----------
+    params : the other parameters (delta0, beta, phi; default: the Fig. 3 ones).
+    alphas : the alphas, continued from the largest down (at most MAX_FAMILY, each > 0).
+    m : the trapped mass, held fixed.
+    qs : the wavenumbers of each lambda(q).
+    dx, x_min, dx_front : the line, as in ``soliton`` (dx default 0.25).
+
+    Returns
+    -------
+    AlphaScan : a row per alpha reached, alpha_c (numerical and reduced), why it stopped early.
+    """
     params = params or Parameters()
     alphas = check_values(alphas, "alphas", MAX_FAMILY, strict=True)
     qs = check_values(qs, "qs", MAX_Q)

@@ -75,7 +75,16 @@ class RunRecord:
 
 
 def load_run(run_dir: str) -> RunRecord:
-    """Read a run directory (finished, stopped or running)."""
+    """Read a run directory (finished, stopped or running).
+
+    Parameters
+    ----------
+    run_dir : a directory a run wrote (config.toml, diagnostics.csv, fields.pvd).
+
+    Returns
+    -------
+    RunRecord : its config, frames, diagnostics and front as arrays; ``summary()``.
+    """
     if not os.path.isdir(run_dir):
         raise InputError(f"no run directory {run_dir}")
     for name in (CONFIG, DIAGNOSTICS, PVD):

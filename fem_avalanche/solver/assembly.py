@@ -86,7 +86,9 @@ class P1System:
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
                  frame_diffusion: float = 0.0, fields: dict | None = None):
-        """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py)."""
+        """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
+        Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
+        the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
         # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected

@@ -94,7 +94,8 @@ def weak_forms(p: Parameters) -> WeakForms:
 
     Fields passed as ``h``, ``A`` (DiscreteFields of the current state), and optionally ``phi``
     and ``delta0`` (a varying inclination; else the constants of p). Use the centroid rule for
-    ``transport*`` and the vertex rule for ``reaction*``/``diffusion_A``/``mass``.
+    ``transport*`` and the vertex rule for ``reaction*``/``diffusion_A``/``mass``. Long on purpose:
+    ten small forms that read like the equations, side by side.
     """
     phi = lambda w: w["phi"] if "phi" in w else p.phi
     d0 = lambda w: w["delta0"] if "delta0" in w else None

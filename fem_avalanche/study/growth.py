@@ -144,35 +144,21 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             raise GrowthError(f"{name} must be > 0, got {val}")
     if half and diagonals != "checker":
         raise GrowthError(f"the walled half-strip needs the checkerboard mesh, got diagonals={diagonals!r}")
-    Ly = 2 * np.pi / q
-    ny = max(2, 2 * round(Ly / (dx if dy is None else dy) / 2))  # even: the checkerboard's period
-    dy = Ly / ny
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
-    nx = round((x_max - x_min) / dx)
-    walls = dict(bottom="wall", top="wall") if half else {}
-    dom = rectangle(nx * dx, Ly / 2 if half else Ly, dx, dy, diagonals=diagonals, left="outflow",
-                    right="inflow", **walls)
+    dom, nx, ny, dy = _strip(q, dx, dy, x_max - x_min, half, diagonals)
     S = P1System(dom, sol.params)
     n = S.n
     x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
     u0 = _initial(sol, q, start, shift, x, y)
     u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
-    stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False), SolverOptions(linear=solver),
+    stepper = BDF2(S, TimeOptions.fixed(dt, t_end), SolverOptions(linear=solver),
                    u_dirichlet=u_D)
 
     window = MovingWindow(dom, dx, dy, u_D)
-    # x0_hat(q) = (2/ny) sum_j x0_j exp(-i q y_j) over the ny rows of a period; on the
-    # half-strip, for x0 even in y, the same sum is (4/ny) sum_j w_j x0_j cos(q y_j) over its
-    # ny/2 + 1 rows, with weight 1/2 on the two wall rows.
     rows = np.arange(ny // 2 + 1 if half else ny) * dy
     tracker = FrontTracker(dom, S.mass, strips=len(rows))
-    if half:
-        w = np.ones(len(rows))
-        w[[0, -1]] = 0.5
-        proj = (4.0 / ny) * w * np.cos(q * rows) + 0j
-    else:
-        proj = np.exp(-1j * q * rows) * (2.0 / ny)
+    proj = _projection(q, rows, ny, half)
     state = stepper.initial_state(u0)
     home = float(np.mean(tracker.positions(u0[n:])))
     newton = 0
@@ -208,6 +194,30 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
                              seconds=time.perf_counter() - t0)
 
 
+def _strip(q: float, dx: float, dy: float | None, length: float, half: bool, diagonals: str):
+    """The strip of one wavelength 2 pi/q (half of it between walls, if ``half``) and ``length``
+    downhill, outflow at x = 0 and inflow at its end: (domain, nx, ny, dy), ny even."""
+    Ly = 2 * np.pi / q
+    ny = max(2, 2 * round(Ly / (dx if dy is None else dy) / 2))  # even: the checkerboard's period
+    dy = Ly / ny
+    nx = round(length / dx)
+    walls = dict(bottom="wall", top="wall") if half else {}
+    dom = rectangle(nx * dx, Ly / 2 if half else Ly, dx, dy, diagonals=diagonals, left="outflow",
+                    right="inflow", **walls)
+    return dom, nx, ny, dy
+
+
+def _projection(q: float, rows: np.ndarray, ny: int, half: bool) -> np.ndarray:
+    """x0_hat(q) = (2/ny) sum_j x0_j exp(-i q y_j) over the ny rows of a period; on the half-strip,
+    for x0 even in y, the same sum is (4/ny) sum_j w_j x0_j cos(q y_j) over its ny/2 + 1 rows,
+    with weight 1/2 on the two wall rows: the weights of x0_j."""
+    if not half:
+        return np.exp(-1j * q * rows) * (2.0 / ny)
+    w = np.ones(len(rows))
+    w[[0, -1]] = 0.5
+    return (4.0 / ny) * w * np.cos(q * rows) + 0j
+
+
 def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float | None = None,
                      x_max: float | None = None, shift: float = 0.05, start: str = "mode", t_end: float = 12.0,
                      fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05,
@@ -240,7 +250,7 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     def setup(dom):
         S = P1System(dom, sol.params)
         u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
-        stepper = BDF2(S, TimeOptions(t_end=t_end, dt_init=dt, dt_max=dt, adaptive=False),
+        stepper = BDF2(S, TimeOptions.fixed(dt, t_end),
                        SolverOptions(linear=solver), u_dirichlet=u_D)
         return Discretization(dom, S, stepper)
 

@@ -95,10 +95,24 @@ class SweepReport:
 
 
 def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2) -> SweepReport:
-    """Every member of the sweep file ``path`` into ``out``/members/NAME, on Dask: a LocalCluster
-    of ``workers`` processes, or the running scheduler at the address ``scheduler``. Members that
-    ended well before are not run again; the others continue from their checkpoints. Writes
-    summary.csv (after every member) and summary.png. Progress: a ``member`` event per member."""
+    """Every member of a sweep file, on Dask.
+
+    Parameters
+    ----------
+    path : the sweep file (TOML; ``study.sweep``'s docstring and docs/sweeps.md).
+    out : the sweep's directory: members/NAME/ (each an ordinary output directory), summary.csv
+        (rewritten after every member), summary.png.
+    workers : processes of a LocalCluster on this machine (ignored with ``scheduler``).
+    scheduler : the address of a running Dask scheduler (e.g. tcp://host:8786) instead.
+    retries : times a member is run again when its worker dies.
+
+    Members that ended well are not run again; the others continue from their checkpoints. Every
+    member is checked before any starts. Progress: a ``member`` event per member.
+
+    Returns
+    -------
+    SweepReport : the summary's rows; ``failed`` those that did not end well.
+    """
     if not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
         raise ArgumentError("{workers} must be an integer in [1, {k}], got {v!r}", "workers", k=MAX_WORKERS,
                             v=workers)

@@ -163,7 +163,7 @@ class FixedStepRun:
 def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=None) -> FixedStepRun:
     """BDF2 with ``steps`` equal steps from u0 at t = 0 to t = T (no adaptivity, direct or AMG)."""
     dt = T / steps
-    stepper = BDF2(S, TimeOptions(t_end=T, dt_init=dt, dt_max=dt, adaptive=False),
+    stepper = BDF2(S, TimeOptions.fixed(dt, T),
                    SolverOptions(newton_tol=1e-9, newton_max_iter=20, clip_negative_A=source is None), source=source)
     state = stepper.initial_state(u0)
     stats = dict(newton=0, residual=0.0)

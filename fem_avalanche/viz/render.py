@@ -42,8 +42,19 @@ class FrontFrames:
 
 
 def analyze(run_dir: str, threshold: float | None = None, field: str | None = None) -> FrontFrames:
-    """Front analysis of each saved frame of a run (each on its own mesh if the run adapted it), with
-    the threshold and field of the run's [analysis] unless given; writes front_frames.csv/.npz."""
+    """Front analysis of each saved frame of a run (each on its own mesh if the run adapted it).
+
+    Parameters
+    ----------
+    run_dir : a run directory (finished, stopped or running).
+    threshold, field : the front's level and field ("A", or "h" for h - h0); default: the run's
+        [analysis] section.
+
+    Returns
+    -------
+    FrontFrames : a row per frame, x0(y) per frame, the rms growth rate; also written to
+        front_frames.csv and front_frames.npz in run_dir.
+    """
     if threshold is not None and not threshold > 0:
         raise ArgumentError("{threshold} must be > 0, got {v}", "threshold", v=threshold)
     if field not in (None, "A", "h"):
@@ -151,8 +162,19 @@ class Rendering:
 
 
 def render(run_dir: str, times=None, gif: bool = False) -> Rendering:
-    """Pictures of a run: h at the saved frames nearest ``times`` (default: first, middle, last),
-    front.png, and with ``gif`` an animation of every frame (h.gif)."""
+    """Pictures of a run, written into its directory.
+
+    Parameters
+    ----------
+    run_dir : a run directory.
+    times : h is drawn at the saved frames nearest these times (default: first, middle, last):
+        h_t<T>.png, grey, white = thick, as the paper's Fig. 3.
+    gif : also h.gif, an animation of every frame.
+
+    Returns
+    -------
+    Rendering : the files written (with front.png: x0(y), its rms, the dominant wavelength).
+    """
     entries = read_series(run_dir)
     times = list(times) if times else [entries[0][0], entries[len(entries) // 2][0], entries[-1][0]]
     written = frames(run_dir, times)
