@@ -160,38 +160,45 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     tracker = FrontTracker(dom, S.mass, strips=len(rows))
     proj = _projection(q, rows, ny, half)
     state = stepper.initial_state(u0)
-    home = float(np.mean(tracker.positions(u0[n:])))
-    newton = 0
-
-    def count(_, report):
-        nonlocal newton
-        newton += report.newton_iterations
-
+    samples = _WindowSamples(tracker, window, proj, dx, nx, float(np.mean(tracker.positions(u0[n:]))))
     t0 = time.perf_counter()
-    times, coef, offset = [], [], 0.0
-    while state.t < t_end - 1e-9:
-        state = stepper.advance(state, min(t_end, state.t + every), on_step=count)
-        x0 = tracker.positions(state.u[n:])
-        if not np.all(np.isfinite(x0)):
-            raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
-        times.append(state.t)
-        coef.append(complex(proj @ x0))
-        k = 2 * int((np.mean(x0) - home) // (2 * dx))
-        if k >= nx // 4:  # the window must stay well inside the strip
-            raise GrowthError(f"the front moved {k} cells in one window; lower 'every'")
-        if k > 0:
-            state.states = [window.shift(u, k) for u in state.states]
-            tracker.previous = None
-            offset += k * dx
-        report("sample", f"t = {state.t:.4g}: mode amplitude {abs(coef[-1]):.4g}", t=state.t,
-               amplitude=abs(coef[-1]))
-    t, c = np.array(times), np.array(coef)
+    state = TimeLoop(Discretization(dom, S, stepper), [samples]).run(state, output_times(every, t_end, start=1))
+    t, c = np.array(samples.times), np.array(samples.coef)
     a = np.abs(c)
-    V = float((np.mean(x0) + offset - home) / t_end)
+    V = float((np.mean(samples.x0) + samples.offset - samples.home) / t_end)
     return GrowthMeasurement(q=q, **_rates(t, a, fit_from * t_end), times=t, amplitudes=a,
                              sin_ratio=float(np.max(np.abs(c.imag) / a)), V=V, nodes=n, dx=dx,
-                             dy=dy, steps=state.steps, newton_iterations=newton,
+                             dy=dy, steps=state.steps, newton_iterations=samples.newton,
                              seconds=time.perf_counter() - t0)
+
+
+class _WindowSamples(Observer):
+    """At every sample time: x0(y) (the A-centroid per strip), its mode coefficient ``proj @ x0``,
+    and the window moved back by whole checkerboard cells (``MovingWindow``) when the front has
+    gone two cells or more downhill (``offset``: the distance moved so far)."""
+
+    def __init__(self, tracker, window, proj, dx, nx, home):
+        self.tracker, self.window, self.proj, self.dx, self.nx, self.home = tracker, window, proj, dx, nx, home
+        self.times, self.coef, self.x0, self.offset, self.newton = [], [], None, 0.0, 0
+
+    def step(self, loop, state, report):
+        self.newton += report.newton_iterations
+
+    def output(self, loop, k, state):
+        x0 = self.x0 = self.tracker.positions(state.u[loop.disc.system.n:])
+        if not np.all(np.isfinite(x0)):
+            raise GrowthError(f"the avalanche died out in part of the strip at t = {state.t:.4g}")
+        self.times.append(state.t)
+        self.coef.append(complex(self.proj @ x0))
+        shift = 2 * int((np.mean(x0) - self.home) // (2 * self.dx))
+        if shift >= self.nx // 4:  # the window must stay well inside the strip
+            raise GrowthError(f"the front moved {shift} cells in one window; lower 'every'")
+        if shift > 0:
+            state.states[:] = [self.window.shift(u, shift) for u in state.states]
+            self.tracker.previous = None
+            self.offset += shift * self.dx
+        report("sample", f"t = {state.t:.4g}: mode amplitude {abs(self.coef[-1]):.4g}", t=state.t,
+               amplitude=abs(self.coef[-1]))
 
 
 def _strip(q: float, dx: float, dy: float | None, length: float, half: bool, diagonals: str):
