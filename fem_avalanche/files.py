@@ -82,11 +82,14 @@ def write_json(path: str, data: dict) -> None:
     atomic_text(path, json.dumps(data, indent=2) + "\n")
 
 
-def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = False) -> None:
-    """The output-directory rule: refuse a non-empty ``out`` unless ``overwrite`` (then remove only
-    ``names`` and, for a run's ``series``, the frames its fields.pvd lists and the pictures render
-    made of them) or ``restart`` (then it must hold a checkpoint). Call it only once the new input
-    is checked: nothing is deleted before."""
+def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = False, remove: bool = True) -> None:
+    """The output-directory rule: refuse a non-empty ``out`` unless ``restart`` (then it must hold a
+    checkpoint) or ``overwrite``, and that only where ``out`` holds results of the same kind (a run's
+    fields.pvd or checkpoint for a ``series``, else the first of ``names``): a folder of other files
+    is never written into. With ``remove``, overwrite then removes ``names`` and, for a run's
+    ``series``, the frames its fields.pvd lists and the pictures render made of them, and nothing
+    else; without it nothing is removed (results that are written whole, atomically, replace the
+    old ones only once they exist). Call it only once the new input is checked."""
     if not out:
         raise ArgumentError("{out} must name a directory", "out")
     if restart:
@@ -102,11 +105,18 @@ def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = 
         raise ArgumentError("output directory {path} is not empty; use {overwrite} to replace its results"
                             + (" or {restart} to continue the run" if series else ""),
                             "overwrite", *(("restart",) if series else ()), path=out)
-    remove = set(names)
+    markers = (PVD, CHECKPOINT) if series else tuple(names)[:1]
+    if not any(m in present for m in markers):
+        raise ArgumentError("output directory {path} holds files but no earlier results of this kind ({m}):"
+                            " {overwrite} replaces results only; choose another directory", "overwrite", path=out,
+                            m=" or ".join(markers))
+    if not remove:
+        return
+    stale = set(names)
     if series:
-        remove |= set(listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
+        stale |= set(listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
     for name in present:  # only what the command wrote; anything else stays
-        if name in remove:
+        if name in stale:
             os.unlink(os.path.join(out, name))
 
 

@@ -320,3 +320,41 @@ def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path, sig):
     assert "interrupted" in err and "Traceback" not in err and "--restart" in err
     ck = load_checkpoint(out)
     assert int(ck["steps"]) >= 20
+
+
+def test_force_never_writes_into_a_folder_of_other_files(tmp_path, capsys):
+    """--force replaces a run's results only: in a folder that holds no run (here a user's
+    config.toml and notes) it is refused, and nothing there changes; a config being run from
+    DIR/config.toml into DIR is refused too (the run would replace it)."""
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "config.toml").write_text(open(QUICK).read() + "\n# my notes\n")
+    (folder / "diagnostics.csv").write_text("mine\n")
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert call(["run", QUICK, "--out", str(folder), "--force"] + TINY) == 2
+    assert "no earlier results of this kind" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    assert call(["run", str(folder / "config.toml"), "--out", str(folder), "--force"] + TINY) == 2
+    assert "copy it out of --out" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    assert call(["soliton", "--m", "60", "--dx", "0.5", "--out", str(folder), "--force"]) == 2
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+def test_force_keeps_the_old_results_when_the_new_computation_fails(tmp_path, capsys, monkeypatch):
+    """The line commands check the directory, compute, and only then write (atomically): a forced
+    rerun that fails (exit 1) leaves the earlier soliton.json and profile.csv as they were."""
+    from fem_avalanche.onedim import tasks
+    from fem_avalanche.onedim.steady import SolitonError
+
+    out = tmp_path / "sol"
+    assert call(["soliton", "--m", "60", "--dx", "0.5", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def fails(*args, **kwargs):
+        raise SolitonError("no soliton reached (injected)")
+
+    monkeypatch.setattr(tasks, "soliton", fails)
+    assert call(["soliton", "--m", "50", "--dx", "0.5", "--out", str(out), "--force"]) == 1
+    assert "injected" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before

@@ -1,4 +1,5 @@
 """Sweeps on a real multi-process Dask cluster: results, resume, failures, a killed worker."""
+import csv
 import os
 import signal
 import socket
@@ -185,3 +186,17 @@ def test_the_eta_counts_the_members_that_computed():
 
     assert _eta([1.0, 1.0, 1.0, 500.0], left=4, workers=2) == pytest.approx(1000.0)
     assert _eta([], left=3, workers=2) == 0.0
+
+
+def test_a_soliton_sweep_varying_m_reports_every_member(tmp_path, capsys):
+    """A varied value that is also an extracted quantity (m): the summary holds the member's
+    result, the sweep ends well and a resume rereads it."""
+    path = tmp_path / "m.toml"
+    path.write_text('[sweep]\nkind = "soliton"\n[base]\ndx = 0.5\n[vary]\nm = [40.0, 60.0]\n')
+    out = str(tmp_path / "s")
+    assert cli.main(["sweep", str(path), "--out", out, "--workers", "1"]) == 0
+    rows = list(csv.DictReader(open(os.path.join(out, "summary.csv"))))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert [float(r["m"]) for r in rows] == pytest.approx([40.0, 60.0], rel=1e-6)
+    assert float(rows[1]["V"]) > float(rows[0]["V"]) > 0
+    assert cli.main(["sweep", str(path), "--out", out, "--workers", "1"]) == 0

@@ -5,7 +5,7 @@ import os
 
 from ..config import loader as config_mod
 from ..config.ranges import parse_levels
-from ..files import ADAPTATIONS, DIAGNOSTICS, PVD
+from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
 from ..runner.simulation import Simulation
 from ..study import tasks as study_tasks
@@ -14,6 +14,8 @@ from .common import UsageError
 
 
 def cmd_run(args) -> int:
+    if not args.restart and os.path.abspath(args.config) == os.path.abspath(os.path.join(args.out, CONFIG)):
+        raise UsageError(f"{args.config} is the config.toml a run into {args.out} writes: copy it out of --out first")
     cfg = config_mod.load(args.config, args.set)
     sim = Simulation(cfg)  # mesh, fields and initial state checked before anything is touched
     s = sim.run(args.out, restart=args.restart, overwrite=args.force)

@@ -33,7 +33,7 @@ def _branch_line(rep: tasks.SolitonReport) -> str:
 def cmd_soliton(args) -> int:
     params = _parameters(args)
     tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
-    prepare_out(args.out, False, args.force, tasks.SOLITON_FILES)
+    prepare_out(args.out, False, args.force, tasks.SOLITON_FILES, remove=False)
     rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, **_line(args))
     rep.save(args.out)
     s = rep.soliton
@@ -48,7 +48,7 @@ def cmd_soliton_family(args) -> int:
     h0s = parse_range(args.h0_range, "h0s", tasks.MAX_FAMILY)
     tasks.check_values(h0s, "h0s", tasks.MAX_FAMILY, strict=True)
     tasks.check_line(dx=args.dx)
-    prepare_out(args.out, False, args.force, tasks.FAMILY_FILES)
+    prepare_out(args.out, False, args.force, tasks.FAMILY_FILES, remove=False)
     rep = tasks.soliton_family(params, h0s=h0s, dx=args.dx)
     rep.save(args.out)
     plots.family(rep.solitons, os.path.join(args.out, "family.png"))
@@ -64,7 +64,7 @@ def cmd_stability(args) -> int:
     params = _parameters(args)
     qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
     tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
-    prepare_out(args.out, False, args.force, tasks.STABILITY_FILES)
+    prepare_out(args.out, False, args.force, tasks.STABILITY_FILES, remove=False)
     rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, **_line(args))
     rep.save(args.out)
     res, s = rep.result, rep.soliton.soliton
@@ -87,7 +87,7 @@ def cmd_stability_scan(args) -> int:
     alphas = tasks.check_values(alphas, "alphas", tasks.MAX_FAMILY, strict=True)
     qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
     tasks.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min)
-    prepare_out(args.out, False, args.force, tasks.SCAN_FILES)
+    prepare_out(args.out, False, args.force, tasks.SCAN_FILES, remove=False)
     scan = tasks.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
                                 dx_front=args.dx_front)
     scan.save(args.out)

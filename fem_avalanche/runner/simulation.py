@@ -216,6 +216,8 @@ class Simulation:
         if restart:
             prepare_out(out_dir, True, False, RUN_FILES)
             resumed = self.restore(out_dir)  # checked before anything is written
+        else:  # refused before the lock file is made: a refused directory is left as it was
+            prepare_out(out_dir, False, overwrite, RUN_FILES, series=True, remove=False)
         os.makedirs(out_dir, exist_ok=True)
         with run_lock(out_dir):
             if not restart:

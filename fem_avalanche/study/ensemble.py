@@ -27,8 +27,9 @@ def _summary_rows(out: str, spec: dict) -> list[dict]:
 
     rows = []
     for m in spec["members"]:
-        row = dict(name=m["name"], **m["varied"], status="pending", message="", seconds=float("nan"),
-                   **{q: float("nan") for q in spec["extract"]})
+        # the varied values first; a quantity of the same name (m, h0 of a line member) is the result's
+        row = dict(name=m["name"], **m["varied"])
+        row.update({q: float("nan") for q in spec["extract"]}, status="pending", message="", seconds=float("nan"))
         path = os.path.join(member_dir(out, m), sweep_mod.RESULT)
         if os.path.exists(path):
             with open(path) as f:

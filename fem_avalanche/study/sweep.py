@@ -206,7 +206,8 @@ def run_member(member: dict, out: str) -> dict:
     numba.set_num_threads(1)
     os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
-    result = dict(name=member["name"], **member["varied"], status="ok", message="")
+    result = dict(name=member["name"], **member["varied"])
+    result.update(status="ok", message="")
     try:
         if member["kind"] == "run":
             values = _run(member, out)

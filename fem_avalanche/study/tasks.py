@@ -65,7 +65,7 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
     """
     check_convergence(study, mesh, levels)
     if out is not None:
-        prepare_out(out, False, overwrite, CONVERGENCE_FILES)
+        prepare_out(out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both files are rewritten whole
     kind = mesh or "structured"
     if study == "space":
         st = verification.space_study(kind, **({"levels": list(levels)} if levels else {}))
