@@ -177,7 +177,7 @@ def test_cli_reaches_the_fig1_point_with_defaults_and_fits_the_tail(tmp_path, ca
     out = str(tmp_path / "s")
     code, io = _cli(["soliton", *fig1, "--out", out], capsys)
     assert code == 0, io.err
-    assert "lengthening the line" in io.out and "route 2" in io.out and "level 3" in io.out
+    assert "lengthening the line" in io.err and "route 2" in io.err and "level 3" in io.err  # progress: stderr
     data = json.load(open(os.path.join(out, "soliton.json")))
     assert data["resolution"] == "automatic" and max(data["error_estimate"].values()) < 1e-3
     assert data["m"] == pytest.approx(147.7, rel=1e-9)
