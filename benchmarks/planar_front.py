@@ -3,6 +3,7 @@
     python benchmarks/planar_front.py --dx-min 1,0.5,0.25,0.125 --t-end 150 --out DIR   # run each
     python benchmarks/planar_front.py --from DIR                                        # summarize
     python benchmarks/planar_front.py --config CONFIG ...                  # another rectangle's set-up
+    python benchmarks/planar_front.py --set scheme.mass_h=consistent ...   # another scheme
 
 The strip is examples/fig3_adaptive.toml (or --config) with Ly = 2, dx_max = 2, no noise and
 the adaptive mesh on. Its front stays
@@ -76,6 +77,8 @@ def main(argv=None):
     ap.add_argument("--t-end", type=float, default=500.0)
     ap.add_argument("--rtol", type=float, help="time.rtol and time.atol (default: the example's)")
     ap.add_argument("--key", default="V_100_150", help="the speed whose order is estimated (default V_100_150)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a config override for every run, e.g. scheme.mass_h=consistent (repeatable)")
     ap.add_argument("--out", default="planar_front")
     args = ap.parse_args(argv)
     if args.run_dir is None:
@@ -85,7 +88,7 @@ def main(argv=None):
             ap.error(f"--dx-min {args.dx_min!r}: not a comma-separated list of numbers")
         if os.path.exists(args.out) and os.listdir(args.out):
             ap.error(f"--out {args.out} is not empty; choose another directory")
-        sets = STRIP + [f"time.t_end={args.t_end}", f"output.interval={args.t_end}"]
+        sets = STRIP + [f"time.t_end={args.t_end}", f"output.interval={args.t_end}"] + args.set
         if args.rtol:
             sets += [f"time.rtol={args.rtol}", f"time.atol={args.rtol}"]
         try:  # every configuration is checked before the first run

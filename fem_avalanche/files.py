@@ -105,11 +105,12 @@ def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = 
         raise ArgumentError("output directory {path} is not empty; use {overwrite} to replace its results"
                             + (" or {restart} to continue the run" if series else ""),
                             "overwrite", *(("restart",) if series else ()), path=out)
-    markers = (PVD, CHECKPOINT) if series else tuple(names)[:1]
-    if not any(m in present for m in markers):
+    # a run's frames or checkpoint, or its lock: a run killed before its first frame has only that
+    markers = (PVD, CHECKPOINT, LOCK) if series else tuple(names)[:1]
+    if not any(os.path.exists(os.path.join(out, m)) for m in markers):
         raise ArgumentError("output directory {path} holds files but no earlier results of this kind ({m}):"
                             " {overwrite} replaces results only; choose another directory", "overwrite", path=out,
-                            m=" or ".join(markers))
+                            m=" or ".join(markers[:2]))
     if not remove:
         return
     stale = set(names)

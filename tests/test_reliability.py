@@ -358,3 +358,14 @@ def test_force_keeps_the_old_results_when_the_new_computation_fails(tmp_path, ca
     assert call(["soliton", "--m", "50", "--dx", "0.5", "--out", str(out), "--force"]) == 1
     assert "injected" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_force_replaces_a_run_killed_before_its_first_frame(tmp_path):
+    """A run killed right after it began holds its lock file, config.toml and the header of
+    diagnostics.csv, no frame yet: it is a run's directory, and --force replaces it."""
+    out = tmp_path / "killed"
+    out.mkdir()
+    for name in (".fem-avalanche.lock", "config.toml", "diagnostics.csv"):
+        (out / name).write_text("")
+    assert call(["run", QUICK, "--out", str(out), "--force"] + TINY) == 0
+    assert (out / "fields.pvd").exists()

@@ -24,6 +24,7 @@ from .settings import (
     MeshSettings,
     OutputSettings,
     Parameters,
+    SchemeSettings,
     SolverOptions,
     TimeOptions,
 )
@@ -46,6 +47,7 @@ class Config:
     boundary: BoundarySettings = field(default_factory=BoundarySettings)
     time: TimeOptions = field(default_factory=TimeOptions)
     solver: SolverOptions = field(default_factory=SolverOptions)
+    scheme: SchemeSettings = field(default_factory=SchemeSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
     adapt: AdaptSettings = field(default_factory=AdaptSettings)

@@ -17,9 +17,10 @@ from ..errors import ConfigError
 from .fields import FieldError, compile_expression
 
 __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings", "TimeOptions",
-           "SolverOptions", "OutputSettings", "AnalysisSettings", "AdaptSettings"]
+           "SolverOptions", "SchemeSettings", "OutputSettings", "AnalysisSettings", "AdaptSettings"]
 
 MESH_KINDS = ("rectangle", "unstructured", "file")
+MASS_MATRICES = ("lumped", "consistent")
 MAX_FRAMES = 100_000  # output frames of one run
 MAX_LINES = 100_000  # sampling lines of the front analysis
 MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
@@ -352,9 +353,23 @@ class AdaptSettings(_Section):
                  f"must be in [1000, {MAX_ADAPT_NODES}], got {self.max_nodes}")
 
 
+@dataclass(frozen=True)
+class SchemeSettings(_Section):
+    section = "scheme"
+    mass_h: str = doc("lumped", "mass matrix of the h-equation: `lumped` (the vertex rule) or `consistent`"
+                                " (exact int phi_i phi_j, on the stiffness pattern); either keeps the mass exact")
+    mass_A: str = doc("lumped", "mass matrix of the A-equation: `lumped` (keeps it an M-matrix, so A >= 0)"
+                                " or `consistent`")
+
+    def check(self):
+        for k in ("mass_h", "mass_A"):
+            _require(getattr(self, k) in MASS_MATRICES, f"scheme.{k}",
+                     f"must be one of {MASS_MATRICES}, got {getattr(self, k)!r}")
+
+
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,
-                                          TimeOptions, SolverOptions, OutputSettings, AnalysisSettings,
-                                          AdaptSettings)}
+                                          TimeOptions, SolverOptions, SchemeSettings, OutputSettings,
+                                          AnalysisSettings, AdaptSettings)}
 # the defaults, derived from the dataclasses
 SCHEMA = {name: {f.name: f.default for f in fields(cls)} for name, cls in SECTIONS.items()}
 assert all(f.default is not MISSING for cls in SECTIONS.values() for f in fields(cls))

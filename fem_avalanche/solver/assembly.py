@@ -11,6 +11,7 @@ checks this against ``skfem.asm`` of the forms themselves.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -249,6 +250,14 @@ class P1System:
     def total_mass(self, u: np.ndarray) -> float:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
         return float(self.mass @ u[: self.n])
+
+    @cached_property
+    def consistent_mass(self) -> sp.csr_matrix:
+        """M_ij = int phi_i phi_j, exactly: |K|/12 (1 + delta_ab) per element, on the stiffness
+        pattern (no extra non-zeros). Its row sums are the lumped ``mass``, so sum_i (M h)_i is
+        the same total mass."""
+        local = (self.area / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
+        return self._csr(self._scatter(local))
 
 
 

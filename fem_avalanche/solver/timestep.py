@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..config.settings import SolverOptions, TimeOptions
+from ..config.settings import SchemeSettings, SolverOptions, TimeOptions
 from ..errors import SolveError
 from .assembly import P1System
 from .linalg import LinearSolveError, LinearSolver
@@ -127,10 +127,14 @@ class BDF2:
     u_dirichlet: np.ndarray | tuple | None = None
     source: Callable[[float], np.ndarray] | None = None  # t -> load vector b(t), length 2n
     linear: LinearSolver | None = None
+    scheme: SchemeSettings = field(default_factory=SchemeSettings)
 
     def __post_init__(self):
         S = self.system
         self.M = np.concatenate([S.mass, S.mass])
+        # the consistent mass matrix of an equation, or None: the lumped one (the vector M)
+        self.M_h = S.consistent_mass if self.scheme.mass_h == "consistent" else None
+        self.M_A = S.consistent_mass if self.scheme.mass_A == "consistent" else None
         d = S.dirichlet
         self.bc = np.concatenate([d, d + S.n])
         self._bc_entries = np.isin(S.rows, d)  # CSR data entries in Dirichlet rows
@@ -258,19 +262,31 @@ class BDF2:
         F, B = S.evaluate(u, jacobian=jacobian)
         un, back, load = hist
         # a0 u + a1 u_n + a2 u_{n-1} written with a1 = -(a0 + a2): a still state has R = 0 exactly
-        R = self.M * (a0 * (u - un) + back) / dt + F - load
+        R = self._mass_times(a0 * (u - un) + back) / dt + F - load
         if len(self.bc):
             R[self.bc] = u[self.bc] - self.u_dirichlet[self.bc]
         if B is not None:
             c = a0 / dt
-            B.hh.data[S.diag] += c * S.mass
-            B.AA.data[S.diag] += c * S.mass
+            for K, M in ((B.hh, self.M_h), (B.AA, self.M_A)):
+                if M is None:
+                    K.data[S.diag] += c * S.mass
+                else:  # the same pattern: entry by entry
+                    K.data += c * M.data
             if len(self.bc):
                 for K in (B.hh, B.hA, B.Ah, B.AA):
                     K.data[self._bc_entries] = 0.0
                 B.hh.data[S.diag[S.dirichlet]] = 1.0
                 B.AA.data[S.diag[S.dirichlet]] = 1.0
         return R, B
+
+    def _mass_times(self, x: np.ndarray) -> np.ndarray:
+        """M x, M = diag(M_h, M_A): lumped (a vector) or consistent (a matrix) per equation."""
+        if self.M_h is None and self.M_A is None:
+            return self.M * x
+        n = self.system.n
+        h = self.M[:n] * x[:n] if self.M_h is None else self.M_h @ x[:n]
+        A = self.M[n:] * x[n:] if self.M_A is None else self.M_A @ x[n:]
+        return np.concatenate([h, A])
 
     def solve_step(self, state: State, dt: float) -> NewtonSolve:
         """Newton for one step of size dt (no error control)."""

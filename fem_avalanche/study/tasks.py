@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from ..config.settings import SchemeSettings
 from ..errors import ArgumentError
 from ..files import prepare_out, write_csv
 from ..progress import report
@@ -46,7 +47,7 @@ def check_convergence(study: str, mesh: str | None = None, levels=None) -> None:
 
 
 def convergence(study: str, out: str | None = None, mesh: str | None = None, levels=None,
-                overwrite: bool = False) -> Study:
+                overwrite: bool = False, scheme: SchemeSettings | None = None) -> Study:
     """A verification study and its observed orders of convergence.
 
     Parameters
@@ -58,19 +59,22 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
     mesh : space and time: "structured" (periodic, default), "unstructured" (periodic gmsh,
         refined uniformly) or "walled" (four walls).
     levels : space: cells per side; time: steps to t = 1.
+    scheme : the mass matrices (``SchemeSettings``; default lumped) of a space or time study.
 
     Returns
     -------
     Study : its ``rows``, ``finest_orders()`` and ``table()``.
     """
     check_convergence(study, mesh, levels)
+    if study == "self" and scheme not in (None, SchemeSettings()):
+        raise ArgumentError("{scheme} applies to a space or time study, not self", "scheme")
     if out is not None:
         prepare_out(out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both files are rewritten whole
     kind = mesh or "structured"
     if study == "space":
-        st = verification.space_study(kind, **({"levels": list(levels)} if levels else {}))
+        st = verification.space_study(kind, **({"levels": list(levels)} if levels else {}), scheme=scheme)
     elif study == "time":
-        st = verification.time_study(**({"steps": list(levels)} if levels else {}), kind=kind)
+        st = verification.time_study(**({"steps": list(levels)} if levels else {}), kind=kind, scheme=scheme)
     else:
         st = verification.self_study()
     if out is not None:

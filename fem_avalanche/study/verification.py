@@ -37,7 +37,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from skfem import CellBasis, ElementTriP1
 
-from ..config.settings import SolverOptions, TimeOptions
+from ..config.settings import SchemeSettings, SolverOptions, TimeOptions
 from ..constants import H0, LINE_X_MIN
 from ..errors import SolveError
 from ..extras import require
@@ -160,11 +160,13 @@ class FixedStepRun:
     seconds: float
 
 
-def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=None) -> FixedStepRun:
+def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=None,
+                   scheme: SchemeSettings | None = None) -> FixedStepRun:
     """BDF2 with ``steps`` equal steps from u0 at t = 0 to t = T (no adaptivity, direct or AMG)."""
     dt = T / steps
     stepper = BDF2(S, TimeOptions.fixed(dt, T),
-                   SolverOptions(newton_tol=1e-9, newton_max_iter=20, clip_negative_A=source is None), source=source)
+                   SolverOptions(newton_tol=1e-9, newton_max_iter=20, clip_negative_A=source is None), source=source,
+                   scheme=scheme or SchemeSettings())
     state = stepper.initial_state(u0)
     stats = dict(newton=0, residual=0.0)
 
@@ -179,12 +181,20 @@ def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=Non
     return FixedStepRun(state.u, state.steps, stats["newton"], stats["residual"], time.perf_counter() - start)
 
 
-def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int) -> FixedStepRun:
-    """The MMS from the exact initial state to t = T, with the load M s(t) (lumped, like the mass)."""
+def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int,
+              scheme: SchemeSettings | None = None) -> FixedStepRun:
+    """The MMS from the exact initial state to t = T, with the load M s(t) (M: the scheme's mass
+    matrix of each equation, lumped or consistent)."""
     S = P1System(dom, ms.params)
+    scheme = scheme or SchemeSettings()
     xd, yd = dom.dof_coords
-    load = lambda t: np.concatenate([S.mass * ms.s_h(xd, yd, t), S.mass * ms.s_A(xd, yd, t)])
-    return fixed_step_run(S, np.concatenate([ms.h(xd, yd, 0.0), ms.A(xd, yd, 0.0)]), T, steps, load)
+
+    def times_mass(kind, v):
+        return S.consistent_mass @ v if kind == "consistent" else S.mass * v
+
+    load = lambda t: np.concatenate([times_mass(scheme.mass_h, ms.s_h(xd, yd, t)),
+                                     times_mass(scheme.mass_A, ms.s_A(xd, yd, t))])
+    return fixed_step_run(S, np.concatenate([ms.h(xd, yd, 0.0), ms.A(xd, yd, 0.0)]), T, steps, load, scheme)
 
 
 def errors(dom: mesh_mod.Domain, u: np.ndarray, ms: Manufactured | None, t: float,
@@ -260,7 +270,7 @@ def _level(row: dict) -> None:
                                      for k, v in row.items() if k in keep), row=row)
 
 def space_study(kind: str = "structured", levels=(8, 16, 32, 64), params: Parameters | None = None,
-                L: float = 8.0, T: float = 0.5, courant: float = 0.25) -> Study:
+                L: float = 8.0, T: float = 0.5, courant: float = 0.25, scheme: SchemeSettings | None = None) -> Study:
     """MMS errors at t = T on meshes of size L / n for n in ``levels``, dt = courant * size
     (rounded so that T / dt is an integer: dt then halves exactly with the size)."""
     params = params or Parameters()
@@ -271,7 +281,7 @@ def space_study(kind: str = "structured", levels=(8, 16, 32, 64), params: Parame
     for n in levels:
         dom = mms_domain(kind, L, n)
         steps = max(2, round(T * n / (courant * L)))
-        run = solve_mms(ms, dom, T, steps)
+        run = solve_mms(ms, dom, T, steps, scheme)
         st.rows.append(dict(size=L / n, dofs=dom.ndof, dt=T / steps, **errors(dom, run.u, ms, T),
                             newton=run.newton, residual=run.residual, seconds=run.seconds))
         _level(st.rows[-1])
@@ -280,19 +290,19 @@ def space_study(kind: str = "structured", levels=(8, 16, 32, 64), params: Parame
 
 
 def time_study(steps=(4, 8, 16, 32), n: int = 32, kind: str = "structured", params: Parameters | None = None,
-               L: float = 8.0, T: float = 1.0, ref_factor: int = 8) -> Study:
+               L: float = 8.0, T: float = 1.0, ref_factor: int = 8, scheme: SchemeSettings | None = None) -> Study:
     """MMS with fixed steps T / k on one mesh; errors against the run with ref_factor x more steps."""
     params = params or Parameters()
     ms = manufactured(params, L, walled=kind == "walled")
     dom = mms_domain(kind, L, n)
-    ref = solve_mms(ms, dom, T, steps[-1] * ref_factor)
+    ref = solve_mms(ms, dom, T, steps[-1] * ref_factor, scheme)
     st = Study(f"time convergence, {kind} mesh {n}x{n} (MMS, BDF2, fixed steps, T = {T:g};"
                f" reference: {steps[-1] * ref_factor} steps on the same mesh)",
                ["dt", "steps", "L2_h", "L2_A", "H1_h", "H1_A", "exact_L2_h", "exact_L2_A", "newton", "residual",
                 "seconds"],
                expected=dict(L2_h=2, L2_A=2, H1_h=2, H1_A=2), x="dt")
     for k in steps:
-        run = solve_mms(ms, dom, T, k)
+        run = solve_mms(ms, dom, T, k, scheme)
         ex = errors(dom, run.u, ms, T)
         st.rows.append(dict(dt=T / k, steps=k, **errors(dom, run.u, None, T, ref=ref.u),
                             exact_L2_h=ex["L2_h"], exact_L2_A=ex["L2_A"],

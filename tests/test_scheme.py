@@ -1,0 +1,95 @@
+"""The scheme's choices ([scheme]): the consistent mass matrix is scikit-fem's int phi_i phi_j on
+the stiffness pattern, its Jacobian is the residual's derivative, and every choice keeps the mass
+exact and a static deposit still."""
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+from skfem import Basis, BilinearForm, ElementTriP1, asm
+
+import fem_avalanche as fa
+from fem_avalanche.solver.timestep import BDF2
+
+from conftest import MESHES, small_config
+
+CONSISTENT = fa.SchemeSettings(mass_h="consistent", mass_A="consistent")
+
+
+@BilinearForm
+def mass(u, v, w):
+    return u * v
+
+
+@pytest.mark.parametrize("make", [lambda: fa.rectangle(12.0, 6.0, 1.0),
+                                  lambda: fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))])
+def test_consistent_mass_is_skfem_s_on_the_stiffness_pattern(make):
+    dom = make()
+    S = fa.P1System(dom, fa.Parameters())
+    M = S.consistent_mass
+    ref = (dom.P.T @ asm(mass, Basis(dom.mesh, ElementTriP1())) @ dom.P).toarray()  # exact for P1 x P1
+    np.testing.assert_allclose(M.toarray(), ref, rtol=1e-13, atol=1e-15 * np.abs(ref).max())
+    assert np.array_equal(M.indices, S.indices) and np.array_equal(M.indptr, S.indptr)
+    np.testing.assert_allclose(np.asarray(M.sum(1)).ravel(), S.mass, rtol=1e-13)  # row sums: lumped
+
+
+@pytest.mark.parametrize("scheme", [CONSISTENT, fa.SchemeSettings(mass_h="consistent"),
+                                    fa.SchemeSettings(mass_A="consistent")])
+def test_the_step_jacobian_is_the_residual_s_derivative(scheme):
+    """BDF2's residual with the consistent mass and its Jacobian, against central differences,
+    on a chute (inflow rows held, outflow) in a direction that moves every unknown."""
+    dom = fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))
+    S = fa.P1System(dom, fa.Parameters())
+    st = BDF2(S, fa.TimeOptions(), fa.SolverOptions(linear="direct"), u_dirichlet=(2.285, 0.0), scheme=scheme)
+    rng = np.random.default_rng(1)
+    u0 = np.concatenate([2.3 + 0.2 * rng.random(S.n), 0.2 + 0.5 * rng.random(S.n)])
+    state = dataclasses.replace(st.initial_state(u0), times=[0.0, 0.1], states=[u0 * 0.99, u0])
+    a0, hist = st.history(state, 0.05)
+    u = u0 + 0.01 * rng.normal(size=2 * S.n)
+    R, B = st.residual(u, hist, a0, 0.05, True)
+    v = rng.normal(size=2 * S.n)
+    eps = 1e-6
+    fd = (st.residual(u + eps * v, hist, a0, 0.05, False)[0] - st.residual(u - eps * v, hist, a0, 0.05, False)[0])
+    fd /= 2 * eps
+    assert np.abs(B.matvec(v) - fd).max() <= 1e-6 * np.abs(fd).max()
+
+
+def test_consistent_mass_keeps_the_mass_exact_and_a_deposit_still(tmp_path):
+    """A closed periodic run with both consistent mass matrices: the mass drift is round-off; a
+    deposit without any fluidization (A0 = 0) does not move by a single bit."""
+    cfg = small_config(mesh=dict(Lx=40.0, Ly=2.0, dx=0.5), initial=dict(x_center=15.0), time=dict(t_end=3.0))
+    cfg = cfg.updated(scheme=dict(mass_h="consistent", mass_A="consistent"))
+    d = fa.load_run(_run(cfg, tmp_path / "moving")).diagnostics
+    assert np.abs(d["mass_drift"]).max() < 1e-13 and d["A_max"][-1] > 0.1
+    still = cfg.updated(initial=dict(A0=0.0))
+    sim = fa.Simulation(still)
+    sim.run(str(tmp_path / "still"))
+    np.testing.assert_array_equal(sim.h, sim.u0[: sim.system.n])
+    assert not sim.A.any()
+
+
+def _run(cfg, out):
+    fa.Simulation(cfg).run(str(out))
+    return str(out)
+
+
+def test_consistent_mass_changes_a_run_and_the_lumped_default_does_not(tmp_path):
+    """The option is live (a consistent A-mass moves the front), and [scheme] left at its
+    defaults is the lumped scheme, bit for bit."""
+    cfg = small_config(mesh=dict(Lx=40.0, Ly=2.0, dx=0.5), initial=dict(x_center=15.0), time=dict(t_end=2.0))
+    base = fa.load_run(_run(cfg, tmp_path / "a")).diagnostics
+    same = fa.load_run(_run(cfg.updated(scheme=dict(mass_h="lumped", mass_A="lumped")), tmp_path / "b")).diagnostics
+    other = fa.load_run(_run(cfg.updated(scheme=dict(mass_A="consistent")), tmp_path / "c")).diagnostics
+    assert np.array_equal(base["centroid_x_mean"], same["centroid_x_mean"])
+    assert not np.array_equal(base["centroid_x_mean"][-1], other["centroid_x_mean"][-1])
+
+
+def test_the_manufactured_solution_converges_at_order_2_with_consistent_mass():
+    st = fa.convergence("space", levels=[8, 16, 32], scheme=CONSISTENT)
+    orders = st.finest_orders()
+    assert orders["L2_h"] > 1.8 and orders["L2_A"] > 1.8 and orders["H1_h"] > 0.9
+
+
+def test_a_bad_scheme_names_its_key():
+    with pytest.raises(fa.ConfigError, match="scheme.mass_A"):
+        fa.SchemeSettings(mass_A="diagonal")
