@@ -21,6 +21,7 @@ __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySe
 
 MESH_KINDS = ("rectangle", "unstructured", "file")
 MASS_MATRICES = ("lumped", "consistent")
+REACTION_RULES = ("nodal", "gauss")
 MAX_FRAMES = 100_000  # output frames of one run
 MAX_LINES = 100_000  # sampling lines of the front analysis
 MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
@@ -360,11 +361,15 @@ class SchemeSettings(_Section):
                                 " (exact int phi_i phi_j, on the stiffness pattern); either keeps the mass exact")
     mass_A: str = doc("lumped", "mass matrix of the A-equation: `lumped` (keeps it an M-matrix, so A >= 0)"
                                 " or `consistent`")
+    reaction: str = doc("nodal", "quadrature of the reaction int f(A, h, h_x) v: `nodal` (the vertex rule: f at"
+                                 " the nodes, with the nodal h_x) or `gauss` (a 6-point rule of degree 4 per element)")
 
     def check(self):
         for k in ("mass_h", "mass_A"):
             _require(getattr(self, k) in MASS_MATRICES, f"scheme.{k}",
                      f"must be one of {MASS_MATRICES}, got {getattr(self, k)!r}")
+        _require(self.reaction in REACTION_RULES, "scheme.reaction",
+                 f"must be one of {REACTION_RULES}, got {self.reaction!r}")
 
 
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,

@@ -16,6 +16,8 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 from skfem import CellBasis, ElementTriP1, FacetBasis, asm
+from skfem.quadrature import get_quadrature
+from skfem.refdom import RefTri
 
 from ..meshing.domain import Domain
 from ..meshing.geometry import areas, jacobian
@@ -30,7 +32,16 @@ from .kernels import (
     slot_entries,
     transport_blocks,
 )
-from .model import CENTROID_RULE, MIDPOINT_RULE, VERTEX_RULE, Parameters, mobility, reaction_split, weak_forms
+from .model import (
+    CENTROID_RULE,
+    MIDPOINT_RULE,
+    VERTEX_RULE,
+    Parameters,
+    mobility,
+    reaction_split,
+    reaction_terms,
+    weak_forms,
+)
 
 
 @dataclass
@@ -82,15 +93,24 @@ def lumped_mass(domain: Domain, area: np.ndarray | None = None) -> np.ndarray:
     return np.bincount(domain.dof[t].ravel(), np.tile(area / 3.0, 3), minlength=domain.ndof)
 
 
+GAUSS_ORDER = 4  # the Gauss rule of the reaction: exact for f polynomial of degree 3 in A times phi
+_X, GAUSS_W = get_quadrature(RefTri, GAUSS_ORDER)
+GAUSS_PHI = np.array([1.0 - _X[0] - _X[1], _X[0], _X[1]])  # (3, nq): the P1 basis at the points
+
+
 class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
-                 frame_diffusion: float = 0.0, fields: dict | None = None):
+                 frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str = "nodal"):
         """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
+        ``reaction``: "nodal" (the vertex rule) or "gauss" (``GAUSS_ORDER``) for int f v.
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
+        if reaction not in ("nodal", "gauss"):
+            raise ValueError(f"reaction must be 'nodal' or 'gauss', got {reaction!r}")
+        self.reaction = reaction
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
         # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
         # from the outflow; eps = V dx / 2 (upwinding) damps it. Used only to relax to a soliton.
@@ -199,7 +219,11 @@ class P1System:
             f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
             Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
         Hx = csr_dot(self.Dx, h)
-        FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
+        if self.reaction == "gauss":
+            Fg, g_AA, g_Ah = self._gauss_reaction(h, A, jacobian)
+            FA = csr_dot(self._L, A) - Fg
+        else:
+            FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
         if self.out is not None:
             o = self.out
             gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
@@ -219,10 +243,13 @@ class P1System:
                                           g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
-        d_Ah = row_scaled(self.indptr, -q, self.Dx.data) if threaded else -q[self.rows] * self.Dx.data
-        d_Ah[self.diag] -= m * f0_h
-        d_AA = self.laplace.copy()
-        d_AA[self.diag] -= m * f0_A + q_A * Hx
+        if self.reaction == "gauss":
+            d_Ah, d_AA = -g_Ah, self.laplace - g_AA
+        else:
+            d_Ah = row_scaled(self.indptr, -q, self.Dx.data) if threaded else -q[self.rows] * self.Dx.data
+            d_Ah[self.diag] -= m * f0_h
+            d_AA = self.laplace.copy()
+            d_AA[self.diag] -= m * f0_A + q_A * Hx
         if self.out is not None:  # every local (a, b) entry of a facet is equal: d g_f / d u_b = g'/2
             d_hh += np.bincount(o["pos"], np.repeat(o["w"] * gf_h * 0.5, 4), minlength=self.nnz)
             d_hA += np.bincount(o["pos"], np.repeat(o["w"] * gf_A * 0.5, 4), minlength=self.nnz)
@@ -251,6 +278,25 @@ class P1System:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
         return float(self.mass @ u[: self.n])
 
+    def _gauss_reaction(self, h: np.ndarray, A: np.ndarray, jacobian: bool):
+        """int f(A, h, h_x) phi_a over each element by the degree-``GAUSS_ORDER`` rule (h_x: the
+        element's), summed: F_a; and, if asked, the data of int f_A phi_b phi_a and
+        int (f_h phi_b + f_hx d_x phi_b) phi_a on the pattern (J_AA's and J_Ah's reaction parts)."""
+        t, phi = self.t, GAUSS_PHI
+        w = (2.0 * self.area)[None, :] * GAUSS_W[:, None]  # (nq, ne): the rule's weights are for |T| = 1/2
+        hq, Aq = np.einsum("aq,ae->qe", phi, h[t]), np.einsum("aq,ae->qe", phi, A[t])
+        d0 = np.einsum("aq,ae->qe", phi, self._delta0[t]) if self.delta0 is not None else self._delta0[0]
+        hx = np.einsum("ae,ae->e", self.G[:, 0, :], h[t])
+        f0, f0_A, f0_h, q, q_A = reaction_terms(Aq, hq, d0, self.params.beta)
+        F = np.bincount(self.vpos, np.einsum("qe,aq->ae", w * (f0 + hx * q), phi).ravel(), minlength=self.n)
+        if not jacobian:
+            return F, None, None
+        pp = np.einsum("aq,bq->abq", phi, phi)
+        AA = self._scatter(np.einsum("qe,abq->abe", w * (f0_A + hx * q_A), pp))
+        Ah = self._scatter(np.einsum("qe,abq->abe", w * f0_h, pp)
+                           + np.einsum("qe,aq,be->abe", w * q, phi, self.G[:, 0, :]))
+        return F, AA, Ah
+
     @cached_property
     def consistent_mass(self) -> sp.csr_matrix:
         """M_ij = int phi_i phi_j, exactly: |K|/12 (1 + delta_ab) per element, on the stiffness
@@ -262,16 +308,18 @@ class P1System:
 
 
 def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
-                       fields: dict | None = None):
+                       fields: dict | None = None, reaction: str = "nodal"):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
-    unfolded mesh, then restricted to periodic dofs, ``P^T K P``. Slow; for tests and benchmarks."""
+    unfolded mesh, then restricted to periodic dofs, ``P^T K P``; the reaction by the vertex rule,
+    or (``reaction="gauss"``) by scikit-fem's rule of degree ``GAUSS_ORDER``. Slow; for tests."""
 
 
     forms = weak_forms(params)
     mesh, P, n = domain.mesh, domain.P, domain.ndof
     h, A = P @ u[:n], P @ u[n:]
     bc = CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE)
-    bv = CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE)
+    bv = (CellBasis(mesh, ElementTriP1(), intorder=GAUSS_ORDER) if reaction == "gauss"
+          else CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE))
     wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
     wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
     for name, values in (fields or {}).items():  # P1 fields: at the centroid, their mean
