@@ -123,10 +123,34 @@ def test_gauss_reaction_is_skfem_s_and_its_jacobian_exact(varying):
 
 def test_gauss_reaction_keeps_the_mass_exact_and_a_deposit_still(tmp_path):
     cfg = small_config(mesh=dict(Lx=40.0, Ly=2.0, dx=0.5), initial=dict(x_center=15.0), time=dict(t_end=3.0))
-    cfg = cfg.updated(scheme=dict(reaction="gauss", mass_h="consistent", mass_A="consistent"))
+    cfg = cfg.updated(scheme=dict(reaction="gauss", mobility="gauss", mass_h="consistent", mass_A="consistent"))
     d = fa.load_run(_run(cfg, tmp_path / "moving")).diagnostics
     assert np.abs(d["mass_drift"]).max() < 1e-13 and d["A_max"][-1] > 0.1
     sim = fa.Simulation(cfg.updated(initial=dict(A0=0.0)))
     sim.run(str(tmp_path / "still"))
     np.testing.assert_array_equal(sim.h, sim.u0[: sim.system.n])
     assert not sim.A.any()
+
+
+def test_gauss_mobility_is_skfem_s_and_its_jacobian_exact():
+    """The mobility h^3 A+ by the degree-4 rule (with the Gauss reaction): F and the blocks equal
+    skfem.asm of the model's forms with that rule, and dF/du is F's derivative (A > 0: A+ has a
+    kink at 0)."""
+    from fem_avalanche.solver.assembly import reference_evaluate
+
+    dom = fa.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
+    fields = dict(delta0=1.16 - 0.05 * np.cos(dom.dof_coords[0] / 5))
+    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility="gauss")
+    rng = np.random.default_rng(2)
+    u = np.concatenate([2.0 + rng.random(S.n), 0.05 + rng.random(S.n)])
+    F, B = S.evaluate(u)
+    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss", mobility="gauss")
+    np.testing.assert_allclose(F, Fr, rtol=0, atol=1e-13 * np.abs(Fr).max())
+    for k in ("hh", "hA", "Ah", "AA"):
+        ref = getattr(Br, k).toarray()
+        np.testing.assert_allclose(getattr(B, k).toarray(), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+    v = rng.normal(size=2 * S.n)
+    fd = (S.evaluate(u + 1e-6 * v, jacobian=False)[0] - S.evaluate(u - 1e-6 * v, jacobian=False)[0]) / 2e-6
+    assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
+    centroid = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss").evaluate(u)[0]
+    assert np.abs(centroid[: S.n] - F[: S.n]).max() > 1e-4 * np.abs(F[: S.n]).max()

@@ -22,6 +22,7 @@ __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySe
 MESH_KINDS = ("rectangle", "unstructured", "file")
 MASS_MATRICES = ("lumped", "consistent")
 REACTION_RULES = ("nodal", "gauss")
+MOBILITY_RULES = ("centroid", "gauss")
 MAX_FRAMES = 100_000  # output frames of one run
 MAX_LINES = 100_000  # sampling lines of the front analysis
 MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
@@ -363,6 +364,8 @@ class SchemeSettings(_Section):
                                 " or `consistent`")
     reaction: str = doc("nodal", "quadrature of the reaction int f(A, h, h_x) v: `nodal` (the vertex rule: f at"
                                  " the nodes, with the nodal h_x) or `gauss` (a 6-point rule of degree 4 per element)")
+    mobility: str = doc("centroid", "quadrature of the mobility h^3 A+ in the flux of h: `centroid` (one point per"
+                                    " element) or `gauss` (the 6-point rule of degree 4)")
 
     def check(self):
         for k in ("mass_h", "mass_A"):
@@ -370,6 +373,8 @@ class SchemeSettings(_Section):
                      f"must be one of {MASS_MATRICES}, got {getattr(self, k)!r}")
         _require(self.reaction in REACTION_RULES, "scheme.reaction",
                  f"must be one of {REACTION_RULES}, got {self.reaction!r}")
+        _require(self.mobility in MOBILITY_RULES, "scheme.mobility",
+                 f"must be one of {MOBILITY_RULES}, got {self.mobility!r}")
 
 
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,

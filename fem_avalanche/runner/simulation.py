@@ -101,7 +101,8 @@ class Simulation:
         self.domain = domain
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
         self.point_fields = {k: v[domain.dof] for k, v in self.fields.items()}  # written with h and A
-        self.system = S = P1System(domain, self.params, fields=self.fields, reaction=cfg.scheme.reaction)
+        self.system = S = P1System(domain, self.params, fields=self.fields, reaction=cfg.scheme.reaction,
+                                   mobility=cfg.scheme.mobility)
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values, scheme=cfg.scheme)
         self.disc = Discretization(domain, S, self.stepper)
         return self.disc

@@ -102,15 +102,19 @@ class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
-                 frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str = "nodal"):
+                 frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str = "nodal",
+                 mobility: str = "centroid"):
         """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
-        ``reaction``: "nodal" (the vertex rule) or "gauss" (``GAUSS_ORDER``) for int f v.
+        ``reaction``: "nodal" (the vertex rule) or "gauss" (``GAUSS_ORDER``) for int f v;
+        ``mobility``: "centroid" or "gauss" for int h^3 A+ (...) in the flux of h (1/phi: the centroid's)
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
         if reaction not in ("nodal", "gauss"):
             raise ValueError(f"reaction must be 'nodal' or 'gauss', got {reaction!r}")
-        self.reaction = reaction
+        if mobility not in ("centroid", "gauss"):
+            raise ValueError(f"mobility must be 'centroid' or 'gauss', got {mobility!r}")
+        self.reaction, self.mobility = reaction, mobility
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
         # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
         # from the outflow; eps = V dx / 2 (upwinding) damps it. Used only to relax to a soliton.
@@ -211,6 +215,8 @@ class P1System:
         # the transport test weights (kernels.py)
         with threads_for(self.t.shape[1]):
             g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
+        if self.mobility == "gauss":
+            g, g_hb, g_Ab = self._gauss_mobility(h, A)
         m, threaded = self.mass, parallel_rows(self.n)
         if threaded:  # the same bits as the numpy lines below, on numba's threads
             f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
@@ -238,9 +244,14 @@ class P1System:
 
         # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
-        with threads_for(self.t.shape[1]):
-            d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
-                                          g_h / 3.0, g_A / 3.0)
+        if self.mobility == "gauss":  # dg/du_b varies with b: the local entries, summed by bincount
+            c = (p.alpha * self.inv_phi) * g
+            d_hh = self._scatter(c * self.S_area + s[:, None, :] * g_hb[None, :, :])
+            d_hA = self._scatter(s[:, None, :] * g_Ab[None, :, :])
+        else:
+            with threads_for(self.t.shape[1]):
+                d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
+                                              g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
         if self.reaction == "gauss":
@@ -278,6 +289,14 @@ class P1System:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
         return float(self.mass @ u[: self.n])
 
+    def _gauss_mobility(self, h: np.ndarray, A: np.ndarray):
+        """The element mean of g = h^3 A+ by the degree-``GAUSS_ORDER`` rule, (1/|K|) int_K g, and
+        its derivatives in the vertex values, d/dh_b and d/dA_b: (ne,), (3, ne), (3, ne)."""
+        t, phi, w = self.t, GAUSS_PHI, 2.0 * GAUSS_W  # weights of the mean: they sum to 1
+        gq, ghq, gAq = mobility(np.einsum("aq,ae->qe", phi, h[t]), np.einsum("aq,ae->qe", phi, A[t]))
+        return (np.einsum("q,qe->e", w, gq), np.einsum("q,qe,bq->be", w, ghq, phi),
+                np.einsum("q,qe,bq->be", w, gAq, phi))
+
     def _gauss_reaction(self, h: np.ndarray, A: np.ndarray, jacobian: bool):
         """int f(A, h, h_x) phi_a over each element by the degree-``GAUSS_ORDER`` rule (h_x: the
         element's), summed: F_a; and, if asked, the data of int f_A phi_b phi_a and
@@ -308,16 +327,18 @@ class P1System:
 
 
 def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
-                       fields: dict | None = None, reaction: str = "nodal"):
+                       fields: dict | None = None, reaction: str = "nodal", mobility: str = "centroid"):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
     unfolded mesh, then restricted to periodic dofs, ``P^T K P``; the reaction by the vertex rule,
-    or (``reaction="gauss"``) by scikit-fem's rule of degree ``GAUSS_ORDER``. Slow; for tests."""
+    or (``reaction="gauss"``) by scikit-fem's rule of degree ``GAUSS_ORDER``, and the transport at
+    the centroid or (``mobility="gauss"``) by that rule. Slow; for tests."""
 
 
     forms = weak_forms(params)
     mesh, P, n = domain.mesh, domain.P, domain.ndof
     h, A = P @ u[:n], P @ u[n:]
-    bc = CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE)
+    bc = (CellBasis(mesh, ElementTriP1(), intorder=GAUSS_ORDER) if mobility == "gauss"
+          else CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE))
     bv = (CellBasis(mesh, ElementTriP1(), intorder=GAUSS_ORDER) if reaction == "gauss"
           else CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE))
     wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
