@@ -1,0 +1,84 @@
+"""The planar front's speed for each choice of [scheme]: the accuracy a node buys.
+
+    python benchmarks/schemes.py --out DIR [--dx-min 1,0.5,0.25,0.125] [--t-end 150] [--only NAME,...]
+    python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
+
+Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
+adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
+dx_min: mean nodes, steps, mean dt, wall time, V over t = 100-150, its error against
+``--reference`` (default 3.048, the extrapolation of the lumped scheme's five sizes down to
+0.0625, docs/adaptive.md), the observed order, h_max at t = 150, and the smallest A before clipping.
+"""
+import argparse
+import contextlib
+import io
+import math
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import planar_front  # noqa: E402  (benchmarks/planar_front.py)
+
+from fem_avalanche.runner.output import read_diagnostics  # noqa: E402
+
+VARIANTS = {  # name -> [scheme] (the rest: the defaults, lumped / nodal / centroid)
+    "lumped": {},
+    "consistent": {"mass_h": "consistent", "mass_A": "consistent"},
+    "consistent_h": {"mass_h": "consistent"},
+    "consistent_A": {"mass_A": "consistent"},
+    "gauss_reaction": {"reaction": "gauss"},
+    "gauss_reaction_consistent": {"reaction": "gauss", "mass_h": "consistent", "mass_A": "consistent"},
+    "gauss_all_consistent": {"reaction": "gauss", "mobility": "gauss", "mass_h": "consistent",
+                             "mass_A": "consistent"},
+}
+
+
+def table(root: str, reference: float) -> str:
+    lines = ["| scheme | dx_min | nodes | steps | mean dt | wall | V(100-150) | error | order | h_max(150) | min A |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in VARIANTS:
+        if not os.path.isdir(os.path.join(root, name)):
+            continue
+        dirs = sorted((os.path.join(root, name, d) for d in os.listdir(os.path.join(root, name)) if d.startswith("dx")),
+                      key=lambda p: -float(os.path.basename(p)[2:]))
+        rows = [planar_front.summarize(d) for d in dirs]
+        planar_front.richardson(rows, "V_100_150")
+        for d, r in zip(dirs, rows):
+            a_min = float(np.min(read_diagnostics(os.path.join(d, "diagnostics.csv"))["A_min_raw"]))
+            order = "" if math.isnan(r["order"]) else f"{r['order']:.2f}"
+            lines.append(f"| {name} | {r['dx_min']:g} | {r['nodes_mean']} | {r['steps']} | {r['dt_mean']:.4f} |"
+                         f" {r['wall_min'] * 60:.0f} s | {r['V_100_150']:.5f} | {r['V_100_150'] / reference - 1:+.2%} |"
+                         f" {order} | {r['h_max_150']:.4f} | {a_min:.1e} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", help="run every variant into OUT/NAME")
+    ap.add_argument("--from", dest="root", help="print the table of the runs in ROOT")
+    ap.add_argument("--dx-min", default="1,0.5,0.25,0.125")
+    ap.add_argument("--t-end", type=float, default=150.0)
+    ap.add_argument("--only", default="", help="comma-separated variant names (default: all)")
+    ap.add_argument("--reference", type=float, default=3.048, help="the converged V(100-150)")
+    args = ap.parse_args(argv)
+    if args.out:
+        names = args.only.split(",") if args.only else list(VARIANTS)
+        unknown = [n for n in names if n not in VARIANTS]
+        if unknown:
+            ap.error(f"--only: unknown variant {unknown[0]!r}; known: {', '.join(VARIANTS)}")
+        for name in names:
+            sets = [a for k, v in VARIANTS[name].items() for a in ("--set", f"scheme.{k}={v}")]
+            with contextlib.redirect_stdout(io.StringIO()):  # each variant's own table: the one below has it
+                planar_front.main(["--dx-min", args.dx_min, "--t-end", str(args.t_end), "--out",
+                                   os.path.join(args.out, name), *sets])
+        args.root = args.out
+    if not args.root:
+        ap.error("give --out (run) or --from (summarize)")
+    print(table(args.root, args.reference))
+
+
+if __name__ == "__main__":
+    main()
