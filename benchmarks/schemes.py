@@ -2,12 +2,17 @@
 
     python benchmarks/schemes.py --out DIR [--dx-min 1,0.5,0.25,0.125] [--t-end 150] [--only NAME,...]
     python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
+    python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
 
 Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
 adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
 dx_min: mean nodes, steps, mean dt, wall time, V over t = 100-150, its error against
 ``--reference`` (default 3.048, the extrapolation of the lumped scheme's five sizes down to
 0.0625, docs/adaptive.md), the observed order, h_max at t = 150, and the smallest A before clipping.
+
+``--cost N``: one backward-Euler step (dt = 0.1, Newton to the default tolerance) on the
+fluidized periodic square of ``benchmarks/step.py`` with about N nodes, for every variant,
+alternated ``--repeat`` times in one process; the best time of each, and its ratio to lumped.
 """
 import argparse
 import contextlib
@@ -15,6 +20,7 @@ import io
 import math
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -22,6 +28,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import planar_front  # noqa: E402  (benchmarks/planar_front.py)
 
+import fem_avalanche as fa  # noqa: E402
 from fem_avalanche.runner.output import read_diagnostics  # noqa: E402
 
 VARIANTS = {  # name -> [scheme] (the rest: the defaults, lumped / nodal / centroid)
@@ -55,6 +62,33 @@ def table(root: str, reference: float) -> str:
     return "\n".join(lines)
 
 
+def cost(nodes: int, repeat: int) -> str:
+    import step  # benchmarks/step.py: the fluidized square
+
+    best = {name: float("inf") for name in VARIANTS}
+    newton = {}
+    dom, params, base_stepper, u0 = step.fluidized(nodes)
+    steppers = {}
+    for name, kw in VARIANTS.items():
+        scheme = fa.SchemeSettings(**kw)
+        S = fa.P1System(dom, params, reaction=scheme.reaction, mobility=scheme.mobility)
+        steppers[name] = fa.BDF2(S, base_stepper.time, base_stepper.solver, scheme=scheme)
+    for _ in range(repeat):
+        for name, st in steppers.items():
+            st.linear.reset()
+            state = st.initial_state(u0)
+            t = time.perf_counter()
+            _, rep = st.solve_step(state, 0.1)
+            best[name] = min(best[name], time.perf_counter() - t)
+            newton[name] = (rep.newton, rep.krylov)
+    lines = [f"one backward-Euler step, dt = 0.1, {dom.ndof} nodes (best of {repeat}, alternated)",
+             "| scheme | seconds | / lumped | Newton | Krylov |", "|---|---|---|---|---|"]
+    for name in VARIANTS:
+        lines.append(f"| {name} | {best[name]:.3f} | {best[name] / best['lumped']:.2f} | {newton[name][0]} |"
+                     f" {newton[name][1]} |")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", help="run every variant into OUT/NAME")
@@ -63,7 +97,12 @@ def main(argv=None):
     ap.add_argument("--t-end", type=float, default=150.0)
     ap.add_argument("--only", default="", help="comma-separated variant names (default: all)")
     ap.add_argument("--reference", type=float, default=3.048, help="the converged V(100-150)")
+    ap.add_argument("--cost", type=int, help="time one step of every variant on about COST nodes")
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
+    if args.cost:
+        print(cost(args.cost, args.repeat))
+        return
     if args.out:
         names = args.only.split(",") if args.only else list(VARIANTS)
         unknown = [n for n in names if n not in VARIANTS]

@@ -69,12 +69,15 @@ class Progress(logging.Handler):
 
 
 class Messages(logging.Handler):
-    """Every other progress event, one indented line on stderr."""
+    """Every other progress event, one indented line on stderr, but a run's adaptations (hundreds
+    in a run: adaptations.csv has them; the progress line shows the nodes). Warnings always."""
+
+    QUIET = ("step", "adapt")
 
     def __init__(self, stream=None):
         super().__init__()
         self.stream = stream or sys.stderr
-        self.addFilter(lambda record: getattr(record, "event", None) != "step")
+        self.addFilter(lambda r: r.levelno >= logging.WARNING or getattr(r, "event", None) not in self.QUIET)
 
     def emit(self, record):
         warning = "warning: " if record.levelno >= logging.WARNING else ""
