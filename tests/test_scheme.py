@@ -84,10 +84,13 @@ def test_consistent_mass_changes_a_run_and_the_lumped_default_does_not(tmp_path)
     assert not np.array_equal(base["centroid_x_mean"][-1], other["centroid_x_mean"][-1])
 
 
-def test_the_manufactured_solution_converges_at_order_2_with_consistent_mass():
-    st = fa.convergence("space", levels=[8, 16, 32], scheme=CONSISTENT)
+@pytest.mark.parametrize("scheme", [CONSISTENT, fa.SchemeSettings(reaction="gauss"),
+                                    fa.SchemeSettings(reaction="gauss", mobility="gauss", mass_h="consistent",
+                                                      mass_A="consistent")])
+def test_the_manufactured_solution_converges_at_order_2_with_every_choice(scheme):
+    st = fa.convergence("space", levels=[8, 16, 32], scheme=scheme)
     orders = st.finest_orders()
-    assert orders["L2_h"] > 1.8 and orders["L2_A"] > 1.8 and orders["H1_h"] > 0.9
+    assert orders["L2_h"] > 1.8 and orders["L2_A"] > 1.8 and orders["H1_h"] > 0.9 and orders["H1_A"] > 0.9
 
 
 def test_a_bad_scheme_names_its_key():
