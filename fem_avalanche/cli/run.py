@@ -5,7 +5,7 @@ import os
 
 from ..config import loader as config_mod
 from ..config.ranges import parse_levels
-from ..config.settings import MASS_MATRICES, SchemeSettings
+from ..config.settings import MASS_MATRICES, MOBILITY_RULES, REACTION_RULES, SchemeSettings
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
 from ..runner.simulation import Simulation
@@ -74,7 +74,7 @@ def cmd_convergence(args) -> int:
     if args.levels:
         largest = study_tasks.LARGEST.get(args.study, 1)
         levels = parse_levels(args.levels, int, largest, "levels" if args.study != "time" else "steps")
-    scheme = SchemeSettings(mass_h=args.mass_h, mass_A=args.mass_A)
+    scheme = SchemeSettings(mass_h=args.mass_h, mass_A=args.mass_A, reaction=args.reaction, mobility=args.mobility)
     st = study_tasks.convergence(args.study, args.out, mesh=args.mesh, levels=levels, overwrite=args.force,
                                  scheme=scheme)
     print(st.table())
@@ -123,6 +123,9 @@ def register(sub, finite) -> None:
     for eq in ("h", "A"):
         cv.add_argument(f"--mass-{eq}", choices=MASS_MATRICES, default="lumped",
                         help=f"the {eq}-equation's mass matrix (scheme.mass_{eq})")
+    cv.add_argument("--reaction", choices=REACTION_RULES, default="nodal", help="the reaction's rule (scheme.reaction)")
+    cv.add_argument("--mobility", choices=MOBILITY_RULES, default="centroid",
+                    help="the mobility's rule (scheme.mobility)")
     cv.add_argument("--out", required=True)
     cv.add_argument("--force", action="store_true")
     cv.set_defaults(func=cmd_convergence)
