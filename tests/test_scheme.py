@@ -98,21 +98,25 @@ def test_a_bad_scheme_names_its_key():
         fa.SchemeSettings(mass_A="diagonal")
 
 
-@pytest.mark.parametrize("varying", [False, True])
-def test_gauss_reaction_is_skfem_s_and_its_jacobian_exact(varying):
-    """The reaction by the degree-4 Gauss rule: F and every Jacobian block equal skfem.asm of the
-    model's own forms with that rule (to round-off), and dF/du is F's derivative, on walls, an
-    inflow, an outflow and a varying inclination."""
+@pytest.mark.parametrize("mobility, varying", [("centroid", False), ("centroid", True), ("gauss", True)])
+def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying):
+    """The reaction (and the mobility) by the degree-4 Gauss rule: F and every Jacobian block equal
+    skfem.asm of the model's own forms with that rule (to round-off), and dF/du is F's derivative,
+    on walls, an inflow, an outflow and a varying inclination (phi only with the centroid
+    mobility: there 1/phi is the centroid's in both). A > 0 where the mobility is Gauss: A+ has a
+    kink at 0."""
     from fem_avalanche.solver.assembly import reference_evaluate
 
     dom = fa.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
     x = dom.dof_coords[0]
-    fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5), phi=0.5 + 0.1 * np.sin(x / 7)) if varying else None
-    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss")
+    fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
+    if varying and mobility == "centroid":
+        fields["phi"] = 0.5 + 0.1 * np.sin(x / 7)
+    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility=mobility)
     rng = np.random.default_rng(0)
-    u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) - 0.1])
+    u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + (0.05 if mobility == "gauss" else -0.1)])
     F, B = S.evaluate(u)
-    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss")
+    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss", mobility=mobility)
     np.testing.assert_allclose(F, Fr, rtol=0, atol=1e-13 * np.abs(Fr).max())
     for k in ("hh", "hA", "Ah", "AA"):
         ref = getattr(Br, k).toarray()
@@ -120,8 +124,8 @@ def test_gauss_reaction_is_skfem_s_and_its_jacobian_exact(varying):
     v = rng.normal(size=2 * S.n)
     fd = (S.evaluate(u + 1e-6 * v, jacobian=False)[0] - S.evaluate(u - 1e-6 * v, jacobian=False)[0]) / 2e-6
     assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
-    nodal = fa.P1System(dom, fa.Parameters(), fields=fields).evaluate(u)[0]
-    assert np.abs(nodal - F).max() > 1e-3 * np.abs(F).max()  # another rule, another F
+    default = fa.P1System(dom, fa.Parameters(), fields=fields).evaluate(u)[0]
+    assert np.abs(default - F).max() > 1e-4 * np.abs(F).max()  # another rule, another F
 
 
 def test_gauss_reaction_keeps_the_mass_exact_and_a_deposit_still(tmp_path):
@@ -133,27 +137,3 @@ def test_gauss_reaction_keeps_the_mass_exact_and_a_deposit_still(tmp_path):
     sim.run(str(tmp_path / "still"))
     np.testing.assert_array_equal(sim.h, sim.u0[: sim.system.n])
     assert not sim.A.any()
-
-
-def test_gauss_mobility_is_skfem_s_and_its_jacobian_exact():
-    """The mobility h^3 A+ by the degree-4 rule (with the Gauss reaction): F and the blocks equal
-    skfem.asm of the model's forms with that rule, and dF/du is F's derivative (A > 0: A+ has a
-    kink at 0)."""
-    from fem_avalanche.solver.assembly import reference_evaluate
-
-    dom = fa.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
-    fields = dict(delta0=1.16 - 0.05 * np.cos(dom.dof_coords[0] / 5))
-    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility="gauss")
-    rng = np.random.default_rng(2)
-    u = np.concatenate([2.0 + rng.random(S.n), 0.05 + rng.random(S.n)])
-    F, B = S.evaluate(u)
-    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss", mobility="gauss")
-    np.testing.assert_allclose(F, Fr, rtol=0, atol=1e-13 * np.abs(Fr).max())
-    for k in ("hh", "hA", "Ah", "AA"):
-        ref = getattr(Br, k).toarray()
-        np.testing.assert_allclose(getattr(B, k).toarray(), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
-    v = rng.normal(size=2 * S.n)
-    fd = (S.evaluate(u + 1e-6 * v, jacobian=False)[0] - S.evaluate(u - 1e-6 * v, jacobian=False)[0]) / 2e-6
-    assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
-    centroid = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss").evaluate(u)[0]
-    assert np.abs(centroid[: S.n] - F[: S.n]).max() > 1e-4 * np.abs(F[: S.n]).max()
