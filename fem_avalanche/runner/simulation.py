@@ -62,6 +62,16 @@ class RunSummary:
 
 
 @dataclass
+class _Records:
+    """A run's observers by name (the loop holds them in the order they are called)."""
+    front: FrontRecord
+    diagnostics: Diagnostics
+    series: Series
+    adaptations: Adaptations | None
+    checkpoints: Checkpoints
+
+
+@dataclass
 class Restart:
     """A checkpoint, checked against the run it continues: its arrays, the state, the series' frames."""
     checkpoint: dict
@@ -227,7 +237,8 @@ class Simulation:
             return self._run(out_dir, resumed if restart else None)
 
     def _records(self, out_dir: str, resumed: Restart | None):
-        """The state to start from, the observers, and the output index due first."""
+        """The state to start from, the loop with its observers (and them by name), and the output
+        index due first."""
         disc, mesh = self.disc, self.adaptive_mesh()
         front = FrontRecord(self.front_tracker, self.front_analysis, disc, self.initial.h0)
         if resumed is not None:
@@ -246,11 +257,12 @@ class Simulation:
             diag = Diagnostics(out_dir, front, self.system.total_mass(state.u), self.cfg.time.t_end)
             front.begin(disc, state)
             series, start = Series(out_dir, disc, lambda: self.point_fields), 0
-        observers = [front, diag, series]
+        adaptations = None
         if mesh is not None:
-            observers.append(Adaptations(out_dir, self._old_adaptations(out_dir, state) if resumed else None))
-        observers.append(Checkpoints(out_dir, front, [front, diag, series], mesh))
-        return state, TimeLoop(disc, observers, mesh), start
+            adaptations = Adaptations(out_dir, self._old_adaptations(out_dir, state) if resumed else None)
+        rec = _Records(front, diag, series, adaptations, Checkpoints(out_dir, front, [front, diag, series], mesh))
+        observers = [o for o in (front, diag, series, adaptations, rec.checkpoints) if o is not None]
+        return state, TimeLoop(disc, observers, mesh), start, rec
 
     @staticmethod
     def _old_adaptations(out_dir: str, state: State) -> list[dict]:
@@ -261,8 +273,7 @@ class Simulation:
             return [r for r in csv.DictReader(f) if int(r["step"]) <= state.steps]
 
     def _run(self, out_dir: str, resumed: Restart | None) -> RunSummary:
-        state, loop, start = self._records(out_dir, resumed)
-        diag, checkpoints = loop.observers[1], loop.observers[-1]
+        state, loop, start, rec = self._records(out_dir, resumed)
         atomic_text(os.path.join(out_dir, CONFIG), self.cfg.to_toml())
         stale = os.path.join(out_dir, STOPPED)
         if os.path.exists(stale):
@@ -273,27 +284,26 @@ class Simulation:
             except (TimeStepError, AdaptError, KeyboardInterrupt, OSError, SystemError) as exc:
                 if isinstance(exc, SystemError) and not interrupted(exc):
                     raise
-                self._save_stopped(exc, loop, checkpoints, diag, out_dir)
-        diag.close()
+                self._save_stopped(exc, loop, rec, out_dir)
+        rec.diagnostics.close()
         self.state = state
-        return self._summary(out_dir, state, diag, loop)
+        return self._summary(out_dir, state, rec, loop)
 
-    def _save_stopped(self, exc: BaseException, loop: TimeLoop, checkpoints: Checkpoints, diag: Diagnostics,
-                      out_dir: str):
+    def _save_stopped(self, exc: BaseException, loop: TimeLoop, rec: _Records, out_dir: str):
         """Keep the steps after the last output (a restart continues from there), then raise RunError."""
         state = loop.latest
         if self.adapter is not None and state.u.shape != (2 * self.system.n,):
             raise RunError("{exc}: the adaptation failed, after the last checkpoint in {out_dir}; continue from it"
                            " with {restart}", "restart", exc=str(exc), out_dir=out_dir) from exc
         try:
-            checkpoints.save(loop, state)
-            loop.observers[2].writer.write_single(os.path.join(out_dir, STOPPED), state.u, self.point_fields)
+            rec.checkpoints.save(loop, state)
+            rec.series.writer.write_single(os.path.join(out_dir, STOPPED), state.u, self.point_fields)
         except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
             raise RunError("{exc}; saving the state failed too ({again}): the last complete checkpoint in"
                            " {out_dir} is kept; free space and continue with {restart}", "restart", exc=str(exc),
                            again=str(again), out_dir=out_dir) from exc
         finally:
-            diag.close()
+            rec.diagnostics.close()
         self.state = state
         why = "interrupted" if interrupted(exc) else str(exc)
         detail = getattr(self.stepper, "last_failure", "")
@@ -302,10 +312,10 @@ class Simulation:
                        why=why + (f"; last Newton failure: {detail}" if detail else ""), t=state.t, steps=state.steps,
                        out_dir=out_dir, checkpoint=CHECKPOINT, stopped=STOPPED) from exc
 
-    def _summary(self, out_dir: str, state: State, diag: Diagnostics, loop: TimeLoop) -> RunSummary:
-        S = self.system
+    def _summary(self, out_dir: str, state: State, rec: _Records, loop: TimeLoop) -> RunSummary:
+        S, diag = self.system, rec.diagnostics
         h, A = state.u[: S.n], state.u[S.n:]
-        adapted = loop.observers[3].summary() if self.adapter is not None else {}
+        adapted = rec.adaptations.summary() if rec.adaptations is not None else {}
         tol = self.cfg.adapt.transfer_tol
         if adapted and tol and adapted["transfer_error_max"] > tol:
             warn("adapt", f"a new mesh changed the fields by {adapted['transfer_error_max']:.2g} tolerances, more"
