@@ -137,3 +137,33 @@ def test_gauss_reaction_keeps_the_mass_exact_and_a_deposit_still(tmp_path):
     sim.run(str(tmp_path / "still"))
     np.testing.assert_array_equal(sim.h, sim.u0[: sim.system.n])
     assert not sim.A.any()
+
+
+def test_gauss_rules_give_the_same_bits_on_one_thread_and_on_two():
+    """The Gauss kernels (element loops, then a gather per CSR slot) on a mesh large enough to be
+    threaded: F and every block bit for bit the same on one numba thread and on two. In a
+    subprocess with two numba threads (a test worker has one)."""
+    import subprocess
+    import sys
+
+    code = """
+import numba, numpy as np
+import fem_avalanche as fa
+dom = fa.rectangle(48, 24, 0.2)
+x = dom.dof_coords[0]
+S = fa.P1System(dom, fa.Parameters(), fields=dict(delta0=1.16 - 0.05 * np.cos(x / 5)), reaction="gauss",
+                mobility="gauss")
+rng = np.random.default_rng(0)
+u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + 0.05])
+out = {}
+for threads in (1, 2):
+    numba.set_num_threads(threads)
+    F, B = S.evaluate(u)
+    out[threads] = np.concatenate([F, B.hh.data, B.hA.data, B.Ah.data, B.AA.data])
+assert np.array_equal(out[1], out[2])
+from fem_avalanche import parallel
+assert S.t.shape[1] >= parallel.SERIAL_BELOW  # the threaded side of the threshold
+"""
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]

@@ -26,7 +26,10 @@ from .kernels import (
     block_matvec,
     csr_matvec,
     element_terms,
+    gathered_blocks,
     gathered_sums,
+    gauss_mobility,
+    gauss_reaction,
     reaction_nodal,
     row_scaled,
     slot_entries,
@@ -39,7 +42,6 @@ from .model import (
     Parameters,
     mobility,
     reaction_split,
-    reaction_terms,
     weak_forms,
 )
 
@@ -132,6 +134,7 @@ class P1System:
         ref = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
         self.G = np.einsum("aj,ije->aie", ref, inv_T)  # (3, 2, ne)
         self.area = 0.5 * np.abs(det)
+        self._Gx = np.ascontiguousarray(self.G[:, 0, :])  # d phi_a / dx per element, for the kernels
         self.S_area = self.area * np.einsum("aie,bie->abe", self.G, self.G)  # |K| grad phi_a . grad phi_b
         fields = fields or {}
         # 1/phi at the centroid (mean of the nodal values of phi), and delta0 at the dofs
@@ -157,6 +160,8 @@ class P1System:
         # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
         self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
         self._entries = slot_entries(order, self.S_area)
+        # the Gauss rules' element blocks are gathered per slot too (kept only where they are used)
+        self._order = order.astype(np.int64) if "gauss" in (reaction, mobility) else None
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
@@ -196,6 +201,12 @@ class P1System:
     # -- helpers -------------------------------------------------------------------------------
     def _scatter(self, local: np.ndarray) -> np.ndarray:
         return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
+
+    def _gather(self, local: np.ndarray) -> np.ndarray:
+        """``_scatter``'s sums (to round-off: another order within a slot), gathered per slot on numba's
+        threads."""
+        with threads_for(self.t.shape[1]):
+            return gathered_blocks(self._starts, self._order, np.ascontiguousarray(local).reshape(-1))
 
     def _csr(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
@@ -246,8 +257,8 @@ class P1System:
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
         if self.mobility == "gauss":  # dg/du_b varies with b: the local entries, summed by bincount
             c = (p.alpha * self.inv_phi) * g
-            d_hh = self._scatter(c * self.S_area + s[:, None, :] * g_hb[None, :, :])
-            d_hA = self._scatter(s[:, None, :] * g_Ab[None, :, :])
+            d_hh = self._gather(c * self.S_area + s[:, None, :] * g_hb[None, :, :])
+            d_hA = self._gather(s[:, None, :] * g_Ab[None, :, :])
         else:
             with threads_for(self.t.shape[1]):
                 d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
@@ -292,29 +303,20 @@ class P1System:
     def _gauss_mobility(self, h: np.ndarray, A: np.ndarray):
         """The element mean of g = h^3 A+ by the degree-``GAUSS_ORDER`` rule, (1/|K|) int_K g, and
         its derivatives in the vertex values, d/dh_b and d/dA_b: (ne,), (3, ne), (3, ne)."""
-        t, phi, w = self.t, GAUSS_PHI, 2.0 * GAUSS_W  # weights of the mean: they sum to 1
-        gq, ghq, gAq = mobility(np.einsum("aq,ae->qe", phi, h[t]), np.einsum("aq,ae->qe", phi, A[t]))
-        return (np.einsum("q,qe->e", w, gq), np.einsum("q,qe,bq->be", w, ghq, phi),
-                np.einsum("q,qe,bq->be", w, gAq, phi))
+        with threads_for(self.t.shape[1]):
+            return gauss_mobility(h, A, self.t, GAUSS_PHI, GAUSS_W)
 
     def _gauss_reaction(self, h: np.ndarray, A: np.ndarray, jacobian: bool):
         """int f(A, h, h_x) phi_a over each element by the degree-``GAUSS_ORDER`` rule (h_x: the
         element's), summed: F_a; and, if asked, the data of int f_A phi_b phi_a and
         int (f_h phi_b + f_hx d_x phi_b) phi_a on the pattern (J_AA's and J_Ah's reaction parts)."""
-        t, phi = self.t, GAUSS_PHI
-        w = (2.0 * self.area)[None, :] * GAUSS_W[:, None]  # (nq, ne): the rule's weights are for |T| = 1/2
-        hq, Aq = np.einsum("aq,ae->qe", phi, h[t]), np.einsum("aq,ae->qe", phi, A[t])
-        d0 = np.einsum("aq,ae->qe", phi, self._delta0[t]) if self.delta0 is not None else self._delta0[0]
-        hx = np.einsum("ae,ae->e", self.G[:, 0, :], h[t])
-        f0, f0_A, f0_h, q, q_A = reaction_terms(Aq, hq, d0, self.params.beta)
-        F = np.bincount(self.vpos, np.einsum("qe,aq->ae", w * (f0 + hx * q), phi).ravel(), minlength=self.n)
+        with threads_for(self.t.shape[1]):
+            Fl, AAl, Ahl = gauss_reaction(h, A, self.t, self._Gx, self.area, self._delta0, self.params.beta,
+                                          GAUSS_PHI, GAUSS_W)
+        F = np.bincount(self.vpos, Fl.ravel(), minlength=self.n)
         if not jacobian:
             return F, None, None
-        pp = np.einsum("aq,bq->abq", phi, phi)
-        AA = self._scatter(np.einsum("qe,abq->abe", w * (f0_A + hx * q_A), pp))
-        Ah = self._scatter(np.einsum("qe,abq->abe", w * f0_h, pp)
-                           + np.einsum("qe,aq,be->abe", w * q, phi, self.G[:, 0, :]))
-        return F, AA, Ah
+        return F, self._gather(AAl), self._gather(Ahl)
 
     @cached_property
     def consistent_mass(self) -> sp.csr_matrix:

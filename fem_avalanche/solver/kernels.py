@@ -151,3 +151,70 @@ def element_terms(h, A, t, G, area, alpha, inv_phi):
         for a in range(3):
             s[a, e] = w * ((gx * G[a, 0, e] + gy * G[a, 1, e]) * ip - G[a, 0, e])
     return g, g_h, g_A, s
+
+
+@njit(parallel=True, cache=True)
+def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w):
+    """The reaction by a Gauss rule (points phi: (3, nq) basis values, weights w for |T| = 1/2):
+    per element e, F[a, e] = int_e f phi_a, AA[a, b, e] = int_e f_A phi_b phi_a and
+    Ah[a, b, e] = int_e (f_h phi_b + f_hx d_x phi_b) phi_a, with f = f0(A, h) + h_x q(A) and the
+    element's h_x = sum_b Gx[b, e] h_b. d0: one value, or one per dof (interpolated)."""
+    ne, nq = t.shape[1], w.shape[0]
+    F = np.zeros((3, ne))
+    AA = np.zeros((3, 3, ne))
+    Ah = np.zeros((3, 3, ne))
+    per_dof = d0.shape[0] > 1
+    for e in prange(ne):
+        i0, i1, i2 = t[0, e], t[1, e], t[2, e]
+        hx = Gx[0, e] * h[i0] + Gx[1, e] * h[i1] + Gx[2, e] * h[i2]
+        for q in range(nq):
+            p0, p1, p2 = phi[0, q], phi[1, q], phi[2, q]
+            hq = p0 * h[i0] + p1 * h[i1] + p2 * h[i2]
+            Aq = p0 * A[i0] + p1 * A[i1] + p2 * A[i2]
+            dq = p0 * d0[i0] + p1 * d0[i1] + p2 * d0[i2] if per_dof else d0[0]
+            f0, f0_A, f0_h, qq, q_A = _reaction(Aq, hq, dq, beta)
+            wq = 2.0 * area[e] * w[q]
+            fv, fA, fh, fx = wq * (f0 + hx * qq), wq * (f0_A + hx * q_A), wq * f0_h, wq * qq
+            for a in range(3):
+                pa = phi[a, q]
+                F[a, e] += fv * pa
+                for b in range(3):
+                    AA[a, b, e] += fA * phi[b, q] * pa
+                    Ah[a, b, e] += (fh * phi[b, q] + fx * Gx[b, e]) * pa
+    return F, AA, Ah
+
+
+@njit(parallel=True, cache=True)
+def gathered_blocks(starts, order, local):
+    """CSR data of local element entries (flattened (3, 3, ne)): slot k sums local[order[j]],
+    j = starts[k] .. starts[k + 1] - 1, in the pattern's slot order, threaded (np.bincount's sums to
+    round-off; the same bits on any number of threads)."""
+    nnz = starts.shape[0] - 1
+    out = np.empty(nnz)
+    for k in prange(nnz):
+        x = 0.0
+        for j in range(starts[k], starts[k + 1]):
+            x += local[order[j]]
+        out[k] = x
+    return out
+
+
+@njit(parallel=True, cache=True)
+def gauss_mobility(h, A, t, phi, w):
+    """The element mean of g = h^3 A+ by a Gauss rule (weights w for |T| = 1/2), and its
+    derivatives in the vertex values: (ne,), (3, ne), (3, ne)."""
+    ne, nq = t.shape[1], w.shape[0]
+    g = np.zeros(ne)
+    g_h = np.zeros((3, ne))
+    g_A = np.zeros((3, ne))
+    for e in prange(ne):
+        i0, i1, i2 = t[0, e], t[1, e], t[2, e]
+        for q in range(nq):
+            p0, p1, p2 = phi[0, q], phi[1, q], phi[2, q]
+            gq, ghq, gAq = _mobility(p0 * h[i0] + p1 * h[i1] + p2 * h[i2], p0 * A[i0] + p1 * A[i1] + p2 * A[i2])
+            wq = 2.0 * w[q]
+            g[e] += wq * gq
+            for b in range(3):
+                g_h[b, e] += wq * ghq * phi[b, q]
+                g_A[b, e] += wq * gAq * phi[b, q]
+    return g, g_h, g_A
