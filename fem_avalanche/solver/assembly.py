@@ -26,7 +26,6 @@ from .kernels import (
     block_matvec,
     csr_matvec,
     element_terms,
-    gathered_blocks,
     gathered_sums,
     gauss_mobility,
     gauss_reaction,
@@ -206,7 +205,7 @@ class P1System:
         """``_scatter``'s sums (to round-off: another order within a slot), gathered per slot on numba's
         threads."""
         with threads_for(self.t.shape[1]):
-            return gathered_blocks(self._starts, self._order, np.ascontiguousarray(local).reshape(-1))
+            return gathered_sums(self._starts, self._order, np.ascontiguousarray(local).reshape(-1), self.nnz)
 
     def _csr(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))

@@ -79,8 +79,9 @@ def csr_matvec(indptr, indices, data, x):
 
 @njit(parallel=True, cache=True)
 def gathered_sums(starts, entries, w, n):
-    """out[i] = the sum of w[entries[j]], j = starts[i] .. starts[i + 1] - 1, in that order: with
-    ``entries`` the stable sort of an index array, np.bincount(index, w)'s bits, threaded."""
+    """out[i] = the sum of w[entries[j]], j = starts[i] .. starts[i + 1] - 1, in that order, threaded
+    (the same bits on any number of threads): with ``entries`` the stable sort of an index array,
+    np.bincount(index, w)'s bits; with a CSR pattern's slot order, its data from local entries."""
     out = np.empty(n)
     for i in prange(n):
         s = 0.0
@@ -182,21 +183,6 @@ def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w):
                     AA[a, b, e] += fA * phi[b, q] * pa
                     Ah[a, b, e] += (fh * phi[b, q] + fx * Gx[b, e]) * pa
     return F, AA, Ah
-
-
-@njit(parallel=True, cache=True)
-def gathered_blocks(starts, order, local):
-    """CSR data of local element entries (flattened (3, 3, ne)): slot k sums local[order[j]],
-    j = starts[k] .. starts[k + 1] - 1, in the pattern's slot order, threaded (np.bincount's sums to
-    round-off; the same bits on any number of threads)."""
-    nnz = starts.shape[0] - 1
-    out = np.empty(nnz)
-    for k in prange(nnz):
-        x = 0.0
-        for j in range(starts[k], starts[k + 1]):
-            x += local[order[j]]
-        out[k] = x
-    return out
 
 
 @njit(parallel=True, cache=True)
