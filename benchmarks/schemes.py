@@ -3,12 +3,18 @@
     python benchmarks/schemes.py --out DIR [--dx-min 1,0.5,0.25,0.125] [--t-end 150] [--only NAME,...]
     python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
     python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
+    python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5]          # 2D growth rates against lambda(q)
 
 Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
 adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
 dx_min: mean nodes, steps, mean dt, wall time, V over t = 100-150, its error against
 ``--reference`` (default 3.048, the extrapolation of the lumped scheme's five sizes down to
 0.0625, docs/adaptive.md), the observed order, h_max at t = 150, and the smallest A before clipping.
+
+``--growth Q``: the 2D growth rate of a transverse mode of the soliton of docs/stability.md (alpha
+0.08, delta0 1.15, m = 102) on the walled half-strip (``study.growth.measure``, dt = 0.1, to
+t = 20, moving window) at ``--dx``, for the default and the all-Gauss consistent scheme, against
+lambda(q) from the line problem at dx = 0.125.
 
 ``--cost N``: one backward-Euler step (dt = 0.1, Newton to the default tolerance) on the
 fluidized periodic square of ``benchmarks/step.py`` with about N nodes, for every variant,
@@ -89,6 +95,25 @@ def cost(nodes: int, repeat: int) -> str:
     return "\n".join(lines)
 
 
+def growth_rates(qs, dx: float, only) -> str:
+    from fem_avalanche.onedim import soliton, stability
+    from fem_avalanche.study import growth
+
+    params = fa.Parameters(alpha=0.08, delta0=1.15)
+    sol = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0)
+    lam = stability.TransverseStability(soliton.reach(params, m=102.0, dx=0.125, x_min=-200.0))
+    lines = [f"2D growth rate against lambda(q), walled half-strip, dx = {dx:g}, dt = 0.1, t = 0-20",
+             "| scheme | q | lambda(q) | 2D rate | difference | nodes | seconds |", "|---|---|---|---|---|---|---|"]
+    for name in only:
+        for q in qs:
+            ref = lam.leading(q).lam.real
+            g = growth.measure(sol, q, dx=dx, x_min=-150.0, x_max=12.0, dt=0.1, t_end=20.0, start="mode", every=0.5,
+                               fit_from=0.25, half=True, scheme=fa.SchemeSettings(**VARIANTS[name]))
+            lines.append(f"| {name} | {q:g} | {ref:.5f} | {g.rate:.5f} | {g.rate / ref - 1:+.2%} | {g.nodes} |"
+                         f" {g.seconds:.0f} |")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", help="run every variant into OUT/NAME")
@@ -99,7 +124,13 @@ def main(argv=None):
     ap.add_argument("--reference", type=float, default=3.048, help="the converged V(100-150)")
     ap.add_argument("--cost", type=int, help="time one step of every variant on about COST nodes")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
+    ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     args = ap.parse_args(argv)
+    if args.growth:
+        only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
+        print(growth_rates([float(q) for q in args.growth.split(",")], args.dx, only))
+        return
     if args.cost:
         print(cost(args.cost, args.repeat))
         return

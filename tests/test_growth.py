@@ -169,3 +169,16 @@ def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3_fine
     full = growth.measure_adaptive(sol, q, AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0), **kw)
     assert full.nodes < 0.4 * uni.nodes and full.exponential
     assert abs(full.rate / uni.rate - 1) < 1e-3, (full.rate, uni.rate)
+
+
+def test_the_growth_rate_follows_the_scheme():
+    """growth.measure takes the 2D scheme: the all-Gauss consistent scheme measures a rate of the
+    same sign (q = 0.15 decays, outside the unstable band), from another discretization."""
+    from fem_avalanche.config.settings import SchemeSettings
+
+    sol = soliton.reach(model.Parameters(alpha=0.08, delta0=1.15), m=102.0, dx=0.5, x_min=-200.0)
+    kw = dict(dx=1.0, x_min=-60.0, x_max=12.0, dt=0.2, t_end=4.0, start="mode", every=0.5, fit_from=0.25, half=True)
+    default = growth.measure(sol, 0.15, **kw)
+    gauss = growth.measure(sol, 0.15, scheme=SchemeSettings(reaction="gauss", mobility="gauss", mass_h="consistent",
+                                                            mass_A="consistent"), **kw)
+    assert default.rate < 0 and gauss.rate < 0 and gauss.rate != default.rate

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config.settings import AdaptSettings, SolverOptions, TimeOptions
+from ..config.settings import AdaptSettings, SchemeSettings, SolverOptions, TimeOptions
 from ..errors import SolveError
 from ..meshing.adapt import Adapter
 from ..meshing.domain import rectangle
@@ -123,7 +123,7 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
             start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
             dt: float = 0.1, half: bool = False, solver: str = "auto",
-            diagonals: str = "checker") -> GrowthMeasurement:
+            diagonals: str = "checker", scheme: SchemeSettings | None = None) -> GrowthMeasurement:
     """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
     (the error controller would follow the front across every node) and fit the growth rate of
     the cos(q y) part of x0(y) over t >= fit_from t_end.
@@ -138,7 +138,9 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     cos(q y) mode exactly, at half the cost (tested); the sin part is then not measured.
 
     ``diagonals``: "checker" (default) or "parallel", the cut of the cells
-    (``mesh.rectangle``); the parallel mesh has no mirror lines, so not with ``half``."""
+    (``mesh.rectangle``); the parallel mesh has no mirror lines, so not with ``half``.
+    ``scheme``: the 2D scheme's rules (``SchemeSettings``; default: the default scheme)."""
+    scheme = scheme or SchemeSettings()
     for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
@@ -147,13 +149,13 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
     dom, nx, ny, dy = _strip(q, dx, dy, x_max - x_min, half, diagonals)
-    S = P1System(dom, sol.params)
+    S = P1System(dom, sol.params, reaction=scheme.reaction, mobility=scheme.mobility)
     n = S.n
     x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
     u0 = _initial(sol, q, start, shift, x, y)
     u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
     stepper = BDF2(S, TimeOptions.fixed(dt, t_end), SolverOptions(linear=solver),
-                   u_dirichlet=u_D)
+                   u_dirichlet=u_D, scheme=scheme)
 
     window = MovingWindow(dom, dx, dy, u_D)
     rows = np.arange(ny // 2 + 1 if half else ny) * dy
