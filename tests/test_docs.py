@@ -30,6 +30,8 @@ def test_readme_is_short_and_its_links_resolve():
         readme = f.read()
     assert len(readme.encode()) <= 8192
     pages = [os.path.join(ROOT, "docs", p) for p in os.listdir(os.path.join(ROOT, "docs")) if p.endswith(".md")]
+    pages += [os.path.join(ROOT, "docs", "notes", p) for p in os.listdir(os.path.join(ROOT, "docs", "notes"))
+              if p.endswith(".md")]
     for path in [os.path.join(ROOT, "README.md")] + pages:
         with open(path) as f:
             for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", f.read()):
