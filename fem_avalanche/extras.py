@@ -15,7 +15,7 @@ import importlib
 
 from .errors import InputError
 
-EXTRAS = {"gmsh": "mesh", "pyvista": "viz", "imageio": "viz", "dask.distributed": "sweep", "sympy": "verify"}
+EXTRAS = {"gmsh": "mesh", "pyvista": "viz", "dask.distributed": "sweep", "sympy": "verify"}
 
 
 class MissingExtra(InputError):

@@ -140,8 +140,7 @@ class Series(Observer):
     """The VTU series: a frame at every output time not written yet."""
 
     def __init__(self, out_dir: str, disc: Discretization, point_fields: Callable[[], dict], entries=None):
-        self.writer = SeriesWriter(out_dir, disc.domain, entries) if entries is not None else \
-            SeriesWriter(out_dir, disc.domain)
+        self.writer = SeriesWriter(out_dir, disc.domain, entries)
         self.point_fields = point_fields
 
     def output(self, loop, k, state):

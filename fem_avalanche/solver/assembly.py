@@ -311,7 +311,7 @@ class P1System:
         int (f_h phi_b + f_hx d_x phi_b) phi_a on the pattern (J_AA's and J_Ah's reaction parts)."""
         with threads_for(self.t.shape[1]):
             Fl, AAl, Ahl = gauss_reaction(h, A, self.t, self._Gx, self.area, self._delta0, self.params.beta,
-                                          GAUSS_PHI, GAUSS_W)
+                                          GAUSS_PHI, GAUSS_W, jacobian)
         F = np.bincount(self.vpos, Fl.ravel(), minlength=self.n)
         if not jacobian:
             return F, None, None

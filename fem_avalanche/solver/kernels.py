@@ -155,15 +155,16 @@ def element_terms(h, A, t, G, area, alpha, inv_phi):
 
 
 @njit(parallel=True, cache=True)
-def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w):
+def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w, jacobian):
     """The reaction by a Gauss rule (points phi: (3, nq) basis values, weights w for |T| = 1/2):
     per element e, F[a, e] = int_e f phi_a, AA[a, b, e] = int_e f_A phi_b phi_a and
     Ah[a, b, e] = int_e (f_h phi_b + f_hx d_x phi_b) phi_a, with f = f0(A, h) + h_x q(A) and the
-    element's h_x = sum_b Gx[b, e] h_b. d0: one value, or one per dof (interpolated)."""
+    element's h_x = sum_b Gx[b, e] h_b. d0: one value, or one per dof (interpolated). Without
+    ``jacobian`` only F (AA and Ah are then empty)."""
     ne, nq = t.shape[1], w.shape[0]
     F = np.zeros((3, ne))
-    AA = np.zeros((3, 3, ne))
-    Ah = np.zeros((3, 3, ne))
+    AA = np.zeros((3, 3, ne if jacobian else 0))
+    Ah = np.zeros((3, 3, ne if jacobian else 0))
     per_dof = d0.shape[0] > 1
     for e in prange(ne):
         i0, i1, i2 = t[0, e], t[1, e], t[2, e]
@@ -179,6 +180,8 @@ def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w):
             for a in range(3):
                 pa = phi[a, q]
                 F[a, e] += fv * pa
+                if not jacobian:
+                    continue
                 for b in range(3):
                     AA[a, b, e] += fA * phi[b, q] * pa
                     Ah[a, b, e] += (fh * phi[b, q] + fx * Gx[b, e]) * pa
