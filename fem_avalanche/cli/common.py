@@ -7,6 +7,7 @@ import sys
 import time
 from collections import deque
 
+from ..config.settings import MASS_MATRICES, MOBILITY_RULES, REACTION_RULES, SchemeSettings
 from ..errors import InputError
 from ..progress import LOGGER, duration
 
@@ -18,6 +19,26 @@ FLAGS = {"out": "--out", "out_dir": "--out", "overwrite": "--force", "qs": "--q"
 
 def flag(name: str) -> str:
     return FLAGS.get(name, "--" + name.replace("_", "-"))
+
+
+def scheme_flags(parser, equations=("h", "A")) -> None:
+    """--mass-h [--mass-A] --reaction --mobility: the discretization's rules ([scheme]), its defaults."""
+    d = SchemeSettings()
+    for eq in equations:
+        default = getattr(d, f"mass_{eq}")
+        parser.add_argument(f"--mass-{eq}", choices=MASS_MATRICES, default=default,
+                            help=f"the {eq}-equation's mass matrix (scheme.mass_{eq}; default {default})")
+    parser.add_argument("--reaction", choices=REACTION_RULES, default=d.reaction,
+                        help=f"the reaction's quadrature (scheme.reaction; default {d.reaction})")
+    parser.add_argument("--mobility", choices=MOBILITY_RULES, default=d.mobility,
+                        help=f"the mobility's quadrature (scheme.mobility; default {d.mobility})")
+
+
+def scheme_of(args) -> SchemeSettings:
+    """The ``SchemeSettings`` of the flags ``scheme_flags`` added."""
+    d = SchemeSettings()
+    return SchemeSettings(mass_h=getattr(args, "mass_h", d.mass_h), mass_A=getattr(args, "mass_A", d.mass_A),
+                          reaction=args.reaction, mobility=args.mobility)
 
 
 class UsageError(InputError):

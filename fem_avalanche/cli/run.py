@@ -5,13 +5,12 @@ import os
 
 from ..config import loader as config_mod
 from ..config.ranges import parse_levels
-from ..config.settings import MASS_MATRICES, MOBILITY_RULES, REACTION_RULES, SchemeSettings
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
 from ..runner.simulation import Simulation
 from ..study import tasks as study_tasks
 from ..viz import render
-from .common import UsageError
+from .common import UsageError, scheme_flags, scheme_of
 
 
 def cmd_run(args) -> int:
@@ -74,9 +73,8 @@ def cmd_convergence(args) -> int:
     if args.levels:
         largest = study_tasks.LARGEST.get(args.study, 1)
         levels = parse_levels(args.levels, int, largest, "levels" if args.study != "time" else "steps")
-    scheme = SchemeSettings(mass_h=args.mass_h, mass_A=args.mass_A, reaction=args.reaction, mobility=args.mobility)
     st = study_tasks.convergence(args.study, args.out, mesh=args.mesh, levels=levels, overwrite=args.force,
-                                 scheme=scheme)
+                                 scheme=scheme_of(args))
     print(st.table())
     print(f"  written: {os.path.join(args.out, 'convergence.csv')}, convergence.png")
     return 0
@@ -120,12 +118,7 @@ def register(sub, finite) -> None:
                     help="space/time: periodic structured (default), periodic gmsh (refined uniformly), four walls")
     cv.add_argument("--levels", default="", help="space: cells per side (default 8,16,32,64);"
                                                  " time: steps to t = 1 (default 4,8,16,32)")
-    for eq in ("h", "A"):
-        cv.add_argument(f"--mass-{eq}", choices=MASS_MATRICES, default="lumped",
-                        help=f"the {eq}-equation's mass matrix (scheme.mass_{eq})")
-    cv.add_argument("--reaction", choices=REACTION_RULES, default="nodal", help="the reaction's rule (scheme.reaction)")
-    cv.add_argument("--mobility", choices=MOBILITY_RULES, default="centroid",
-                    help="the mobility's rule (scheme.mobility)")
+    scheme_flags(cv)
     cv.add_argument("--out", required=True)
     cv.add_argument("--force", action="store_true")
     cv.set_defaults(func=cmd_convergence)

@@ -10,6 +10,7 @@ from ..files import prepare_out
 from ..onedim import tasks
 from ..onedim.stability import StabilityError
 from ..viz import plots
+from .common import scheme_flags, scheme_of
 
 
 def _parameters(args) -> Parameters:
@@ -34,7 +35,7 @@ def cmd_soliton(args) -> int:
     params = _parameters(args)
     tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
     prepare_out(args.out, False, args.force, tasks.SOLITON_FILES, remove=False)
-    rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, **_line(args))
+    rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args), **_line(args))
     rep.save(args.out)
     s = rep.soliton
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
@@ -49,7 +50,7 @@ def cmd_soliton_family(args) -> int:
     tasks.check_values(h0s, "h0s", tasks.MAX_FAMILY, strict=True)
     tasks.check_line(dx=args.dx)
     prepare_out(args.out, False, args.force, tasks.FAMILY_FILES, remove=False)
-    rep = tasks.soliton_family(params, h0s=h0s, dx=args.dx)
+    rep = tasks.soliton_family(params, h0s=h0s, dx=args.dx, scheme=scheme_of(args))
     rep.save(args.out)
     plots.family(rep.solitons, os.path.join(args.out, "family.png"))
     fam = rep.solitons
@@ -65,7 +66,8 @@ def cmd_stability(args) -> int:
     qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
     tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
     prepare_out(args.out, False, args.force, tasks.STABILITY_FILES, remove=False)
-    rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, **_line(args))
+    rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, scheme=scheme_of(args),
+                          **_line(args))
     rep.save(args.out)
     res, s = rep.result, rep.soliton.soliton
     plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
@@ -89,7 +91,7 @@ def cmd_stability_scan(args) -> int:
     tasks.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min)
     prepare_out(args.out, False, args.force, tasks.SCAN_FILES, remove=False)
     scan = tasks.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
-                                dx_front=args.dx_front)
+                                dx_front=args.dx_front, scheme=scheme_of(args))
     scan.save(args.out)
     plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
     print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan.alpha_c}"
@@ -107,8 +109,8 @@ def _parameter_flags(parser, finite):
         parser.add_argument(f"--{f.name}", type=finite, default=f.default, help=f.metadata["doc"])
 
 
-def _soliton_flags(parser, finite, which: bool = True):
-    """The model parameters, (--h0 | --m), the line mesh, and --out/--force."""
+def _soliton_flags(parser, finite, which: bool = True, stability: bool = False):
+    """The model parameters, (--h0 | --m), the line mesh, the scheme's rules, and --out/--force."""
     _parameter_flags(parser, finite)
     if which:
         group = parser.add_mutually_exclusive_group(required=True)
@@ -128,6 +130,7 @@ def _soliton_flags(parser, finite, which: bool = True):
         parser.add_argument("--branch", choices=("small", "large"), default=None,
                             help="with --h0: which of the two members on that deposit (default: large, the"
                                  " stable one a run selects; small is below the fold of h0(m))")
+    scheme_flags(parser, equations=("h", "A") if stability else ("h",))
     parser.add_argument("--out", required=True)
     parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
 
@@ -141,17 +144,18 @@ def register(sub, finite) -> None:
     _parameter_flags(fam, finite)
     fam.add_argument("--h0-range", required=True, metavar="A:B:N")
     fam.add_argument("--dx", type=finite, default=0.25)
+    scheme_flags(fam, equations=("h",))
     fam.add_argument("--out", required=True)
     fam.add_argument("--force", action="store_true")
     fam.set_defaults(func=cmd_soliton_family)
 
     stab = sub.add_parser("stability", help="transverse growth rate lambda(q) of a soliton (paper Fig. 2)")
-    _soliton_flags(stab, finite)
+    _soliton_flags(stab, finite, stability=True)
     stab.add_argument("--q", default="0:0.3:61", metavar="A:B:N", help="wavenumbers (default 0:0.3:61)")
     stab.set_defaults(func=cmd_stability)
 
     scan = sub.add_parser("stability-scan", help="optimal wavenumber q*(alpha) and alpha_c at fixed m (Fig. 2 inset)")
-    _soliton_flags(scan, finite, which=False)
+    _soliton_flags(scan, finite, which=False, stability=True)
     scan.add_argument("--alpha-range", required=True, metavar="A:B:N")
     scan.add_argument("--m", type=finite, default=102.0, help="trapped mass, held fixed (default 102)")
     scan.add_argument("--q", default="0:0.2:41", metavar="A:B:N")

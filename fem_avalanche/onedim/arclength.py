@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..progress import report
-from .steady import Soliton, SolitonError, SolitonProblem, resolve
+from .steady import Soliton, SolitonError, SolitonProblem, problem_for, resolve
 
 __all__ = ["path", "to_mass"]
 
@@ -29,7 +29,7 @@ EASY_NEWTON = 5  # Newton residuals (iterations + 1) of a step after which ds gr
 
 
 def _problem(sol: Soliton) -> SolitonProblem:
-    return SolitonProblem(sol.params, sol.x, float(sol.A[np.argmin(np.abs(sol.x))]))
+    return problem_for(sol)
 
 
 def _vector(sol: Soliton, x: np.ndarray | None = None) -> np.ndarray:

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config.settings import Parameters
+from ..config.settings import Parameters, SchemeSettings
 from ..constants import H0, LINE_X_MIN
 from ..progress import report
 from .arclength import to_mass
 from .relaxation import relax
-from .steady import Soliton, SolitonError, SolitonProblem, resolve
+from .steady import Soliton, SolitonError, SolitonProblem, problem_for, resolve
 
 __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "find_soliton", "line_mesh",
            "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach",
@@ -24,7 +24,7 @@ __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "fin
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = LINE_X_MIN,
                  x_max: float = 30.0, guess=None, t_relax: float = 20.0, mass: float | None = None,
                  dx_front: float | None = None, keep_phase: bool = False, band=None,
-                 at_h0: bool = True) -> Soliton:
+                 at_h0: bool = True, scheme: SchemeSettings | None = None) -> Soliton:
     """The soliton on deposit h0: relax in the co-moving frame (or take ``guess`` = (x, h, A, V)),
     then Newton on the steady problem.
 
@@ -45,7 +45,8 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     ``FRONT_BAND``), reached by halving.
     The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``.
     ``at_h0`` False: the relaxed soliton is returned at its own deposit (h0 is then only where
-    the relaxation starts: a start for continuation in m, which needs no particular h0)."""
+    the relaxation starts: a start for continuation in m, which needs no particular h0).
+    ``scheme``: the discretization's rules (``SchemeSettings``; default: the 2D default's)."""
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -71,7 +72,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
         else:  # keep_phase: the guess's own (another asks Newton to shift a large soliton: it stalls)
             a_phase = float(np.interp(0.0, xg, Ag)) if keep_phase else 0.5 * float(np.max(Ag))
         A[np.argmin(np.abs(x))] = a_phase
-        problem = SolitonProblem(params, x, a_phase)
+        problem = SolitonProblem(params, x, a_phase, scheme)
         if sol is None and relaxed:
             sol = problem.solve(h, A, Vg, h0, mass=float(np.trapezoid(h - h0, x)))
             sol = continue_h0(sol, h0) if at_h0 else sol
@@ -209,7 +210,7 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL) -> Soliton:
         A = np.interp(x, sol.x, sol.A, left=0.0, right=0.0)
         phase = float(sol.A[np.argmin(np.abs(sol.x))])  # the same phase condition: the same soliton
         try:
-            sol = SolitonProblem(sol.params, x, phase).solve(h, A, sol.V, sol.h0, mass=sol.m)
+            sol = problem_for(sol, x=x, a_phase=phase).solve(h, A, sol.V, sol.h0, mass=sol.m)
         except SolitonError as exc:
             raise SolitonError(f"lengthening the line to [{x_min:g}, {x_max:g}] at m = {sol.m:.5g} failed ({exc})"
                                + ("; give the line's rear end, x_min" if x_min < sol.x[0] else "")) from None
@@ -218,15 +219,16 @@ def lengthened(sol: Soliton, tol: float = TAIL_TOL) -> Soliton:
 
 def soliton_with_mass(params: Parameters, m: float, h0_guess: float = H0, dx: float = 0.25,
                       x_min: float = LINE_X_MIN, start: Soliton | None = None,
-                      grow: bool = False) -> Soliton:
+                      grow: bool = False, scheme: SchemeSettings | None = None) -> Soliton:
     """The soliton of trapped mass m: find the one on h0_guess (or take ``start``), then
     follow the family to m by pseudo-arclength continuation (``arclength.to_mass``): this passes
     the fold of h0(m), where continuation in h0 stops, and reports a turning point of m (raised
     with ``last``, the soliton before it). ``grow``: lengthen the line whenever the tail reaches
-    its rear end (``lengthened``)."""
+    its rear end (``lengthened``). ``scheme``: as in ``find_soliton`` (a given ``start`` keeps its own)."""
     if not m > 0:
         raise ValueError(f"the trapped mass m must be > 0, got {m}")
-    sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min, at_h0=False)
+    sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min, at_h0=False,
+                                                                  scheme=scheme)
     try:
         if sol.params != params:  # e.g. rounding at the end of continue_parameters: at the start's mass
             sol = resolve(sol, params, mass=sol.m)
@@ -275,7 +277,8 @@ STALL_REFINEMENTS = 3  # refinements of the start where continuation in m turns 
 
 
 def reach(params: Parameters, h0: float | None = None, m: float | None = None, dx: float = 0.25,
-          x_min: float | None = LINE_X_MIN, dx_front: float | None = None) -> Soliton:
+          x_min: float | None = LINE_X_MIN, dx_front: float | None = None,
+          scheme: SchemeSettings | None = None) -> Soliton:
     """The soliton at ``params`` on deposit h0, or of trapped mass m, by the first route that works:
 
     1. directly: relaxation at these parameters at dx = 0.5, refined to ``dx`` (and
@@ -290,7 +293,8 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
     coarse for the front), its start is refined and it runs again (``_to_mass``).
 
     ``x_min`` None: the line starts at -120 and is lengthened whenever the soliton's tail reaches
-    its rear end (``lengthened``). Each stage is reported (``progress.report``)."""
+    its rear end (``lengthened``). Each stage is reported (``progress.report``). ``scheme``: the
+    discretization's rules (``SchemeSettings``; default: the 2D default's)."""
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
     grow = x_min is None
@@ -310,20 +314,20 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
             + f" at m = {sol.m:.4g}")
         return find_soliton(params, sol.h0, dx=dx, x_min=float(sol.x[0]) if grow else x_min,
                             guess=(sol.x, sol.h, sol.A, sol.V), mass=mass, dx_front=dx_front,
-                            band=front_band(sol))
+                            band=front_band(sol), scheme=scheme)
 
     try:
         report("soliton", "route 1: relaxing the stripe at these parameters"
                + (f", then continuing in m to {m:g}" if m else ""))
         if m is None:
-            return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min)), None))
-        sol = fit(find_soliton(params, H0, dx=coarse, x_min=x_min, at_h0=False))
+            return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min, scheme=scheme)), None))
+        sol = fit(find_soliton(params, H0, dx=coarse, x_min=x_min, at_h0=False, scheme=scheme))
         return _to_mass(fit(refined(sol, sol.m)), m, grow)
     except SolitonError as exc:
         errors.append(f"directly: {exc}")
     try:
         report("soliton", f"route 2: from the Fig. 3 parameters at m = {ANCHOR_MASS:g}, continued in the parameters")
-        sol = soliton_with_mass(Parameters(), ANCHOR_MASS, dx=coarse, x_min=x_min)
+        sol = soliton_with_mass(Parameters(), ANCHOR_MASS, dx=coarse, x_min=x_min, scheme=scheme)
         sol = fit(refined(continue_parameters(sol, params), ANCHOR_MASS))
         report("soliton", f"continuing in {'m to ' + format(m, 'g') if m is not None else 'h0 to ' + format(h0, 'g')}"
             " on this mesh")
@@ -367,7 +371,7 @@ def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
         raise SolitonError(f"refining further would exceed {MAX_REFINED_NODES} nodes on the line")
     finer = find_soliton(sol.params, sol.h0, dx=max(0.5 * dx, 1.0 / 16.0), x_min=float(sol.x[0]),
                          x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V), mass=sol.m,
-                         dx_front=0.5 * front, keep_phase=True, band=front_band(sol))
+                         dx_front=0.5 * front, keep_phase=True, band=front_band(sol), scheme=sol.scheme)
     return finer if fixed_mass else resolve(finer, h0=sol.h0)
 
 

@@ -14,7 +14,10 @@ soliton's own (``steady.SolitonProblem``), so that the discrete soliton is an ex
   Where A = 0 this is upwind-free, centred transport of the static deposit with no sawtooth mode
   (the sawtooth is not in the range of the cell average), and it conserves mass up to the
   outflow behind.
-* A: the model's lumped Galerkin equation, M A_t = -G_A (G_A: the soliton's A-rows), A = 0 at x_max.
+* A: the model's Galerkin equation, M A_t = -G_A (G_A: the soliton's A-rows), A = 0 at x_max,
+  with the lumped or consistent M of the scheme's ``mass_A``.
+
+The rules of the reaction and of the mobility are the soliton's scheme (``Soliton.scheme``).
 
 The y-dependence is handled by the model's own Jacobian forms (``model.weak_forms``) with the
 y-derivative of trial and test functions replaced by i q: a P1 function phi(x) e^{iqy} has
@@ -38,7 +41,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.optimize import minimize_scalar
-from skfem import CellBasis, ElementLineP0, ElementLineP1, MeshLine, asm
+from skfem import CellBasis, ElementLineP0, MeshLine, asm
 from skfem.element.discrete_field import DiscreteField
 
 from ..errors import SolveError
@@ -47,7 +50,7 @@ from ..progress import report, warn
 from ..solver.model import weak_forms
 from . import banded
 from .soliton import continue_parameters, lengthened, reach
-from .steady import LINE_MIDPOINT, LINE_VERTEX, Soliton, SolitonError, SolitonProblem, resolve
+from .steady import Soliton, SolitonError, problem_for, resolve
 
 LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
 
@@ -85,7 +88,7 @@ class TransverseStability:
         self.sol = sol
         x = sol.x
         self.N = N = len(x) - 1  # cells; nodes 0..N, node N (x_max) held
-        prob = SolitonProblem(sol.params, x, sol.A[int(np.argmin(np.abs(x)))])
+        prob = problem_for(sol)
         G, J = prob.residual_jacobian(sol.h, sol.A, sol.V, sol.h0)
         n = N + 1
         J = J[: 2 * n, : 2 * n].tocsr()
@@ -97,12 +100,11 @@ class TransverseStability:
         ell = np.diff(x)
         avg = sp.csr_matrix((np.r_[ell, ell] / 2, (np.r_[cells, cells], np.r_[cells, cells + 1])), shape=(N, n))
         self._Lx = sp.vstack([diff @ de, -J[n:]]).tocsr()  # rows: N cells (h), n nodes (A)
-        self._B = sp.block_diag([avg, sp.diags(prob.mass)]).tocsr()
+        self._B = sp.block_diag([avg, prob.M_A]).tocsr()
 
         mesh = MeshLine(x)
-        self._bm = CellBasis(mesh, ElementLineP1(), quadrature=LINE_MIDPOINT)
-        self._b0 = CellBasis(mesh, ElementLineP0(), quadrature=LINE_MIDPOINT)
-        self._bv = CellBasis(mesh, ElementLineP1(), quadrature=LINE_VERTEX)
+        self._bm, self._bv = prob.bm, prob.bv  # the scheme's rules: the flux's and the reaction's
+        self._b0 = CellBasis(mesh, ElementLineP0(), quadrature=prob.bm.quadrature)
         self._wm = {k: _flat_in_y(self._bm.interpolate(v)) for k, v in (("h", sol.h), ("A", sol.A))}
         self._wv = {k: _flat_in_y(self._bv.interpolate(v)) for k, v in (("h", sol.h), ("A", sol.A))}
         self._forms = weak_forms(sol.params)
@@ -369,18 +371,19 @@ class AlphaScan:
 
 
 def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | None = -200.0,
-               dx_front: float | None = None) -> AlphaScan:
+               dx_front: float | None = None, scheme=None) -> AlphaScan:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m (the other parameters from ``params``),
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
-    If continuation fails below some alpha, the scan ends there and ``stopped`` says so."""
+    If continuation fails below some alpha, the scan ends there and ``stopped`` says so.
+    ``scheme``: the line's rules (``SchemeSettings``; default: the 2D default's)."""
 
 
     rows, sol, stopped = [], None, None
     for alpha in sorted(alphas, reverse=True):  # continuation from large alpha (shock-like, robust) down
         target = replace(params, alpha=float(alpha))
         if sol is None:
-            sol = reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front)
+            sol = reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front, scheme=scheme)
         else:
             try:
                 sol = continue_parameters(sol, target)

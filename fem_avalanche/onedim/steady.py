@@ -9,8 +9,10 @@ is the paper's Eqs. (7)-(8): the h-equation integrated once from the undisturbed
 plus a phase condition A(0) = a_phase that fixes the translation. Given h0, the unknowns are
 (h, A, V); given the trapped mass m = int (h - h0) dx, h0 is an unknown too. P1 elements;
 the A-equation is the model's own weak form (``model.weak_forms``: reaction_A and its
-Jacobian) plus the co-moving term; Eq. (7) is tested with the vertex rule for V (h - h0) and
-the midpoint rule for the flux, the same rules the 2D transport term uses. Integrating the
+Jacobian) plus the co-moving term; Eq. (7) is tested with the 2D scheme's rules
+(``SchemeSettings``): V (h - h0) with the lumped or the consistent mass (``mass_h``), the
+reaction at the vertices or by 3-point Gauss (``reaction``), the flux's mobility at the midpoint
+or by the same Gauss rule (``mobility``). The default rules are the 2D default's. Integrating the
 h-equation once matters: the differential form in the co-moving frame is pure advection ahead
 of the front (A = 0), where a Galerkin discretization decouples odd and even nodes; Eq. (7) is
 algebraic there and gives h = h0 exactly.
@@ -24,12 +26,21 @@ import scipy.sparse as sp
 from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, asm
 from skfem.helpers import grad
 
+from ..config.settings import SchemeSettings
 from ..errors import SolveError
 from ..solver.model import Parameters, mobility, weak_forms
 from . import banded
 
 LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
 LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
+_g, _w = np.polynomial.legendre.leggauss(3)
+LINE_GAUSS = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # exact to degree 5 on the reference [0, 1]
+
+
+def line_rules(scheme: SchemeSettings) -> tuple:
+    """(reaction rule, mobility rule) on the line for the 2D scheme's choices."""
+    return (LINE_GAUSS if scheme.reaction == "gauss" else LINE_VERTEX,
+            LINE_GAUSS if scheme.mobility == "gauss" else LINE_MIDPOINT)
 
 
 class SolitonError(SolveError):
@@ -51,6 +62,7 @@ class Soliton:
     params: Parameters
     residual: float
     newton_residuals: list
+    scheme: SchemeSettings = SchemeSettings()
 
     @property
     def m(self) -> float:
@@ -110,20 +122,27 @@ def _flux_forms(p: Parameters):
 
 
 class SolitonProblem:
-    """The discrete steady problem on a line mesh (nodes ``x``, front pinned at x = 0)."""
+    """The discrete steady problem on a line mesh (nodes ``x``, front pinned at x = 0), with the
+    rules of ``scheme`` (``bm``: the flux's basis, ``bv``: the reaction's)."""
 
-    def __init__(self, params: Parameters, x: np.ndarray, a_phase: float):
+    def __init__(self, params: Parameters, x: np.ndarray, a_phase: float, scheme: SchemeSettings | None = None):
         self.params, self.x = params, np.asarray(x, float)
+        self.scheme = scheme = scheme or SchemeSettings()
         if not (self.x[0] < 0.0 < self.x[-1]):
             raise ValueError("the line mesh must contain x = 0 (the front) in its interior")
         mesh = MeshLine(self.x)
-        self.bm = CellBasis(mesh, ElementLineP1(), quadrature=LINE_MIDPOINT)
-        self.bv = CellBasis(mesh, ElementLineP1(), quadrature=LINE_VERTEX)
+        reaction_rule, mobility_rule = line_rules(scheme)
+        self.bm = CellBasis(mesh, ElementLineP1(), quadrature=mobility_rule)
+        self.bv = CellBasis(mesh, ElementLineP1(), quadrature=reaction_rule)
         self.N = N = len(self.x)
         self.forms = weak_forms(params)
         self.flux, self.flux_dh, self.flux_dA, adv = _flux_forms(params)
-        self.C = asm(adv, self.bv).tocsr()
-        self.mass = np.asarray(asm(self.forms.mass, self.bv).sum(1)).ravel()
+        vertex = CellBasis(mesh, ElementLineP1(), quadrature=LINE_VERTEX)  # exact for grad(u) v
+        self.C = asm(adv, vertex).tocsr()
+        self.mass = np.asarray(asm(self.forms.mass, vertex).sum(1)).ravel()  # lumped
+        consistent = asm(self.forms.mass, CellBasis(mesh, ElementLineP1(), quadrature=LINE_GAUSS)).tocsr()
+        self.M_h = consistent if scheme.mass_h == "consistent" else sp.diags(self.mass).tocsr()
+        self.M_A = consistent if scheme.mass_A == "consistent" else sp.diags(self.mass).tocsr()
         self.phase_node = int(np.argmin(np.abs(self.x)))
         self.a_phase = a_phase
         self.ahead = N - 1  # A = 0 held here
@@ -133,20 +152,20 @@ class SolitonProblem:
         N, bm, bv, f = self.N, self.bm, self.bv, self.forms
         wm = dict(h=bm.interpolate(h), A=bm.interpolate(A))
         wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
-        Gh = V * self.mass * (h - h0) - asm(self.flux, bm, **wm)
+        Gh = V * (self.M_h @ (h - h0)) - asm(self.flux, bm, **wm)
         GA = asm(f.reaction_A, bv, **wv) - V * (self.C @ A)
         GA[self.ahead] = A[self.ahead]
         G = np.concatenate([Gh, GA, [A[self.phase_node] - self.a_phase]])
         if not jacobian:
             return G, None
-        hh = sp.diags(V * self.mass) - asm(self.flux_dh, bm, **wm)
+        hh = V * self.M_h - asm(self.flux_dh, bm, **wm)
         hA = -asm(self.flux_dA, bm, **wm)
         Ah = asm(f.reaction_dh, bv, **wv).tolil()
         AA = (asm(f.reaction_dA, bv, **wv) - V * self.C).tolil()
         Ah[self.ahead, :] = 0.0
         AA[self.ahead, :] = 0.0
         AA[self.ahead, self.ahead] = 1.0
-        dV = np.concatenate([self.mass * (h - h0), -(self.C @ A)])
+        dV = np.concatenate([self.M_h @ (h - h0), -(self.C @ A)])
         dV[N + self.ahead] = 0.0
         dh0 = np.concatenate([-V * self.mass, np.zeros(N)])
         phase = sp.csr_matrix(([1.0], ([0], [N + self.phase_node])), shape=(1, 2 * N))
@@ -173,7 +192,7 @@ class SolitonProblem:
                 raise SolitonError(f"Newton diverged (residuals {residuals})")
             if residuals[-1] <= tol:
                 sol = Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]), self.params,
-                              residuals[-1], residuals)
+                              residuals[-1], residuals, self.scheme)
                 return self._check(sol)
             d = banded.solve(J, -G, N)
             step = 1.0
@@ -193,7 +212,7 @@ class SolitonProblem:
                 G, _ = self.system(z, mass, jacobian=False, constraint=constraint)
                 residuals.append(float(np.linalg.norm(G)))
                 return self._check(Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]),
-                                           self.params, residuals[-1], residuals))
+                                           self.params, residuals[-1], residuals, self.scheme))
         raise SolitonError(f"Newton did not converge in {max_iter} iterations (residuals {residuals[-5:]})")
 
     def mass_row(self) -> np.ndarray:
@@ -231,5 +250,13 @@ def resolve(sol: Soliton, params: Parameters | None = None, h0: float | None = N
     """Newton from a neighbouring soliton ``sol`` (same mesh and phase) for changed parameters,
     h0 or prescribed mass; ``guess`` = (h, A, V) overrides sol's profile as the start."""
     h, A, V = guess if guess is not None else (sol.h, sol.A, sol.V)
-    prob = SolitonProblem(params or sol.params, sol.x, sol.A[np.argmin(np.abs(sol.x))])
+    prob = problem_for(sol, params=params)
     return prob.solve(h, A, V, sol.h0 if h0 is None else h0, mass=mass)
+
+
+def problem_for(sol: Soliton, x: np.ndarray | None = None, params: Parameters | None = None,
+                a_phase: float | None = None) -> SolitonProblem:
+    """The steady problem of ``sol``'s scheme, on its mesh and phase unless given others."""
+    if a_phase is None:
+        a_phase = float(sol.A[np.argmin(np.abs(sol.x))])
+    return SolitonProblem(params or sol.params, sol.x if x is None else x, a_phase, sol.scheme)

@@ -15,11 +15,11 @@ Each returns a report whose ``record()`` is the JSON the command writes and ``sa
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..config.settings import Parameters
+from ..config.settings import Parameters, SchemeSettings
 from ..constants import LINE_X_MIN
 from ..errors import ArgumentError
 from ..files import write_csv, write_json
@@ -136,7 +136,7 @@ class SolitonReport:
 def line_of(s: Soliton) -> dict:
     d = s.x[1:] - s.x[:-1]
     return dict(dx_used=float(d.max()), dx_front_used=float(d.min()), nodes=len(s.x), x_min=float(s.x[0]),
-                tail=soliton_mod.tail(s), ahead=soliton_mod.ahead(s))
+                tail=soliton_mod.tail(s), ahead=soliton_mod.ahead(s), scheme=asdict(s.scheme))
 
 
 def member_of(s: Soliton | None) -> Member | None:
@@ -149,7 +149,7 @@ def member_of(s: Soliton | None) -> Member | None:
 
 def soliton(params: Parameters | None = None, *, h0: float | None = None, m: float | None = None,
             dx: float | None = None, tol: float = 1e-3, x_min: float | None = None, dx_front: float | None = None,
-            branch: str | None = None) -> SolitonReport:
+            branch: str | None = None, scheme: SchemeSettings | None = None) -> SolitonReport:
     """The travelling soliton at ``params`` on deposit ``h0`` or of trapped mass ``m``.
 
     Parameters
@@ -160,6 +160,8 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     x_min : the line's rear end (front at 0); default: from -120, lengthened until the tail fits.
     dx_front : a finer spacing in the band around the front.
     branch : with h0: "small" or "large" (default), the member below or above the fold of h0(m).
+    scheme : the discretization's rules (``SchemeSettings``: mass matrix of the h-equation, quadrature
+        of the reaction and of the mobility), as in the 2D solver; default: the 2D default's.
 
     Returns
     -------
@@ -169,7 +171,7 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     if (h0 is None) == (m is None):
         raise ArgumentError("give exactly one of {h0} and {m}", "h0", "m")
     check_line(h0, m, dx, dx_front, tol, x_min, branch)
-    s = soliton_mod.reach(params, h0=h0, m=m, dx=dx or 0.25, x_min=x_min, dx_front=dx_front)
+    s = soliton_mod.reach(params, h0=h0, m=m, dx=dx or 0.25, x_min=x_min, dx_front=dx_front, scheme=scheme)
     extra = {}
     if h0 is not None:
         found = branches_mod.both_members(s, grow=x_min is None)
@@ -227,12 +229,14 @@ def _relative(res) -> float:
 
 def stability(params: Parameters | None = None, *, h0: float | None = None, m: float | None = None,
               qs=DEFAULT_QS, dx: float | None = None, tol: float = 1e-3, x_min: float | None = None,
-              dx_front: float | None = None, branch: str | None = None) -> StabilityReport:
+              dx_front: float | None = None, branch: str | None = None,
+              scheme: SchemeSettings | None = None) -> StabilityReport:
     """The transverse growth rate lambda(q) of the soliton ``soliton(...)`` gives, on wavenumbers qs.
 
     The translation eigenvalue is 0 for the exact soliton: its size against the spectrum's is the
     discretization's own error gauge. Under the automatic resolution (no ``dx``) the line is refined
     until it is below ``TRANSLATION_TOL``; with ``dx`` given, a larger one is reported (a warning).
+    The arguments are ``soliton``'s; ``scheme`` also sets the A-equation's mass matrix of lambda B u = L u.
 
     Returns
     -------
@@ -240,7 +244,7 @@ def stability(params: Parameters | None = None, *, h0: float | None = None, m: f
     """
     qs = check_values(qs, "qs", MAX_Q)
     check_line(h0, m, dx, dx_front, tol, x_min, branch)
-    sol = soliton(params, h0=h0, m=m, dx=dx, tol=tol, x_min=x_min, dx_front=dx_front, branch=branch)
+    sol = soliton(params, h0=h0, m=m, dx=dx, tol=tol, x_min=x_min, dx_front=dx_front, branch=branch, scheme=scheme)
     s, res = sol.soliton, stability_mod.analyze(sol.soliton, qs)
     check = "passed"
     if sol.resolution != "automatic":
@@ -290,7 +294,8 @@ class FamilyReport:
         write_csv(os.path.join(out, "family.csv"), self.rows())
 
 
-def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25) -> FamilyReport:
+def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25,
+                   scheme: SchemeSettings | None = None) -> FamilyReport:
     """The soliton family on the deposits ``h0s``, continued in h0 from the one found nearest their middle.
 
     Parameters
@@ -298,6 +303,7 @@ def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25) -
     params : the model's parameters (default: the Fig. 3 ones).
     h0s : the deposits (at most MAX_FAMILY, each > 0).
     dx : the line spacing, the same for every member.
+    scheme : the discretization's rules, as in ``soliton``.
 
     Returns
     -------
@@ -310,7 +316,7 @@ def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25) -
     start = None
     for h0 in values[np.argsort(np.abs(values - values.mean()))]:  # start near the middle
         try:
-            start = soliton_mod.find_soliton(params, float(h0), dx=dx)
+            start = soliton_mod.find_soliton(params, float(h0), dx=dx, scheme=scheme)
             break
         except SolitonError as exc:
             report("soliton", f"h0 = {h0:.4g}: {exc}")
@@ -323,7 +329,7 @@ def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25) -
 
 def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0, qs=DEFAULT_SCAN_QS,
                    dx: float | None = None, x_min: float | None = None,
-                   dx_front: float | None = None) -> stability_mod.AlphaScan:
+                   dx_front: float | None = None, scheme: SchemeSettings | None = None) -> stability_mod.AlphaScan:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m, and alpha_c (``stability.scan_alpha``).
 
     Parameters
@@ -333,6 +339,7 @@ def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0
     m : the trapped mass, held fixed.
     qs : the wavenumbers of each lambda(q).
     dx, x_min, dx_front : the line, as in ``soliton`` (dx default 0.25).
+    scheme : the discretization's rules, as in ``stability``.
 
     Returns
     -------
@@ -342,4 +349,5 @@ def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0
     alphas = check_values(alphas, "alphas", MAX_FAMILY, strict=True)
     qs = check_values(qs, "qs", MAX_Q)
     check_line(m=m, dx=dx, dx_front=dx_front, x_min=x_min)
-    return stability_mod.scan_alpha(params, alphas, m, qs, dx=dx or 0.25, x_min=x_min, dx_front=dx_front)
+    return stability_mod.scan_alpha(params, alphas, m, qs, dx=dx or 0.25, x_min=x_min, dx_front=dx_front,
+                                    scheme=scheme)
