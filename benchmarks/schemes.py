@@ -4,6 +4,7 @@
     python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
     python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
     python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5]          # 2D growth rates against lambda(q)
+    python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q)
 
 Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
 adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
@@ -15,6 +16,10 @@ dx_min: mean nodes, steps, mean dt, wall time, V over t = 100-150, its error aga
 0.08, delta0 1.15, m = 102) on the walled half-strip (``study.growth.measure``, dt = 0.1, to
 t = 20, moving window) at ``--dx``, for the default and the all-Gauss consistent scheme, against
 lambda(q) from the line problem at dx = 0.125.
+
+``--line Q``: the soliton tool's V, h_max and lambda(q) at the wavenumbers Q for the same soliton
+(m = 102) on uniform lines dx = 1, 0.5, 0.25, 0.125, per variant, with the translation eigenvalue
+lambda(0) (zero for the exact soliton), and V's error against the extrapolation of the finest three.
 
 ``--cost N``: one backward-Euler step (dt = 0.1, Newton to the default tolerance) on the
 fluidized periodic square of ``benchmarks/step.py`` with about N nodes, for every variant,
@@ -37,7 +42,8 @@ import planar_front  # noqa: E402  (benchmarks/planar_front.py)
 import fem_avalanche as fa  # noqa: E402
 from fem_avalanche.runner.output import read_diagnostics  # noqa: E402
 
-VARIANTS = {  # name -> [scheme] (the rest: the defaults, lumped / nodal / centroid)
+LUMPED = {"mass_h": "lumped", "mass_A": "lumped", "reaction": "nodal", "mobility": "centroid"}
+VARIANTS = {name: dict(LUMPED, **kw) for name, kw in {  # name -> [scheme], every key given
     "lumped": {},
     "consistent": {"mass_h": "consistent", "mass_A": "consistent"},
     "consistent_h": {"mass_h": "consistent"},
@@ -46,7 +52,11 @@ VARIANTS = {  # name -> [scheme] (the rest: the defaults, lumped / nodal / centr
     "gauss_reaction_consistent": {"reaction": "gauss", "mass_h": "consistent", "mass_A": "consistent"},
     "gauss_all_consistent": {"reaction": "gauss", "mobility": "gauss", "mass_h": "consistent",
                              "mass_A": "consistent"},
-}
+    "gauss_all": {"reaction": "gauss", "mobility": "gauss"},
+    "gauss_all_consistent_h": {"reaction": "gauss", "mobility": "gauss", "mass_h": "consistent"},
+    "gauss_all_consistent_A": {"reaction": "gauss", "mobility": "gauss", "mass_A": "consistent"},
+    "gauss_reaction_consistent_A": {"reaction": "gauss", "mass_A": "consistent"},
+}.items()}
 
 
 def table(root: str, reference: float) -> str:
@@ -100,8 +110,9 @@ def growth_rates(qs, dx: float, only) -> str:
     from fem_avalanche.study import growth
 
     params = fa.Parameters(alpha=0.08, delta0=1.15)
-    sol = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0)
-    lam = stability.TransverseStability(soliton.reach(params, m=102.0, dx=0.125, x_min=-200.0))
+    line = fa.SchemeSettings.lumped()  # the start and the reference as in every earlier table
+    sol = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0, scheme=line)
+    lam = stability.TransverseStability(soliton.reach(params, m=102.0, dx=0.125, x_min=-200.0, scheme=line))
     lines = [f"2D growth rate against lambda(q), walled half-strip, dx = {dx:g}, dt = 0.1, t = 0-20",
              "| scheme | q | lambda(q) | 2D rate | difference | nodes | seconds |", "|---|---|---|---|---|---|---|"]
     for name in only:
@@ -111,6 +122,34 @@ def growth_rates(qs, dx: float, only) -> str:
                                fit_from=0.25, half=True, scheme=fa.SchemeSettings(**VARIANTS[name]))
             lines.append(f"| {name} | {q:g} | {ref:.5f} | {g.rate:.5f} | {g.rate / ref - 1:+.2%} | {g.nodes} |"
                          f" {g.seconds:.0f} |")
+    return "\n".join(lines)
+
+
+def line(qs, only) -> str:
+    from fem_avalanche.onedim import soliton, stability
+
+    params = fa.Parameters(alpha=0.08, delta0=1.15)
+    dxs = (1.0, 0.5, 0.25, 0.125)
+    lines = ["soliton m = 102 (alpha 0.08, delta0 1.15), uniform line on [-200, 30]",
+             "| scheme | dx | V | V error | h_max | lambda(0) | "
+             + " | ".join(f"lambda({q:g})" for q in qs) + " | seconds |",
+             "|---" * (6 + len(qs)) + "|"]
+    for name in only:
+        rows = []
+        for dx in dxs:
+            t = time.perf_counter()
+            sol = soliton.reach(params, m=102.0, dx=dx, x_min=-200.0, scheme=fa.SchemeSettings(**VARIANTS[name]))
+            T = stability.TransverseStability(sol)
+            trans, _, _ = stability.zero_modes(T, sol)
+            lam = [T.leading(q).lam.real for q in qs]
+            rows.append((dx, sol, trans.lam.real, lam, time.perf_counter() - t))
+        a, b, c = (r[1].V for r in rows[1:])
+        p = math.log2((a - b) / (b - c)) if (a - b) * (b - c) > 0 else math.nan
+        limit = c + (c - b) / (2**p - 1) if p > 0 else math.nan
+        for dx, sol, l0, lam, sec in rows:
+            lines.append(f"| {name} | {dx:g} | {sol.V:.6f} | {sol.V / limit - 1:+.3%} | {sol.h_max:.4f} | {l0:.1e} | "
+                         + " | ".join(f"{v:.5f}" for v in lam) + f" | {sec:.1f} |")
+        lines.append(f"| {name} | extrapolated (order {p:.2f}) | {limit:.6f} | | | | " + " | " * (len(qs) - 1) + " | |")
     return "\n".join(lines)
 
 
@@ -126,7 +165,12 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
+    ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
     args = ap.parse_args(argv)
+    if args.line:
+        only = args.only.split(",") if args.only else list(VARIANTS)
+        print(line([float(q) for q in args.line.split(",")], only))
+        return
     if args.growth:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
         print(growth_rates([float(q) for q in args.growth.split(",")], args.dx, only))

@@ -37,7 +37,7 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--short", action="store_true", help="one q, coarse and brief (the test's mode)")
     args = ap.parse_args(argv)
     if args.short:
-        args.q, args.dx, args.dx_1d, args.x_min = [0.15], 1.0, 0.5, -60.0
+        args.q, args.dx, args.dx_1d, args.x_min = [0.15], 0.5, 0.5, -60.0
         args.dt, args.t_end, args.half = 0.2, 4.0, True
     if os.path.exists(args.out):
         ap.error(f"--out {args.out} exists; choose another file (earlier results are kept)")

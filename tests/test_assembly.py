@@ -82,16 +82,20 @@ def test_outflow_removes_mass_at_the_advective_rate(rng):
     assert F[: S.n].sum() == pytest.approx(PARAMS.alpha * 27.0 * 0.5 * outflow_length, rel=1e-12)
 
 
-def test_fast_step_equals_the_plain_skfem_step():
-    """Issue 15's fluidized state, small: one backward-Euler step by the fast path (kernels,
-    GMRES + AMG, inexact Newton with the predicted stop) equals the step computed the plain way
-    (skfem.asm of the forms every iteration, a direct solve, Newton to round-off), to 1e-8."""
+@pytest.mark.parametrize("lumped", [False, True], ids=["default scheme", "lumped scheme"])
+def test_fast_step_equals_the_plain_skfem_step(lumped):
+    """A fluidized state, small: one backward-Euler step by the fast path (kernels, GMRES + AMG,
+    inexact Newton with the predicted stop) equals the step computed the plain way (skfem.asm of
+    the forms and of int u v every iteration, a direct solve, Newton to round-off), to 1e-8."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
+    from skfem import BilinearForm, CellBasis, ElementTriP1, asm
 
-    from fem_avalanche.config.settings import SolverOptions, TimeOptions
+    from fem_avalanche.config.settings import SchemeSettings, SolverOptions, TimeOptions
     from fem_avalanche.solver.assembly import P1System, reference_evaluate, reference_mass
     from fem_avalanche.solver.timestep import BDF2
+
+    scheme = SchemeSettings.lumped() if lumped else SchemeSettings()
 
     dom = mesh.rectangle(200.0, 200.0, 200.0 / 40)
     params = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
@@ -99,15 +103,19 @@ def test_fast_step_equals_the_plain_skfem_step():
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     u0 = np.concatenate([h, np.exp(-((x - 100.0) / 20.0) ** 2)])
     dt = 0.1
-    stepper = BDF2(P1System(dom, params), TimeOptions(dt_init=dt),
-                   SolverOptions(linear="amg", newton_tol=1e-8, direct_max_dofs=1))
+    stepper = BDF2(P1System(dom, params, reaction=scheme.reaction, mobility=scheme.mobility), TimeOptions(dt_init=dt),
+                   SolverOptions(linear="amg", newton_tol=1e-8, direct_max_dofs=1), scheme=scheme)
     fast, rep = stepper.solve_step(stepper.initial_state(u0), dt)
     assert rep.krylov > rep.newton  # GMRES really ran
 
-    M = sp.diags(np.concatenate([reference_mass(dom)] * 2))
+    if lumped:
+        M = sp.diags(np.concatenate([reference_mass(dom)] * 2))
+    else:
+        Mc = asm(BilinearForm(lambda u, v, w: u * v), CellBasis(dom.mesh, ElementTriP1(), intorder=2))
+        M = sp.block_diag([dom.P.T @ Mc @ dom.P] * 2).tocsr()
     u = u0.copy()
     for _ in range(20):
-        F, B = reference_evaluate(dom, params, u)
+        F, B = reference_evaluate(dom, params, u, reaction=scheme.reaction, mobility=scheme.mobility)
         R = M @ (u - u0) / dt + F
         du = spla.spsolve((B.full() + M / dt).tocsc(), -R)
         u += du

@@ -1,5 +1,6 @@
 """Chutes (issue 7): the mesh library and its tags, mass balance through open boundaries,
 a straight front between walls, a varying inclination, and an avalanche that runs out and stops."""
+import dataclasses
 import glob
 import os
 
@@ -9,6 +10,7 @@ import pytest
 
 from fem_avalanche.cli import main
 from fem_avalanche.config import fields
+from fem_avalanche.config.settings import SchemeSettings
 from fem_avalanche.meshing import chutes
 from fem_avalanche.meshing import domain as mesh
 from fem_avalanche.runner.output import read_diagnostics
@@ -116,20 +118,23 @@ def test_mass_is_conserved_between_walls(tmp_path):
     assert np.all(d["flux_in"] == 0) and np.all(d["flux_out"] == 0)
 
 
-def test_front_between_walls_stays_straight_below_alpha_c(tmp_path):
+@pytest.mark.parametrize("lumped", [True, False], ids=["lumped scheme", "default scheme"])
+def test_front_between_walls_stays_straight_below_alpha_c(tmp_path, lumped):
     """An unstructured walled chute, alpha = 0.01 (below alpha_c): the front stays straight,
-    at the walls too (its spread stays below a tenth of a cell and does not grow)."""
+    at the walls too (its spread stays below a tenth of a cell, an eighth with the default rules
+    on this mesh coarser than they were checked at, and does not grow)."""
     path = str(tmp_path / "chute.msh")
     chutes.build("straight", 1.5, path=path, L=60.0, W=20.0)
     cfg = small_config(mesh=dict(kind="file", file=path), parameters=dict(alpha=0.01),
                        initial=dict(x_center=20.0, width=20.0), time=dict(t_end=30.0, rtol=1e-2, atol=1e-2),
-                       output=dict(interval=30.0))
+                       output=dict(interval=30.0),
+                       scheme=dataclasses.asdict(SchemeSettings.lumped()) if lumped else {})
     summary, d, out = _run(tmp_path, cfg)
     x0 = np.load(os.path.join(out, "front.npz"))["x0"]
     spread = np.nanmax(x0, 1) - np.nanmin(x0, 1)
     assert np.all(np.isfinite(x0[-1])) and x0[-1].mean() > x0[0].mean() + 2.0  # it moved
     half = len(spread) // 2
-    assert spread[half:].max() < 0.15 and spread[-1] <= 1.05 * spread[half]
+    assert spread[half:].max() < (0.15 if lumped else 0.19) and spread[-1] <= 1.05 * spread[half]
 
 
 def test_varying_inclination_fields_are_checked():

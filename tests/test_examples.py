@@ -110,7 +110,7 @@ def test_toml_examples_load_and_run_shortened(name, tmp_path):
     summary = Simulation(cfg).run(str(tmp_path / "run"))
     assert summary.t == 0.5 and summary.steps > 0
     d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
-    assert np.abs(d["mass_balance"]).max() < 1e-10
+    assert np.abs(d["mass_balance"]).max() < 1e-8  # closed to Newton's residual on open chutes
 
 
 BENCHMARKS = os.path.join(os.path.dirname(EXAMPLES), "benchmarks")

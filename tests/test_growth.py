@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fem_avalanche.config.settings import AdaptSettings
+from fem_avalanche.config.settings import AdaptSettings, SchemeSettings
 from fem_avalanche.meshing.domain import rectangle
 from fem_avalanche.onedim import soliton, stability
 from fem_avalanche.solver import model
@@ -134,7 +134,9 @@ def test_adaptive_growth_rate_equals_the_uniform_one_short(soliton_fig3):
     (dx 1 at the front, 2 elsewhere; the mesh follows the front) equals the one on the uniform
     dx = 1 mesh (moving window) within 1%, with fewer nodes. The samples are every 0.5 although
     the mesh adapts in between."""
-    kw = dict(x_min=-150.0, x_max=12.0, dt=0.1, t_end=8.0, fit_from=0.25)
+    # the lumped scheme: with the consistent A-mass the two differ by 1-3% at this coarse dx
+    # (docs/accuracy.md), a property of the discretization there, not of the adaptive machinery
+    kw = dict(x_min=-150.0, x_max=12.0, dt=0.1, t_end=8.0, fit_from=0.25, scheme=SchemeSettings.lumped())
     uni = growth.measure(soliton_fig3, 0.06, dx=1.0, start="mode", half=True, every=0.5, **kw)
     ad = growth.measure_adaptive(soliton_fig3, 0.06, AdaptSettings(enabled=True, dx_min=1.0, dx_max=2.0),
                                  every=0.5, **kw)
@@ -172,13 +174,15 @@ def test_adaptive_growth_rate_at_dx_025_equals_the_uniform_one(soliton_fig3_fine
 
 
 def test_the_growth_rate_follows_the_scheme():
-    """growth.measure takes the 2D scheme: the all-Gauss consistent scheme measures a rate of the
-    same sign (q = 0.15 decays, outside the unstable band), from another discretization."""
+    """growth.measure takes the 2D scheme: the lumped scheme measures a rate of the same sign as the
+    default (q = 0.15 decays, outside the unstable band), from another discretization."""
     from fem_avalanche.config.settings import SchemeSettings
 
-    sol = soliton.reach(model.Parameters(alpha=0.08, delta0=1.15), m=102.0, dx=0.5, x_min=-200.0)
-    kw = dict(dx=1.0, x_min=-60.0, x_max=12.0, dt=0.2, t_end=4.0, start="mode", every=0.5, fit_from=0.25, half=True)
-    default = growth.measure(sol, 0.15, **kw)
-    gauss = growth.measure(sol, 0.15, scheme=SchemeSettings(reaction="gauss", mobility="gauss", mass_h="consistent",
-                                                            mass_A="consistent"), **kw)
-    assert default.rate < 0 and gauss.rate < 0 and gauss.rate != default.rate
+    # dx = 0.5: at dx = 1 the default rules grow this mode (+0.11; SchemeSettings.coarse_front)
+    kw = dict(dx=0.5, x_min=-60.0, x_max=12.0, dt=0.2, t_end=4.0, start="mode", every=0.5, fit_from=0.25, half=True)
+    rates = {}
+    for name, scheme in (("lumped", SchemeSettings.lumped()), ("default", SchemeSettings())):
+        sol = soliton.reach(model.Parameters(alpha=0.08, delta0=1.15), m=102.0, dx=0.5, x_min=-200.0, scheme=scheme)
+        rates[name] = growth.measure(sol, 0.15, scheme=scheme, **kw)
+    lumped, gauss = rates["lumped"], rates["default"]
+    assert lumped.rate < 0 and gauss.rate < 0 and gauss.rate != lumped.rate

@@ -1,4 +1,6 @@
 """The line problems (soliton, lambda(q)) with the 2D scheme's rules ([scheme])."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -9,11 +11,12 @@ from fem_avalanche.solver import model
 
 PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)
 H0 = 2.285
+LUMPED = SchemeSettings.lumped()
 SCHEMES = {
-    "default": SchemeSettings(),
-    "consistent": SchemeSettings(mass_h="consistent", mass_A="consistent"),
-    "gauss_reaction": SchemeSettings(reaction="gauss", mass_h="consistent", mass_A="consistent"),
-    "gauss_all": SchemeSettings(reaction="gauss", mobility="gauss", mass_h="consistent", mass_A="consistent"),
+    "lumped": LUMPED,
+    "consistent": replace(LUMPED, mass_h="consistent", mass_A="consistent"),
+    "gauss_reaction": replace(LUMPED, reaction="gauss", mass_h="consistent", mass_A="consistent"),
+    "gauss_all": SchemeSettings(),  # the default
 }
 
 
@@ -60,25 +63,25 @@ LARGE = model.Parameters(alpha=0.08, delta0=1.15)  # the soliton of docs/stabili
 def large():
     """{(scheme name, dx): the soliton of mass 102 on a uniform line of spacing dx}."""
     return {(n, dx): soliton.reach(LARGE, m=102.0, dx=dx, x_min=-200.0, scheme=SCHEMES[n])
-            for n in ("default", "gauss_reaction", "gauss_all") for dx in (1.0, 0.5, 0.25)} | {
-        ("default", 0.125): soliton.reach(LARGE, m=102.0, dx=0.125, x_min=-200.0)}
+            for n in ("lumped", "gauss_reaction", "gauss_all") for dx in (1.0, 0.5, 0.25)} | {
+        ("lumped", 0.125): soliton.reach(LARGE, m=102.0, dx=0.125, x_min=-200.0)}  # the line's default
 
 
 def test_every_scheme_converges_to_one_soliton_and_the_gauss_rules_faster(large):
-    """V: the default's Richardson extrapolation from dx = 0.5, 0.25, 0.125 is the limit the Gauss
-    rules with consistent mass reach on a line two to four times coarser."""
-    a, b, c = (large["default", dx].V for dx in (0.5, 0.25, 0.125))
+    """V: the lumped scheme's Richardson extrapolation from dx = 0.5, 0.25, 0.125 is the limit the
+    Gauss rules with consistent mass reach on a line two to four times coarser."""
+    a, b, c = (large["lumped", dx].V for dx in (0.5, 0.25, 0.125))
     p = np.log2((a - b) / (b - c))
     assert 1.7 < p < 2.5
     limit = c + (c - b) / (2**p - 1)
     err = {k: abs(s.V / limit - 1) for k, s in large.items()}
-    assert err["default", 0.5] > 5e-3  # the error the rules are there for
+    assert err["lumped", 0.5] > 5e-3  # the error the rules are there for
     for n in ("gauss_reaction", "gauss_all"):
-        assert err[n, 0.5] < err["default", 0.25] and err[n, 1.0] < err["default", 0.5], (n, err)
+        assert err[n, 0.5] < err["lumped", 0.25] and err[n, 1.0] < err["lumped", 0.5], (n, err)
         assert err[n, 0.25] < 3e-4, (n, err)
 
 
-@pytest.mark.parametrize("name", ["default", "gauss_reaction", "gauss_all"])
+@pytest.mark.parametrize("name", ["lumped", "gauss_reaction", "gauss_all"])
 def test_the_translation_eigenvalue_falls_with_the_spacing_for_every_scheme(large, name):
     lam0 = []
     for dx in (0.5, 0.25):
@@ -111,7 +114,7 @@ def test_the_command_line_takes_the_scheme_s_flags(tmp_path):
     out = tmp_path / "s"
     assert main(["soliton", "--m", "60", "--dx", "0.5", "--reaction", "gauss", "--mass-h", "consistent",
                  "--out", str(out)]) == 0
-    rec = json.loads((out / "soliton.json").read_text())
+    rec = json.loads((out / "soliton.json").read_text())  # the rest: the line's default, lumped
     assert rec["scheme"] == dict(mass_h="consistent", mass_A="lumped", reaction="gauss", mobility="centroid")
-    lib = soliton_task(PARAMS, m=60.0, dx=0.5, scheme=SchemeSettings(reaction="gauss", mass_h="consistent"))
+    lib = soliton_task(PARAMS, m=60.0, dx=0.5, scheme=replace(LUMPED, reaction="gauss", mass_h="consistent"))
     assert rec["V"] == lib.soliton.V

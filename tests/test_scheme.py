@@ -13,7 +13,8 @@ from fem_avalanche.solver.timestep import BDF2
 
 from conftest import MESHES, small_config
 
-CONSISTENT = fa.SchemeSettings(mass_h="consistent", mass_A="consistent")
+LUMPED = fa.SchemeSettings.lumped()
+CONSISTENT = dataclasses.replace(LUMPED, mass_h="consistent", mass_A="consistent")
 
 
 @BilinearForm
@@ -33,8 +34,8 @@ def test_consistent_mass_is_skfem_s_on_the_stiffness_pattern(make):
     np.testing.assert_allclose(np.asarray(M.sum(1)).ravel(), S.mass, rtol=1e-13)  # row sums: lumped
 
 
-@pytest.mark.parametrize("scheme", [CONSISTENT, fa.SchemeSettings(mass_h="consistent"),
-                                    fa.SchemeSettings(mass_A="consistent")])
+@pytest.mark.parametrize("scheme", [CONSISTENT, dataclasses.replace(LUMPED, mass_h="consistent"),
+                                    dataclasses.replace(LUMPED, mass_A="consistent"), fa.SchemeSettings()])
 def test_the_step_jacobian_is_the_residual_s_derivative(scheme):
     """BDF2's residual with the consistent mass and its Jacobian, against central differences,
     on a chute (inflow rows held, outflow) in a direction that moves every unknown."""
@@ -73,20 +74,20 @@ def _run(cfg, out):
     return str(out)
 
 
-def test_consistent_mass_changes_a_run_and_the_lumped_default_does_not(tmp_path):
-    """The option is live (a consistent A-mass moves the front), and [scheme] left at its
-    defaults is the lumped scheme, bit for bit."""
+def test_the_default_scheme_is_gauss_and_consistent_and_each_choice_is_live(tmp_path):
+    """[scheme] left at its defaults is the Gauss rules with consistent masses, bit for bit; the
+    lumped scheme and a lumped A-mass alone each move the front."""
     cfg = small_config(mesh=dict(Lx=40.0, Ly=2.0, dx=0.5), initial=dict(x_center=15.0), time=dict(t_end=2.0))
     base = fa.load_run(_run(cfg, tmp_path / "a")).diagnostics
-    same = fa.load_run(_run(cfg.updated(scheme=dict(mass_h="lumped", mass_A="lumped")), tmp_path / "b")).diagnostics
-    other = fa.load_run(_run(cfg.updated(scheme=dict(mass_A="consistent")), tmp_path / "c")).diagnostics
+    same = fa.load_run(_run(cfg.updated(scheme=dict(mass_h="consistent", mass_A="consistent", reaction="gauss",
+                                                    mobility="gauss")), tmp_path / "b")).diagnostics
     assert np.array_equal(base["centroid_x_mean"], same["centroid_x_mean"])
-    assert not np.array_equal(base["centroid_x_mean"][-1], other["centroid_x_mean"][-1])
+    for i, other in enumerate((dataclasses.asdict(LUMPED), dict(mass_A="lumped"))):
+        d = fa.load_run(_run(cfg.updated(scheme=other), tmp_path / f"c{i}")).diagnostics
+        assert not np.array_equal(base["centroid_x_mean"][-1], d["centroid_x_mean"][-1])
 
 
-@pytest.mark.parametrize("scheme", [CONSISTENT, fa.SchemeSettings(reaction="gauss"),
-                                    fa.SchemeSettings(reaction="gauss", mobility="gauss", mass_h="consistent",
-                                                      mass_A="consistent")])
+@pytest.mark.parametrize("scheme", [CONSISTENT, dataclasses.replace(LUMPED, reaction="gauss"), fa.SchemeSettings()])
 def test_the_manufactured_solution_converges_at_order_2_with_every_choice(scheme):
     st = fa.convergence("space", levels=[8, 16, 32], scheme=scheme)
     orders = st.finest_orders()
@@ -102,15 +103,15 @@ def test_a_bad_scheme_names_its_key():
 def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying):
     """The reaction (and the mobility) by the degree-4 Gauss rule: F and every Jacobian block equal
     skfem.asm of the model's own forms with that rule (to round-off), and dF/du is F's derivative,
-    on walls, an inflow, an outflow and a varying inclination (phi only with the centroid
-    mobility: there 1/phi is the centroid's in both). A > 0 where the mobility is Gauss: A+ has a
+    on walls, an inflow, an outflow and a varying inclination (the transport's 1/phi is the
+    element centroid's with either mobility rule). A > 0 where the mobility is Gauss: A+ has a
     kink at 0."""
     from fem_avalanche.solver.assembly import reference_evaluate
 
     dom = fa.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
     x = dom.dof_coords[0]
     fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
-    if varying and mobility == "centroid":
+    if varying:
         fields["phi"] = 0.5 + 0.1 * np.sin(x / 7)
     S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility=mobility)
     rng = np.random.default_rng(0)
@@ -124,8 +125,8 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying):
     v = rng.normal(size=2 * S.n)
     fd = (S.evaluate(u + 1e-6 * v, jacobian=False)[0] - S.evaluate(u - 1e-6 * v, jacobian=False)[0]) / 2e-6
     assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
-    default = fa.P1System(dom, fa.Parameters(), fields=fields).evaluate(u)[0]
-    assert np.abs(default - F).max() > 1e-4 * np.abs(F).max()  # another rule, another F
+    nodal = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="nodal", mobility="centroid").evaluate(u)[0]
+    assert np.abs(nodal - F).max() > 1e-4 * np.abs(F).max()  # another rule, another F
 
 
 def test_gauss_reaction_keeps_the_mass_exact_and_a_deposit_still(tmp_path):
@@ -167,3 +168,16 @@ assert S.t.shape[1] >= parallel.SERIAL_BELOW  # the threaded side of the thresho
     env = dict(os.environ, NUMBA_NUM_THREADS="2")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_a_front_coarser_than_the_default_rules_were_checked_at_is_warned_of(tmp_path, caplog):
+    cfg = small_config(mesh=dict(Lx=20.0, Ly=2.0, dx=1.0), initial=dict(x_center=8.0), time=dict(t_end=0.2))
+    for name, c, warned in (("coarse", cfg, True), ("lumped", cfg.updated(scheme=dataclasses.asdict(LUMPED)), False),
+                            ("fine", cfg.updated(mesh=dict(dx=0.5)), False)):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="fem_avalanche"):
+            _run(c, tmp_path / name)
+        notes = [r for r in caplog.records if getattr(r, "event", None) == "scheme"]
+        assert bool(notes) == warned, name
+        if warned:
+            assert "cells of 1 at the front" in notes[0].getMessage() and "lumped" in notes[0].getMessage()

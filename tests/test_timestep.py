@@ -93,7 +93,7 @@ def test_positivity_and_mass_over_the_quickstart(tmp_path):
     Simulation(cfg).run(str(tmp_path))
     d = read_diagnostics(str(tmp_path / "diagnostics.csv"))
     assert d["h_min"].min() > 0
-    assert d["A_min_raw"].min() >= 0.0  # A never went negative: nothing was clipped
+    assert d["A_min_raw"].min() >= -1e-15 * d["A_max"].max()  # A went negative by round-off at most
     assert np.abs(d["mass_drift"]).max() < 1e-10
     assert d["centroid_x_mean"][-1] - d["centroid_x_mean"][0] > 20  # it travelled
 

@@ -21,9 +21,10 @@ def flag(name: str) -> str:
     return FLAGS.get(name, "--" + name.replace("_", "-"))
 
 
-def scheme_flags(parser, equations=("h", "A")) -> None:
-    """--mass-h [--mass-A] --reaction --mobility: the discretization's rules ([scheme]), its defaults."""
-    d = SchemeSettings()
+def scheme_flags(parser, equations=("h", "A"), defaults: SchemeSettings | None = None) -> None:
+    """--mass-h [--mass-A] --reaction --mobility: the discretization's rules ([scheme]), defaulting
+    to ``defaults`` (the 2D default scheme if None)."""
+    d = defaults or SchemeSettings()
     for eq in equations:
         default = getattr(d, f"mass_{eq}")
         parser.add_argument(f"--mass-{eq}", choices=MASS_MATRICES, default=default,
@@ -34,9 +35,9 @@ def scheme_flags(parser, equations=("h", "A")) -> None:
                         help=f"the mobility's quadrature (scheme.mobility; default {d.mobility})")
 
 
-def scheme_of(args) -> SchemeSettings:
-    """The ``SchemeSettings`` of the flags ``scheme_flags`` added."""
-    d = SchemeSettings()
+def scheme_of(args, defaults: SchemeSettings | None = None) -> SchemeSettings:
+    """The ``SchemeSettings`` of the flags ``scheme_flags`` added (a mass flag not added: ``defaults``')."""
+    d = defaults or SchemeSettings()
     return SchemeSettings(mass_h=getattr(args, "mass_h", d.mass_h), mass_A=getattr(args, "mass_A", d.mass_A),
                           reaction=args.reaction, mobility=args.mobility)
 

@@ -9,6 +9,7 @@ from ..config.settings import Parameters
 from ..files import prepare_out
 from ..onedim import tasks
 from ..onedim.stability import StabilityError
+from ..onedim.steady import LINE_SCHEME
 from ..viz import plots
 from .common import scheme_flags, scheme_of
 
@@ -35,7 +36,8 @@ def cmd_soliton(args) -> int:
     params = _parameters(args)
     tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
     prepare_out(args.out, False, args.force, tasks.SOLITON_FILES, remove=False)
-    rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args), **_line(args))
+    rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
+                        **_line(args))
     rep.save(args.out)
     s = rep.soliton
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
@@ -50,7 +52,7 @@ def cmd_soliton_family(args) -> int:
     tasks.check_values(h0s, "h0s", tasks.MAX_FAMILY, strict=True)
     tasks.check_line(dx=args.dx)
     prepare_out(args.out, False, args.force, tasks.FAMILY_FILES, remove=False)
-    rep = tasks.soliton_family(params, h0s=h0s, dx=args.dx, scheme=scheme_of(args))
+    rep = tasks.soliton_family(params, h0s=h0s, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME))
     rep.save(args.out)
     plots.family(rep.solitons, os.path.join(args.out, "family.png"))
     fam = rep.solitons
@@ -66,7 +68,7 @@ def cmd_stability(args) -> int:
     qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
     tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
     prepare_out(args.out, False, args.force, tasks.STABILITY_FILES, remove=False)
-    rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, scheme=scheme_of(args),
+    rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
                           **_line(args))
     rep.save(args.out)
     res, s = rep.result, rep.soliton.soliton
@@ -91,7 +93,7 @@ def cmd_stability_scan(args) -> int:
     tasks.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min)
     prepare_out(args.out, False, args.force, tasks.SCAN_FILES, remove=False)
     scan = tasks.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
-                                dx_front=args.dx_front, scheme=scheme_of(args))
+                                dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME))
     scan.save(args.out)
     plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
     print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan.alpha_c}"
@@ -130,7 +132,7 @@ def _soliton_flags(parser, finite, which: bool = True, stability: bool = False):
         parser.add_argument("--branch", choices=("small", "large"), default=None,
                             help="with --h0: which of the two members on that deposit (default: large, the"
                                  " stable one a run selects; small is below the fold of h0(m))")
-    scheme_flags(parser, equations=("h", "A") if stability else ("h",))
+    scheme_flags(parser, equations=("h", "A") if stability else ("h",), defaults=LINE_SCHEME)
     parser.add_argument("--out", required=True)
     parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")
 
@@ -144,7 +146,7 @@ def register(sub, finite) -> None:
     _parameter_flags(fam, finite)
     fam.add_argument("--h0-range", required=True, metavar="A:B:N")
     fam.add_argument("--dx", type=finite, default=0.25)
-    scheme_flags(fam, equations=("h",))
+    scheme_flags(fam, equations=("h",), defaults=LINE_SCHEME)
     fam.add_argument("--out", required=True)
     fam.add_argument("--force", action="store_true")
     fam.set_defaults(func=cmd_soliton_family)

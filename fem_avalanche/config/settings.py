@@ -358,14 +358,32 @@ class AdaptSettings(_Section):
 @dataclass(frozen=True)
 class SchemeSettings(_Section):
     section = "scheme"
-    mass_h: str = doc("lumped", "mass matrix of the h-equation: `lumped` (the vertex rule) or `consistent`"
-                                " (exact int phi_i phi_j, on the stiffness pattern); either keeps the mass exact")
-    mass_A: str = doc("lumped", "mass matrix of the A-equation: `lumped` (keeps it an M-matrix, so A >= 0)"
-                                " or `consistent`")
-    reaction: str = doc("nodal", "quadrature of the reaction int f(A, h, h_x) v: `nodal` (the vertex rule: f at"
-                                 " the nodes, with the nodal h_x) or `gauss` (a 6-point rule of degree 4 per element)")
-    mobility: str = doc("centroid", "quadrature of the mobility h^3 A+ in the flux of h: `centroid` (one point per"
-                                    " element) or `gauss` (the 6-point rule of degree 4)")
+    mass_h: str = doc("consistent", "mass matrix of the h-equation: `consistent` (exact int phi_i phi_j, on the"
+                                    " stiffness pattern) or `lumped` (the vertex rule); either keeps the mass exact")
+    mass_A: str = doc("consistent", "mass matrix of the A-equation: `consistent` or `lumped` (with the nodal"
+                                    " reaction an M-matrix, so A >= 0 without clipping)")
+    reaction: str = doc("gauss", "quadrature of the reaction int f(A, h, h_x) v: `gauss` (a 6-point rule of degree"
+                                 " 4 per element) or `nodal` (the vertex rule: f at the nodes, with the nodal h_x)")
+    mobility: str = doc("gauss", "quadrature of the mobility h^3 A+ in the flux of h: `gauss` (the 6-point rule of"
+                                 " degree 4) or `centroid` (one point per element)")
+
+    FRONT_DX = 0.5  # the largest front cell the default rules were checked stable at (1: not)
+
+    def coarse_front(self, dx: float) -> str | None:
+        """What to say of cells of size dx at the front: the consistent h-mass with the Gauss
+        mobility shows a spurious transverse growth at dx = 1 (+0.11 at q = 0.15, where 0.5 and
+        the lumped scheme at 1 decay; docs/accuracy.md); None where nothing needs saying."""
+        if self.mass_h != "consistent" or self.mobility != "gauss" or dx <= self.FRONT_DX * (1 + 1e-6):
+            return None
+        return (f"cells of {dx:.3g} at the front: the scheme's consistent h-mass with the Gauss mobility is checked"
+                f" on cells of {self.FRONT_DX:g} and finer (on cells of 1 a transverse mode grows that decays on finer"
+                " meshes, docs/accuracy.md); refine the front, or take the lumped scheme (scheme.mass_h = \"lumped\")")
+
+    @classmethod
+    def lumped(cls) -> "SchemeSettings":
+        """The lumped scheme (lumped masses, nodal reaction, centroid mobility): the default of
+        releases before 2026-12-18, an M-matrix A-equation."""
+        return cls(mass_h="lumped", mass_A="lumped", reaction="nodal", mobility="centroid")
 
     def check(self):
         for k in ("mass_h", "mass_A"):

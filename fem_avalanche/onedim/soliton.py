@@ -46,7 +46,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``.
     ``at_h0`` False: the relaxed soliton is returned at its own deposit (h0 is then only where
     the relaxation starts: a start for continuation in m, which needs no particular h0).
-    ``scheme``: the discretization's rules (``SchemeSettings``; default: the 2D default's)."""
+    ``scheme``: the discretization's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``)."""
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -294,7 +294,7 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
 
     ``x_min`` None: the line starts at -120 and is lengthened whenever the soliton's tail reaches
     its rear end (``lengthened``). Each stage is reported (``progress.report``). ``scheme``: the
-    discretization's rules (``SchemeSettings``; default: the 2D default's)."""
+    discretization's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``)."""
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
     grow = x_min is None

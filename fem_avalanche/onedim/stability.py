@@ -376,7 +376,7 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
     If continuation fails below some alpha, the scan ends there and ``stopped`` says so.
-    ``scheme``: the line's rules (``SchemeSettings``; default: the 2D default's)."""
+    ``scheme``: the line's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``)."""
 
 
     rows, sol, stopped = [], None, None

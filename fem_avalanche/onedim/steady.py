@@ -12,7 +12,9 @@ the A-equation is the model's own weak form (``model.weak_forms``: reaction_A an
 Jacobian) plus the co-moving term; Eq. (7) is tested with the 2D scheme's rules
 (``SchemeSettings``): V (h - h0) with the lumped or the consistent mass (``mass_h``), the
 reaction at the vertices or by 3-point Gauss (``reaction``), the flux's mobility at the midpoint
-or by the same Gauss rule (``mobility``). The default rules are the 2D default's. Integrating the
+or by the same Gauss rule (``mobility``). The default is the lumped scheme (``LINE_SCHEME``): the
+line tools refine until converged, and at dx = 0.5 the consistent h-mass degrades lambda(q)
+(docs/accuracy.md). Integrating the
 h-equation once matters: the differential form in the co-moving frame is pure advection ahead
 of the front (A = 0), where a Galerkin discretization decouples odd and even nodes; Eq. (7) is
 algebraic there and gives h = h0 exactly.
@@ -35,6 +37,9 @@ LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
 LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
 _g, _w = np.polynomial.legendre.leggauss(3)
 LINE_GAUSS = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # exact to degree 5 on the reference [0, 1]
+
+
+LINE_SCHEME = SchemeSettings.lumped()  # the line tools' default rules
 
 
 def line_rules(scheme: SchemeSettings) -> tuple:
@@ -62,7 +67,7 @@ class Soliton:
     params: Parameters
     residual: float
     newton_residuals: list
-    scheme: SchemeSettings = SchemeSettings()
+    scheme: SchemeSettings = LINE_SCHEME
 
     @property
     def m(self) -> float:
@@ -127,7 +132,7 @@ class SolitonProblem:
 
     def __init__(self, params: Parameters, x: np.ndarray, a_phase: float, scheme: SchemeSettings | None = None):
         self.params, self.x = params, np.asarray(x, float)
-        self.scheme = scheme = scheme or SchemeSettings()
+        self.scheme = scheme = scheme or LINE_SCHEME
         if not (self.x[0] < 0.0 < self.x[-1]):
             raise ValueError("the line mesh must contain x = 0 (the front) in its interior")
         mesh = MeshLine(self.x)

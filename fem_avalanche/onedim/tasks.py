@@ -161,7 +161,8 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     dx_front : a finer spacing in the band around the front.
     branch : with h0: "small" or "large" (default), the member below or above the fold of h0(m).
     scheme : the discretization's rules (``SchemeSettings``: mass matrix of the h-equation, quadrature
-        of the reaction and of the mobility), as in the 2D solver; default: the 2D default's.
+        of the reaction and of the mobility), as in the 2D solver; default: the lumped scheme
+        (``SchemeSettings.lumped()``: the line is refined until converged, whatever its rules).
 
     Returns
     -------

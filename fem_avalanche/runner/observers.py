@@ -110,7 +110,7 @@ class Diagnostics(Observer):
         S, dom = loop.disc.system, loop.disc.domain
         h, A = state.u[: S.n], state.u[S.n:]
         mass, mass0, q = S.total_mass(state.u), self.mass0, self.discharge
-        flux_in, flux_out = S.boundary_fluxes(state.u)
+        flux_in, flux_out = loop.disc.stepper.boundary_fluxes(state, rep)
         a0, a1, a2 = bdf_coefficients(state.times)
         q[:] = [q[1], (rep.dt * (flux_in - flux_out) - a1 * q[1] - a2 * q[0]) / a0]
         row = dict(**self.front.columns, step=state.steps, t=state.t, dt=rep.dt, mass=mass,

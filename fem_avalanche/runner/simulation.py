@@ -104,6 +104,7 @@ class Simulation:
         self._build(domain)
         self.u0 = self._initial_state()
         self.state: State | None = None
+        self.front_dx = cfg.adapt.dx_min if cfg.adapt.enabled else float(np.median(np.sqrt(2.0 * self.system.area)))
 
     def _build(self, domain: Domain) -> Discretization:
         """Mesh-dependent parts: fields, system, stepper (and this Simulation's view of them)."""
@@ -234,6 +235,8 @@ class Simulation:
             if not restart:
                 prepare_out(out_dir, False, overwrite, RUN_FILES, series=True)
             report("run", f"mesh: {self.domain.describe()}", out_dir=out_dir, restart=restart)
+            if self.cfg.scheme.coarse_front(self.front_dx):
+                warn("scheme", self.cfg.scheme.coarse_front(self.front_dx), front_dx=self.front_dx)
             return self._run(out_dir, resumed if restart else None)
 
     def _records(self, out_dir: str, resumed: Restart | None):

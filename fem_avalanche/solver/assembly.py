@@ -19,6 +19,7 @@ from skfem import CellBasis, ElementTriP1, FacetBasis, asm
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTri
 
+from ..config.settings import SchemeSettings
 from ..meshing.domain import Domain
 from ..meshing.geometry import areas, jacobian
 from ..parallel import parallel_rows, threads_for
@@ -103,14 +104,17 @@ class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
-                 frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str = "nodal",
-                 mobility: str = "centroid"):
+                 frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str | None = None,
+                 mobility: str | None = None):
         """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
         ``reaction``: "nodal" (the vertex rule) or "gauss" (``GAUSS_ORDER``) for int f v;
-        ``mobility``: "centroid" or "gauss" for int h^3 A+ (...) in the flux of h (1/phi: the centroid's)
+        ``mobility``: "centroid" or "gauss" for int h^3 A+ (...) in the flux of h (1/phi: the centroid's);
+        None: the default scheme's (``SchemeSettings``)
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
+        reaction = SchemeSettings().reaction if reaction is None else reaction
+        mobility = SchemeSettings().mobility if mobility is None else mobility
         if reaction not in ("nodal", "gauss"):
             raise ValueError(f"reaction must be 'nodal' or 'gauss', got {reaction!r}")
         if mobility not in ("centroid", "gauss"):
@@ -328,11 +332,13 @@ class P1System:
 
 
 def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
-                       fields: dict | None = None, reaction: str = "nodal", mobility: str = "centroid"):
+                       fields: dict | None = None, reaction: str | None = None, mobility: str | None = None):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
     unfolded mesh, then restricted to periodic dofs, ``P^T K P``; the reaction by the vertex rule,
     or (``reaction="gauss"``) by scikit-fem's rule of degree ``GAUSS_ORDER``, and the transport at
-    the centroid or (``mobility="gauss"``) by that rule. Slow; for tests."""
+    the centroid or (``mobility="gauss"``) by that rule (None: the default scheme's). Slow; for tests."""
+    reaction = SchemeSettings().reaction if reaction is None else reaction
+    mobility = SchemeSettings().mobility if mobility is None else mobility
 
 
     forms = weak_forms(params)
@@ -344,8 +350,11 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
           else CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE))
     wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
     wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
-    for name, values in (fields or {}).items():  # P1 fields: at the centroid, their mean
+    for name, values in (fields or {}).items():  # P1 fields: at the quadrature points
         wc[name], wv[name] = bc.interpolate(P @ values), bv.interpolate(P @ values)
+    if fields and "phi" in fields and mobility == "gauss":  # the transport's 1/phi: the centroid's
+        centroid = CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE).interpolate(P @ fields["phi"])
+        wc["phi"] = np.broadcast_to(np.asarray(centroid), np.asarray(wc["h"]).shape)
     Fh = asm(forms.transport, bc, **wc)
     FA = asm(forms.reaction_A, bv, **wv)
     out = domain.boundaries.get("outflow", [])

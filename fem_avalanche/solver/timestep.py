@@ -89,6 +89,7 @@ class StepReport:
     rejected: int
     A_min_raw: float
     seconds: float
+    solved: np.ndarray | None = None  # Newton's u where clipping changed it (the fluxes are its)
 
 
 @dataclass
@@ -208,7 +209,9 @@ class BDF2:
             dt_next = dt * min(opts.max_growth, max(0.2, factor))
         dt_next = min(dt_next, opts.dt_max, opts.max_growth * dt)
         a_min = float(u[self.system.n:].min())
-        if self.solver.clip_negative_A:
+        solved = None
+        if self.solver.clip_negative_A and a_min < 0.0:
+            solved = u.copy()
             np.maximum(u[self.system.n:], 0.0, out=u[self.system.n:])
         new = State(times=(state.times + [state.t + dt])[-3:], states=(state.states + [u])[-3:],
                     dt_next=dt_next, steps=state.steps + 1, rejected=state.rejected + rejected,
@@ -217,7 +220,7 @@ class BDF2:
                     ratio_age=0 if rep.ratio is not None else state.ratio_age + 1)
         report = StepReport(t=new.t, dt=dt, newton_iterations=rep.newton, krylov_iterations=rep.krylov,
                             residuals=rep.residuals, error=float(err), rejected=rejected,
-                            A_min_raw=a_min, seconds=time.perf_counter() - start)
+                            A_min_raw=a_min, seconds=time.perf_counter() - start, solved=solved)
         return new, report
 
     # -- internals -----------------------------------------------------------------------------
@@ -278,6 +281,22 @@ class BDF2:
                 B.hh.data[S.diag[S.dirichlet]] = 1.0
                 B.AA.data[S.diag[S.dirichlet]] = 1.0
         return R, B
+
+    def boundary_fluxes(self, state: State, rep: StepReport | None = None) -> tuple[float, float]:
+        """(inflow, outflow) mass rates at the state's last step (``P1System.boundary_fluxes``), of
+        the u Newton solved (``rep.solved``, before A was clipped: the outflow's mobility takes the
+        edge mean of A, then A+). With a consistent h-mass the held inflow rows couple to their free
+        neighbours, so the inflow also carries the held rows' sum of M_h dh/dt (the step's BDF
+        derivative): then d/dt int h = inflow - outflow holds to the Newton residual."""
+        solved = rep.solved if rep is not None and rep.solved is not None else state.u
+        inflow, outflow = self.system.boundary_fluxes(solved)
+        if self.M_h is not None and len(self.system.dirichlet) and len(state.times) >= 2:
+            n, d = self.system.n, self.system.dirichlet
+            a0, a1, a2 = bdf_coefficients(state.times)
+            hs = [u[:n] for u in state.states]
+            rate = a0 * (hs[-1] - hs[-2]) + (a2 * (hs[-3] - hs[-2]) if a2 else 0.0)
+            inflow += float((self.M_h[d] @ rate).sum()) / (state.times[-1] - state.times[-2])
+        return inflow, outflow
 
     def _mass_times(self, x: np.ndarray) -> np.ndarray:
         """M x, M = diag(M_h, M_A): lumped (a vector) or consistent (a matrix) per equation."""

@@ -31,7 +31,7 @@ from ..meshing.adapt import Adapter
 from ..meshing.domain import rectangle
 from ..onedim.stability import TransverseStability
 from ..onedim.steady import Soliton
-from ..progress import report
+from ..progress import report, warn
 from ..runner.adaptive import AdaptiveMesh, Discretization
 from ..runner.analysis import FrontTracker, fit_slope, sampling_matrix
 from ..runner.loop import Observer, TimeLoop, output_times
@@ -144,6 +144,8 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
+    if scheme.coarse_front(dx):
+        warn("scheme", scheme.coarse_front(dx), front_dx=dx)
     if half and diagonals != "checker":
         raise GrowthError(f"the walled half-strip needs the checkerboard mesh, got diagonals={diagonals!r}")
     x_min = float(sol.x[0]) if x_min is None else x_min
@@ -230,11 +232,15 @@ def _projection(q: float, rows: np.ndarray, ny: int, half: bool) -> np.ndarray:
 def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float | None = None,
                      x_max: float | None = None, shift: float = 0.05, start: str = "mode", t_end: float = 12.0,
                      fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05,
-                     solver: str = "auto") -> GrowthMeasurement:
+                     solver: str = "auto", scheme: SchemeSettings | None = None) -> GrowthMeasurement:
     """``measure`` on the walled half-strip [0, pi/q] with an adaptive mesh (adapt.py) instead of
     the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
     the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
-    the same points on every mesh); the rate is that of its cos(q y) coefficient."""
+    the same points on every mesh); the rate is that of its cos(q y) coefficient. ``scheme``: as
+    in ``measure``."""
+    scheme = scheme or SchemeSettings()
+    if scheme.coarse_front(adapt.dx_min):
+        warn("scheme", scheme.coarse_front(adapt.dx_min), front_dx=adapt.dx_min)
     for name, val in (("q", q), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
@@ -257,10 +263,10 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     grid = np.array([np.clip(X.ravel(), 1e-9, xs[-1]), np.clip(Y.ravel(), 1e-9, W - 1e-9)])
 
     def setup(dom):
-        S = P1System(dom, sol.params)
+        S = P1System(dom, sol.params, reaction=scheme.reaction, mobility=scheme.mobility)
         u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
         stepper = BDF2(S, TimeOptions.fixed(dt, t_end),
-                       SolverOptions(linear=solver), u_dirichlet=u_D)
+                       SolverOptions(linear=solver), u_dirichlet=u_D, scheme=scheme)
         return Discretization(dom, S, stepper)
 
     def u_on(dom):
