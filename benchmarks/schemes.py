@@ -59,9 +59,15 @@ VARIANTS = {name: dict(LUMPED, **kw) for name, kw in {  # name -> [scheme], ever
 }.items()}
 
 
+# the lumped scheme's extrapolations from five sizes down to 0.0625 (docs/adaptive.md)
+REFERENCE = {"V_50_100": 2.681, "V_100_150": 3.048, "V_150_300": 3.361, "h_max_150": 6.280}
+
+
 def table(root: str, reference: float) -> str:
-    lines = ["| scheme | dx_min | nodes | steps | mean dt | wall | V(100-150) | error | order | h_max(150) | min A |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    ref = dict(REFERENCE, V_100_150=reference)
+    keys = ("V_50_100", "V_100_150", "V_150_300", "h_max_150")
+    lines = ["| scheme | dx_min | nodes | steps | mean dt | wall | V(50-100) | V(100-150) | V(150-300) | h_max(150)"
+             " | order of V(100-150) | min A |", "|---" * 12 + "|"]
     for name in VARIANTS:
         if not os.path.isdir(os.path.join(root, name)):
             continue
@@ -72,9 +78,9 @@ def table(root: str, reference: float) -> str:
         for d, r in zip(dirs, rows):
             a_min = float(np.min(read_diagnostics(os.path.join(d, "diagnostics.csv"))["A_min_raw"]))
             order = "" if math.isnan(r["order"]) else f"{r['order']:.2f}"
+            cells = " | ".join("" if math.isnan(r[k]) else f"{r[k]:.4f} ({r[k] / ref[k] - 1:+.2%})" for k in keys)
             lines.append(f"| {name} | {r['dx_min']:g} | {r['nodes_mean']} | {r['steps']} | {r['dt_mean']:.4f} |"
-                         f" {r['wall_min'] * 60:.0f} s | {r['V_100_150']:.5f} | {r['V_100_150'] / reference - 1:+.2%} |"
-                         f" {order} | {r['h_max_150']:.4f} | {a_min:.1e} |")
+                         f" {r['wall_min'] * 60:.0f} s | {cells} | {order} | {a_min:.1e} |")
     return "\n".join(lines)
 
 
