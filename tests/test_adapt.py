@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fem_avalanche.config.settings import AdaptSettings, Initial, Parameters
+from fem_avalanche.errors import InputError
 from fem_avalanche.meshing import domain as M
 from fem_avalanche.meshing.adapt import Adapter, element_sizes
 from fem_avalanche.meshing.locate import locate
@@ -363,3 +364,23 @@ def test_a_marking_uniform_across_gives_a_mesh_that_repeats_across_the_seam_too(
         shifted = {(i, (j + 16) % round(16.0 / c)) for i, j in cells}
         assert cells == shifted, len(cells ^ shifted)
         check_mesh(dom, base)
+
+
+def test_a_restart_refuses_a_run_whose_front_or_adaptations_went_missing(tmp_path):
+    """front.npz and adaptations.csv carry history the checkpoint does not: a restart without
+    either is refused (exit 2's InputError), and goes on once it is back."""
+    cfg = adaptive_config()
+    part = str(tmp_path / "part")
+    Simulation(cfg.updated(time=dict(t_end=2.0))).run(part)
+    with open(os.path.join(part, "adaptations.csv")) as f:
+        lines = f.readlines()
+    assert len(lines) > 2  # the run adapted
+    for name in ("front.npz", "adaptations.csv"):
+        path = os.path.join(part, name)
+        kept = open(path, "rb").read()
+        os.unlink(path)
+        with pytest.raises(InputError, match=name):
+            Simulation(cfg).run(part, restart=True)
+        with open(path, "wb") as f:
+            f.write(kept)
+    Simulation(cfg).run(part, restart=True)  # intact again: it continues

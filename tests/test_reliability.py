@@ -369,3 +369,12 @@ def test_force_replaces_a_run_killed_before_its_first_frame(tmp_path):
         (out / name).write_text("")
     assert call(["run", QUICK, "--out", str(out), "--force"] + TINY) == 0
     assert (out / "fields.pvd").exists()
+
+
+@pytest.mark.parametrize("t", ["1e300", "inf", "nan", "-5"])
+def test_render_refuses_a_time_the_run_does_not_have(finished_run, capsys, t):
+    before = snapshot(finished_run)
+    assert call(["render", finished_run, "--times", t]) == 2
+    err = capsys.readouterr().err
+    assert "--times" in err and err.count("\n") == 1, err
+    assert snapshot(finished_run) == before  # nothing drawn

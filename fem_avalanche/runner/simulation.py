@@ -214,6 +214,13 @@ class Simulation:
         if rows < state.steps:
             raise InputError(f"{os.path.join(out_dir, DIAGNOSTICS)} has {rows} rows, the checkpoint {state.steps}"
                              " steps: restore it or start a new run")
+        # the front's and the adaptations' history is written with every checkpoint: a missing
+        # file would be lost silently (checkpoints without a "front" entry predate front.npz)
+        needed = ([FRONT] if "front" in ck else []) + ([ADAPTATIONS] if self.adapter is not None else [])
+        for name in needed:
+            if not os.path.isfile(os.path.join(out_dir, name)):
+                raise InputError(f"{os.path.join(out_dir, name)}: missing, but the checkpointed run wrote it;"
+                                 " restore it or start a new run")
         return Restart(ck, state, entries)
 
     def run(self, out_dir: str, restart: bool = False, overwrite: bool = False) -> RunSummary:

@@ -177,6 +177,12 @@ def render(run_dir: str, times=None, gif: bool = False) -> Rendering:
     """
     entries = read_series(run_dir)
     times = list(times) if times else [entries[0][0], entries[len(entries) // 2][0], entries[-1][0]]
+    saved = [e[0] for e in entries]
+    reach = max(np.diff(saved).max(initial=0.0), 1e-9)  # the nearest frame must be a neighbour
+    for t in times:
+        if not (np.isfinite(t) and saved[0] - reach <= t <= saved[-1] + reach):
+            raise ArgumentError("{times}: {v:g} is not a time of this run (frames at t = {a:g} ... {b:g})", "times",
+                                v=float(t), a=saved[0], b=saved[-1])
     written = frames(run_dir, times)
     path, rate = front_plots(run_dir)
     written.append(path)
