@@ -61,6 +61,9 @@ BAD_RUN = [  # (extra arguments of `run q.toml --out R --force`, what the messag
     (["--set", "parameters.alpha=0.0"], "parameters.alpha"),
     (["--set", "parameters.alpha=-1.0"], "parameters.alpha"),
     (["--set", "initial.h0=-2.0"], "initial.h0"),
+    (["--set", "initial.h0=1e300"], "initial.h0"),
+    (["--set", "initial.dh=1e300"], "initial.dh"),
+    (["--set", "parameters.alpha=1e300"], "parameters.alpha"),
     (["--set", "mesh.dx=-0.5"], "mesh.dx"),
     (["--set", "parameters.gamma=1.0"], "parameters.gamma"),
     (["--set", "parameters.alpha='x'"], "parameters.alpha"),
@@ -142,7 +145,7 @@ def test_bad_run_directories_for_analyze_and_render(run_copy, capsys):
 
 
 BAD_ARGS = [
-    (["soliton", "--h0", "inf"], "--h0"), (["soliton", "--h0", "nan"], "--h0"),
+    (["soliton", "--h0", "inf"], "--h0"), (["soliton", "--h0", "nan"], "--h0"), (["soliton", "--h0", "1e6"], "--h0"),
     (["soliton", "--h0", "2.285", "--x-min", "nan"], "--x-min"), (["soliton", "--h0", "2.285", "--dx", "nan"], "--dx"),
     (["soliton", "--h0", "2.285", "--dx", "1e-9"], "--dx"),
     (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "0"], "--dx"),

@@ -21,6 +21,7 @@ __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySe
 
 MESH_KINDS = ("rectangle", "unstructured", "file")
 MASS_MATRICES = ("lumped", "consistent")
+MAX_THICKNESS = 1e4  # grains: h^3 of the mobility stays far from overflow (the paper's layers: 2-8)
 REACTION_RULES = ("nodal", "gauss")
 MOBILITY_RULES = ("centroid", "gauss")
 MAX_FRAMES = 100_000  # output frames of one run
@@ -120,7 +121,7 @@ class Parameters(_Section):
                             " (sign: docs/paper.md)")
 
     def check(self):
-        _require(self.alpha > 0, "parameters.alpha", f"must be > 0, got {self.alpha}")
+        _require(0 < self.alpha <= 1e3, "parameters.alpha", f"must be in (0, 1000], got {self.alpha}")
         _require(self.phi > 0, "parameters.phi", f"must be > 0 (it is tan of the chute angle), got {self.phi}")
 
 
@@ -172,9 +173,10 @@ class Initial(_Section):
                                    " lattice of this spacing, interpolated to the dofs (the same on every mesh)")
 
     def check(self):
-        _require(self.h0 > 0, "initial.h0", f"must be > 0 (layer thickness), got {self.h0}")
-        _require(self.h0 + min(self.dh, 0.0) > 0, "initial.dh",
-                 f"= {self.dh} makes the stripe thickness h0 + dh <= 0")
+        _require(0 < self.h0 <= MAX_THICKNESS, "initial.h0",
+                 f"must be in (0, {MAX_THICKNESS:g}] (layer thickness, in grains), got {self.h0}")
+        _require(0 < self.h0 + self.dh <= MAX_THICKNESS, "initial.dh",
+                 f"= {self.dh} makes the stripe thickness h0 + dh outside (0, {MAX_THICKNESS:g}] grains")
         for name in ("width", "edge"):
             _require(getattr(self, name) > 0, f"initial.{name}", f"must be > 0, got {getattr(self, name)}")
         _require(self.A0 >= 0, "initial.A0", f"must be >= 0, got {self.A0}")

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..config.settings import Parameters, SchemeSettings
+from ..config.settings import MAX_THICKNESS, Parameters, SchemeSettings
 from ..constants import LINE_X_MIN
 from ..errors import ArgumentError
 from ..files import write_csv, write_json
@@ -52,6 +52,8 @@ def check_line(h0=None, m=None, dx=None, dx_front=None, tol=1e-3, x_min=None, br
     for name, value in (("h0", h0), ("m", m)):
         if value is not None and not value > 0:
             raise ArgumentError("{" + name + "} must be > 0, got {v}", name, v=value)
+    if h0 is not None and h0 > MAX_THICKNESS:
+        raise ArgumentError("{h0} must be at most {k:g} grains, got {v:g}", "h0", k=MAX_THICKNESS, v=h0)
     if branch is not None:
         if branch not in branches_mod.BRANCHES:
             raise ArgumentError("{branch} must be 'small' or 'large', got {v!r}", "branch", v=branch)

@@ -117,7 +117,10 @@ class LinearSolver:
             data = np.concatenate([J.hh.data, J.hA.data, J.Ah.data, J.AA.data])[gather]
             M = sp.csc_matrix((data, indices, indptr), shape=(2 * J.n, 2 * J.n))
         x = np.empty_like(b)
-        x[p] = spla.splu(M, permc_spec="MMD_AT_PLUS_A").solve(b[p])
+        try:
+            x[p] = spla.splu(M, permc_spec="MMD_AT_PLUS_A").solve(b[p])
+        except (RuntimeError, MemoryError) as exc:  # SuperLU: "Factor is exactly singular", out of memory
+            raise LinearSolveError(f"direct solve failed ({exc})") from None
         return x
 
     @property
