@@ -87,6 +87,25 @@ def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):
         sweep.load(str(zipped))
 
 
+@pytest.mark.parametrize("vary, culprit", [
+    ({"fields.phi": ["0.5", "0.5 - x"]}, "fields.phi"),
+    ({"initial.x_center": [12.0, 500.0]}, "initial.x_center"),
+    ({"mesh.kind": ["rectangle", "file"], "mesh.file": ["", "garbage.msh"]}, "garbage.msh"),
+])
+def test_a_member_the_run_would_refuse_is_refused_before_any_starts(tmp_path, capsys, vary, culprit):
+    """What the run checks when it builds its mesh, fields and stripe is checked up front too."""
+    path = sweep_file(tmp_path / "s.toml", vary)
+    if "mesh.file" in vary:  # the two keys vary together, and the file is there but not a mesh
+        (tmp_path / "garbage.msh").write_text("not a mesh")
+        text = open(path).read().replace("[set]", 'mode = "zip"\n[set]')
+        open(path, "w").write(text.replace("garbage.msh", str(tmp_path / "garbage.msh")))
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert culprit in err and err.count("\n") == 1, err
+    assert not os.path.exists(out)
+
+
 def test_a_failing_member_is_reported_and_the_others_succeed(tmp_path, capsys):
     # Newton limited to one iteration at a tight tolerance: every step of the second member fails,
     # its time step collapses; the first member is an ordinary run.

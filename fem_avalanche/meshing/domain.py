@@ -12,6 +12,7 @@ that is not periodic must carry one of them.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import signal
 import tempfile
@@ -113,6 +114,13 @@ class Domain:
         return (f"{self.source}: {q['elements']} triangles, {q['dofs']} dofs"
                 f" (periodic: {self.periodic or 'none'}; {tags or 'no tagged boundary'});"
                 f" angles {q['min_angle']:.1f}-{q['max_angle']:.1f} deg, {q['obtuse']} obtuse")
+
+
+def read_quietly(path: str):
+    """meshio.read, its own messages (printed before it exits on a file it cannot read) held back:
+    the caller says what went wrong, in one line."""
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        return meshio.read(path)
 
 
 # --- building domains -------------------------------------------------------------------------
@@ -244,7 +252,7 @@ def load(path: str, periodic: str = "") -> Domain:
     if not os.path.isfile(path):
         raise MeshError(f"mesh file not found: {path}")
     try:
-        m = meshio.read(path)
+        m = read_quietly(path)
     except (Exception, SystemExit) as exc:  # meshio raises a zoo of types, and exits on some files
         raise MeshError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
     kinds = {c.type for c in m.cells}

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ArgumentError, InputError
 from ..files import CHECKPOINT, FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
-from ..meshing.domain import Domain
+from ..meshing.domain import Domain, read_quietly
 
 
 class SeriesWriter:
@@ -89,7 +89,7 @@ def read_frame(path: str):
     if not os.path.isfile(path):
         raise InputError(f"{path}: missing (listed in the run's fields.pvd)")
     try:
-        m = meshio.read(path)
+        m = read_quietly(path)
     except (Exception, SystemExit) as exc:
         raise InputError(f"{path}: not a readable VTU file ({type(exc).__name__}: {exc})") from None
     if not {"h", "A"} <= set(m.point_data):

@@ -32,12 +32,13 @@ import tomllib
 import numba
 import numpy as np
 
+from ..config import fields as fields_mod
 from ..config import loader as config
 from ..config.ranges import parse_range
 from ..config.settings import Parameters
 from ..errors import ArgumentError, AvalancheError, InputError
 from ..files import CHECKPOINT, write_json
-from ..meshing.domain import check_size
+from ..meshing.domain import check_size, from_settings
 from ..onedim import tasks
 from ..onedim.stability import StabilityError
 from ..runner.analysis import fit_slope
@@ -185,6 +186,15 @@ def validate(member: dict):
             m = cfg.mesh
             if m.kind != "file":
                 check_size((m.Lx / m.dx + 1) * (m.Ly / (m.dy or m.dx) + 1), "mesh.dx")
+                x, y = np.meshgrid(np.linspace(0.0, m.Lx, 41), np.linspace(0.0, m.Ly, 41))
+                coords, length = np.array([x.ravel(), y.ravel()]), m.Lx
+            else:  # the file is read as the member will read it
+                dom = from_settings(m)
+                coords, length = dom.dof_coords, float(dom.bbox[1] - dom.bbox[0])
+            fields_mod.evaluate(cfg.fields.expressions(), coords)  # where the run would refuse them
+            if not 0.0 <= cfg.initial.x_center <= length:
+                raise InputError(f"initial.x_center = {cfg.initial.x_center:g} lies outside the mesh (0 to"
+                                 f" {length:g} from its left end)")
             return cfg
         return line_call(member)
     except ArgumentError as exc:
