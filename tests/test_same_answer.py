@@ -101,11 +101,12 @@ def test_soliton_family(tmp_path):
     assert len(fam.solitons) == 3 and not fam.missing
 
 
-def test_stability_scan(tmp_path):
+def test_stability_scan(tmp_path, capsys):
     scan = fa.stability_scan(FIG3, alphas=[0.1, 0.14], m=102.0, qs=np.linspace(0, 0.06, 4), dx=0.5, x_min=-200.0)
     scan.save(str(tmp_path / "py"))
     assert main(["stability-scan", "--alpha-range", "0.1:0.14:2", "--q", "0:0.06:4", "--dx", "0.5",
                  "--x-min", "-200", "--out", str(tmp_path / "sh")]) == 0
+    assert "None" not in capsys.readouterr().out  # a threshold outside the range is said in words
     assert _json(tmp_path / "py" / "scan.json") == _json(tmp_path / "sh" / "scan.json")
     assert _rows(tmp_path / "py" / "scan.csv") == _rows(tmp_path / "sh" / "scan.csv")
 

@@ -5,6 +5,7 @@ import os
 
 from ..config import loader as config_mod
 from ..config.ranges import parse_levels
+from ..config.settings import SECTIONS
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
 from ..runner.simulation import Simulation
@@ -82,7 +83,8 @@ def cmd_convergence(args) -> int:
 
 def register(sub, finite) -> None:
     run = sub.add_parser("run", help="time-dependent run from a TOML config")
-    run.add_argument("config", help="TOML file ([mesh], [parameters], [initial], [time], [solver], [output])")
+    run.add_argument("config", help="TOML file (sections " + ", ".join(f"[{name}]" for name in SECTIONS)
+                     + "; docs/user-guide.md lists every key)")
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                      help="override one config entry (repeatable)")

@@ -96,9 +96,10 @@ def cmd_stability_scan(args) -> int:
                                 dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME))
     scan.save(args.out)
     plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
-    print(f"scan over alpha at m = {args.m:g}: alpha_c = {scan.alpha_c}"
+    found = lambda a: "not in the scanned range" if a is None else f"{a:.4g}"  # noqa: E731
+    print(f"scan over alpha at m = {args.m:g}: alpha_c = {found(scan.alpha_c)}"
           " (numerical, where lambda ~ c q^2 changes sign),"
-          f" {scan.alpha_c_reduced} (reduced criterion 2 V_h zeta1 / V = 1)\n"
+          f" {found(scan.alpha_c_reduced)} (reduced criterion 2 V_h zeta1 / V = 1)\n"
           f"  written: {os.path.join(args.out, 'scan.csv')}, scan.json, scan.png")
     if scan.stopped and scan.alpha_c is None:  # the rows are written; the threshold is not found
         raise StabilityError(f"the scan stopped before q* reached 0: {scan.stopped}")
