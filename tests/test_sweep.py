@@ -219,3 +219,23 @@ def test_a_soliton_sweep_varying_m_reports_every_member(tmp_path, capsys):
     assert [float(r["m"]) for r in rows] == pytest.approx([40.0, 60.0], rel=1e-6)
     assert float(rows[1]["V"]) > float(rows[0]["V"]) > 0
     assert cli.main(["sweep", str(path), "--out", out, "--workers", "1"]) == 0
+
+
+def test_a_resumed_sweep_refuses_members_computed_from_other_input(tmp_path, capsys):
+    """After the sweep file's values or set keys change, or into another kind's directory, the old
+    results are not passed off as the new ones: exit 2 naming the member and the key."""
+    out = str(tmp_path / "out")
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]})
+    assert cli.main(["sweep", path, "--out", out, "--workers", "1"]) == 0
+    assert cli.main(["sweep", path, "--out", out, "--workers", "1"]) == 0  # the same input: resumed
+    capsys.readouterr()
+    before = mtimes(out)
+    for changed in (sweep_file(tmp_path / "a.toml", {"initial.seed": [0]}, {"parameters.alpha": 0.12}),
+                    sweep_file(tmp_path / "b.toml", {"initial.seed": [0]}, {"initial.width": 12.0})):
+        assert cli.main(["sweep", changed, "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert "m0000" in err and ("parameters.alpha" in err or "initial.width" in err) and err.count("\n") == 1, err
+    line = tmp_path / "l.toml"
+    line.write_text('[sweep]\nkind = "soliton"\n[set]\ndx = 0.5\n[vary]\nm = [60.0]\n')
+    assert cli.main(["sweep", str(line), "--out", out]) == 2 and "holds a run" in capsys.readouterr().err
+    assert mtimes(out) == before

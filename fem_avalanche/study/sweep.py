@@ -289,6 +289,40 @@ def _command(member: dict, out: str) -> dict:
     return {k: info.get(k) for k in QUANTITIES[kind]}
 
 
+def stale(member: dict, out: str) -> str | None:
+    """Why the directory ``out`` holds another input's results than ``member``'s (None: it holds
+    none, or this member's): a run's config.toml, a line member's member.json (its call and
+    arguments), or the other kind's files."""
+    run_files = os.path.exists(os.path.join(out, "config.toml"))
+    line_file = os.path.join(out, "member.json")
+    if member["kind"] == "run":
+        if os.path.exists(line_file) and not run_files:
+            return "it holds a line member's results (member.json)"
+        if not run_files:
+            return None
+        try:
+            saved = config.load(os.path.join(out, "config.toml"))
+        except AvalancheError as exc:
+            return f"its config.toml is not readable ({exc})"
+        diff = saved.restart_differences(validate(member))
+        return f"it was run with other input ({'; '.join(diff)})" if diff else None
+    if run_files:
+        return "it holds a run (config.toml)"
+    if not os.path.exists(line_file):
+        return None
+    try:
+        with open(line_file) as f:
+            saved = json.load(f)
+    except (OSError, ValueError) as exc:
+        return f"its member.json is not readable ({exc})"
+    now = dict(call=CALLS[member["kind"]], arguments=dict(member["base"], **member["fixed"], **member["varied"]))
+    if not isinstance(saved, dict) or saved.get("call") != now["call"]:
+        return f"it holds another call's results ({saved.get('call') if isinstance(saved, dict) else saved!r})"
+    old = saved.get("arguments", {})
+    changed = sorted(k for k in set(old) | set(now["arguments"]) if old.get(k) != now["arguments"].get(k))
+    return f"it was computed with other arguments ({', '.join(changed)})" if changed else None
+
+
 def finished(out: str) -> bool:
     """A member whose result says it succeeded is not run again."""
     try:

@@ -127,6 +127,10 @@ def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, r
     spec = sweep_mod.load(path)
     for member in spec["members"]:  # every member checked before any work is spent
         sweep_mod.validate(member)
+        why = sweep_mod.stale(member, ensemble.member_dir(out, member))
+        if why:
+            raise sweep_mod.SweepError(f"{ensemble.member_dir(out, member)}: {why}; the sweep file or its base"
+                                       " changed since: give another output directory (or delete that member)")
     os.makedirs(os.path.join(out, ensemble.MEMBERS), exist_ok=True)
     report("member", f"sweep: {len(spec['members'])} {spec['kind']} members varying {', '.join(spec['varied'])}"
                      f" on {scheduler or f'a LocalCluster of {workers} processes'}",
