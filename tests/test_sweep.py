@@ -239,3 +239,30 @@ def test_a_resumed_sweep_refuses_members_computed_from_other_input(tmp_path, cap
     line.write_text('[sweep]\nkind = "soliton"\n[set]\ndx = 0.5\n[vary]\nm = [60.0]\n')
     assert cli.main(["sweep", str(line), "--out", out]) == 2 and "holds a run" in capsys.readouterr().err
     assert mtimes(out) == before
+
+
+@pytest.mark.parametrize("address", ["garbage", "http://host:8786", "tcp://127.0.0.1:99999", "tcp://127.0.0.1:0"])
+def test_a_scheduler_address_that_is_not_one_is_refused_at_once(tmp_path, capsys, address):
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]})
+    assert cli.main(["sweep", path, "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
+    err = capsys.readouterr().err
+    assert "--scheduler" in err and err.count("\n") == 1, err
+    assert not os.path.exists(tmp_path / "out")
+
+
+def test_a_scheduler_that_accepts_and_stays_silent_does_not_hang_the_sweep(tmp_path, capsys, monkeypatch):
+    import socket
+    import threading
+
+    from fem_avalanche.study import ensemble
+    monkeypatch.setattr(ensemble, "SCHEDULER_TIMEOUT", 1)
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    held = []
+    threading.Thread(target=lambda: held.extend(server.accept() for _ in range(4)), daemon=True).start()
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]})
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    assert cli.main(["sweep", path, "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
+    assert "no Dask scheduler answered" in capsys.readouterr().err
+    server.close()

@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 
 from ..extras import require
 from ..files import write_csv
 from ..progress import duration, report
 from . import sweep as sweep_mod
+from .sweep import SweepError
 
 MEMBERS = "members"
+SCHEDULER_TIMEOUT = 10  # seconds a --scheduler has to answer (Dask's default: 30, and none once connected)
 
 
 def member_dir(out: str, member: dict) -> str:
@@ -66,12 +69,35 @@ def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, re
             # the scheduler's HTTP server on a free port: two sweeps at once do not compete for 8787
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
         try:
-            with Client(scheduler or cluster) as client:
+            client = _connect(Client, scheduler or cluster, scheduler)
+            with client:
                 _submit(client, todo, spec, out, retries, as_completed)
         finally:
             if cluster is not None:
                 cluster.close()
     return write_summary(out, spec)
+
+
+def _connect(Client, address, scheduler: str | None):
+    """A Client of ``address``, or a SweepError if none answers within SCHEDULER_TIMEOUT: Dask's own
+    timeout covers the TCP connection, not a peer that accepts and then stays silent, so the
+    connection is made on a daemon thread that is given up on."""
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = Client(address, timeout=SCHEDULER_TIMEOUT)
+        except Exception as exc:  # noqa: BLE001 (refused, unresolvable, timed out: reported below)
+            box["error"] = exc
+    thread = threading.Thread(target=connect, daemon=True)
+    thread.start()
+    thread.join(SCHEDULER_TIMEOUT + 5)
+    if "client" in box:
+        return box["client"]
+    why = "no answer" if thread.is_alive() else f"{type(box['error']).__name__}: {box['error']}"
+    if scheduler is None:  # our own LocalCluster: not the user's input
+        raise RuntimeError(f"could not connect to the LocalCluster ({why})")
+    raise SweepError(f"--scheduler {scheduler}: no Dask scheduler answered within {SCHEDULER_TIMEOUT} s ({why})")
 
 
 def _eta(durations: list[float], left: int, workers: int) -> float:

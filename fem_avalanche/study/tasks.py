@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 
 from ..config.settings import SchemeSettings
@@ -18,6 +19,7 @@ MESHES = verification.MMS_MESHES
 LARGEST = {"space": 2048, "time": 100_000}  # cells per side (4 M nodes), or steps
 CONVERGENCE_FILES = ("convergence.csv", "convergence.png")
 MAX_WORKERS = 256  # processes of a LocalCluster (a cluster's own workers: --scheduler)
+SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9._\-\[\]:]+:[0-9]{1,5}")
 SWEEP_FILES = ("summary.csv", "summary.png")
 
 
@@ -124,6 +126,11 @@ def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, r
         raise ArgumentError("{retries} must be >= 0, got {v!r}", "retries", v=retries)
     if not out:
         raise ArgumentError("{out} must name a directory", "out")
+    if scheduler is not None and not SCHEDULER_ADDRESS.fullmatch(scheduler):
+        raise ArgumentError("{scheduler} must be a Dask scheduler's address PROTOCOL://HOST:PORT (tcp, tls),"
+                            " got {v!r}", "scheduler", v=scheduler)
+    if scheduler is not None and not 0 < int(scheduler.rsplit(":", 1)[1]) < 65536:
+        raise ArgumentError("{scheduler}: the port must be in [1, 65535], got {v!r}", "scheduler", v=scheduler)
     spec = sweep_mod.load(path)
     for member in spec["members"]:  # every member checked before any work is spent
         sweep_mod.validate(member)
