@@ -113,6 +113,10 @@ def test_bad_files_exit_2_naming_the_file(run_copy, tmp_path, capsys):
     truncated = _write(tmp_path / "t.msh", open(os.path.join(MESHES, "chute_small.msh"), "rb").read()[:300])
     cases.append((["run", QUICK, "--out", str(tmp_path / "o2"), "--set", 'mesh.kind="file"',
                    "--set", f'mesh.file="{truncated}"'], "t.msh"))
+    deep = _write(tmp_path / "deep.toml", b"[mesh]\nLx = " + b"[" * 5000 + b"]" * 5000 + b"\n")
+    cases.append((["run", deep, "--out", str(tmp_path / "o3")], "deep.toml"))
+    cases.append((["run", QUICK, "--out", str(tmp_path / "o4"), "--set", "mesh.Lx=" + "[" * 5000 + "]" * 5000],
+                  "mesh.Lx"))
     for argv, culprit in cases:
         assert call(argv) == 2, argv
         err = capsys.readouterr().err
@@ -125,6 +129,15 @@ def test_bad_files_exit_2_naming_the_file(run_copy, tmp_path, capsys):
         assert call(restart) == 2
         err = capsys.readouterr().err
         assert "checkpoint.npz" in err and err.count("\n") == 1 and "allow_pickle" not in err, err
+    _write(ck, whole)
+    front = os.path.join(run_copy, "front.npz")
+    good = open(front, "rb").read()
+    for content in (b"garbage", good[:100]):
+        _write(front, content)
+        assert call(restart) == 2
+        err = capsys.readouterr().err
+        assert "front.npz" in err and err.count("\n") == 1 and "allow_pickle" not in err, err
+    _write(front, good)
     os.unlink(ck)
     os.mkdir(ck)
     assert call(restart) == 2 and "checkpoint.npz" in capsys.readouterr().err

@@ -68,6 +68,11 @@ def test_quickstart_sweep_resumes_and_reruns_only_what_is_missing(tmp_path, caps
     after = mtimes(out)
     assert after["m0001"] > before["m0001"] and all(after[m] == before[m] for m in before if m != "m0001")
     assert summary(out)["m0001"]["front_speed"] == rows["m0001"]["front_speed"]
+    for damaged in (b"[1, 2]", b"{not json"):  # a result that is not one: that member runs again
+        with open(os.path.join(out, "members", "m0002", "result.json"), "wb") as f:
+            f.write(damaged)
+        assert cli.main(["sweep", path, "--out", out]) == 0
+        assert summary(out)["m0002"]["status"] == "ok"
 
 
 def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):

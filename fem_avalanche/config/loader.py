@@ -126,6 +126,8 @@ def load(path: str | None, overrides=()) -> Config:
                 data = tomllib.load(f)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        except RecursionError:
+            raise ConfigError(f"{path}: nested too deeply to be a config file") from None
         except UnicodeDecodeError:
             raise ConfigError(f"{path}: not a TOML text file (not UTF-8 text)") from None
         except OSError as exc:
@@ -157,6 +159,8 @@ def _parse_override(item: str):
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw  # a bare string
+    except RecursionError:
+        raise ConfigError(f"{name.strip()}: the value is nested too deeply") from None
     return name.strip(), value
 
 

@@ -182,8 +182,17 @@ def save_front(out_dir: str, t, y, x0) -> None:
 
 
 def load_front(out_dir: str) -> dict:
-    with np.load(os.path.join(out_dir, FRONT), allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+    """The arrays of DIR/front.npz (t, y, x0); an InputError naming the file if it is not whole."""
+    path = os.path.join(out_dir, FRONT)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            front = {k: z[k] for k in z.files}
+    except Exception as exc:  # truncated, not a zip, object arrays: not ours
+        raise InputError(f"{path}: not a readable front record of fem-avalanche ({type(exc).__name__});"
+                         " restore it or start a new run") from None
+    if not {"t", "x0"} <= set(front):
+        raise InputError(f"{path}: not a front record of fem-avalanche (no t and x0)")
+    return front
 
 
 def read_series(run_dir: str) -> list[tuple[float, str]]:

@@ -77,6 +77,7 @@ class Restart:
     checkpoint: dict
     state: State
     entries: list
+    front: dict | None = None  # front.npz, read and checked with the rest
 
 
 class Simulation:
@@ -221,7 +222,8 @@ class Simulation:
             if not os.path.isfile(os.path.join(out_dir, name)):
                 raise InputError(f"{os.path.join(out_dir, name)}: missing, but the checkpointed run wrote it;"
                                  " restore it or start a new run")
-        return Restart(ck, state, entries)
+        front = load_front(out_dir) if os.path.exists(os.path.join(out_dir, FRONT)) else None
+        return Restart(ck, state, entries, front)
 
     def run(self, out_dir: str, restart: bool = False, overwrite: bool = False) -> RunSummary:
         """Run to time.t_end into out_dir, which must be empty or new; ``restart``: continue the run
@@ -253,7 +255,7 @@ class Simulation:
         front = FrontRecord(self.front_tracker, self.front_analysis, disc, self.initial.h0)
         if resumed is not None:
             ck, state = resumed.checkpoint, resumed.state
-            front.resume(ck, load_front(out_dir) if os.path.exists(os.path.join(out_dir, FRONT)) else None, state.t)
+            front.resume(ck, resumed.front, state.t)
             d = read_diagnostics(os.path.join(out_dir, DIAGNOSTICS))
             diag = Diagnostics(out_dir, front, float(ck["mass0"]), self.cfg.time.t_end, float(ck["wall"]),
                                list(ck["discharge"]) if "discharge" in ck else [0.0, 0.0],  # older ones lack it

@@ -7,7 +7,6 @@ after every member that ends, so an interrupted sweep loses nothing.
 """
 from __future__ import annotations
 
-import json
 import os
 import threading
 import time
@@ -34,9 +33,8 @@ def _summary_rows(out: str, spec: dict) -> list[dict]:
         row = dict(name=m["name"], **m["varied"])
         row.update({q: float("nan") for q in spec["extract"]}, status="pending", message="", seconds=float("nan"))
         path = os.path.join(member_dir(out, m), sweep_mod.RESULT)
-        if os.path.exists(path):
-            with open(path) as f:
-                result = json.load(f)
+        result = sweep_mod.read_result(path)
+        if result is not None:
             row.update({k: v for k, v in result.items() if k in row})
         rows.append(row)
     return rows

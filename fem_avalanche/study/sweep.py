@@ -87,6 +87,8 @@ def load(path: str) -> dict:
             data = tomllib.load(f)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SweepError(f"{path}: not a valid TOML file ({exc})") from None
+    except RecursionError:
+        raise SweepError(f"{path}: nested too deeply to be a sweep file") from None
     unknown = set(data) - {"sweep", "set", "vary", "base"}
     if unknown:
         raise SweepError(f"{path}: unknown section(s) {sorted(unknown)}; expected [sweep], [set], [vary], [base]")
@@ -323,10 +325,18 @@ def stale(member: dict, out: str) -> str | None:
     return f"it was computed with other arguments ({', '.join(changed)})" if changed else None
 
 
+def read_result(path: str) -> dict | None:
+    """A member's result.json, or None if it is missing or not a result (corrupt, not an object):
+    the member is then run again."""
+    try:
+        with open(path) as f:
+            result = json.load(f)
+    except (OSError, ValueError, RecursionError):
+        return None
+    return result if isinstance(result, dict) else None
+
+
 def finished(out: str) -> bool:
     """A member whose result says it succeeded is not run again."""
-    try:
-        with open(os.path.join(out, RESULT)) as f:
-            return json.load(f).get("status") == "ok"
-    except (OSError, ValueError):
-        return False
+    result = read_result(os.path.join(out, RESULT))
+    return result is not None and result.get("status") == "ok"
