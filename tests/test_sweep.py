@@ -271,3 +271,13 @@ def test_a_scheduler_that_accepts_and_stays_silent_does_not_hang_the_sweep(tmp_p
     assert cli.main(["sweep", path, "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
     assert "no Dask scheduler answered" in capsys.readouterr().err
     server.close()
+
+
+@pytest.mark.parametrize("table, match", [('{start = "a", stop = 3, num = 2}', "numbers"),
+                                          ("{start = 0, stop = inf, num = 2}", "finite"),
+                                          ("{start = 0, stop = 1, num = 0}", "num")])
+def test_a_bad_range_in_a_sweep_file_names_its_key(tmp_path, table, match):
+    bad = tmp_path / "r.toml"
+    bad.write_text(f'[sweep]\nbase = "{QUICK}"\n[vary]\n"initial.seed" = {table}\n')
+    with pytest.raises(sweep.SweepError, match=f"vary.initial.seed.*{match}"):
+        sweep.load(str(bad))

@@ -71,6 +71,8 @@ def _values(key: str, spec) -> list:
         num = spec["num"]
         if not isinstance(num, int) or not 1 <= num <= MAX_MEMBERS:
             raise SweepError(f"vary.{key}.num must be an integer in [1, {MAX_MEMBERS}], got {num!r}")
+        if not all(isinstance(spec[k], (int, float)) and not isinstance(spec[k], bool) for k in ("start", "stop")):
+            raise SweepError(f"vary.{key}: start and stop must be numbers, got {spec['start']!r}, {spec['stop']!r}")
         start, stop = float(spec["start"]), float(spec["stop"])
         if not (math.isfinite(start) and math.isfinite(stop)):
             raise SweepError(f"vary.{key}: start and stop must be finite")
