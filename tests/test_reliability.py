@@ -394,3 +394,15 @@ def test_render_refuses_a_time_the_run_does_not_have(finished_run, capsys, t):
     err = capsys.readouterr().err
     assert "--times" in err and err.count("\n") == 1, err
     assert snapshot(finished_run) == before  # nothing drawn
+
+
+def test_a_soliton_search_where_none_exists_ends_at_its_time_limit(tmp_path, capsys):
+    out = str(tmp_path / "s")
+    start = time.monotonic()
+    assert call(["soliton", "--delta0", "0.3", "--h0", "2.285", "--time-limit", "3", "--out", out]) == 1
+    assert time.monotonic() - start < 60
+    err = capsys.readouterr().err
+    assert "time limit of 3 s" in err and "Traceback" not in err
+    assert not os.path.exists(out)
+    assert call(["soliton", "--h0", "2.285", "--time-limit", "-1", "--out", out]) == 2
+    assert "--time-limit" in capsys.readouterr().err

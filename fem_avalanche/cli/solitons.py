@@ -20,7 +20,7 @@ def _parameters(args) -> Parameters:
 
 def _line(args) -> dict:
     """The line's arguments of ``tasks.soliton`` from the flags."""
-    return dict(dx=args.dx, tol=args.tol, x_min=args.x_min, dx_front=args.dx_front)
+    return dict(dx=args.dx, tol=args.tol, x_min=args.x_min, dx_front=args.dx_front, time_limit=args.time_limit)
 
 
 def _branch_line(rep: tasks.SolitonReport) -> str:
@@ -34,7 +34,7 @@ def _branch_line(rep: tasks.SolitonReport) -> str:
 
 def cmd_soliton(args) -> int:
     params = _parameters(args)
-    tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
+    tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
     prepare_out(args.out, False, args.force, tasks.SOLITON_FILES, remove=False)
     rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
                         **_line(args))
@@ -66,7 +66,7 @@ def cmd_soliton_family(args) -> int:
 def cmd_stability(args) -> int:
     params = _parameters(args)
     qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
-    tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch)
+    tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
     prepare_out(args.out, False, args.force, tasks.STABILITY_FILES, remove=False)
     rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
                           **_line(args))
@@ -90,10 +90,12 @@ def cmd_stability_scan(args) -> int:
     alphas = parse_range(args.alpha_range, "alphas", tasks.MAX_FAMILY)
     alphas = tasks.check_values(alphas, "alphas", tasks.MAX_FAMILY, strict=True)
     qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
-    tasks.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min)
+    tasks.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min,
+                     time_limit=args.time_limit)
     prepare_out(args.out, False, args.force, tasks.SCAN_FILES, remove=False)
     scan = tasks.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
-                                dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME))
+                                dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME),
+                                time_limit=args.time_limit)
     scan.save(args.out)
     plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
     found = lambda a: "not in the scanned range" if a is None else f"{a:.4g}"  # noqa: E731
@@ -133,6 +135,9 @@ def _soliton_flags(parser, finite, which: bool = True, stability: bool = False):
         parser.add_argument("--branch", choices=("small", "large"), default=None,
                             help="with --h0: which of the two members on that deposit (default: large, the"
                                  " stable one a run selects; small is below the fold of h0(m))")
+    parser.add_argument("--time-limit", type=finite, default=tasks.TIME_LIMIT,
+                        help=f"seconds the soliton's search may take (default {tasks.TIME_LIMIT:g}): where none"
+                             " exists the search ends with exit 1")
     scheme_flags(parser, equations=("h", "A") if stability else ("h",), defaults=LINE_SCHEME)
     parser.add_argument("--out", required=True)
     parser.add_argument("--force", action="store_true", help="replace this command's results in a non-empty DIR")

@@ -51,6 +51,7 @@ from ..solver.model import weak_forms
 from . import banded
 from .soliton import continue_parameters, lengthened, reach
 from .steady import Soliton, SolitonError, problem_for, resolve
+from .steady import time_limit as steady_time_limit
 
 LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
 
@@ -371,19 +372,21 @@ class AlphaScan:
 
 
 def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | None = -200.0,
-               dx_front: float | None = None, scheme=None) -> AlphaScan:
+               dx_front: float | None = None, scheme=None, time_limit: float | None = None) -> AlphaScan:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m (the other parameters from ``params``),
     each soliton continued from the previous alpha. alpha_c: where the small-q coefficient c of
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
     If continuation fails below some alpha, the scan ends there and ``stopped`` says so.
-    ``scheme``: the line's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``)."""
+    ``scheme``: the line's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``);
+    ``time_limit``: seconds the first soliton's search may take (``steady.time_limit``)."""
 
 
     rows, sol, stopped = [], None, None
     for alpha in sorted(alphas, reverse=True):  # continuation from large alpha (shock-like, robust) down
         target = replace(params, alpha=float(alpha))
         if sol is None:
-            sol = reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front, scheme=scheme)
+            with steady_time_limit(time_limit):
+                sol = reach(target, m=m, dx=dx, x_min=x_min, dx_front=dx_front, scheme=scheme)
         else:
             try:
                 sol = continue_parameters(sol, target)

@@ -21,6 +21,9 @@ algebraic there and gives h = h0 exactly.
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +43,18 @@ LINE_GAUSS = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # exact to degree 5 on the r
 
 
 LINE_SCHEME = SchemeSettings.lumped()  # the line tools' default rules
+_LIMIT = contextvars.ContextVar("soliton_time_limit", default=None)  # (deadline, seconds) or None
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float | None):
+    """Within this block every Newton solve of a soliton raises SolitonError once ``seconds`` of
+    wall time have passed (None: no limit): a search where no soliton exists ends."""
+    token = _LIMIT.set(None if seconds is None else (time.monotonic() + seconds, seconds))
+    try:
+        yield
+    finally:
+        _LIMIT.reset(token)
 
 
 def line_rules(scheme: SchemeSettings) -> tuple:
@@ -55,6 +70,11 @@ class SolitonError(SolveError):
     def __init__(self, message: str, last=None):
         super().__init__(message)
         self.last = last
+
+
+class TimeLimitError(SolveError):
+    """The soliton search ran out of its time (``time_limit``): not a SolitonError, so that no route
+    catches it and tries another."""
 
 
 @dataclass
@@ -190,7 +210,11 @@ class SolitonProblem:
         N = self.N
         z = np.concatenate([h, A, [V, h0]])
         residuals = []
+        limit = _LIMIT.get()
         for _ in range(max_iter):
+            if limit is not None and time.monotonic() > limit[0]:
+                raise TimeLimitError(f"no soliton reached within the time limit of {limit[1]:g} s (there may be none"
+                                   " at these parameters; the limit: time_limit, or --time-limit)")
             G, J = self.system(z, mass, constraint=constraint)
             residuals.append(float(np.linalg.norm(G)))
             if not np.isfinite(residuals[-1]):

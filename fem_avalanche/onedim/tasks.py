@@ -28,11 +28,13 @@ from . import branches as branches_mod
 from . import soliton as soliton_mod
 from . import stability as stability_mod
 from .steady import Soliton, SolitonError
+from .steady import time_limit as limited
 
 MAX_GIVEN_NODES = 1_000_000  # the largest line an explicit dx may ask for
 MAX_Q, MAX_FAMILY = 10_001, 1000  # wavenumbers of a dispersion curve; members of a family or scan
 TRANSLATION_TOL = 1e-6  # |lambda(0)| / max |lambda| that an automatic resolution refines below
 MAX_TRANSLATION_REFINEMENTS = 3
+TIME_LIMIT = 600.0  # seconds a soliton search may take: a search where none exists ends
 DEFAULT_QS = np.linspace(0.0, 0.3, 61)
 DEFAULT_SCAN_QS = np.linspace(0.0, 0.2, 41)
 SOLITON_FILES = ("soliton.json", "profile.csv")
@@ -41,8 +43,11 @@ STABILITY_FILES = ("stability.json", "dispersion.csv", "dispersion.png")
 SCAN_FILES = ("scan.csv", "scan.json", "scan.png")
 
 
-def check_line(h0=None, m=None, dx=None, dx_front=None, tol=1e-3, x_min=None, branch=None) -> None:
+def check_line(h0=None, m=None, dx=None, dx_front=None, tol=1e-3, x_min=None, branch=None,
+               time_limit=None) -> None:
     """Every check of a soliton's arguments, before anything is computed."""
+    if time_limit is not None and not 0 < time_limit < 1e7:
+        raise ArgumentError("{time_limit} must be in (0, 1e7) seconds, got {v}", "time_limit", v=time_limit)
     if dx is not None and not dx > 0:
         raise ArgumentError("{dx} must be > 0, got {v}", "dx", v=dx)
     if dx_front is not None and not 0 < dx_front <= (dx or 0.25):
@@ -151,7 +156,8 @@ def member_of(s: Soliton | None) -> Member | None:
 
 def soliton(params: Parameters | None = None, *, h0: float | None = None, m: float | None = None,
             dx: float | None = None, tol: float = 1e-3, x_min: float | None = None, dx_front: float | None = None,
-            branch: str | None = None, scheme: SchemeSettings | None = None) -> SolitonReport:
+            branch: str | None = None, scheme: SchemeSettings | None = None,
+            time_limit: float | None = TIME_LIMIT) -> SolitonReport:
     """The travelling soliton at ``params`` on deposit ``h0`` or of trapped mass ``m``.
 
     Parameters
@@ -165,6 +171,8 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     scheme : the discretization's rules (``SchemeSettings``: mass matrix of the h-equation, quadrature
         of the reaction and of the mobility), as in the 2D solver; default: the lumped scheme
         (``SchemeSettings.lumped()``: the line is refined until converged, whatever its rules).
+    time_limit : seconds the search may take (None: no limit); then SolitonError: where no
+        soliton exists the routes can search for a long time.
 
     Returns
     -------
@@ -173,11 +181,12 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     params = params or Parameters()
     if (h0 is None) == (m is None):
         raise ArgumentError("give exactly one of {h0} and {m}", "h0", "m")
-    check_line(h0, m, dx, dx_front, tol, x_min, branch)
-    s = soliton_mod.reach(params, h0=h0, m=m, dx=dx or 0.25, x_min=x_min, dx_front=dx_front, scheme=scheme)
+    check_line(h0, m, dx, dx_front, tol, x_min, branch, time_limit)
+    with limited(time_limit):
+        s = soliton_mod.reach(params, h0=h0, m=m, dx=dx or 0.25, x_min=x_min, dx_front=dx_front, scheme=scheme)
+        found = branches_mod.both_members(s, grow=x_min is None) if h0 is not None else None
     extra = {}
     if h0 is not None:
-        found = branches_mod.both_members(s, grow=x_min is None)
         members = {b: member_of(found.of(b)) for b in branches_mod.BRANCHES}
         for b in branches_mod.BRANCHES:
             report("soliton", f"{b}-m member: {member_text(members[b])}")
@@ -233,7 +242,7 @@ def _relative(res) -> float:
 def stability(params: Parameters | None = None, *, h0: float | None = None, m: float | None = None,
               qs=DEFAULT_QS, dx: float | None = None, tol: float = 1e-3, x_min: float | None = None,
               dx_front: float | None = None, branch: str | None = None,
-              scheme: SchemeSettings | None = None) -> StabilityReport:
+              scheme: SchemeSettings | None = None, time_limit: float | None = TIME_LIMIT) -> StabilityReport:
     """The transverse growth rate lambda(q) of the soliton ``soliton(...)`` gives, on wavenumbers qs.
 
     The translation eigenvalue is 0 for the exact soliton: its size against the spectrum's is the
@@ -247,7 +256,8 @@ def stability(params: Parameters | None = None, *, h0: float | None = None, m: f
     """
     qs = check_values(qs, "qs", MAX_Q)
     check_line(h0, m, dx, dx_front, tol, x_min, branch)
-    sol = soliton(params, h0=h0, m=m, dx=dx, tol=tol, x_min=x_min, dx_front=dx_front, branch=branch, scheme=scheme)
+    sol = soliton(params, h0=h0, m=m, dx=dx, tol=tol, x_min=x_min, dx_front=dx_front, branch=branch, scheme=scheme,
+                  time_limit=time_limit)
     s, res = sol.soliton, stability_mod.analyze(sol.soliton, qs)
     check = "passed"
     if sol.resolution != "automatic":
@@ -332,7 +342,8 @@ def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25,
 
 def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0, qs=DEFAULT_SCAN_QS,
                    dx: float | None = None, x_min: float | None = None,
-                   dx_front: float | None = None, scheme: SchemeSettings | None = None) -> stability_mod.AlphaScan:
+                   dx_front: float | None = None, scheme: SchemeSettings | None = None,
+                   time_limit: float | None = TIME_LIMIT) -> stability_mod.AlphaScan:
     """q*(alpha) and lambda*(alpha) at fixed trapped mass m, and alpha_c (``stability.scan_alpha``).
 
     Parameters
@@ -343,6 +354,7 @@ def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0
     qs : the wavenumbers of each lambda(q).
     dx, x_min, dx_front : the line, as in ``soliton`` (dx default 0.25).
     scheme : the discretization's rules, as in ``stability``.
+    time_limit : seconds the first soliton's search may take, as in ``soliton``.
 
     Returns
     -------
@@ -351,6 +363,6 @@ def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0
     params = params or Parameters()
     alphas = check_values(alphas, "alphas", MAX_FAMILY, strict=True)
     qs = check_values(qs, "qs", MAX_Q)
-    check_line(m=m, dx=dx, dx_front=dx_front, x_min=x_min)
+    check_line(m=m, dx=dx, dx_front=dx_front, x_min=x_min, time_limit=time_limit)
     return stability_mod.scan_alpha(params, alphas, m, qs, dx=dx or 0.25, x_min=x_min, dx_front=dx_front,
-                                    scheme=scheme)
+                                    scheme=scheme, time_limit=time_limit)
