@@ -43,6 +43,24 @@ def test_run_writes_a_paraview_series(tmp_path, capsys):
         assert col in header
 
 
+def test_the_summary_says_what_a_run_s_numbers_mean(tmp_path, capsys):
+    """A closed domain: the mass drift and the front speed; an avalanche that died: when, and no
+    speed; an open chute: the mass balance, which is what closes there."""
+    assert main(["run", QUICK, "--out", str(tmp_path / "a")] + TINY) == 0
+    out = capsys.readouterr().out
+    assert "mass drift" in out and "front speed" in out
+    assert main(["run", QUICK, "--out", str(tmp_path / "b"), "--set", "parameters.delta0=0.1"] + TINY
+                + ["--set", "time.t_end=8.0"]) == 0
+    out = capsys.readouterr().out
+    assert "the avalanche stopped at t = " in out and "front speed" not in out
+    chute = os.path.join(os.path.dirname(EXAMPLES), "meshes", "chute_small.msh")
+    assert main(["run", QUICK, "--out", str(tmp_path / "c"), "--set", 'mesh.kind="file"', "--set",
+                 f'mesh.file="{chute}"', "--set", "initial.x_center=25.0", "--set", "time.t_end=1.0",
+                 "--set", "output.interval=1.0"]) == 0
+    out = capsys.readouterr().out
+    assert "mass balance" in out and "mass drift" not in out
+
+
 def test_progress_line_gives_nodes_and_the_time_left_at_the_recent_rate():
     """A run that took 2 wall s per unit of t, then 1 s: the time left is read from the last
     Progress.WINDOW seconds, not from the start."""

@@ -3,11 +3,15 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from ..config import loader as config_mod
 from ..config.ranges import parse_levels
 from ..config.settings import SECTIONS
+from ..constants import DEAD_A
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
+from ..runner.output import read_diagnostics
 from ..runner.simulation import Simulation
 from ..study import tasks as study_tasks
 from ..viz import render
@@ -20,10 +24,18 @@ def cmd_run(args) -> int:
     cfg = config_mod.load(args.config, args.set)
     sim = Simulation(cfg)  # mesh, fields and initial state checked before anything is touched
     s = sim.run(args.out, restart=args.restart, overwrite=args.force)
+    d = read_diagnostics(os.path.join(args.out, DIAGNOSTICS))
+    if np.any(d["flux_in"] != 0) or np.any(d["flux_out"] != 0):  # an open domain: the balance is what counts
+        mass = f"mass balance {d['mass_balance'][-1]:+.2e} (the mass itself changed by {s.mass_drift:+.2e})"
+    else:
+        mass = f"mass drift {s.mass_drift:+.2e}"
+    dead = np.flatnonzero(d["A_max"] < DEAD_A)
+    motion = (f"the avalanche stopped at t = {d['t'][dead[0]]:.4g} (max A < {DEAD_A:g})" if len(dead)
+              else f"front speed {s.front_speed:.4g}")
     print(f"done: t = {s.t:g} in {s.steps} steps ({s.rejected} rejected), {s.wall_seconds:.1f} s wall\n"
-          f"  mass drift {s.mass_drift:+.2e}; h in [{s.h_min:.4g}, {s.h_max:.4g}]; A_max {s.A_max:.4g}"
+          f"  {mass}; h in [{s.h_min:.4g}, {s.h_max:.4g}]; A_max {s.A_max:.4g}"
           f" (min before clipping {s.A_min_raw:.1e})\n"
-          f"  front speed {s.front_speed:.4g}; Newton {s.newton_per_step:.2f}/step,"
+          f"  {motion}; Newton {s.newton_per_step:.2f}/step,"
           f" Krylov {s.krylov_per_step:.1f}/step\n"
           f"  output: {os.path.join(args.out, PVD)} (open in ParaView), {DIAGNOSTICS}")
     if s.adaptations is not None:

@@ -36,6 +36,7 @@ from ..config import fields as fields_mod
 from ..config import loader as config
 from ..config.ranges import parse_range
 from ..config.settings import Parameters
+from ..constants import DEAD_A
 from ..errors import ArgumentError, AvalancheError, InputError
 from ..files import CHECKPOINT, write_json
 from ..meshing.domain import check_size, from_settings
@@ -52,7 +53,6 @@ MAX_MEMBERS = 10_000
 RESULT = "result.json"
 RUN_QUANTITIES = ("front_speed", "onset_time", "growth_rate", "wavelength", "fingers", "died_at", "mass_drift",
                   "steps", "nodes")
-DEAD_A = 1e-2  # an avalanche whose largest A falls below this has stopped (A -> 0)
 QUANTITIES = {"run": RUN_QUANTITIES, "soliton": ("V", "m", "h0", "h_max"),
               "stability": ("q_star", "lambda_star", "V", "m", "h0", "criterion"),
               "stability-scan": ("alpha_c", "alpha_c_reduced")}
