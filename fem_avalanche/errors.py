@@ -8,6 +8,8 @@
 """
 from __future__ import annotations
 
+import os
+
 
 class AvalancheError(Exception):
     """Base of every error the package raises on purpose."""
@@ -87,12 +89,23 @@ def request_stop(name: str) -> None:
     raise KeyboardInterrupt(name)
 
 
+_stop_file: str | None = None  # a file whose appearance is a stop (a sweep tells its members so)
+
+
+def watch_stop_file(path: str | None) -> None:
+    """From now on ``check_stop`` also stops when ``path`` exists (None: no file is watched)."""
+    global _stop_file
+    _stop_file = path
+
+
 def check_stop() -> None:
-    """Raise a noted stop (KeyboardInterrupt) here."""
+    """Raise a noted stop (KeyboardInterrupt) here, or the stop that the watched file asks for."""
     global _requested
     if _requested is not None:
         name, _requested = _requested, None
         raise KeyboardInterrupt(name)
+    if _stop_file is not None and os.path.exists(_stop_file):
+        raise KeyboardInterrupt(f"stop requested ({_stop_file})")
 
 
 class cooperative_stop:

@@ -281,3 +281,33 @@ def test_a_bad_range_in_a_sweep_file_names_its_key(tmp_path, table, match):
     bad.write_text(f'[sweep]\nbase = "{QUICK}"\n[vary]\n"initial.seed" = {table}\n')
     with pytest.raises(sweep.SweepError, match=f"vary.initial.seed.*{match}"):
         sweep.load(str(bad))
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_sweep_whose_members_save_their_state_and_resume(tmp_path):
+    """SIGINT to the sweep: exit 1 with one line and no traceback; each running member saved the
+    state it had reached (later than its last output) and the same command then finishes them."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0, 1]},
+                      {"time.t_end": 60.0, "output.interval": 20.0, "initial.noise": 0.01})
+    out = str(tmp_path / "out")
+    cmd = [sys.executable, "-m", "fem_avalanche.cli", "sweep", path, "--out", out, "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    diag = [os.path.join(out, "members", m, "diagnostics.csv") for m in ("m0000", "m0001")]
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not all(os.path.exists(d) and len(open(d).readlines()) > 50 for d in diag):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("error: the sweep stopped"), err
+    assert not os.path.exists(os.path.join(out, "STOP"))
+    for d in diag:
+        ck = np.load(os.path.join(os.path.dirname(d), "checkpoint.npz"))
+        assert 0 < float(ck["times"][-1]) < 60.0 and float(ck["times"][-1]) % 20.0 != 0.0  # saved at the stop
+    assert cli.main(["sweep", path, "--out", out, "--workers", "2"]) == 0
+    assert all(r["status"] == "ok" for r in summary(out).values())

@@ -8,9 +8,11 @@ after every member that ends, so an interrupted sweep loses nothing.
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 
+from ..errors import SolveError
 from ..extras import require
 from ..files import write_csv
 from ..progress import duration, report
@@ -18,7 +20,12 @@ from . import sweep as sweep_mod
 from .sweep import SweepError
 
 MEMBERS = "members"
+STOP_GRACE = 300  # seconds a stopping sweep waits for its running members to save their state
 SCHEDULER_TIMEOUT = 10  # seconds a --scheduler has to answer (Dask's default: 30, and none once connected)
+
+
+class SweepStopped(SolveError):
+    """A sweep stopped by Ctrl-C or SIGTERM (exit 1); its members continue when it is run again."""
 
 
 def member_dir(out: str, member: dict) -> str:
@@ -64,8 +71,14 @@ def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, re
     if todo:
         cluster = None
         if scheduler is None:
-            # the scheduler's HTTP server on a free port: two sweeps at once do not compete for 8787
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+            # the scheduler's HTTP server on a free port: two sweeps at once do not compete for 8787.
+            # Its workers start with Ctrl-C ignored (inherited): a stop reaches them as the STOP file.
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+            finally:
+                signal.signal(signal.SIGINT, previous)
         try:
             client = _connect(Client, scheduler or cluster, scheduler)
             with client:
@@ -107,24 +120,53 @@ def _eta(durations: list[float], left: int, workers: int) -> float:
 
 
 def _submit(client, todo, spec, out, retries, as_completed):
+    """Submit the members, and record each as it ends. A stop (KeyboardInterrupt: Ctrl-C, SIGTERM)
+    writes the STOP file, which the running members check after every step: they save their state
+    and end (within STOP_GRACE); then SweepStopped. A second stop ends at once."""
     futures = {client.submit(sweep_mod.run_member, m, os.path.abspath(member_dir(out, m)), retries=retries,
                              pure=False, key=f"member-{m['name']}-{time.time_ns()}"): m for m in todo}
+    stop = os.path.join(out, sweep_mod.STOP)
+    try:
+        _collect(client, futures, spec, out, len(todo), as_completed)
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM: the running members save their state and end
+        report("member", "[sweep] stopping: the running members save their state (a second Ctrl-C kills them)")
+        with open(stop, "w") as f:
+            f.write("stop\n")
+        try:
+            pending = {f: m for f, m in futures.items() if not f.done()}
+            for future in as_completed(pending, timeout=STOP_GRACE):
+                _record(future, pending[future], out)
+        except TimeoutError:
+            pass
+        finally:
+            os.unlink(stop)
+            write_summary(out, spec)
+        raise SweepStopped("the sweep stopped; its running members saved their state: run the same command"
+                           " to continue") from None
+
+
+def _record(future, m, out) -> dict:
+    """The result of a member's future (a worker that died for good: a failed result, written)."""
+    try:
+        return future.result()
+    except Exception as exc:  # the worker died more than `retries` times, or could not run it
+        return sweep_mod.write_result(member_dir(out, m), dict(
+            name=m["name"], **m["varied"], status="failed", message=f"{type(exc).__name__}: {exc}"[:500]))
+
+
+def _collect(client, futures, spec, out, todo: int, as_completed) -> None:
     ended, failed, durations = 0, 0, []
     total = len(spec["members"])
-    base = total - len(todo)
+    base = total - todo
     # the members are submitted: say how many run before the first ends
-    _progress(done=base, running=min(len(todo), len(client.nthreads())), failed=0, total=total, eta=None)
+    _progress(done=base, running=min(todo, len(client.nthreads())), failed=0, total=total, eta=None)
     for future in as_completed(futures):
         m = futures[future]
-        try:
-            result = future.result()
-        except Exception as exc:  # the worker died more than `retries` times, or could not run it
-            result = sweep_mod.write_result(member_dir(out, m), dict(
-                name=m["name"], **m["varied"], status="failed", message=f"{type(exc).__name__}: {exc}"[:500]))
+        result = _record(future, m, out)
         ended += 1
         failed += result["status"] != "ok"
         durations.append(float(result.get("seconds") or 0.0))
         write_summary(out, spec)
         workers = max(1, len(client.nthreads()))
-        _progress(done=base + ended, running=min(len(todo) - ended, workers), failed=failed, total=total,
-                  eta=_eta(durations, len(todo) - ended, workers))
+        _progress(done=base + ended, running=min(todo - ended, workers), failed=failed, total=total,
+                  eta=_eta(durations, todo - ended, workers))

@@ -37,7 +37,7 @@ from ..config import loader as config
 from ..config.ranges import parse_range
 from ..config.settings import Parameters
 from ..constants import DEAD_A
-from ..errors import ArgumentError, AvalancheError, InputError
+from ..errors import ArgumentError, AvalancheError, InputError, watch_stop_file
 from ..files import CHECKPOINT, write_json
 from ..meshing.domain import check_size, from_settings
 from ..onedim import tasks
@@ -207,6 +207,9 @@ def validate(member: dict):
         raise SweepError(f"{_where(member)}: {exc}") from None
 
 
+STOP = "STOP"  # in a sweep's directory while it stops: its running members save their state and end
+
+
 def write_result(out: str, result: dict) -> dict:
     write_json(os.path.join(out, RESULT), result)
     return result
@@ -222,14 +225,17 @@ def run_member(member: dict, out: str) -> dict:
     start = time.perf_counter()
     result = dict(name=member["name"], **member["varied"])
     result.update(status="ok", message="")
+    watch_stop_file(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), STOP))
     try:
         if member["kind"] == "run":
             values = _run(member, out)
         else:
             values = _command(member, out)
-    except AvalancheError as exc:
+    except AvalancheError as exc:  # a run stopped by the sweep's STOP file lands here too, saved
         values = {}
         result.update(status="failed", message=str(exc).splitlines()[0][:500])
+    finally:
+        watch_stop_file(None)
     result.update(values, seconds=time.perf_counter() - start)
     return write_result(out, result)
 
