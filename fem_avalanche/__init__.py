@@ -9,7 +9,7 @@ One call per task, the same as the command of the same name (``fem-avalanche TAS
     sol = fa.soliton(h0=2.285)                           # -> SolitonReport (.soliton: Soliton)
     st = fa.stability(m=102.0, qs=[0.0, 0.03, 0.06])     # -> StabilityReport (.result: lambda(q))
 
-and ``soliton_family``, ``stability_scan``, ``convergence``, ``mesh``, ``analyze``, ``render``,
+and ``soliton_family``, ``stability_scan``, ``convergence``, ``mesh``, ``analyze``, ``render``, ``figure``,
 ``sweep``. Piece by piece, in the order data flows: ``load_config`` -> ``rectangle`` /
 ``load_mesh`` / ``chutes.build`` -> ``P1System(domain, Parameters())`` -> ``BDF2(system,
 TimeOptions(), SolverOptions())`` -> ``TimeLoop`` with observers; or ``Simulation(cfg).run(out)``.
@@ -59,6 +59,7 @@ from .solver.assembly import P1System
 from .solver.timestep import BDF2, State, StepReport, TimeStepError
 from .study.tasks import SweepReport, convergence, sweep
 from .viz import plots
+from .viz.figures import Figure, figure
 from .viz.render import FrontFrames, Rendering, analyze, render
 
 __version__ = "0.1.0"
@@ -66,10 +67,10 @@ __version__ = "0.1.0"
 __all__ = [
     # one call per task (the commands)
     "run", "load_run", "soliton", "soliton_family", "stability", "stability_scan", "convergence", "mesh",
-    "analyze", "render", "sweep", "show_progress",
+    "analyze", "render", "figure", "sweep", "show_progress",
     # their results
     "RunSummary", "RunRecord", "SolitonReport", "StabilityReport", "FamilyReport", "AlphaScan", "FrontFrames",
-    "Rendering", "SweepReport", "Members",
+    "Rendering", "Figure", "SweepReport", "Members",
     # config
     "Config", "load_config", *settings.__all__,
     # meshes

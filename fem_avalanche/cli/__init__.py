@@ -14,7 +14,7 @@ import sys
 import threading
 
 from ..errors import AvalancheError, interrupted, request_stop
-from . import run, solitons, sweeps
+from . import figures, run, solitons, sweeps
 from .common import UsageError, attached, flag
 
 __all__ = ["main", "build_parser", "UsageError"]
@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.register(sub, finite)
     solitons.register(sub, finite)
     sweeps.register(sub, finite)
+    figures.register(sub, finite)
     return ap
 
 

@@ -1,0 +1,30 @@
+"""``figure fig1|fig2|fig3``: the paper's figures, in its layout."""
+from __future__ import annotations
+
+from ..viz import figures
+from .common import UsageError
+
+
+def cmd_figure(args) -> int:
+    times = None
+    if args.times:
+        try:
+            times = [float(t) for t in args.times.split(",")]
+        except ValueError:
+            raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
+    fig = figures.figure(args.name, args.out, run=args.run, times=times, quick=args.quick, overwrite=args.force)
+    for key, value in fig.numbers.items():
+        print(f"  {key}: {value}")
+    print(f"  written: {fig.path}")
+    return 0
+
+
+def register(sub, finite) -> None:
+    fg = sub.add_parser("figure", help="the paper's Fig. 1, 2 or 3 as a PNG, PDF or SVG")
+    fg.add_argument("name", choices=("fig1", "fig2", "fig3"))
+    fg.add_argument("--out", required=True, help="the file: .png, .pdf or .svg")
+    fg.add_argument("--run", default=None, help="fig3: the run directory whose frames it draws")
+    fg.add_argument("--times", default="", help="fig3: comma-separated times (default 170,300,500)")
+    fg.add_argument("--quick", action="store_true", help="fig1, fig2: coarse lines, fewer points (under a minute)")
+    fg.add_argument("--force", action="store_true", help="replace an existing file")
+    fg.set_defaults(func=cmd_figure)

@@ -1,0 +1,223 @@
+"""The paper's figures in its layout, with matplotlib: ``fig1`` (V(m) and soliton profiles),
+``fig2`` (lambda(q) for several alpha, and q*(alpha)), ``fig3`` (h at three times of a run).
+
+Each computes what it draws through the library's own calls (``onedim.tasks``; a run directory
+for fig3) and writes one file, PNG, PDF or SVG by its extension. ``quick``: coarse lines and
+fewer points, under a minute (the test's mode); the default is the converged version.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..config.settings import Parameters
+from ..errors import ArgumentError
+from ..files import atomic_write
+from ..onedim import soliton as soliton_mod
+from ..onedim import tasks
+from ..onedim.steady import SolitonError
+from ..progress import report
+from ..runner.output import load_front, read_frame, read_series
+from .plots import _pyplot
+
+FORMATS = ("png", "pdf", "svg")
+# The paper's Fig. 1 (its beta = 2 is our beta = -2, docs/paper.md): (delta0, alpha, its (m, V) points)
+FIG1_CASES = ((1.0, 0.08, ((147.7, 2.72), (211.0, 3.12))), (1.15, 0.025, ((62.0, 0.86),)))
+FIG2_ALPHAS = (0.04, 0.08, 0.12)
+FIG3_TIMES = (170.0, 300.0, 500.0)
+SECONDS = {"fig1": (25, 150), "fig2": (40, 300), "fig3": (5, 10)}  # (quick, default), measured here
+
+
+@dataclass
+class Figure:
+    """A figure written: its file and the numbers it shows (per panel or curve)."""
+    path: str
+    numbers: dict
+
+
+def _format(out: str) -> str:
+    ext = os.path.splitext(out)[1].lower().lstrip(".")
+    if ext not in FORMATS:
+        raise ArgumentError("{out} must end in .png, .pdf or .svg, got {v!r}", "out", v=out)
+    return ext
+
+
+def _save(fig, out: str, ext: str) -> str:
+    atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=200, format=ext, bbox_inches="tight"))
+    _pyplot().close(fig)
+    return out
+
+
+def fig3(run_dir: str, out: str, times=FIG3_TIMES) -> Figure:
+    """h at the saved frames nearest ``times`` (the paper: t = 170, 300, 500), three panels side
+    by side, grey (white = thick) on one scale, with the leading edge x0(y) in red."""
+    ext = _format(out)
+    entries, saved = _frames_at(run_dir, times)
+    picked = [entries[int(np.argmin(np.abs(saved - t)))] for t in times]
+    meshes = [read_frame(path) for _, path in picked]
+    lo = min(float(m.point_data["h"].min()) for m in meshes)
+    hi = max(float(m.point_data["h"].max()) for m in meshes)
+    front = load_front(run_dir) if os.path.exists(os.path.join(run_dir, "front.npz")) else None
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(picked), figsize=(4.2 * len(picked), 3.6), sharey=True, squeeze=False)
+    numbers = {}
+    for ax, (t, _), m in zip(axes[0], picked, meshes):
+        p, tri = m.points[:, :2], m.cells_dict["triangle"]
+        art = ax.tripcolor(p[:, 0], p[:, 1], tri, m.point_data["h"], cmap="gray", vmin=lo, vmax=hi,
+                           shading="gouraud", rasterized=True)
+        x_lo, x_hi = float(p[:, 0].min()), float(p[:, 0].max())
+        if front is not None:
+            k = int(np.argmin(np.abs(front["t"] - t)))
+            x0 = x_lo + np.mod(front["x0"][k] - x_lo, x_hi - x_lo)  # the periodic image on the domain
+            ax.plot(x0, front["y"], ".", color="#d62728", ms=1.5)
+            x0k = front["x0"][k]
+            numbers[f"t={t:g}"] = dict(x0_mean=float(np.nanmean(x0k)), x0_rms=float(np.nanstd(x0k)))
+        ax.set_title(f"t = {t:g}")
+        ax.set_xlabel("x (grains, downhill)")
+        ax.set_aspect("equal")
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_ylim(float(p[:, 1].min()), float(p[:, 1].max()))
+    axes[0][0].set_ylabel("y (grains)")
+    fig.colorbar(art, ax=axes[0].tolist(), shrink=0.8, label="h (grains)")
+    return Figure(_save(fig, out, ext), numbers)
+
+
+def _frames_at(run_dir: str, times):
+    """The run's frames and their times, once every one of ``times`` is checked to lie among them."""
+    entries = read_series(run_dir)
+    saved = np.array([e[0] for e in entries])
+    for t in times:
+        if not (np.isfinite(t) and saved[0] <= t <= saved[-1] + 1e-9):
+            raise ArgumentError("{times}: {v:g} is not a time of this run (frames at t = {a:g} ... {b:g})", "times",
+                                v=float(t), a=saved[0], b=saved[-1])
+    return entries, saved
+
+
+def _mass_family(params: Parameters, masses, dx: float, start) -> list:
+    """Solitons of the trapped masses ``masses`` (ascending), each continued from the one before."""
+    fam, s = [], start
+    for m in masses:
+        try:
+            s = soliton_mod.soliton_with_mass(params, float(m), start=s, grow=False)
+            fam.append(s)
+        except SolitonError as exc:
+            report("figure", f"fig1: no soliton of mass {m:.4g} at {params} ({exc}); the curve ends there")
+            break
+    return fam
+
+
+def fig1(out: str, quick: bool = False, phi: float = 0.5, beta: float = -2.0) -> Figure:
+    """V(m) for the paper's two parameter sets with its three (m, V) points marked, and the
+    profiles h(x), A(x) of the solitons of those masses (top: V(m); bottom: profiles)."""
+    ext = _format(out)
+    dx = 0.5 if quick else 0.25
+    n = 8 if quick else 25
+    anchor = soliton_mod.soliton_with_mass(Parameters(), 60.0, dx=dx, x_min=-300.0)
+    plt = _pyplot()
+    fig, (ax_v, ax_p) = plt.subplots(2, 1, figsize=(6.4, 7.2))
+    numbers = {}
+    for (delta0, alpha, points), color in zip(FIG1_CASES, ("#1f77b4", "#ff7f0e")):
+        params = Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=beta)
+        start = soliton_mod.continue_parameters(anchor, params)
+        marked = [m for m, _ in points]
+        masses = np.unique(np.r_[np.linspace(min(30.0, start.m), 1.15 * max(marked), n), marked])
+        below = masses[masses <= start.m][::-1]
+        above = masses[masses > start.m]
+        fam = _mass_family(params, below, dx, start)[::-1] + _mass_family(params, above, dx, start)
+        label = f"delta0 = {delta0:g}, alpha = {alpha:g}"
+        ax_v.plot([s.m for s in fam], [s.V for s in fam], "-", color=color, label=label)
+        for (m_p, V_p), (h_style, a_style) in zip(points, (("-", ":"), ("--", "-."))):
+            ax_v.plot([m_p], [V_p], "s", color=color, mfc="none", ms=7)
+            hit = [s for s in fam if abs(s.m - m_p) < 1e-6 * m_p]
+            if hit:
+                s = hit[0]
+                numbers[f"{label}, m = {m_p:g}"] = dict(V=s.V, V_paper=V_p)
+                ax_p.plot(s.x, s.h, h_style, color=color, label=f"h, m = {m_p:g} (V = {s.V:.2f}; paper {V_p:g})")
+                ax_p.plot(s.x, s.h0 + s.A, a_style, color=color, lw=1, label=f"h0 + A, m = {m_p:g}")
+    ax_v.set_xlabel("trapped mass m (grains$^2$)")
+    ax_v.set_ylabel("soliton speed V (grains / time)")
+    ax_v.legend(fontsize=8, title="squares: the paper's Fig. 1", title_fontsize=8)
+    ax_p.set_xlabel("x - x_front (grains)")
+    ax_p.set_ylabel("h, h0 + A (grains)")
+    ax_p.set_xlim(-250, 20)
+    ax_p.legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"phi = {phi:g}, beta = {beta:g}; line dx = {dx:g}", fontsize=9)
+    fig.tight_layout()
+    return Figure(_save(fig, out, ext), numbers)
+
+
+def fig2(out: str, quick: bool = False, delta0: float = 1.15, m: float = 102.0, alphas=FIG2_ALPHAS) -> Figure:
+    """lambda(q) at fixed trapped mass m for several alpha (solid: the linearized equations;
+    dashed: the reduced theory, Eq. (l0)), and inset q*(alpha) down to alpha_c."""
+    ext = _format(out)
+    dx = 0.5 if quick else 0.25
+    qs = np.linspace(0.0, 0.2, 11 if quick else 41)
+    base = Parameters(delta0=delta0)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    numbers = {}
+    for alpha in alphas:
+        rep = tasks.stability(replace(base, alpha=float(alpha)), m=m, qs=qs, dx=dx, x_min=-200.0)
+        res = rep.result
+        line, = ax.plot(res.qs, res.lam.real, "-", label=f"alpha = {alpha:g}")
+        ax.plot(res.qs, res.reduced.growth_rate(res.qs), "--", color=line.get_color())
+        numbers[f"alpha={alpha:g}"] = dict(q_star=res.q_star, lambda_star=res.lambda_star)
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set_xlabel("transverse wavenumber q (1 / grains)")
+    ax.set_ylabel("growth rate lambda (1 / time)")
+    ax.legend(fontsize=8, title=f"m = {m:g}, delta0 = {delta0:g}; dashed: Eq. (l0)", title_fontsize=8,
+              loc="lower left")
+    scan = tasks.stability_scan(base, alphas=np.linspace(0.02, 0.14, 4 if quick else 13), m=m,
+                                qs=np.linspace(0.0, 0.2, 9 if quick else 41), dx=dx, x_min=-200.0)
+    rows = sorted(scan.rows, key=lambda r: r["alpha"])
+    inset = ax.inset_axes([0.70, 0.62, 0.27, 0.33])
+    inset.plot([r["alpha"] for r in rows], [r["q_star"] for r in rows], "o-", ms=3)
+    inset.set_xlabel("alpha", fontsize=7)
+    inset.set_ylabel("q*", fontsize=7)
+    inset.tick_params(labelsize=6)
+    numbers["alpha_c"] = "not in the scanned range" if scan.alpha_c is None else scan.alpha_c
+    fig.tight_layout()
+    return Figure(_save(fig, out, ext), numbers)
+
+
+def expected_seconds(name: str, quick: bool) -> int:
+    return SECONDS[name][0 if quick else 1]
+
+
+def figure(name: str, out: str, run: str | None = None, times=None, quick: bool = False,
+           overwrite: bool = False) -> Figure:
+    """The paper's figure ``name`` ("fig1", "fig2", "fig3") written to ``out`` (.png, .pdf, .svg).
+
+    Parameters
+    ----------
+    name : which figure.
+    out : the file; an existing one is replaced only with ``overwrite``.
+    run : fig3: the run directory whose frames it draws (a run of examples/fig3_adaptive.toml).
+    times : fig3: the times of its panels (default 170, 300, 500).
+    quick : fig1, fig2: coarse lines and fewer points (under a minute); default: converged.
+
+    Returns
+    -------
+    Figure : the file and the numbers it shows.
+    """
+    if name not in SECONDS:
+        raise ArgumentError("{name} must be fig1, fig2 or fig3, got {v!r}", "name", v=name)
+    _format(out)
+    if name == "fig3" and not run:
+        raise ArgumentError("{run}: fig3 draws a run's frames: give its directory", "run")
+    if os.path.isdir(out):
+        raise ArgumentError("{out} {v} is a directory, not a file", "out", v=out)
+    if os.path.exists(out) and not overwrite:
+        raise ArgumentError("{out} {v} exists; {overwrite} replaces it", "out", "overwrite", v=out)
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(parent):
+        raise ArgumentError("{out}: its directory {v} does not exist", "out", v=parent)
+    times = FIG3_TIMES if times is None else times
+    if name == "fig3":
+        _frames_at(run, times)
+    report("figure", f"{name}: about {expected_seconds(name, quick)} s here" + (" (quick: coarse)" if quick else ""))
+    if name == "fig3":
+        return fig3(run, out, times)
+    return (fig1 if name == "fig1" else fig2)(out, quick=quick)

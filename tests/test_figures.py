@@ -1,0 +1,63 @@
+"""The paper's figures (``fa.figure``, ``fem-avalanche figure``): files in each format, and the
+numbers they show hold the properties the paper's figures do."""
+import os
+
+import numpy as np
+import pytest
+
+import fem_avalanche as fa
+from fem_avalanche.cli import main
+
+from conftest import EXAMPLES
+
+PNG = b"\x89PNG"
+
+
+@pytest.fixture(scope="module")
+def short_fig3(tmp_path_factory):
+    """The Fig. 3 set-up shrunk (120 x 40, uniform dx = 1, to t = 20)."""
+    out = str(tmp_path_factory.mktemp("fig3") / "run")
+    sets = ["mesh.Lx=120.0", "mesh.Ly=40.0", "mesh.dx=1.0", "time.t_end=20.0", "output.interval=5.0",
+            "initial.x_center=30.0", "scheme.mass_h=lumped", "scheme.mass_A=lumped", "scheme.reaction=nodal",
+            "scheme.mobility=centroid"]
+    fa.Simulation(fa.load_config(os.path.join(EXAMPLES, "fig3.toml"), sets)).run(out)
+    return out
+
+
+@pytest.mark.parametrize("ext", ["png", "pdf", "svg"])
+def test_fig3_draws_three_times_of_a_run(short_fig3, tmp_path, ext):
+    out = str(tmp_path / f"f3.{ext}")
+    fig = fa.figure("fig3", out, run=short_fig3, times=[5.0, 10.0, 20.0])
+    head = open(out, "rb").read(8)
+    assert head.startswith({"png": PNG, "pdf": b"%PDF", "svg": b"<?xml"}[ext])
+    means = [fig.numbers[f"t={t:g}"]["x0_mean"] for t in (5, 10, 20)]
+    assert means[0] < means[1] < means[2]  # the front moved downhill
+
+
+def test_fig3_refuses_what_it_cannot_draw(short_fig3, tmp_path, capsys):
+    out = str(tmp_path / "f.png")
+    for argv, culprit in ((["--run", short_fig3, "--times", "500"], "--times"), ([], "--run"),
+                          (["--run", short_fig3, "--out", str(tmp_path / "f.jpg")], "--out")):
+        args = ["figure", "fig3", "--out", out] + argv if "--out" not in argv else ["figure", "fig3"] + argv
+        assert main(args) == 2, argv
+        err = capsys.readouterr().err
+        assert culprit in err and err.count("\n") == 1, err
+    assert not os.path.exists(out)
+    assert main(["figure", "fig3", "--run", short_fig3, "--times", "20", "--out", out]) == 0
+    assert main(["figure", "fig3", "--run", short_fig3, "--times", "20", "--out", out]) == 2  # exists
+    assert "--force" in capsys.readouterr().err
+
+
+def test_fig1_quick_gives_the_paper_s_speeds_within_5_percent(tmp_path):
+    fig = fa.figure("fig1", str(tmp_path / "f1.png"), quick=True)
+    assert open(tmp_path / "f1.png", "rb").read(4) == PNG
+    assert len(fig.numbers) == 3
+    for row in fig.numbers.values():
+        assert abs(row["V"] / row["V_paper"] - 1) < 0.05, fig.numbers
+
+
+def test_fig2_quick_grows_with_alpha_and_is_neutral_at_q_0(tmp_path):
+    fig = fa.figure("fig2", str(tmp_path / "f2.svg"), quick=True)
+    lam = [fig.numbers[f"alpha={a:g}"]["lambda_star"] for a in (0.04, 0.08, 0.12)]
+    assert np.all(np.diff(lam) > 0) and lam[1] > 0  # the instability strengthens with alpha
+    assert 0.04 < fig.numbers["alpha=0.08"]["q_star"] < 0.08
