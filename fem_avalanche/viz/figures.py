@@ -27,7 +27,7 @@ FORMATS = ("png", "pdf", "svg")
 FIG1_CASES = ((1.0, 0.08, ((147.7, 2.72), (211.0, 3.12))), (1.15, 0.025, ((62.0, 0.86),)))
 FIG2_ALPHAS = (0.04, 0.08, 0.12)
 FIG3_TIMES = (170.0, 300.0, 500.0)
-SECONDS = {"fig1": (25, 150), "fig2": (40, 300), "fig3": (5, 10)}  # (quick, default), measured here
+SECONDS = {"fig1": (15, 35), "fig2": (25, 60), "fig3": (5, 10)}  # (quick, default), one core here
 
 
 @dataclass
@@ -169,7 +169,7 @@ def fig2(out: str, quick: bool = False, delta0: float = 1.15, m: float = 102.0, 
     ax.set_ylabel("growth rate lambda (1 / time)")
     ax.legend(fontsize=8, title=f"m = {m:g}, delta0 = {delta0:g}; dashed: Eq. (l0)", title_fontsize=8,
               loc="lower left")
-    scan = tasks.stability_scan(base, alphas=np.linspace(0.02, 0.14, 4 if quick else 13), m=m,
+    scan = tasks.stability_scan(base, alphas=np.linspace(0.01, 0.14, 4 if quick else 14), m=m,
                                 qs=np.linspace(0.0, 0.2, 9 if quick else 41), dx=dx, x_min=-200.0)
     rows = sorted(scan.rows, key=lambda r: r["alpha"])
     inset = ax.inset_axes([0.70, 0.62, 0.27, 0.33])
