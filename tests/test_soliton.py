@@ -231,3 +231,24 @@ def test_lengthened_grows_the_line_ahead_when_the_toe_reaches_its_end(base):
     long = soliton.lengthened(short)
     assert soliton.ahead(long) <= soliton.TAIL_TOL and long.x[-1] > 10.0 and long.x[0] == short.x[0]
     assert long.m == pytest.approx(base.m, rel=1e-9) and long.V == pytest.approx(base.V, rel=1e-6)
+
+
+def test_a_family_by_mass_lands_on_each_mass_and_speeds_up_with_it(tmp_path, capsys):
+    """soliton-family --m-range (fa.soliton_family(ms=...)): the paper's Fig. 1 parameters, no
+    h0 needed; every member has its mass, and V grows with m, as in the paper's Fig. 1."""
+    import fem_avalanche as fa
+    from fem_avalanche.cli import main
+
+    params = model.Parameters(alpha=0.08, phi=0.5, delta0=1.0, beta=-2.0)
+    ms = [100.0, 130.0, 160.0]
+    rep = fa.soliton_family(params, ms=ms, dx=0.5)
+    assert not rep.missing
+    np.testing.assert_allclose([s.m for s in rep.solitons], ms, rtol=1e-8)
+    assert np.all(np.diff([s.V for s in rep.solitons]) > 0) and np.all(rep.V_m > 0)
+    out = str(tmp_path / "fam")
+    assert main(["soliton-family", "--alpha", "0.08", "--delta0", "1", "--m-range", "100:160:3", "--dx", "0.5",
+                 "--out", out]) == 0
+    rows = open(os.path.join(out, "family.csv")).read().splitlines()
+    assert len(rows) == 4
+    with pytest.raises(SystemExit):  # argparse: one of --h0-range and --m-range
+        main(["soliton-family", "--h0-range", "2:2.3:3", "--m-range", "100:160:3", "--out", out])

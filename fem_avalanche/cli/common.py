@@ -13,7 +13,8 @@ from ..progress import LOGGER, duration
 
 # The command line's flag for each argument name of a library call (the rest: --name-with-dashes)
 FLAGS = {"out": "--out", "out_dir": "--out", "overwrite": "--force", "qs": "--q", "alphas": "--alpha-range",
-         "h0s": "--h0-range", "levels": "--levels", "steps": "--levels", "name": "NAME", "dims": "--set",
+         "h0s": "--h0-range", "ms": "--m-range", "levels": "--levels", "steps": "--levels", "name": "NAME",
+         "dims": "--set",
          "scheme": "--mass-h/--mass-A/--reaction/--mobility"}
 
 

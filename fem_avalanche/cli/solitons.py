@@ -48,17 +48,18 @@ def cmd_soliton(args) -> int:
 
 def cmd_soliton_family(args) -> int:
     params = _parameters(args)
-    h0s = parse_range(args.h0_range, "h0s", tasks.MAX_FAMILY)
-    tasks.check_values(h0s, "h0s", tasks.MAX_FAMILY, strict=True)
+    name, text = ("ms", args.m_range) if args.m_range else ("h0s", args.h0_range)
+    values = tasks.check_values(parse_range(text, name, tasks.MAX_FAMILY), name, tasks.MAX_FAMILY, strict=True)
     tasks.check_line(dx=args.dx)
     prepare_out(args.out, False, args.force, tasks.FAMILY_FILES, remove=False)
-    rep = tasks.soliton_family(params, h0s=h0s, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME))
+    rep = tasks.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME))
     rep.save(args.out)
     plots.family(rep.solitons, os.path.join(args.out, "family.png"))
     fam = rep.solitons
-    print(f"family: {len(fam)} solitons, h0 in [{fam[0].h0:.4g}, {fam[-1].h0:.4g}],"
+    by = "m" if name == "ms" else "h0"
+    print(f"family: {len(fam)} solitons, h0 in [{min(s.h0 for s in fam):.4g}, {max(s.h0 for s in fam):.4g}],"
           f" m in [{min(s.m for s in fam):.4g}, {max(s.m for s in fam):.4g}]"
-          + (f"; none found at h0 = {', '.join(f'{v:.4g}' for v in rep.missing)}" if rep.missing else "")
+          + (f"; none found at {by} = {', '.join(f'{v:.4g}' for v in rep.missing)}" if rep.missing else "")
           + f"\n  written: {os.path.join(args.out, 'family.csv')}, family.png")
     return 0
 
@@ -150,7 +151,9 @@ def register(sub, finite) -> None:
 
     fam = sub.add_parser("soliton-family", help="the soliton family over a range of h0, with a Fig. 1-like plot")
     _parameter_flags(fam, finite)
-    fam.add_argument("--h0-range", required=True, metavar="A:B:N")
+    which = fam.add_mutually_exclusive_group(required=True)
+    which.add_argument("--h0-range", metavar="A:B:N", help="deposits h0 (continued in h0)")
+    which.add_argument("--m-range", metavar="A:B:N", help="trapped masses m (continued in m, h0 found)")
     fam.add_argument("--dx", type=finite, default=0.25)
     scheme_flags(fam, equations=("h",), defaults=LINE_SCHEME)
     fam.add_argument("--out", required=True)

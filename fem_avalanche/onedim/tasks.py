@@ -307,25 +307,31 @@ class FamilyReport:
         write_csv(os.path.join(out, "family.csv"), self.rows())
 
 
-def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25,
+def soliton_family(params: Parameters | None = None, *, h0s=None, ms=None, dx: float = 0.25,
                    scheme: SchemeSettings | None = None) -> FamilyReport:
-    """The soliton family on the deposits ``h0s``, continued in h0 from the one found nearest their middle.
+    """The soliton family on the deposits ``h0s`` (continued in h0 from the one found nearest their
+    middle), or of the trapped masses ``ms`` (continued in m, both ways from the middle one; the
+    line is lengthened as the tails grow).
 
     Parameters
     ----------
     params : the model's parameters (default: the Fig. 3 ones).
-    h0s : the deposits (at most MAX_FAMILY, each > 0).
+    h0s, ms : exactly one: the deposits, or the trapped masses (at most MAX_FAMILY, each > 0).
     dx : the line spacing, the same for every member.
     scheme : the discretization's rules, as in ``soliton``.
 
     Returns
     -------
-    FamilyReport : the solitons found (``missing``: the h0 where none was), with dV/dm.
+    FamilyReport : the solitons found (``missing``: the h0 or m where none was), with dV/dm.
     """
     params = params or Parameters()
-    values = check_values(h0s, "h0s", MAX_FAMILY, strict=True)
+    if (h0s is None) == (ms is None):
+        raise ArgumentError("give exactly one of {h0s} and {ms}", "h0s", "ms")
     check_line(dx=dx)
     _check_nodes(dx, 150.0, "dx")
+    if ms is not None:
+        return _mass_family(params, check_values(ms, "ms", MAX_FAMILY, strict=True), dx, scheme)
+    values = check_values(h0s, "h0s", MAX_FAMILY, strict=True)
     start = None
     for h0 in values[np.argsort(np.abs(values - values.mean()))]:  # start near the middle
         try:
@@ -337,6 +343,27 @@ def soliton_family(params: Parameters | None = None, *, h0s, dx: float = 0.25,
         raise SolitonError("no soliton found for any h0 in the range")
     fam = soliton_mod.family(start, values)
     missing = [float(v) for v in values if not any(abs(s.h0 - v) < 1e-9 for s in fam)]
+    return FamilyReport(fam, soliton_mod.velocity_slope(fam), missing)
+
+
+def _mass_family(params: Parameters, ms: np.ndarray, dx: float, scheme) -> FamilyReport:
+    """Solitons of the masses ``ms``: the middle one reached (``soliton.reach``), then each
+    continued in m from its neighbour towards both ends; a branch stops where continuation fails."""
+    ms = np.unique(ms)
+    mid = len(ms) // 2
+    start = soliton_mod.reach(params, m=float(ms[mid]), dx=dx, x_min=None, scheme=scheme)
+    fam = [start]
+    for side in (ms[mid + 1:], ms[:mid][::-1]):
+        s = start
+        for m in side:
+            try:
+                s = soliton_mod.soliton_with_mass(params, float(m), start=s, grow=True)
+            except SolitonError as exc:
+                report("soliton", f"m = {m:.5g}: {exc}; the family ends there")
+                break
+            fam.append(s)
+    fam.sort(key=lambda s: s.m)
+    missing = [float(v) for v in ms if not any(abs(s.m - v) < 1e-6 * v for s in fam)]
     return FamilyReport(fam, soliton_mod.velocity_slope(fam), missing)
 
 

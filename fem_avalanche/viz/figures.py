@@ -15,9 +15,7 @@ import numpy as np
 from ..config.settings import Parameters
 from ..errors import ArgumentError
 from ..files import atomic_write
-from ..onedim import soliton as soliton_mod
 from ..onedim import tasks
-from ..onedim.steady import SolitonError
 from ..progress import report
 from ..runner.output import load_front, read_frame, read_series
 from .plots import _pyplot
@@ -95,37 +93,20 @@ def _frames_at(run_dir: str, times):
     return entries, saved
 
 
-def _mass_family(params: Parameters, masses, dx: float, start) -> list:
-    """Solitons of the trapped masses ``masses`` (ascending), each continued from the one before."""
-    fam, s = [], start
-    for m in masses:
-        try:
-            s = soliton_mod.soliton_with_mass(params, float(m), start=s, grow=False)
-            fam.append(s)
-        except SolitonError as exc:
-            report("figure", f"fig1: no soliton of mass {m:.4g} at {params} ({exc}); the curve ends there")
-            break
-    return fam
-
-
 def fig1(out: str, quick: bool = False, phi: float = 0.5, beta: float = -2.0) -> Figure:
     """V(m) for the paper's two parameter sets with its three (m, V) points marked, and the
     profiles h(x), A(x) of the solitons of those masses (top: V(m); bottom: profiles)."""
     ext = _format(out)
     dx = 0.5 if quick else 0.25
     n = 8 if quick else 25
-    anchor = soliton_mod.soliton_with_mass(Parameters(), 60.0, dx=dx, x_min=-300.0)
     plt = _pyplot()
     fig, (ax_v, ax_p) = plt.subplots(2, 1, figsize=(6.4, 7.2))
     numbers = {}
     for (delta0, alpha, points), color in zip(FIG1_CASES, ("#1f77b4", "#ff7f0e")):
         params = Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=beta)
-        start = soliton_mod.continue_parameters(anchor, params)
         marked = [m for m, _ in points]
-        masses = np.unique(np.r_[np.linspace(min(30.0, start.m), 1.15 * max(marked), n), marked])
-        below = masses[masses <= start.m][::-1]
-        above = masses[masses > start.m]
-        fam = _mass_family(params, below, dx, start)[::-1] + _mass_family(params, above, dx, start)
+        masses = np.unique(np.r_[np.linspace(30.0, 1.15 * max(marked), n), marked])
+        fam = tasks.soliton_family(params, ms=masses, dx=dx).solitons  # what soliton-family --m-range gives
         label = f"delta0 = {delta0:g}, alpha = {alpha:g}"
         ax_v.plot([s.m for s in fam], [s.V for s in fam], "-", color=color, label=label)
         for (m_p, V_p), (h_style, a_style) in zip(points, (("-", ":"), ("--", "-."))):
