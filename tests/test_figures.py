@@ -48,16 +48,25 @@ def test_fig3_refuses_what_it_cannot_draw(short_fig3, tmp_path, capsys):
     assert "--force" in capsys.readouterr().err
 
 
-def test_fig1_quick_gives_the_paper_s_speeds_within_5_percent(tmp_path):
-    fig = fa.figure("fig1", str(tmp_path / "f1.png"), quick=True)
-    assert open(tmp_path / "f1.png", "rb").read(4) == PNG
-    assert len(fig.numbers) == 3
-    for row in fig.numbers.values():
-        assert abs(row["V"] / row["V_paper"] - 1) < 0.05, fig.numbers
+def test_the_gallery_script_draws_every_picture_and_its_numbers_hold(tmp_path):
+    """docs/figures.py --quick (the committed pictures' script, coarse): every picture made and
+    under 300 KB; fig1 gives the paper's three speeds within 5%; fig2's lambda* grows with alpha
+    and its q* lies where the paper's does; the Fig. 3 stand-in's front moves downhill."""
+    import importlib.util
 
-
-def test_fig2_quick_grows_with_alpha_and_is_neutral_at_q_0(tmp_path):
-    fig = fa.figure("fig2", str(tmp_path / "f2.svg"), quick=True)
-    lam = [fig.numbers[f"alpha={a:g}"]["lambda_star"] for a in (0.04, 0.08, 0.12)]
+    spec = importlib.util.spec_from_file_location("gallery", os.path.join(os.path.dirname(EXAMPLES), "docs",
+                                                                          "figures.py"))
+    gallery = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gallery)
+    numbers = gallery.main(["--quick", "--out", str(tmp_path)])
+    for name in ("fig1", "fig2", "fig3", "chute", "adaptive_mesh"):
+        path = tmp_path / f"{name}.png"
+        assert open(path, "rb").read(4) == PNG and os.path.getsize(path) < 300_000, name
+    assert len(numbers["fig1"]) == 3
+    for row in numbers["fig1"].values():
+        assert abs(row["V"] / row["V_paper"] - 1) < 0.05, numbers["fig1"]
+    lam = [numbers["fig2"][f"alpha={a:g}"]["lambda_star"] for a in (0.04, 0.08, 0.12)]
     assert np.all(np.diff(lam) > 0) and lam[1] > 0  # the instability strengthens with alpha
-    assert 0.04 < fig.numbers["alpha=0.08"]["q_star"] < 0.08
+    assert 0.04 < numbers["fig2"]["alpha=0.08"]["q_star"] < 0.08
+    x0 = [numbers["fig3"][f"t={t:g}"]["x0_mean"] for t in (20, 40, 60)]
+    assert x0[0] < x0[1] < x0[2]
