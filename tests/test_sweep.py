@@ -201,6 +201,10 @@ def test_a_one_at_a_time_sweep_is_drawn_member_by_member(tmp_path):
     assert plots.member_labels(rows, varied) == ["base", "seed 2", "phi 0.4"]
     path = plots.sweep_summary(rows, varied, ["fingers"], str(tmp_path / "s.png"))
     assert os.path.getsize(path) > 1000
+    for r in rows:  # a quantity no member has (nan, or empty in summary.csv) gets no panel
+        r.update(growth_rate=float("nan"), wavelength="")
+    assert plots.with_data(rows, ["fingers", "growth_rate", "wavelength"]) == ["fingers"]
+    plots.sweep_summary(rows, varied, ["fingers", "growth_rate", "wavelength"], str(tmp_path / "t.png"))
 
 
 def test_the_eta_counts_the_members_that_computed():

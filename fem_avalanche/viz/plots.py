@@ -146,6 +146,16 @@ def member_labels(rows: list[dict], varied: list[str]) -> list[str]:
     return [", ".join(f"{k.split('.')[-1]} {r[k]:g}" for k in varied if r[k] != first[k]) or "base" for r in rows]
 
 
+def _value(r: dict, q: str) -> float:
+    return float(r[q]) if r[q] not in ("", None) else np.nan
+
+
+def with_data(rows: list[dict], quantities: list[str]) -> list[str]:
+    """The quantities that some member that ended well has a finite value of: the panels drawn."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    return [q for q in quantities if any(np.isfinite(_value(r, q)) for r in ok)]
+
+
 def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], path: str) -> str:
     """Each extracted quantity (one panel each; failed members left out) against the first varied
     value, coloured by the second if the members form a grid of the two; otherwise (a zip of
@@ -153,15 +163,16 @@ def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], pa
     the first."""
     plt = _pyplot()
     ok = [r for r in rows if r["status"] == "ok"]
+    value = _value
+    drawn = with_data(rows, quantities)
+    empty = [q for q in quantities if q not in drawn]
+    quantities = drawn
     n = max(1, len(quantities))
     cols = min(4, n)
     grid = len(varied) == 1 or (len(varied) == 2 and len(rows) == len({r[varied[0]] for r in rows})
                                 * len({r[varied[1]] for r in rows}))
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3.6 * cols, (2.9 if grid else 3.4)
                                                                      * ((n + cols - 1) // cols)), squeeze=False)
-
-    def value(r, q):
-        return float(r[q]) if r[q] not in ("", None) else np.nan
     x = varied[0]
     labels = member_labels(ok, varied) if ok and not grid else []
     for ax, q in zip(axes.flat, quantities):
@@ -181,7 +192,8 @@ def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], pa
         axes.flat[0].legend(fontsize=6)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    fig.suptitle(f"{len(ok)} of {len(rows)} members", fontsize=9)
+    fig.suptitle(f"{len(ok)} of {len(rows)} members" + (f"; no data for {', '.join(empty)}" if empty else ""),
+                 fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 
