@@ -190,3 +190,14 @@ def test_sampling_along_node_rows_equals_point_location(rng, periodic):
     assert row_sampling_matrix(m, y + 0.3, xs) is None  # the lines cross elements
     gm = mesh.gmsh_rectangle(LX, LY, 2.0).mesh
     assert row_sampling_matrix(gm, y, xs) is None
+
+
+def test_the_growth_rate_is_that_of_the_linear_stage_and_none_without_one():
+    """One function for analyze, render and the sweeps: the slope of log rms where 0.05 <= rms <= 2
+    (an exponential of rate 0.02 there, saturating after); nan where the rms never leaves the noise."""
+    from fem_avalanche.runner.analysis import linear_growth_rate
+
+    t = np.linspace(0.0, 400.0, 401)
+    rms = np.minimum(0.01 * np.exp(0.02 * t), 30.0)  # from 0.01 (noise) through the linear stage to fingers
+    assert linear_growth_rate(t, rms) == pytest.approx(0.02, rel=1e-9)
+    assert np.isnan(linear_growth_rate(t, np.full_like(t, 0.01)))  # a planar front: no rate, not 0

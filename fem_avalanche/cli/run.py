@@ -11,6 +11,7 @@ from ..config.settings import SECTIONS
 from ..constants import DEAD_A
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
+from ..runner.analysis import LINEAR_RMS
 from ..runner.output import read_diagnostics
 from ..runner.simulation import Simulation
 from ..study import tasks as study_tasks
@@ -44,6 +45,13 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _rate(rate: float) -> str:
+    lo, hi = LINEAR_RMS
+    if np.isnan(rate):
+        return f"no growth rate: the rms of x0 never grew through [{lo:g}, {hi:g}] grains (no transverse modulation)"
+    return f"growth rate of the rms of x0 while in [{lo:g}, {hi:g}] grains: {rate:.3g}"
+
+
 def cmd_analyze(args) -> int:
     out = render.analyze(args.dir, args.threshold, args.field)
     rows = out.rows
@@ -51,7 +59,7 @@ def cmd_analyze(args) -> int:
     print(f"analyzed {len(rows)} frames (t = {rows[0]['t']:g} .. {last['t']:g}):"
           f" at the end x0 mean {last['x0_mean']:.5g},"
           f" rms {last['x0_rms']:.3g}, dominant q {last['x0_q_dominant']:.4g}, {int(last['fingers'])} fingers;"
-          f" rms growth rate over the second half {out.growth_rate:.3g}\n"
+          f" {_rate(out.growth_rate)}\n"
           f"  written: {os.path.join(args.dir, 'front_frames.csv')}, front_frames.npz")
     return 0
 
@@ -64,7 +72,7 @@ def cmd_render(args) -> int:
     except ValueError:
         raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
     done = render.render(args.dir, times, gif=args.gif)
-    print("written: " + ", ".join(done.paths) + f"\n  rms growth rate over the second half: {done.growth_rate:.3g}")
+    print("written: " + ", ".join(done.paths) + f"\n  {_rate(done.growth_rate)}")
     return 0
 
 

@@ -36,6 +36,18 @@ def fit_slope(t, y, log: bool = False, t_from: float | None = None, t_to: float 
     return float(np.polyfit(t[ok], np.log(y[ok]) if log else y[ok], 1)[0])
 
 
+LINEAR_RMS = (0.05, 2.0)  # grains: the rms of x0 where a transverse mode grows linearly (above the noise)
+
+
+def linear_growth_rate(t, rms) -> float:
+    """The exponential growth rate of the rms of x0, fitted where it lies in LINEAR_RMS (the
+    linear stage, above the noise floor and below the fingers); nan if fewer than 3 samples do:
+    no transverse modulation has grown there (a planar front, or noise that decays)."""
+    t, rms = np.asarray(t, float), np.asarray(rms, float)
+    linear = (rms >= LINEAR_RMS[0]) & (rms <= LINEAR_RMS[1])
+    return fit_slope(t[linear], rms[linear], log=True, t_from=-np.inf, min_points=3)
+
+
 class FrontTracker:
     """The centroid of A+ per strip of y (the module's docstring)."""
 

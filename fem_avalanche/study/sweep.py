@@ -42,7 +42,7 @@ from ..files import CHECKPOINT, write_json
 from ..meshing.domain import check_size, from_settings
 from ..onedim import tasks
 from ..onedim.stability import StabilityError
-from ..runner.analysis import fit_slope
+from ..runner.analysis import linear_growth_rate
 from ..runner.output import load_checkpoint
 from ..runner.simulation import Simulation
 from ..runner.tasks import load_run
@@ -265,10 +265,9 @@ def run_quantities(d: dict, front: dict) -> dict:
         nan = float("nan")
         return dict(onset_time=nan, growth_rate=nan, wavelength=nan, fingers=0, died_at=float(t[dead[0]]))
     above = np.flatnonzero(rms >= 1.0)
-    linear = (rms >= 0.05) & (rms <= 2.0)
     q = d["x0_q_dominant"][-1] if len(t) else float("nan")
     return dict(onset_time=float(t[above[0]]) if len(above) else float("nan"),
-                growth_rate=fit_slope(t[linear], rms[linear], log=True, t_from=-np.inf, min_points=3),
+                growth_rate=linear_growth_rate(t, rms),
                 wavelength=float(2 * np.pi / q) if q > 0 else float("nan"),
                 fingers=int(d["fingers"][-1]) if len(t) else 0, died_at=float("nan"))
 

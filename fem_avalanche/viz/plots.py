@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..files import atomic_write
+from ..runner.analysis import LINEAR_RMS
 
 
 def _pyplot():
@@ -111,7 +112,7 @@ def convergence(study, path: str) -> str:
 
 
 def front_history(front: dict | None, diag: dict, rate: float, path: str, curves: int = 6) -> str:
-    """x0(y) at a few times, rms of x0 (log) with the fitted rate ``rate`` over the second half,
+    """x0(y) at a few times, rms of x0 (log) with the fitted rate ``rate`` (its linear stage),
     and the dominant wavelength against t (coarsening). ``front``: front.npz; ``diag``: diagnostics."""
     fig, axes = _pyplot().subplots(1, 3, figsize=(14, 4))
     if front is not None and len(front["t"]):
@@ -124,12 +125,15 @@ def front_history(front: dict | None, diag: dict, rate: float, path: str, curves
     axes[0].set_ylabel("x0(y) - mean")
     t, rms = diag["t"], diag["x0_rms"]
     axes[1].semilogy(t, rms, "-")
-    if np.isfinite(rate):
-        t2 = t[t >= t[0] + 0.5 * (t[-1] - t[0])]
-        ok = np.isfinite(rms) & (rms > 0) & (t >= t2[0])
-        c = np.polyfit(t[ok], np.log(rms[ok]), 1)
-        axes[1].semilogy(t2, np.exp(np.polyval(c, t2)), "--", label=f"rate {rate:.3g}")
+    lo, hi = LINEAR_RMS
+    linear = np.isfinite(rms) & (rms >= lo) & (rms <= hi)
+    if np.isfinite(rate) and linear.sum() >= 2:
+        c = np.polyfit(t[linear], np.log(rms[linear]), 1)
+        axes[1].semilogy(t[linear], np.exp(np.polyval(c, t[linear])), "--",
+                         label=f"rate {rate:.3g} (rms in [{lo:g}, {hi:g}])")
         axes[1].legend(fontsize=8)
+    else:
+        axes[1].set_title(f"no transverse modulation grew through [{lo:g}, {hi:g}]", fontsize=8)
     axes[1].set_xlabel("t")
     axes[1].set_ylabel("rms of x0")
     with np.errstate(divide="ignore"):

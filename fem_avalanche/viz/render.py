@@ -21,7 +21,7 @@ from ..extras import require
 from ..files import DIAGNOSTICS, FRONT, atomic_write, write_csv
 from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import from_settings
-from ..runner.analysis import fit_slope, front_analysis_of
+from ..runner.analysis import front_analysis_of, linear_growth_rate
 from ..runner.output import load_front, read_diagnostics, read_frame, read_series
 from ..runner.tasks import load_run
 from . import plots
@@ -81,7 +81,7 @@ def analyze(run_dir: str, threshold: float | None = None, field: str | None = No
         with open(tmp, "wb") as f:
             np.savez(f, t=np.array([r["t"] for r in rows]), y=fa.y, x0=np.array(x0s))
     atomic_write(os.path.join(run_dir, "front_frames.npz"), write)
-    rate = fit_slope([r["t"] for r in rows], [r["x0_rms"] for r in rows], log=True, min_points=3)
+    rate = linear_growth_rate([r["t"] for r in rows], [r["x0_rms"] for r in rows])
     return FrontFrames(rows, fa.y, np.array(x0s), rate)
 
 
@@ -150,7 +150,7 @@ def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> tu
     Returns its path and that rate."""
     fr = load_front(run_dir) if os.path.exists(os.path.join(run_dir, FRONT)) else None
     d = read_diagnostics(os.path.join(run_dir, DIAGNOSTICS))
-    rate = fit_slope(d["t"], d["x0_rms"], log=True, min_points=3)
+    rate = linear_growth_rate(d["t"], d["x0_rms"])
     return plots.front_history(fr, d, rate, os.path.join(out_dir or run_dir, "front.png"), curves), rate
 
 
