@@ -71,7 +71,7 @@ def cmd_render(args) -> int:
         times = [float(t) for t in args.times.split(",")] if args.times else []
     except ValueError:
         raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
-    done = render.render(args.dir, times, gif=args.gif)
+    done = render.render(args.dir, times, gif=args.gif, dark=args.dark, pdf=args.pdf)
     print("written: " + ", ".join(done.paths) + f"\n  {_rate(done.growth_rate)}")
     return 0
 
@@ -122,6 +122,8 @@ def register(sub, finite) -> None:
     rd.add_argument("dir", help="run directory")
     rd.add_argument("--times", default="", help="comma-separated times (nearest saved frames), e.g. 170,300,500")
     rd.add_argument("--gif", action="store_true", help="also write h.gif of all frames")
+    rd.add_argument("--pdf", action="store_true", help="each picture also as PDF")
+    rd.add_argument("--dark", action="store_true", help="a dark background (default: light)")
     rd.set_defaults(func=cmd_render)
 
     ms = sub.add_parser("mesh", help="mesh a chute geometry with gmsh (straight, converging, cylinder, wedge, curved)")

@@ -62,24 +62,33 @@ def fig3(run_dir: str, out: str, times=FIG3_TIMES) -> Figure:
     fig, axes = plt.subplots(1, len(picked), figsize=(4.2 * len(picked), 3.6), sharey=True, squeeze=False)
     numbers = {}
     for ax, (t, _), m in zip(axes[0], picked, meshes):
-        p, tri = m.points[:, :2], m.cells_dict["triangle"]
-        art = ax.tripcolor(p[:, 0], p[:, 1], tri, m.point_data["h"], cmap="gray", vmin=lo, vmax=hi,
-                           shading="gouraud", rasterized=True)
-        x_lo, x_hi = float(p[:, 0].min()), float(p[:, 0].max())
-        if front is not None:
-            k = int(np.argmin(np.abs(front["t"] - t)))
-            x0 = x_lo + np.mod(front["x0"][k] - x_lo, x_hi - x_lo)  # the periodic image on the domain
-            ax.plot(x0, front["y"], ".", color="#d62728", ms=1.5)
-            x0k = front["x0"][k]
-            numbers[f"t={t:g}"] = dict(x0_mean=float(np.nanmean(x0k)), x0_rms=float(np.nanstd(x0k)))
+        art, x0 = draw_h(ax, m, lo, hi, front, t)
+        if x0 is not None:
+            numbers[f"t={t:g}"] = dict(x0_mean=float(np.nanmean(x0)), x0_rms=float(np.nanstd(x0)))
         ax.set_title(f"t = {t:g}")
-        ax.set_xlabel("x (grains, downhill)")
-        ax.set_aspect("equal")
-        ax.set_xlim(x_lo, x_hi)
-        ax.set_ylim(float(p[:, 1].min()), float(p[:, 1].max()))
     axes[0][0].set_ylabel("y (grains)")
     fig.colorbar(art, ax=axes[0].tolist(), shrink=0.8, label="h (grains)")
     return Figure(_save(fig, out, ext), numbers)
+
+
+def draw_h(ax, m, lo: float, hi: float, front: dict | None = None, t: float | None = None):
+    """h of the frame ``m`` (meshio) on ``ax``: grey, white = thick, on [lo, hi], the true aspect,
+    axes in grains, and the leading edge x0(y) of ``front`` at t in red (its periodic image on the
+    domain). Returns the colour artist and that x0 (None without a front)."""
+    p, tri = m.points[:, :2], m.cells_dict["triangle"]
+    art = ax.tripcolor(p[:, 0], p[:, 1], tri, m.point_data["h"], cmap="gray", vmin=lo, vmax=hi,
+                       shading="gouraud", rasterized=True)
+    x_lo, x_hi = float(p[:, 0].min()), float(p[:, 0].max())
+    x0 = None
+    if front is not None and t is not None and len(front["t"]):
+        k = int(np.argmin(np.abs(front["t"] - t)))
+        x0 = front["x0"][k]
+        ax.plot(x_lo + np.mod(x0 - x_lo, x_hi - x_lo), front["y"], ".", color="#d62728", ms=1.5)
+    ax.set_xlabel("x (grains, downhill)")
+    ax.set_aspect("equal")
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(float(p[:, 1].min()), float(p[:, 1].max()))
+    return art, x0
 
 
 def _frames_at(run_dir: str, times):

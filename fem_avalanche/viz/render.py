@@ -25,6 +25,8 @@ from ..runner.analysis import front_analysis_of, linear_growth_rate
 from ..runner.output import load_front, read_diagnostics, read_frame, read_series
 from ..runner.tasks import load_run
 from . import plots
+from .figures import draw_h
+from .plots import _pyplot
 
 FRAME_COLUMNS = ["t", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms"]
 
@@ -89,28 +91,42 @@ def _nearest(entries, t):
     return min(entries, key=lambda e: abs(e[0] - t))
 
 
-def frames(run_dir: str, times, out_dir: str | None = None, size=(900, 700)) -> list[str]:
-    """PNG of h (grey, white = large) at the saved frames nearest to ``times``."""
-    pv = require("pyvista")
+THIN = 0.1  # a domain narrower than this fraction of its length is drawn with y stretched
 
+
+def frames(run_dir: str, times, out_dir: str | None = None, dark: bool = False, pdf: bool = False) -> list[str]:
+    """h_t<T>.png (and .pdf) of h at the saved frames nearest to ``times``: grey, white = thick, one
+    scale for the run, axes in grains, the true aspect (a thin strip drawn wide), the front x0(y)
+    in red, a colour bar and a title that says which run and when. ``dark``: a dark background."""
+    plt = _pyplot()
     out_dir = out_dir or run_dir
     entries = read_series(run_dir)
     lo, hi = _h_range(entries)
+    front = load_front(run_dir) if os.path.exists(os.path.join(run_dir, FRONT)) else None
     written = []
     for t in times:
         tf, path = _nearest(entries, t)
-        read_frame(path)  # a clear error for a missing or corrupt frame
-        grid = pv.read(path)
-        pl = pv.Plotter(off_screen=True, window_size=size)
-        pl.set_background("#202020")
-        pl.add_mesh(grid, scalars="h", cmap="gray", clim=(lo, hi), show_scalar_bar=True,
-                    scalar_bar_args=dict(title="h"))
-        pl.view_xy()
-        pl.add_text(f"t = {tf:g}", font_size=12, color="red")
-        name = os.path.join(out_dir, f"h_t{tf:g}.png")
-        atomic_write(name, lambda tmp: pl.screenshot(tmp))  # tmp keeps the .png ending
-        pl.close()
-        written.append(name)
+        m = read_frame(path)
+        p = m.points[:, :2]
+        aspect = float(np.ptp(p[:, 1]) / max(np.ptp(p[:, 0]), 1e-12))
+        width, thin = 10.0, aspect < THIN
+        with plt.style.context("dark_background" if dark else "default"):
+            fig, ax = plt.subplots(figsize=(width, 2.6 if thin else min(max(2.6, width * aspect + 1.2), 9.0)))
+            art, _ = draw_h(ax, m, lo, hi, front, tf)
+            ax.set_title(f"h at t = {tf:g}  ({os.path.basename(os.path.abspath(run_dir))})")
+            fig.colorbar(art, ax=ax, label="h (grains)", pad=0.02)
+            ylabel = "y (grains)"
+            if thin:  # a strip 4 wide and 150 long would be a line: stretch y, and say so
+                ax.set_aspect("auto")
+                box = ax.get_position()
+                shown = (box.height * fig.get_figheight()) / (box.width * fig.get_figwidth())
+                ylabel = f"y (grains,\nstretched {shown / aspect:.0f}x)"
+            ax.set_ylabel(ylabel)
+            for ext in ("png", "pdf") if pdf else ("png",):
+                name = os.path.join(out_dir, f"h_t{tf:g}.{ext}")
+                atomic_write(name, lambda tmp, e=ext: fig.savefig(tmp, dpi=150, format=e, bbox_inches="tight"))
+                written.append(name)
+            plt.close(fig)
     return written
 
 
@@ -161,7 +177,7 @@ class Rendering:
     growth_rate: float
 
 
-def render(run_dir: str, times=None, gif: bool = False) -> Rendering:
+def render(run_dir: str, times=None, gif: bool = False, dark: bool = False, pdf: bool = False) -> Rendering:
     """Pictures of a run, written into its directory.
 
     Parameters
@@ -170,6 +186,8 @@ def render(run_dir: str, times=None, gif: bool = False) -> Rendering:
     times : h is drawn at the saved frames nearest these times (default: first, middle, last):
         h_t<T>.png, grey, white = thick, as the paper's Fig. 3.
     gif : also h.gif, an animation of every frame.
+    dark : the pictures on a dark background (default: light).
+    pdf : each picture also as PDF.
 
     Returns
     -------
@@ -183,7 +201,7 @@ def render(run_dir: str, times=None, gif: bool = False) -> Rendering:
         if not (np.isfinite(t) and saved[0] - reach <= t <= saved[-1] + reach):
             raise ArgumentError("{times}: {v:g} is not a time of this run (frames at t = {a:g} ... {b:g})", "times",
                                 v=float(t), a=saved[0], b=saved[-1])
-    written = frames(run_dir, times)
+    written = frames(run_dir, times, dark=dark, pdf=pdf)
     path, rate = front_plots(run_dir)
     written.append(path)
     if gif:
