@@ -2,6 +2,7 @@
 
     python docs/figures.py --run FIG3_RUN_DIR [--out docs/images]     # the committed pictures
     python docs/figures.py --quick --out DIR                           # coarse, in about a minute (the test)
+    python docs/figures.py --only fig1,fig2 [--out DIR]                # some of them
 
 FIG3_RUN_DIR is a run of examples/fig3_adaptive.toml to t = 500 (about an hour at dx_min = 0.5).
 Without --run (and with --quick) the Fig. 3 pictures come from a small run made here. The chute
@@ -21,6 +22,7 @@ from fem_avalanche.viz.plots import _pyplot
 HERE = os.path.dirname(os.path.abspath(__file__))
 EXAMPLES = os.path.join(HERE, "..", "examples")
 LIMIT = 300_000  # bytes per picture
+NAMES = ("fig1", "fig2", "fig3", "chute", "adaptive_mesh")
 
 
 def small_fig3(out: str) -> str:
@@ -70,21 +72,31 @@ def main(argv=None) -> dict:
     ap.add_argument("--run", help="a run of examples/fig3_adaptive.toml (default: a small one made here)")
     ap.add_argument("--times", default="170,300,500", help="with --run: the Fig. 3 panels' times")
     ap.add_argument("--quick", action="store_true", help="coarse figures, small runs (about a minute)")
+    ap.add_argument("--only", default=",".join(NAMES),
+                    help=f"comma-separated pictures (default all: {','.join(NAMES)})")
     args = ap.parse_args(argv)
+    only = args.only.split(",")
+    if set(only) - set(NAMES):
+        ap.error(f"--only: unknown picture {sorted(set(only) - set(NAMES))[0]!r}; known: {', '.join(NAMES)}")
     os.makedirs(args.out, exist_ok=True)
     work = tempfile.mkdtemp(prefix="gallery-")
-    run = args.run or small_fig3(os.path.join(work, "fig3"))
+    run = None
+    if {"fig3", "adaptive_mesh"} & set(only):
+        run = args.run or small_fig3(os.path.join(work, "fig3"))
     times = [float(t) for t in args.times.split(",")] if args.run else [20.0, 40.0, 60.0]
-    made = {
-        "fig1": fa.figure("fig1", os.path.join(args.out, "fig1.png"), quick=args.quick, overwrite=True),
-        "fig2": fa.figure("fig2", os.path.join(args.out, "fig2.png"), quick=args.quick, overwrite=True),
-        "fig3": fa.figure("fig3", os.path.join(args.out, "fig3.png"), run=run, times=times, overwrite=True),
-    }
-    chute = runout(os.path.join(work, "runout"), 20.0 if args.quick else 30.0)
-    made["chute"] = fa.figure("fig3", os.path.join(args.out, "chute.png"), run=chute,
-                              times=[10.0, 20.0] if args.quick else [10.0, 30.0], overwrite=True)
-    mesh_picture(run, times[1], os.path.join(args.out, "adaptive_mesh.png"))
-    for name in ("fig1", "fig2", "fig3", "chute", "adaptive_mesh"):
+    made = {}
+    for name in ("fig1", "fig2"):
+        if name in only:
+            made[name] = fa.figure(name, os.path.join(args.out, f"{name}.png"), quick=args.quick, overwrite=True)
+    if "fig3" in only:
+        made["fig3"] = fa.figure("fig3", os.path.join(args.out, "fig3.png"), run=run, times=times, overwrite=True)
+    if "chute" in only:
+        chute = runout(os.path.join(work, "runout"), 20.0 if args.quick else 30.0)
+        made["chute"] = fa.figure("fig3", os.path.join(args.out, "chute.png"), run=chute,
+                                  times=[10.0, 20.0] if args.quick else [10.0, 30.0], overwrite=True)
+    if "adaptive_mesh" in only:
+        mesh_picture(run, times[1], os.path.join(args.out, "adaptive_mesh.png"))
+    for name in only:
         size = os.path.getsize(os.path.join(args.out, f"{name}.png"))
         print(f"{name}.png: {size / 1000:.0f} KB")
         if size > LIMIT:
