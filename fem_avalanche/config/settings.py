@@ -14,6 +14,7 @@ import numpy as np
 
 from ..constants import H0
 from ..errors import ConfigError
+from ..progress import warn
 from .fields import FieldError, compile_expression
 
 __all__ = ["MeshSettings", "Parameters", "FieldSettings", "Initial", "BoundarySettings", "TimeOptions",
@@ -380,6 +381,12 @@ class SchemeSettings(_Section):
         return (f"cells of {dx:.3g} at the front: the scheme's consistent h-mass with the Gauss mobility is checked"
                 f" on cells of {self.FRONT_DX:g} and finer (on cells of 1 a transverse mode grows that decays on finer"
                 " meshes, docs/accuracy.md); refine the front, or take the lumped scheme (scheme.mass_h = \"lumped\")")
+
+    def warn_if_coarse(self, dx: float) -> None:
+        """A warning (``progress.warn``, event "scheme") where ``coarse_front(dx)`` has something to say."""
+        note = self.coarse_front(dx)
+        if note:
+            warn("scheme", note, front_dx=dx)
 
     @classmethod
     def lumped(cls) -> "SchemeSettings":

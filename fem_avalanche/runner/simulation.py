@@ -244,8 +244,7 @@ class Simulation:
             if not restart:
                 prepare_out(out_dir, False, overwrite, RUN_FILES, series=True)
             report("run", f"mesh: {self.domain.describe()}", out_dir=out_dir, restart=restart)
-            if self.cfg.scheme.coarse_front(self.front_dx):
-                warn("scheme", self.cfg.scheme.coarse_front(self.front_dx), front_dx=self.front_dx)
+            self.cfg.scheme.warn_if_coarse(self.front_dx)
             return self._run(out_dir, resumed if restart else None)
 
     def _records(self, out_dir: str, resumed: Restart | None):

@@ -137,6 +137,8 @@ class BDF2:
         self.M_h = S.consistent_mass if self.scheme.mass_h == "consistent" else None
         self.M_A = S.consistent_mass if self.scheme.mass_A == "consistent" else None
         d = S.dirichlet
+        # the held inflow rows of a consistent h-mass: their M_h dh/dt is inflow (boundary_fluxes)
+        self._M_h_inflow = self.M_h[d] if self.M_h is not None and len(d) else None
         self.bc = np.concatenate([d, d + S.n])
         self._bc_entries = np.isin(S.rows, d)  # CSR data entries in Dirichlet rows
         if self.linear is None:
@@ -290,12 +292,12 @@ class BDF2:
         derivative): then d/dt int h = inflow - outflow holds to the Newton residual."""
         solved = rep.solved if rep is not None and rep.solved is not None else state.u
         inflow, outflow = self.system.boundary_fluxes(solved)
-        if self.M_h is not None and len(self.system.dirichlet) and len(state.times) >= 2:
-            n, d = self.system.n, self.system.dirichlet
-            a0, a1, a2 = bdf_coefficients(state.times)
+        if self._M_h_inflow is not None and len(state.times) >= 2:
+            n = self.system.n
+            a0, _, a2 = bdf_coefficients(state.times)
             hs = [u[:n] for u in state.states]
-            rate = a0 * (hs[-1] - hs[-2]) + (a2 * (hs[-3] - hs[-2]) if a2 else 0.0)
-            inflow += float((self.M_h[d] @ rate).sum()) / (state.times[-1] - state.times[-2])
+            rate = a0 * (hs[-1] - hs[-2]) + (a2 * (hs[-3] - hs[-2]) if a2 else 0.0)  # as in the residual
+            inflow += float((self._M_h_inflow @ rate).sum()) / (state.times[-1] - state.times[-2])
         return inflow, outflow
 
     def _mass_times(self, x: np.ndarray) -> np.ndarray:

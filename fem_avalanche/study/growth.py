@@ -31,7 +31,7 @@ from ..meshing.adapt import Adapter
 from ..meshing.domain import rectangle
 from ..onedim.stability import TransverseStability
 from ..onedim.steady import Soliton
-from ..progress import report, warn
+from ..progress import report
 from ..runner.adaptive import AdaptiveMesh, Discretization
 from ..runner.analysis import FrontTracker, fit_slope, sampling_matrix
 from ..runner.loop import Observer, TimeLoop, output_times
@@ -144,8 +144,7 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
-    if scheme.coarse_front(dx):
-        warn("scheme", scheme.coarse_front(dx), front_dx=dx)
+    scheme.warn_if_coarse(dx)
     if half and diagonals != "checker":
         raise GrowthError(f"the walled half-strip needs the checkerboard mesh, got diagonals={diagonals!r}")
     x_min = float(sol.x[0]) if x_min is None else x_min
@@ -239,8 +238,7 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     the same points on every mesh); the rate is that of its cos(q y) coefficient. ``scheme``: as
     in ``measure``."""
     scheme = scheme or SchemeSettings()
-    if scheme.coarse_front(adapt.dx_min):
-        warn("scheme", scheme.coarse_front(adapt.dx_min), front_dx=adapt.dx_min)
+    scheme.warn_if_coarse(adapt.dx_min)
     for name, val in (("q", q), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")

@@ -298,10 +298,10 @@ def _command(member: dict, out: str) -> dict:
     return {k: info.get(k) for k in QUANTITIES[kind]}
 
 
-def stale(member: dict, out: str) -> str | None:
+def stale(member: dict, out: str, cfg=None) -> str | None:
     """Why the directory ``out`` holds another input's results than ``member``'s (None: it holds
     none, or this member's): a run's config.toml, a line member's member.json (its call and
-    arguments), or the other kind's files."""
+    arguments), or the other kind's files. ``cfg``: a run member's config as ``validate`` gave it."""
     run_files = os.path.exists(os.path.join(out, "config.toml"))
     line_file = os.path.join(out, "member.json")
     if member["kind"] == "run":
@@ -313,7 +313,7 @@ def stale(member: dict, out: str) -> str | None:
             saved = config.load(os.path.join(out, "config.toml"))
         except AvalancheError as exc:
             return f"its config.toml is not readable ({exc})"
-        diff = saved.restart_differences(validate(member))
+        diff = saved.restart_differences(cfg if cfg is not None else validate(member))
         return f"it was run with other input ({'; '.join(diff)})" if diff else None
     if run_files:
         return "it holds a run (config.toml)"

@@ -133,8 +133,8 @@ def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, r
         raise ArgumentError("{scheduler}: the port must be in [1, 65535], got {v!r}", "scheduler", v=scheduler)
     spec = sweep_mod.load(path)
     for member in spec["members"]:  # every member checked before any work is spent
-        sweep_mod.validate(member)
-        why = sweep_mod.stale(member, ensemble.member_dir(out, member))
+        checked = sweep_mod.validate(member)
+        why = sweep_mod.stale(member, ensemble.member_dir(out, member), checked if member["kind"] == "run" else None)
         if why:
             raise sweep_mod.SweepError(f"{ensemble.member_dir(out, member)}: {why}; the sweep file or its base"
                                        " changed since: give another output directory (or delete that member)")
