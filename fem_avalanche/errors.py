@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 
+from . import ranks
+
 
 class AvalancheError(Exception):
     """Base of every error the package raises on purpose."""
@@ -99,13 +101,14 @@ def watch_stop_file(path: str | None) -> None:
 
 
 def check_stop() -> None:
-    """Raise a noted stop (KeyboardInterrupt) here, or the stop that the watched file asks for."""
+    """Raise a noted stop (KeyboardInterrupt) here, or the stop that the watched file asks for.
+    Under MPI a stop that reached any rank stops them all here (one reduction)."""
     global _requested
-    if _requested is not None:
-        name, _requested = _requested, None
-        raise KeyboardInterrupt(name)
-    if _stop_file is not None and os.path.exists(_stop_file):
-        raise KeyboardInterrupt(f"stop requested ({_stop_file})")
+    reason, _requested = _requested, None
+    if reason is None and _stop_file is not None and os.path.exists(_stop_file):
+        reason = f"stop requested ({_stop_file})"
+    if ranks.any_rank(reason is not None):
+        raise KeyboardInterrupt(reason or "stopped on another MPI rank")
 
 
 class cooperative_stop:

@@ -15,6 +15,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from . import ranks
 from .errors import ArgumentError
 
 # A run directory
@@ -33,7 +34,9 @@ RUN_FILES = (PVD, DIAGNOSTICS, CONFIG, CHECKPOINT, FRONT, STOPPED, ADAPTATIONS,
 
 
 def atomic_write(path: str, write) -> None:
-    """Call write(tmp_path), then rename tmp_path to path."""
+    """Call write(tmp_path), then rename tmp_path to path (on MPI rank 0 only: ranks.py)."""
+    if not ranks.is_root():
+        return
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
     os.close(fd)
@@ -111,7 +114,7 @@ def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = 
         raise ArgumentError("output directory {path} holds files but no earlier results of this kind ({m}):"
                             " {overwrite} replaces results only; choose another directory", "overwrite", path=out,
                             m=" or ".join(markers[:2]))
-    if not remove:
+    if not remove or not ranks.is_root():
         return
     stale = set(names)
     if series:

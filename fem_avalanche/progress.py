@@ -27,19 +27,22 @@ from __future__ import annotations
 import logging
 import sys
 
+from . import ranks
+
 LOGGER = logging.getLogger("fem_avalanche")
 
 
 def report(event: str, message: str, **data) -> None:
     """One progress event (see the module's table)."""
-    if LOGGER.isEnabledFor(logging.INFO):
+    if LOGGER.isEnabledFor(logging.INFO) and ranks.is_root():
         LOGGER.info(message, extra={"event": event, "data": data})
 
 
 def warn(event: str, message: str, **data) -> None:
     """A result that is less than asked for (a resolution not reached): a WARNING record, shown on
     stderr even where no handler is attached (Python's last-resort handler)."""
-    LOGGER.warning(message, extra={"event": event, "data": data})
+    if ranks.is_root():
+        LOGGER.warning(message, extra={"event": event, "data": data})
 
 
 def duration(seconds: float) -> str:

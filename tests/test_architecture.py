@@ -10,7 +10,8 @@ PACKAGE = os.path.join(os.path.dirname(__file__), "..", "fem_avalanche")
 
 # A module may import the modules of earlier layers and those of its own subpackage.
 LAYERS = {
-    "errors": 0, "parallel": 0, "constants": 0, "progress": 0,
+    "ranks": 0,
+    "errors": 0.5, "parallel": 0.5, "constants": 0.5, "progress": 0.5,
     "extras": 1,
     "files": 1,
     "config": 2,

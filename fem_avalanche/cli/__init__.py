@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import threading
 
+from .. import ranks
 from ..errors import AvalancheError, interrupted, request_stop
 from . import figures, run, solitons, sweeps
 from .common import UsageError, attached, flag
@@ -55,6 +57,8 @@ def _stop(signum, frame):
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if not ranks.is_root() and not args.debug:  # under mpirun, rank 0 speaks for the run
+        sys.stdout = sys.stderr = open(os.devnull, "w")
     previous = {}
     if threading.current_thread() is threading.main_thread():
         # SIGTERM (a batch system's stop, kill) and SIGINT (also in a background job, where the shell

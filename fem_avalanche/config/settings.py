@@ -280,10 +280,16 @@ class SolverOptions(_Section):
     clip_negative_A: bool = doc(True, "set A = max(A, 0) after each step (the amount is logged as"
                                       " `A_min_raw`)")
     amg_reuse_steps: int = doc(10, "steps for which the J_AA preconditioner is kept")
+    backend: str = doc("auto", "linear algebra: `scipy` (one process), `petsc` (petsc4py, one or many MPI ranks),"
+                               " `auto`: petsc under mpirun, else scipy (docs/parallel.md)")
+    petsc_options: str = doc("", "PETSc options for the petsc backend, as on PETSc's command line (`-ksp_type bcgs"
+                                 " -fieldsplit_h_pc_hypre_boomeramg_strong_threshold 0.5`), checked before the run")
 
     def check(self):
         _require(self.linear in ("auto", "direct", "amg"), "solver.linear",
                  f"must be auto, direct or amg, got {self.linear!r}")
+        _require(self.backend in ("auto", "scipy", "petsc"), "solver.backend",
+                 f"must be auto, scipy or petsc, got {self.backend!r}")
         for k in ("krylov_rtol", "newton_tol"):
             _require(getattr(self, k) > 0, f"solver.{k}", f"must be > 0, got {getattr(self, k)}")
         _require(self.krylov_rtol <= self.krylov_forcing < 1, "solver.krylov_forcing",

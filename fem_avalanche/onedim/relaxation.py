@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from ..config.settings import Initial, Parameters, SolverOptions, TimeOptions
 from ..constants import LINE_X_MIN
@@ -72,7 +73,7 @@ def relax(params: Parameters, h0: float, dx: float = 0.5, x_min: float = LINE_X_
         S.frame_velocity += (x_new - xf) / window + x_new / tau
         S.frame_diffusion = 0.5 * abs(S.frame_velocity) * dx if upwind else 0.0
         if log is not None:
-            log.append((state.t, x_new, S.frame_velocity, float(np.trapezoid(h - h0, x)), float(h[0])))
+            log.append((state.t, x_new, S.frame_velocity, float(trapezoid(h - h0, x)), float(h[0])))
         xf = x_new
     if S.frame_velocity <= 0:
         raise SolitonError(f"relaxation ended with frame velocity {S.frame_velocity:.3g} <= 0 (h0 = {h0:g})")

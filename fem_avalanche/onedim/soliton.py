@@ -8,6 +8,7 @@ problem itself, Eqs. (7)-(8) on a line, is in ``steady``.
 from __future__ import annotations
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from ..config.settings import Parameters, SchemeSettings
 from ..constants import H0, LINE_X_MIN
@@ -74,7 +75,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
         A[np.argmin(np.abs(x))] = a_phase
         problem = SolitonProblem(params, x, a_phase, scheme)
         if sol is None and relaxed:
-            sol = problem.solve(h, A, Vg, h0, mass=float(np.trapezoid(h - h0, x)))
+            sol = problem.solve(h, A, Vg, h0, mass=float(trapezoid(h - h0, x)))
             sol = continue_h0(sol, h0) if at_h0 else sol
         else:
             sol = problem.solve(h, A, Vg, h0 if sol is None else sol.h0, mass=mass)

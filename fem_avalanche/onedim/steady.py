@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.integrate import trapezoid
 from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, asm
 from skfem.helpers import grad
 
@@ -92,7 +93,7 @@ class Soliton:
     @property
     def m(self) -> float:
         """Trapped mass int (h - h0) dx (trapezoid = the vertex rule of the P1 function)."""
-        return float(np.trapezoid(self.h - self.h0, self.x))
+        return float(trapezoid(self.h - self.h0, self.x))
 
     @property
     def h_max(self) -> float:

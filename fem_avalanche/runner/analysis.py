@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
+from scipy.integrate import trapezoid
 from scipy.signal import find_peaks
 
 from ..meshing.domain import Domain
@@ -294,7 +295,7 @@ class FrontAnalysis:
         f = np.where(self.inside, self._lines(h_nodes) - h0, 0.0)
         if self.periodic:
             return f.sum(1) * (self.Lx / len(self.xs))
-        return np.trapezoid(f, self.xs, axis=1)
+        return trapezoid(f, self.xs, axis=1)
 
     def observe(self, h_nodes, A_nodes, h0: float) -> tuple[dict, np.ndarray]:
         """(row, x0): mean and rms of x0, dominant q, fingers, mean and spread of m(y)."""

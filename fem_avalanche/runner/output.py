@@ -17,6 +17,7 @@ from xml.sax.saxutils import quoteattr
 import meshio
 import numpy as np
 
+from .. import ranks
 from ..errors import ArgumentError, InputError
 from ..files import CHECKPOINT, FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
 from ..meshing.domain import Domain, read_quietly
@@ -71,7 +72,7 @@ class DiagnosticsLog:
             with open(path) as f:
                 lines = f.readlines()
             atomic_text(path, "".join(lines[: keep_rows + 1]))
-        self._file = open(path, "a", newline="")
+        self._file = open(path if ranks.is_root() else os.devnull, "a", newline="")
         self._csv = csv.writer(self._file)
 
     def append(self, row: dict):
@@ -148,7 +149,7 @@ def run_lock(out_dir: str):
     """Hold DIR/.fem-avalanche.lock (flock: released even if the process is killed); a second run
     into the same directory is refused. Re-entrant within one process."""
     key = os.path.realpath(out_dir)
-    if key in _HELD:
+    if key in _HELD or not ranks.is_root():  # the other MPI ranks write nothing
         yield
         return
     path = os.path.join(out_dir, LOCK)

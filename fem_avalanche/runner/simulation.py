@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import ranks
 from ..config import fields as fields_mod
 from ..config import loader as config_mod
 from ..config.loader import Config
@@ -239,6 +240,7 @@ class Simulation:
             resumed = self.restore(out_dir)  # checked before anything is written
         else:  # refused before the lock file is made: a refused directory is left as it was
             prepare_out(out_dir, False, overwrite, RUN_FILES, series=True, remove=False)
+        ranks.barrier()  # every MPI rank has checked out_dir before rank 0 writes to it
         os.makedirs(out_dir, exist_ok=True)
         with run_lock(out_dir):
             if not restart:
@@ -287,7 +289,7 @@ class Simulation:
         state, loop, start, rec = self._records(out_dir, resumed)
         atomic_text(os.path.join(out_dir, CONFIG), self.cfg.to_toml())
         stale = os.path.join(out_dir, STOPPED)
-        if os.path.exists(stale):
+        if os.path.exists(stale) and ranks.is_root():
             os.unlink(stale)
         with cooperative_stop():  # a stop lands after a step (check_stop), not inside one
             try:

@@ -37,6 +37,7 @@ import numpy as np
 from ..config.settings import SchemeSettings, SolverOptions, TimeOptions
 from ..errors import SolveError
 from .assembly import P1System
+from .backend import linear_solver
 from .linalg import LinearSolveError, LinearSolver
 
 
@@ -142,7 +143,7 @@ class BDF2:
         self.bc = np.concatenate([d, d + S.n])
         self._bc_entries = np.isin(S.rows, d)  # CSR data entries in Dirichlet rows
         if self.linear is None:
-            self.linear = LinearSolver.from_options(self.solver)
+            self.linear = linear_solver(self.solver)
         if len(d):
             if self.u_dirichlet is None:
                 raise ValueError(f"BDF2: the domain holds {len(d)} inflow nodes; give u_dirichlet, the values"

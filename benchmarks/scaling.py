@@ -1,0 +1,143 @@
+"""One run on 1 and 2 MPI ranks: time per part and per rank, and what the ranks exchange.
+
+    mpirun -n N python benchmarks/scaling.py step [--nodes 800000] [--backend petsc|scipy]
+    mpirun -n N python benchmarks/scaling.py segment --run DIR [--span 1]
+
+* ``step``: the fluidized periodic 200 x 200 square of benchmarks/step.py (and of the peers'
+  benchmarks, ../shared/peers): one backward-Euler step of dt = 0.1, Newton from the old state to
+  ||R|| < 1e-8 ||R_0||.
+* ``segment``: a stretch of a saved run (say Fig. 3 at dx_min = 0.5 or 0.25): DIR is linked
+  (hard links, nothing is copied or changed) into a scratch directory and restarted there for
+  ``span`` units of t.
+
+Rank 0 prints, for every rank, the wall seconds of the parts: the residual and Jacobian assembly
+(every rank assembles the whole, replicated mesh), copying its rows into PETSc, the
+preconditioner's set-up, the Krylov iterations, gathering the solution, the adaptations (segment),
+and the whole; and the communication: the unknowns of other ranks that a product with J
+receives (ghosts), and the solution's all-gather per solve.
+"""
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import fem_avalanche as fa
+from fem_avalanche import ranks
+from fem_avalanche.solver import petsc as petsc_mod
+from fem_avalanche.solver.assembly import P1System
+
+ASSEMBLY = [0.0]
+_evaluate = P1System.evaluate
+
+
+def _timed_evaluate(self, u, jacobian=True):
+    t = time.perf_counter()
+    try:
+        return _evaluate(self, u, jacobian)
+    finally:
+        ASSEMBLY[0] += time.perf_counter() - t
+
+
+P1System.evaluate = _timed_evaluate  # this benchmark's clock on the assembly; nothing else changes
+
+
+def fluidized_step(nodes: int, backend: str) -> dict:
+    cells = int(round(np.sqrt(nodes)))
+    dom = fa.rectangle(200.0, 200.0, 200.0 / cells)
+    params = fa.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
+    x, y = dom.dof_coords
+    h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
+    A = np.exp(-((x - 100.0) / 20.0) ** 2)
+    opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend=backend)
+    stepper = fa.BDF2(fa.P1System(dom, params), fa.TimeOptions(dt_init=0.1), opts)
+    u0 = np.concatenate([h, A])
+    state = stepper.initial_state(u0)
+    a0, hist = stepper.history(state, 0.1)
+    r0 = np.linalg.norm(stepper.residual(u0, hist, a0, 0.1, jacobian=False)[0])
+    ASSEMBLY[0] = 0.0
+    t = time.perf_counter()
+    u, rep = stepper.solve_step(state, 0.1)
+    seconds = time.perf_counter() - t
+    r = np.linalg.norm(stepper.residual(u, hist, a0, 0.1, jacobian=False)[0])
+    out = dict(nodes=dom.ndof, newton=rep.newton, krylov=rep.krylov, rel_residual=float(r / r0), total=seconds)
+    if hasattr(stepper.linear, "ghosts"):
+        out["ghosts"] = stepper.linear.ghosts
+    return out
+
+
+def segment(run: str, span: float) -> dict:
+    from fem_avalanche.config import loader
+
+    scratch = os.path.join(tempfile.gettempdir(), f"fa-scaling-{os.getpid() if ranks.is_root() else 0}")
+    c = ranks.comm()
+    if c is not None:
+        scratch = c.bcast(scratch)
+    if ranks.is_root():
+        shutil.copytree(run, scratch, copy_function=os.link)
+        for name in ("diagnostics.csv", "adaptations.csv", "fields.pvd", "config.toml", "checkpoint.npz", "front.npz"):
+            if os.path.exists(os.path.join(scratch, name)):  # written again: a copy, not the run's own file
+                os.unlink(os.path.join(scratch, name))
+                shutil.copy2(os.path.join(run, name), os.path.join(scratch, name))
+    ranks.barrier()
+    try:
+        t0 = float(np.load(os.path.join(scratch, "checkpoint.npz"))["times"][-1])
+        cfg = loader.load(os.path.join(scratch, "config.toml"), {"time.t_end": t0 + span, "output.interval": span})
+        ASSEMBLY[0] = 0.0
+        sim = fa.Simulation(cfg)
+        t = time.perf_counter()
+        summary = sim.run(scratch, restart=True)
+        seconds = time.perf_counter() - t
+        adapt = 0.0
+        if ranks.is_root() and os.path.exists(os.path.join(scratch, "adaptations.csv")):
+            import csv
+            with open(os.path.join(scratch, "adaptations.csv")) as f:
+                adapt = sum(float(r["seconds"]) for r in csv.DictReader(f) if float(r["t"]) > t0)
+        out = dict(t0=t0, span=span, steps=summary.steps - int(np.load(os.path.join(run, "checkpoint.npz"))["steps"]),
+                   nodes=sim.domain.mesh.p.shape[1], total=seconds, adaptation=adapt)
+        if hasattr(sim.stepper.linear, "ghosts"):
+            out["ghosts"] = sim.stepper.linear.ghosts
+        return out
+    finally:
+        ranks.barrier()
+        if ranks.is_root():
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=("step", "segment"))
+    ap.add_argument("--nodes", type=int, default=800_000)
+    ap.add_argument("--backend", default="auto", choices=("auto", "petsc", "scipy"))
+    ap.add_argument("--run", help="segment: the run directory to continue (left unchanged)")
+    ap.add_argument("--span", type=float, default=1.0)
+    ap.add_argument("--json", help="append the result (rank 0) to this JSON-lines file")
+    args = ap.parse_args()
+    if args.what == "segment" and not (args.run and os.path.isfile(os.path.join(args.run, "checkpoint.npz"))):
+        sys.exit("error: segment needs --run DIR with a checkpoint.npz")
+    result = fluidized_step(args.nodes, args.backend) if args.what == "step" else segment(args.run, args.span)
+    result.update(ranks=ranks.size(), assembly=ASSEMBLY[0], **{k: v for k, v in petsc_mod.SECONDS.items()})
+    n = result["nodes"]
+    result["allgather_mb_per_solve"] = 2 * n * 8 / 1e6  # every rank receives the whole solution
+    c = ranks.comm()
+    every = c.gather(result) if c is not None else [result]
+    if not ranks.is_root():
+        return
+    keys = ["total", "assembly", "copy", "pc_setup", "ksp_solve", "gather", "layout"] + \
+        (["adaptation"] if args.what == "segment" else [])
+    head = {k: v for k, v in result.items() if k not in keys and k != "ghosts"}
+    print(f"{args.what}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in head.items()))
+    print("rank " + " ".join(f"{k:>10}" for k in keys) + f" {'ghosts':>8}")
+    for r, res in enumerate(every):
+        print(f"{r:>4} " + " ".join(f"{res.get(k, 0.0):>10.3f}" for k in keys) + f" {res.get('ghosts', 0):>8}")
+    if args.json:
+        with open(args.json, "a") as f:
+            f.write(json.dumps(dict(what=args.what, per_rank=every)) + "\n")
+
+
+if __name__ == "__main__":
+    main()

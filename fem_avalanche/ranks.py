@@ -1,0 +1,104 @@
+"""MPI ranks of one run: which rank this is, and the few collective decisions the run loop takes.
+
+A run under ``mpirun -n N`` keeps the whole mesh and state on every rank (a replicated mesh, as
+deal.II's ``parallel::shared::Triangulation``): every rank does the same serial work on the same
+numbers, so it takes the same decisions (time steps, Newton stops, adaptations); only the linear
+solves are distributed (``solver.petsc``). Rank 0 alone writes files and prints; the others write
+nothing. A stop (a signal, a stop file) is agreed on by all ranks after each step, so that all of
+them leave the loop at the same step.
+
+Without MPI (no launcher in the environment) nothing here imports mpi4py, and every function is
+the one-process answer.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+# set by the MPI launchers (Open MPI, MPICH/Hydra, PMIx, Slurm's srun)
+_LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
+
+_comm = None
+_checked = False
+
+
+def under_mpi() -> bool:
+    """Whether this process was started by an MPI launcher (``mpirun``, ``srun``)."""
+    return any(v in os.environ for v in _LAUNCHER_VARS)
+
+
+def comm():
+    """mpi4py's COMM_WORLD when started by an MPI launcher and mpi4py imports, else None."""
+    global _comm, _checked
+    if not _checked:
+        _checked = True
+        if under_mpi():
+            petsc_path()
+            try:
+                from mpi4py import MPI
+            except ImportError:
+                _comm = None
+            else:
+                _comm = MPI.COMM_WORLD
+                _share_cores()
+    return _comm
+
+
+def _share_cores() -> None:
+    """numba's threads per rank: this machine's cores over the ranks on it (mpirun -n 2 on two
+    cores: one each, not two each fighting for them)."""
+    local = int(os.environ.get("OMPI_COMM_WORLD_LOCAL_SIZE", os.environ.get("MPI_LOCALNRANKS", "1")))
+    if local > 1 and "NUMBA_NUM_THREADS" not in os.environ:
+        import numba
+        numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // local)))
+
+
+def size() -> int:
+    c = comm()
+    return 1 if c is None else c.Get_size()
+
+
+def rank() -> int:
+    c = comm()
+    return 0 if c is None else c.Get_rank()
+
+
+def is_root() -> bool:
+    """Whether this rank writes files and prints (rank 0; the only one without MPI)."""
+    return rank() == 0
+
+
+def barrier() -> None:
+    """Wait for every rank (used once a run's input is checked on all of them, before rank 0
+    writes anything, so that no rank checks a directory another is already writing)."""
+    c = comm()
+    if c is not None and c.Get_size() > 1:
+        c.Barrier()
+
+
+def any_rank(flag: bool) -> bool:
+    """True on every rank if it is True on any (a stop that reached one rank stops all)."""
+    c = comm()
+    if c is None or c.Get_size() == 1:
+        return flag
+    from mpi4py import MPI
+    return bool(c.allreduce(bool(flag), op=MPI.LOR))
+
+
+def petsc_path() -> None:
+    """Make Debian's petsc4py importable: its package is found through /usr/lib/petsc, an
+    alternative that only PETSc's -dev package sets; without it, through the real-number build in
+    /usr/lib/petscdir (what ``PETSC_DIR`` would name)."""
+    if "PETSC_DIR" in os.environ or os.path.isdir("/usr/lib/petsc"):
+        return
+    root = "/usr/lib/petscdir"
+    if not os.path.isdir(root):
+        return
+    for version in sorted(os.listdir(root), reverse=True):
+        for build in sorted(os.listdir(os.path.join(root, version))):
+            site = os.path.join(root, version, build, "lib", "python3", "dist-packages")
+            if build.endswith("-real") and os.path.isdir(os.path.join(site, "petsc4py")):
+                os.environ["PETSC_DIR"] = os.path.join(root, version, build)
+                if site not in sys.path:
+                    sys.path.append(site)
+                return

@@ -1,0 +1,28 @@
+"""Which linear algebra a run's Newton steps use: scipy's on one process, or PETSc's on one or many
+MPI ranks (``solver.backend``)."""
+from __future__ import annotations
+
+from .. import ranks
+from ..errors import InputError
+from ..progress import warn
+from .linalg import LinearSolver
+from .petsc import PETScLinearSolver
+
+_warned: list = []  # once per process: an adaptive run builds a solver for every mesh
+
+def linear_solver(s):
+    """The solver that the ``[solver]`` section (settings.SolverOptions) asks for: scipy's
+    ``LinearSolver`` or PETSc's (petsc.py); ``backend = "auto"`` is PETSc's under an MPI launcher."""
+    backend = s.backend
+    if backend == "auto":
+        backend = "petsc" if ranks.under_mpi() else "scipy"
+    if backend == "petsc":
+        return PETScLinearSolver.from_options(s)
+    if s.petsc_options and not _warned:
+        _warned.append(s.petsc_options)
+        warn("solver", f"solver.petsc_options is set, but this run solves with scipy (solver.backend = {s.backend}):"
+                       " it is not used")
+    if ranks.size() > 1:
+        raise InputError(f"solver.backend = scipy solves on one process, and this run has {ranks.size()} MPI"
+                         " ranks: use petsc (or auto)")
+    return LinearSolver.from_options(s)

@@ -1,0 +1,310 @@
+"""The Newton correction's linear solve J du = -R with PETSc, on one or many MPI ranks.
+
+The mesh and J are replicated (ranks.py); the solve is distributed. The nodes are split among
+the ranks by a graph partitioner (PT-Scotch through PETSc's MatPartitioning, on the node graph)
+and renumbered so that each rank owns a contiguous block of PETSc's unknowns: its nodes' h, then
+their A. Each rank copies its rows of the four blocks into an MPIAIJ matrix and PETSc solves
+
+    GMRES (right-preconditioned, stopped on the true residual) with PCFIELDSPLIT, multiplicative:
+    z_h = BoomerAMG(J_hh) r_h,   z_A = BoomerAMG(J_AA) (r_A - J_Ah z_h)
+
+the serial path's block Gauss-Seidel (linalg.py) with hypre's AMG on both blocks. Every
+``solver.petsc_options`` entry is a PETSc option under the prefix ``fa_`` (``ksp_type``,
+``fieldsplit_h_pc_hypre_boomeramg_strong_threshold``, ...), checked before a run starts
+(``check_options``). The solution is gathered on every rank, so all of them go on with the same
+state.
+"""
+from __future__ import annotations
+
+import ctypes
+import time
+
+import numpy as np
+
+from .. import ranks
+from ..errors import InputError
+from .assembly import Blocks
+from .linalg import LinearReport, LinearSolveError
+
+PREFIX = "fa_"
+_CHECKED: set = set()  # option strings already checked in this process
+# wall seconds of this rank's parts of the solves, summed over every solver of the process (an
+# adaptive run makes one per mesh): partition and layout, copying J into PETSc, the
+# preconditioner's set-up, the Krylov iterations, gathering the solution (benchmarks/scaling.py)
+SECONDS = dict(layout=0.0, copy=0.0, pc_setup=0.0, ksp_solve=0.0, gather=0.0)
+DEFAULT_OPTIONS = {
+    "ksp_type": "gmres", "ksp_gmres_restart": "30", "ksp_pc_side": "right", "ksp_norm_type": "unpreconditioned",
+    "pc_type": "fieldsplit", "pc_fieldsplit_type": "multiplicative",
+    "fieldsplit_h_ksp_type": "preonly", "fieldsplit_h_pc_type": "hypre", "fieldsplit_h_pc_hypre_type": "boomeramg",
+    "fieldsplit_A_ksp_type": "preonly", "fieldsplit_A_pc_type": "hypre", "fieldsplit_A_pc_hypre_type": "boomeramg",
+}
+
+
+def parse_options(text: str) -> dict:
+    """``-key value -flag ...`` (PETSc's command-line form) as {key: value}; a flag's value is ""."""
+    options, key = {}, None
+    for token in text.split():
+        if token.startswith("-") and not _number(token):
+            key = token.lstrip("-")
+            if not key:
+                raise InputError(f"solver.petsc_options: {token!r} is not an option name")
+            options[key] = ""
+        elif key is None or options[key]:
+            raise InputError(f"solver.petsc_options: the value {token!r} follows no option (write -name value)")
+        else:
+            options[key] = token
+    return options
+
+
+def _number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def petsc():
+    """petsc4py's PETSc module, initialised (an InputError naming solver.backend if it is missing)."""
+    ranks.petsc_path()
+    try:
+        import petsc4py
+        petsc4py.init()
+        from petsc4py import PETSc
+    except Exception as exc:  # missing, or built for another numpy (ValueError: dtype size changed)
+        raise InputError(f"solver.backend = petsc: petsc4py does not import in this Python ({type(exc).__name__}:"
+                         f" {exc}); docs/parallel.md says how to install it") from None
+    return PETSc
+
+
+class Layout:
+    """Which rank owns which node, and every node's PETSc unknowns (h and A)."""
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, comm):
+        n = len(indptr) - 1
+        size, rank = comm.getSize(), comm.getRank()
+        self.part = _partition(indptr, indices, comm) if size > 1 else np.zeros(n, np.int64)
+        counts = np.bincount(self.part, minlength=size)
+        if size > 1 and counts.min() == 0:
+            raise LinearSolveError(f"the mesh's {n} nodes do not give each of {size} ranks a share")
+        offsets = np.concatenate([[0], np.cumsum(2 * counts)])
+        order = np.argsort(self.part, kind="stable")
+        within = np.arange(n) - np.repeat(np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        self.h = np.empty(n, np.int64)
+        self.h[order] = offsets[self.part[order]] + within
+        self.A = self.h + counts[self.part]
+        self.own = np.flatnonzero(self.part == rank)  # ascending: PETSc's local order
+        self.counts, self.offsets, self.n = counts, offsets, n
+        self.start = int(offsets[rank])
+
+    def rows(self, indptr: np.ndarray, indices: np.ndarray):
+        """This rank's rows of [[hh, hA], [Ah, AA]] (one pattern) as a local CSR with PETSc's
+        column numbers: (row pointer, columns, and for each block the entries it fills and the
+        block data they come from)."""
+        own = self.own
+        mine = np.zeros(self.n, bool)
+        mine[own] = True
+        slots = np.flatnonzero(np.repeat(mine, np.diff(indptr)))  # the CSR entries of this rank's rows
+        local = np.repeat(np.arange(len(own)), np.diff(indptr)[own])
+        cols = indices[slots]
+        k = len(own)
+        row = np.concatenate([local, local, local + k, local + k])
+        col = np.concatenate([self.h[cols], self.A[cols], self.h[cols], self.A[cols]])
+        order = np.lexsort((col, row))
+        where = np.empty(len(order), np.int64)
+        where[order] = np.arange(len(order))
+        m = len(slots)
+        fills = [(where[b * m:(b + 1) * m], slots) for b in range(4)]
+        pointer = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=2 * k))])
+        return pointer, col[order], fills
+
+
+def _partition(indptr, indices, comm) -> np.ndarray:
+    """The owner of every node: PT-Scotch on the node graph, given to it in contiguous blocks."""
+    PETSc = petsc()
+    n, size, rank = len(indptr) - 1, comm.getSize(), comm.getRank()
+    lo, hi = rank * n // size, (rank + 1) * n // size
+    ptr = (indptr[lo:hi + 1] - indptr[lo]).astype(PETSc.IntType)
+    cols = indices[indptr[lo]:indptr[hi]].astype(PETSc.IntType)
+    graph = PETSc.Mat().createAIJ(size=((hi - lo, n), (hi - lo, n)), csr=(ptr, cols, np.ones(len(cols))),
+                                  comm=comm).convert("mpiadj")
+    partitioner = PETSc.MatPartitioning().create(comm=comm)
+    partitioner.setType("ptscotch")
+    partitioner.setAdjacency(graph)
+    owners = PETSc.IS().create(comm=comm)
+    partitioner.apply(owners)
+    mine = np.asarray(owners.getIndices(), np.int64)
+    partitioner.destroy(), graph.destroy(), owners.destroy()
+    return np.concatenate(comm.tompi4py().allgather(mine))
+
+
+class PETScLinearSolver:
+    """``LinearSolver``'s interface (``new_step``, ``solve``, ``reset``) on PETSc: GMRES + fieldsplit
+    BoomerAMG by default, any KSP/PC through ``options``. The preconditioner is built at a step's
+    first solve and kept for its other Newton iterations (or rebuilt once a solve needs more than
+    twice the iterations of the first)."""
+
+    method = "petsc"
+
+    def __init__(self, rtol: float = 1e-9, maxiter: int = 400, options: dict | None = None):
+        self.PETSc = petsc()
+        self.comm = self.PETSc.COMM_WORLD
+        self.rtol, self.maxiter = rtol, maxiter
+        self.options = {**DEFAULT_OPTIONS, **{k: str(v) for k, v in (options or {}).items()}}
+        self._key = None
+        self.A_preconditioner = None
+        self.seconds = SECONDS
+        self.reset()
+
+    @classmethod
+    def from_options(cls, s) -> PETScLinearSolver:
+        """From the ``[solver]`` section, its ``petsc_options`` checked (once per process)."""
+        options = parse_options(s.petsc_options)
+        if s.petsc_options not in _CHECKED:
+            check_options(options)
+            _CHECKED.add(s.petsc_options)
+        return cls(s.krylov_rtol, s.krylov_maxiter, options)
+
+    def reset(self):
+        self._fresh, self._base_its = True, None
+
+    def new_step(self, dt: float):
+        self._fresh = True
+
+    def _setup(self, J: Blocks):
+        PETSc, K = self.PETSc, J.hh
+        key = (J.n, K.nnz, hash(K.indices.tobytes()))
+        if key == self._key:
+            return
+        start = time.perf_counter()
+        self.layout = L = Layout(K.indptr, K.indices, self.comm)
+        self.pointer, self.cols, self.fills = L.rows(K.indptr, K.indices)
+        self.pointer = self.pointer.astype(PETSc.IntType)
+        self.cols = self.cols.astype(PETSc.IntType)
+        self.data = np.zeros(len(self.cols))
+        N, k = 2 * J.n, 2 * len(L.own)
+        self.mat = PETSc.Mat().createAIJ(size=((k, N), (k, N)), csr=(self.pointer, self.cols, self.data),
+                                         comm=self.comm)
+        self.b, self.x = self.mat.createVecs()
+        self.r = self.b.duplicate()
+        self.ksp = _ksp(PETSc, self.comm, self.mat, self.options, L)
+        self._key, self._fresh = key, True
+        self._counts = (2 * L.counts).astype(int)
+        self._gathered = np.empty(N)
+        self.seconds["layout"] += time.perf_counter() - start
+
+    @property
+    def ghosts(self) -> int:
+        """Unknowns of other ranks that this rank's rows couple to: what a product with J receives."""
+        lo, hi = self.mat.getOwnershipRange()
+        return int(np.count_nonzero((np.unique(self.cols) < lo) | (np.unique(self.cols) >= hi)))
+
+    def solve(self, J: Blocks, b: np.ndarray, rtol: float | None = None) -> tuple[np.ndarray, LinearReport]:
+        """x with J x = b to the true relative residual ``rtol`` (default: the solver's)."""
+        self._setup(J)
+        L, n, clock = self.layout, J.n, time.perf_counter()
+        blocks = (J.hh.data, J.hA.data, J.Ah.data, J.AA.data)
+        for (dest, src), values in zip(self.fills, blocks):
+            self.data[dest] = values[src]
+        self.mat.zeroEntries()
+        self.mat.setValuesCSR(self.pointer, self.cols, self.data)
+        self.mat.assemble()
+        self.b.setArray(np.concatenate([b[:n][L.own], b[n:][L.own]]))
+        bnorm = self.b.norm()
+        if bnorm == 0.0:
+            return np.zeros_like(b), LinearReport("petsc", 0, 0.0)
+        tol = self.rtol if rtol is None else max(rtol, self.rtol)
+        self.ksp.setTolerances(rtol=tol, atol=0.0, max_it=self.maxiter)
+        self.ksp.getPC().setReusePreconditioner(not self._fresh)
+        self._fresh = False
+        clock = self._lap("copy", clock)
+        try:
+            self.ksp.setUp()
+            if self.ksp.getPC().getType() == "fieldsplit":  # else the blocks' AMG is set up at first use
+                for sub in self.ksp.getPC().getFieldSplitSubKSP():
+                    sub.setUp()
+            clock = self._lap("pc_setup", clock)
+            self.ksp.solve(self.b, self.x)
+        except self.PETSc.Error as exc:
+            self.reset()
+            raise LinearSolveError(f"PETSc's solve failed (error {exc.ierr})") from None
+        its = self.ksp.getIterationNumber()
+        clock = self._lap("ksp_solve", clock)
+        self.mat.mult(self.x, self.r)
+        self.r.aypx(-1.0, self.b)  # r = b - J x: the true residual, whatever the KSP stopped on
+        res = self.r.norm() / bnorm
+        if not np.isfinite(res) or res > 10.0 * tol:
+            self.reset()
+            raise LinearSolveError(f"PETSc's {self.ksp.getType()} did not converge: true relative residual"
+                                   f" {res:.2e} after {its} iterations (rtol {tol:.1e}, reason"
+                                   f" {self.ksp.getConvergedReason()})")
+        if self._base_its is None:
+            self._base_its = its
+        elif its > 2 * self._base_its + 2:
+            self.reset()
+        self.comm.tompi4py().Allgatherv(self.x.getArray(readonly=True), [self._gathered, self._counts])
+        x = np.concatenate([self._gathered[L.h], self._gathered[L.A]])
+        self._lap("gather", clock)
+        return x, LinearReport("petsc", its, float(res))
+
+    def _lap(self, part: str, since: float) -> float:
+        now = time.perf_counter()
+        self.seconds[part] += now - since
+        return now
+
+
+def _ksp(PETSc, comm, mat, options: dict, layout: Layout):
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOptionsPrefix(PREFIX)
+    ksp.setOperators(mat)
+    opts = PETSc.Options()
+    for k, v in options.items():
+        opts[PREFIX + k] = v
+    if options.get("pc_type") == "fieldsplit":
+        k = len(layout.own)
+        fields = [PETSc.IS().createStride(k, layout.start + f * k, 1, comm=comm) for f in (0, 1)]
+        ksp.getPC().setType("fieldsplit")
+        ksp.getPC().setFieldSplitIS(("h", fields[0]), ("A", fields[1]))
+    ksp.setFromOptions()
+    return ksp
+
+
+def check_options(options: dict) -> None:
+    """Refuse (InputError naming ``solver.petsc_options.KEY``) an option PETSc does not take: one
+    whose value it rejects, or one that a solve of a small system of this kind never reads."""
+    PETSc = petsc()
+    import scipy.sparse as sp
+    n = 8  # a 1D Laplacian per block, coupled: the smallest system with the run's structure
+    K = sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
+    C = sp.csr_matrix((0.1 * np.ones(K.nnz), K.indices, K.indptr), shape=K.shape)
+    J = Blocks(K, C, C.copy(), K.copy())
+    for key in list(options) + [None]:  # each alone (to name it), then all together
+        trial = {key: options[key]} if key is not None else dict(options)
+        name = f"solver.petsc_options.{key}" if key is not None else "solver.petsc_options"
+        try:
+            PETScLinearSolver(1e-8, 200, trial).solve(J, np.ones(2 * n))
+            if key is not None and _unused(PETSc, PREFIX + key):
+                raise InputError(f"{name}: not an option PETSc reads for this solver (the prefix {PREFIX} is"
+                                 " added; PETSc's -help lists the KSP's and PC's options)")
+        except (PETSc.Error, LinearSolveError) as exc:
+            raise InputError(f"{name} = {trial.get(key, '')!r}: PETSc refuses it"
+                             f" ({getattr(exc, 'ierr', exc)})") from None
+        finally:
+            opts = PETSc.Options()
+            for k in {**DEFAULT_OPTIONS, **trial}:
+                if opts.hasName(PREFIX + k):
+                    opts.delValue(PREFIX + k)
+
+
+def _unused(PETSc, name: str) -> bool:
+    """Whether PETSc never read option ``name`` (PetscOptionsUsed, which petsc4py does not wrap;
+    False where the library is not found)."""
+    major, minor, _ = PETSc.Sys.getVersion()
+    try:
+        lib = ctypes.CDLL(f"libpetsc_real.so.{major}.{minor}")
+    except OSError:
+        return False
+    used = ctypes.c_int(0)
+    if lib.PetscOptionsUsed(None, name.encode(), ctypes.byref(used)) != 0:
+        return False
+    return not used.value

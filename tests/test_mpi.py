@@ -1,0 +1,198 @@
+"""One run on several MPI ranks (the petsc backend) gives the serial run's numbers.
+
+The runs go through ``mpirun`` with the Python of an MPI environment (docs/parallel.md:
+``.venv-mpi`` at the repository's root, or ``FEM_AVALANCHE_MPI_PYTHON``); without one these tests
+are skipped. The solver's tolerances are tightened so that the answer does not depend on which
+preconditioner (pyamg or hypre, on one rank or two) took the Krylov iterations: what is left to
+compare is the discretization, which must be the same on any number of ranks.
+"""
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fem_avalanche.errors import InputError
+from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.simulation import Simulation
+from fem_avalanche.solver.petsc import parse_options
+
+from conftest import small_config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MPI_PYTHON = os.environ.get("FEM_AVALANCHE_MPI_PYTHON", os.path.join(ROOT, ".venv-mpi", "bin", "python"))
+MPIRUN = shutil.which("mpirun")
+needs_mpi = pytest.mark.skipif(not (MPIRUN and os.path.exists(MPI_PYTHON)),
+                               reason="no MPI environment (.venv-mpi, docs/parallel.md)")
+
+TIGHT = dict(krylov_rtol=1e-13, krylov_forcing=1e-13, newton_tol=1e-5)
+CASES = {
+    "periodic": dict(mesh=dict(Lx=40.0, Ly=12.0, dx=0.5), initial=dict(x_center=12.0, width=8.0, noise=0.05),
+                     time=dict(t_end=1.5), output=dict(interval=0.75)),
+    "chute": dict(mesh=dict(kind="file", file=os.path.join(ROOT, "meshes", "chute_small.msh")),
+                  initial=dict(x_center=25.0, width=10.0), time=dict(t_end=1.5), output=dict(interval=0.75)),
+    "adaptive": dict(mesh=dict(Lx=60.0, Ly=12.0), initial=dict(x_center=15.0, width=10.0, noise=0.01, seed=2),
+                     time=dict(t_end=2.0, rtol=1e-2, atol=1e-2), output=dict(interval=1.0),
+                     adapt=dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3)),
+}
+
+
+def mpirun(n, *args, timeout=600, wait=True):
+    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout."""
+    cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
+           MPI_PYTHON, "-m", "fem_avalanche.cli", *args]
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
+    if not wait:
+        return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def config(case, **extra):
+    sections = {k: dict(v) for k, v in CASES[case].items()}
+    sections["solver"] = dict(TIGHT)
+    for k, v in extra.items():
+        sections.setdefault(k, {}).update(v)
+    return small_config(**sections)
+
+
+def same_run(a, b, rtol=1e-10):
+    """The checkpointed states, the step times and every diagnostic of runs a and b agree."""
+    ca, cb = np.load(os.path.join(a, "checkpoint.npz")), np.load(os.path.join(b, "checkpoint.npz"))
+    assert int(ca["steps"]) == int(cb["steps"])
+    np.testing.assert_allclose(cb["times"], ca["times"], rtol=rtol, atol=0)
+    for ua, ub in zip(ca["states"], cb["states"]):
+        assert ua.shape == ub.shape
+        assert np.abs(ub - ua).max() <= rtol * np.abs(ua).max()
+    da, db = read_diagnostics(os.path.join(a, "diagnostics.csv")), read_diagnostics(os.path.join(b, "diagnostics.csv"))
+    for k in da:
+        if k in ("wall_seconds", "newton_iterations", "krylov_iterations", "residual"):
+            continue  # the clock and the solvers' own work differ; what they computed may not
+        scale = max(np.abs(da[k]).max(), 1e-300)
+        assert np.abs(np.asarray(db[k]) - da[k]).max() <= max(rtol * scale, 1e-13), k
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """The periodic case run serially (scipy), and on 1 and 2 ranks (petsc)."""
+    root = tmp_path_factory.mktemp("mpi")
+    cfg = config("periodic")
+    path = root / "run.toml"
+    path.write_text(cfg.to_toml())
+    Simulation(cfg).run(str(root / "scipy"))
+    out = {"scipy": str(root / "scipy"), "root": root, "config": str(path)}
+    for n in (1, 2):
+        done = mpirun(n, "run", str(path), "--out", str(root / f"petsc{n}"))
+        assert done.returncode == 0, done.stderr
+        out[n] = str(root / f"petsc{n}")
+    return out
+
+
+@needs_mpi
+def test_one_and_two_ranks_repeat_the_serial_run(runs):
+    same_run(runs["scipy"], runs[1])
+    same_run(runs["scipy"], runs[2])
+    d = read_diagnostics(os.path.join(runs[2], "diagnostics.csv"))
+    assert np.abs(d["mass_drift"]).max() < 1e-13  # periodic: the mass is exact on two ranks too
+
+
+@needs_mpi
+@pytest.mark.parametrize("first,then", [(2, 1), (1, 2)])
+def test_a_restart_on_another_rank_count_repeats_the_run(runs, first, then):
+    out = str(runs["root"] / f"restart{first}{then}")
+    done = mpirun(first, "run", runs["config"], "--out", out, "--set", "time.t_end=0.75")
+    assert done.returncode == 0, done.stderr
+    done = mpirun(then, "run", runs["config"], "--out", out, "--restart")
+    assert done.returncode == 0, done.stderr
+    same_run(runs["scipy"], out)
+
+
+@needs_mpi
+@pytest.mark.parametrize("case", ["chute", "adaptive"])
+def test_two_ranks_repeat_the_serial_run_on_a_chute_and_an_adaptive_mesh(tmp_path, case):
+    cfg = config(case)
+    path = tmp_path / "run.toml"
+    path.write_text(cfg.to_toml())
+    Simulation(cfg).run(str(tmp_path / "scipy"))
+    done = mpirun(2, "run", str(path), "--out", str(tmp_path / "petsc2"))
+    assert done.returncode == 0, done.stderr
+    same_run(str(tmp_path / "scipy"), str(tmp_path / "petsc2"))
+    if case == "chute":
+        d = read_diagnostics(os.path.join(tmp_path / "petsc2", "diagnostics.csv"))
+        assert np.abs(d["mass_balance"]).max() < 1e-8
+
+
+@needs_mpi
+@pytest.mark.parametrize("setting,key", [('solver.petsc_options="-ksp_type nonsense"', "solver.petsc_options.ksp_type"),
+                                         ('solver.petsc_options="-ksp_typo gmres"', "solver.petsc_options.ksp_typo"),
+                                         ("solver.backend=scipy", "solver.backend = scipy")])
+def test_a_bad_petsc_option_is_refused_before_the_run(runs, setting, key):
+    out = runs["root"] / f"bad{len(setting)}"
+    done = mpirun(2, "run", runs["config"], "--out", str(out), "--set", setting)
+    assert done.returncode == 2
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and key in errors[0], done.stderr  # rank 0's line only
+    assert not out.exists()
+
+
+@needs_mpi
+def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
+    out = str(runs["root"] / "term")
+    job = mpirun(2, "run", runs["config"], "--out", out, "--set", "time.t_end=1000", "--set", "output.interval=500",
+                 wait=False)
+    diag = os.path.join(out, "diagnostics.csv")
+    deadline = time.time() + 300
+    while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > 20):
+        time.sleep(0.5)
+    job.send_signal(signal.SIGTERM)
+    _, err = job.communicate(timeout=120)
+    assert job.returncode == 1, err
+    assert "interrupted" in err and "continue with --restart" in err
+    ck = np.load(os.path.join(out, "checkpoint.npz"))
+    steps = int(ck["steps"])
+    assert steps > 20 and len(open(diag).readlines()) == steps + 1  # every accepted step, once
+
+
+@needs_mpi
+def test_a_rank_that_dies_leaves_the_last_checkpoint_to_continue_from(runs):
+    out = str(runs["root"] / "killed")
+    job = mpirun(2, "run", runs["config"], "--out", out, "--set", "output.interval=0.25", wait=False)
+    ck = os.path.join(out, "checkpoint.npz")
+    deadline = time.time() + 300
+    while time.time() < deadline and not (os.path.exists(ck) and float(np.load(ck)["times"][-1]) > 0):
+        time.sleep(0.2)
+    ranks = subprocess.run(["pgrep", "-P", str(job.pid)], capture_output=True, text=True).stdout.split()
+    os.kill(int(ranks[-1]), signal.SIGKILL)
+    job.communicate(timeout=120)
+    assert job.returncode != 0  # mpirun ends the job; the exit status is the dead rank's
+    t = float(np.load(ck)["times"][-1])
+    assert 0 < t < 1.5
+    done = mpirun(1, "run", runs["config"], "--out", out, "--restart")
+    assert done.returncode == 0, done.stderr
+    assert float(np.load(ck)["times"][-1]) == 1.5
+
+
+def test_petsc_options_are_read_as_on_petscs_command_line():
+    assert parse_options("-ksp_type bcgs -ksp_monitor -pc_hypre_boomeramg_strong_threshold 0.5 -x -1e-3") == \
+        {"ksp_type": "bcgs", "ksp_monitor": "", "pc_hypre_boomeramg_strong_threshold": "0.5", "x": "-1e-3"}
+    assert parse_options("") == {}
+    for bad in ("0.5", "-ksp_type a b", "- x"):
+        with pytest.raises(InputError, match="solver.petsc_options"):
+            parse_options(bad)
+
+
+def test_the_petsc_backend_without_petsc4py_is_refused_naming_the_key(tmp_path):
+    try:
+        import petsc4py  # noqa: F401
+        pytest.skip("petsc4py imports here")
+    except Exception:
+        pass
+    path = tmp_path / "run.toml"
+    path.write_text(config("periodic", solver=dict(backend="petsc")).to_toml())
+    done = subprocess.run([sys.executable, "-m", "fem_avalanche.cli", "run", str(path), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and done.stderr.startswith("error: solver.backend = petsc")
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
