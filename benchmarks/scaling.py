@@ -28,6 +28,7 @@ import numpy as np
 
 import fem_avalanche as fa
 from fem_avalanche import ranks
+from fem_avalanche.solver import backend as backends
 from fem_avalanche.solver import petsc as petsc_mod
 from fem_avalanche.solver.assembly import P1System
 
@@ -54,7 +55,8 @@ def fluidized_step(nodes: int, backend: str) -> dict:
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     A = np.exp(-((x - 100.0) / 20.0) ** 2)
     opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend=backend)
-    stepper = fa.BDF2(fa.P1System(dom, params), fa.TimeOptions(dt_init=0.1), opts)
+    system = fa.P1System(dom, params, partition=backends.partition(opts, dom))  # each rank its own elements
+    stepper = fa.BDF2(system, fa.TimeOptions(dt_init=0.1), opts)
     u0 = np.concatenate([h, A])
     state = stepper.initial_state(u0)
     a0, hist = stepper.history(state, 0.1)

@@ -26,6 +26,7 @@ from ..meshing import domain as mesh_mod
 from ..meshing.adapt import Adapter, AdaptError, base_domain
 from ..meshing.domain import Domain
 from ..progress import report, warn
+from ..solver import backend
 from ..solver.assembly import P1System
 from ..solver.timestep import BDF2, State, TimeStepError
 from .adaptive import AdaptiveMesh, Discretization
@@ -115,7 +116,7 @@ class Simulation:
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
         self.point_fields = {k: v[domain.dof] for k, v in self.fields.items()}  # written with h and A
         self.system = S = P1System(domain, self.params, fields=self.fields, reaction=cfg.scheme.reaction,
-                                   mobility=cfg.scheme.mobility)
+                                   mobility=cfg.scheme.mobility, partition=backend.partition(cfg.solver, domain))
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values, scheme=cfg.scheme)
         self.disc = Discretization(domain, S, self.stepper)
         return self.disc

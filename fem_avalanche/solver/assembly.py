@@ -54,6 +54,7 @@ class Blocks:
     hA: sp.csr_matrix
     Ah: sp.csr_matrix
     AA: sp.csr_matrix
+    owner: np.ndarray | None = None  # a distributed assembly's: each node's rank, whose rows are right
 
     @property
     def n(self) -> int:
@@ -105,11 +106,12 @@ class P1System:
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
                  frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str | None = None,
-                 mobility: str | None = None):
+                 mobility: str | None = None, partition=None):
         """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
         ``reaction``: "nodal" (the vertex rule) or "gauss" (``GAUSS_ORDER``) for int f v;
         ``mobility``: "centroid" or "gauss" for int h^3 A+ (...) in the flux of h (1/phi: the centroid's);
-        None: the default scheme's (``SchemeSettings``)
+        None: the default scheme's (``SchemeSettings``); ``partition`` (petsc.Partition): assemble
+        only this MPI rank's elements, F completed by the other ranks' rows, J right on its own rows.
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
@@ -127,6 +129,9 @@ class P1System:
         mesh = domain.mesh
         p, t = mesh.p, mesh.t
         self.n = n = domain.ndof
+        self.partition, whole = partition, t
+        if partition is not None:
+            t = t[:, partition.elements]
         self.t = td = domain.dof[t]  # (3, ne) dof connectivity
 
         # Everything element-wise is stored vertex-major, (..., ne), so that each kernel below
@@ -162,6 +167,10 @@ class P1System:
         self.pos[order] = np.cumsum(new) - 1
         # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
         self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
+        if partition is not None:  # rows no owned element reaches keep their diagonal (BDF2 adds M there)
+            ukeys = np.union1d(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
+            self.pos = np.searchsorted(ukeys, keys)
+            self._starts = np.searchsorted(self.pos[order], np.arange(len(ukeys) + 1)).astype(np.int64)
         self._entries = slot_entries(order, self.S_area)
         # the Gauss rules' element blocks are gathered per slot too (kept only where they are used)
         self._order = order.astype(np.int64) if "gauss" in (reaction, mobility) else None
@@ -174,7 +183,7 @@ class P1System:
         self._ventries = np.argsort(self.vpos, kind="stable")  # for gathered_sums: bincount's order
         self._vstarts = np.searchsorted(self.vpos[self._ventries], np.arange(n + 1)).astype(np.int64)
 
-        self.mass = lumped_mass(domain, self.area)
+        self.mass = lumped_mass(domain, self.area if partition is None else None)  # all of it: total mass
         self.laplace = self._scatter(self.S_area)
         self._L = self._csr(self.laplace)
         # Vertex rule of int h_x v: (D_x h)_a = sum_K |K|/3 (h_x)_K. Since f is affine in h_x,
@@ -190,13 +199,17 @@ class P1System:
             d = p[:, e[1]] - p[:, e[0]]
             length = np.hypot(*d)
             normal = np.stack([d[1], -d[0]]) / length
-            inward = p[:, t[:, mesh.f2t[0, f]]].mean(1) - p[:, e[0]]
+            inward = p[:, whole[:, mesh.f2t[0, f]]].mean(1) - p[:, e[0]]
             normal *= np.sign((normal * inward).sum(0)) * -1.0
             ed = domain.dof[e]
             fr = np.repeat(ed.T, 2, axis=1).ravel()
             fc = np.tile(ed.T, (1, 2)).ravel()
             self.out = dict(e=ed, w=0.5 * length * normal[0] * params.alpha,
                             pos=np.searchsorted(ukeys, fr.astype(np.int64) * n + fc))
+            if partition is not None:  # assembled on the facets with an owned end (the flux: on all)
+                mine = (partition.part[ed] == partition.comm.getRank()).any(0)
+                self.out.update(flux_e=ed, flux_w=self.out["w"], e=ed[:, mine], w=self.out["w"][mine],
+                                pos=self.out["pos"].reshape(-1, 4)[mine].ravel())
 
         self.dirichlet = dn = domain.boundary_dofs("inflow").astype(np.int64)
         self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
@@ -253,6 +266,8 @@ class P1System:
             Fh += eps * (self._L @ h) - V * (self.Dx @ h)
             FA += eps * (self._L @ A) - V * (self.Dx @ A)
         F = np.concatenate([Fh, FA])
+        if self.partition is not None:
+            F = self.partition.complete(F)
         if not jacobian:
             return F, None
 
@@ -281,7 +296,8 @@ class P1System:
         if V:  # Dx and K share the node-graph pattern
             d_hh += eps * self.laplace - V * self.Dx.data
             d_AA += eps * self.laplace - V * self.Dx.data
-        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)))
+        owner = None if self.partition is None else self.partition.part
+        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)), owner=owner)
 
     def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
         """Mass rates (inflow, outflow) at the state u, both >= 0 for material passing downhill.
@@ -295,8 +311,8 @@ class P1System:
             inflow = float(self.evaluate(u, jacobian=False)[0][self.dirichlet].sum())
         outflow = 0.0
         if self.out is not None:
-            o, (h, A) = self.out, self.split(u)
-            outflow = float(np.sum(2.0 * o["w"] * mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))[0]))
+            (h, A), e, w = self.split(u), self.out.get("flux_e", self.out["e"]), self.out.get("flux_w", self.out["w"])
+            outflow = float(np.sum(2.0 * w * mobility(h[e].mean(0), A[e].mean(0))[0]))
         return inflow, outflow
 
     def total_mass(self, u: np.ndarray) -> float:
@@ -328,6 +344,16 @@ class P1System:
         the same total mass."""
         local = (self.area / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
         return self._csr(self._scatter(local))
+
+    @cached_property
+    def consistent_mass_all(self) -> sp.csr_matrix:
+        """``consistent_mass`` of the whole mesh: itself, unless only a rank's elements are assembled."""
+        if self.partition is None:
+            return self.consistent_mass
+        t = self.domain.dof[self.domain.mesh.t]
+        local = (areas(self.domain.mesh.p, self.domain.mesh.t) / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
+        rows, cols = np.broadcast_to(t[:, None, :], local.shape), np.broadcast_to(t[None, :, :], local.shape)
+        return sp.csr_matrix((local.ravel(), (rows.ravel(), cols.ravel())), shape=(self.n, self.n))
 
 
 

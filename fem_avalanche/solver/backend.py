@@ -6,17 +6,29 @@ from .. import ranks
 from ..errors import InputError
 from ..progress import warn
 from .linalg import LinearSolver
-from .petsc import PETScLinearSolver
+from .petsc import Partition, PETScLinearSolver
 
 _warned: list = []  # once per process: an adaptive run builds a solver for every mesh
+
+def resolved(s) -> str:
+    """``solver.backend`` with ``auto`` decided: petsc under an MPI launcher, else scipy."""
+    if s.backend != "auto":
+        return s.backend
+    return "petsc" if ranks.under_mpi() else "scipy"
+
+
+def partition(s, domain):
+    """The nodes and elements this rank assembles (petsc.Partition) when the run is on several
+    MPI ranks with the petsc backend; None (every rank, or the one process, assembles all)."""
+    if resolved(s) != "petsc" or ranks.size() == 1:
+        return None
+    return Partition(domain.dof[domain.mesh.t], domain.ndof)
+
 
 def linear_solver(s):
     """The solver that the ``[solver]`` section (settings.SolverOptions) asks for: scipy's
     ``LinearSolver`` or PETSc's (petsc.py); ``backend = "auto"`` is PETSc's under an MPI launcher."""
-    backend = s.backend
-    if backend == "auto":
-        backend = "petsc" if ranks.under_mpi() else "scipy"
-    if backend == "petsc":
+    if resolved(s) == "petsc":
         return PETScLinearSolver.from_options(s)
     if s.petsc_options and not _warned:
         _warned.append(s.petsc_options)

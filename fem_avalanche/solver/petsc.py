@@ -78,24 +78,19 @@ def petsc():
 
 
 class Layout:
-    """Which rank owns which node, and every node's PETSc unknowns (h and A)."""
+    """Which rank owns which node, and every node's PETSc unknowns (h and A). ``part``: the owner
+    of every node, if already chosen (a distributed assembly's), else PT-Scotch's on the graph."""
 
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, comm):
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, comm, part: np.ndarray | None = None):
         n = len(indptr) - 1
         size, rank = comm.getSize(), comm.getRank()
-        self.part = _partition(indptr, indices, comm) if size > 1 else np.zeros(n, np.int64)
-        counts = np.bincount(self.part, minlength=size)
-        if size > 1 and counts.min() == 0:
-            raise LinearSolveError(f"the mesh's {n} nodes do not give each of {size} ranks a share")
-        offsets = np.concatenate([[0], np.cumsum(2 * counts)])
-        order = np.argsort(self.part, kind="stable")
-        within = np.arange(n) - np.repeat(np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-        self.h = np.empty(n, np.int64)
-        self.h[order] = offsets[self.part[order]] + within
-        self.A = self.h + counts[self.part]
+        if part is None:
+            part = _partition(indptr, indices, comm) if size > 1 else np.zeros(n, np.int64)
+        self.part = part
+        self.h, self.A, counts = _numbering(part, size)
         self.own = np.flatnonzero(self.part == rank)  # ascending: PETSc's local order
-        self.counts, self.offsets, self.n = counts, offsets, n
-        self.start = int(offsets[rank])
+        self.counts, self.n = counts, n
+        self.start = int(2 * counts[:rank].sum())
 
     def rows(self, indptr: np.ndarray, indices: np.ndarray):
         """This rank's rows of [[hh, hA], [Ah, AA]] (one pattern) as a local CSR with PETSc's
@@ -117,6 +112,47 @@ class Layout:
         fills = [(where[b * m:(b + 1) * m], slots) for b in range(4)]
         pointer = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=2 * k))])
         return pointer, col[order], fills
+
+
+class Partition:
+    """The nodes each rank owns, for an assembly that each rank does on its own elements only (those
+    with an owned vertex, so that its owned rows are complete): ``complete(F)`` gathers the owned
+    rows of every rank into the whole F, on every rank."""
+
+    def __init__(self, t: np.ndarray, n: int):
+        """t: (3, ne) dof connectivity of the whole mesh; the owners: PT-Scotch's, on its node graph."""
+        import scipy.sparse as sp
+        PETSc = petsc()
+        self.comm = PETSc.COMM_WORLD
+        rows, cols = np.repeat(t, 3, axis=0).ravel(), np.tile(t, (3, 1)).ravel()
+        graph = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+        self.part = _partition(graph.indptr, graph.indices, self.comm)
+        rank, size = self.comm.getRank(), self.comm.getSize()
+        self.own = np.flatnonzero(self.part == rank)
+        self.elements = np.flatnonzero((self.part[t] == rank).any(0))  # every element of an owned node
+        self._h, self._A, counts = _numbering(self.part, size)  # where the gathered F holds each row
+        self._counts, self._buffer = 2 * counts, np.empty(2 * n)
+
+    def complete(self, F: np.ndarray) -> np.ndarray:
+        """F (length 2n, right on the owned rows) with every rank's owned rows."""
+        n = len(self.part)
+        mine = np.concatenate([F[:n][self.own], F[n:][self.own]])
+        self.comm.tompi4py().Allgatherv(mine, [self._buffer, self._counts])
+        return np.concatenate([self._buffer[self._h], self._buffer[self._A]])
+
+
+def _numbering(part: np.ndarray, size: int):
+    """PETSc's numbering of the unknowns: rank by rank, each rank's nodes' h then their A (nodes in
+    ascending order). Returns the index of every node's h and A, and the nodes per rank."""
+    n = len(part)
+    counts = np.bincount(part, minlength=size)
+    if size > 1 and counts.min() == 0:
+        raise LinearSolveError(f"the mesh's {n} nodes do not give each of {size} ranks a share")
+    order = np.argsort(part, kind="stable")
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    h = np.empty(n, np.int64)
+    h[order] = np.repeat(2 * first, counts) + np.arange(n) - np.repeat(first, counts)
+    return h, h + counts[part], counts
 
 
 def _partition(indptr, indices, comm) -> np.ndarray:
@@ -141,15 +177,16 @@ def _partition(indptr, indices, comm) -> np.ndarray:
 class PETScLinearSolver:
     """``LinearSolver``'s interface (``new_step``, ``solve``, ``reset``) on PETSc: GMRES + fieldsplit
     BoomerAMG by default, any KSP/PC through ``options``. The preconditioner is built at a step's
-    first solve and kept for its other Newton iterations (or rebuilt once a solve needs more than
-    twice the iterations of the first)."""
+    first solve and kept, as the serial path keeps J_AA's, for ``reuse_steps`` steps, or until dt has
+    changed by more than 2x, a solve needs more than twice the iterations of the first, a solve
+    failed or the run wrote a checkpoint (``reset``)."""
 
     method = "petsc"
 
-    def __init__(self, rtol: float = 1e-9, maxiter: int = 400, options: dict | None = None):
+    def __init__(self, rtol: float = 1e-9, maxiter: int = 400, options: dict | None = None, reuse_steps: int = 10):
         self.PETSc = petsc()
         self.comm = self.PETSc.COMM_WORLD
-        self.rtol, self.maxiter = rtol, maxiter
+        self.rtol, self.maxiter, self.reuse_steps = rtol, maxiter, reuse_steps
         self.options = {**DEFAULT_OPTIONS, **{k: str(v) for k, v in (options or {}).items()}}
         self._key = None
         self.A_preconditioner = None
@@ -163,13 +200,17 @@ class PETScLinearSolver:
         if s.petsc_options not in _CHECKED:
             check_options(options)
             _CHECKED.add(s.petsc_options)
-        return cls(s.krylov_rtol, s.krylov_maxiter, options)
+        return cls(s.krylov_rtol, s.krylov_maxiter, options, s.amg_reuse_steps)
 
     def reset(self):
-        self._fresh, self._base_its = True, None
+        """Build the preconditioner anew at the next solve."""
+        self._fresh, self._base_its, self._age, self._dt = True, None, 0, None
 
     def new_step(self, dt: float):
-        self._fresh = True
+        self._age += 1
+        if self._dt is None or not 0.5 <= dt / self._dt <= 2.0 or self._age > self.reuse_steps:
+            self.reset()
+            self._dt = dt
 
     def _setup(self, J: Blocks):
         PETSc, K = self.PETSc, J.hh
@@ -177,7 +218,7 @@ class PETScLinearSolver:
         if key == self._key:
             return
         start = time.perf_counter()
-        self.layout = L = Layout(K.indptr, K.indices, self.comm)
+        self.layout = L = Layout(K.indptr, K.indices, self.comm, J.owner)
         self.pointer, self.cols, self.fills = L.rows(K.indptr, K.indices)
         self.pointer = self.pointer.astype(PETSc.IntType)
         self.cols = self.cols.astype(PETSc.IntType)
@@ -206,8 +247,7 @@ class PETScLinearSolver:
         blocks = (J.hh.data, J.hA.data, J.Ah.data, J.AA.data)
         for (dest, src), values in zip(self.fills, blocks):
             self.data[dest] = values[src]
-        self.mat.zeroEntries()
-        self.mat.setValuesCSR(self.pointer, self.cols, self.data)
+        self.mat.setValuesCSR(self.pointer, self.cols, self.data)  # every entry of the pattern: no zeroing
         self.mat.assemble()
         self.b.setArray(np.concatenate([b[:n][L.own], b[n:][L.own]]))
         bnorm = self.b.norm()
@@ -215,6 +255,8 @@ class PETScLinearSolver:
             return np.zeros_like(b), LinearReport("petsc", 0, 0.0)
         tol = self.rtol if rtol is None else max(rtol, self.rtol)
         self.ksp.setTolerances(rtol=tol, atol=0.0, max_it=self.maxiter)
+        if self._fresh:  # a new operator to KSP: its next set-up builds the preconditioner from this J
+            self.ksp.setOperators(self.mat)
         self.ksp.getPC().setReusePreconditioner(not self._fresh)
         self._fresh = False
         clock = self._lap("copy", clock)

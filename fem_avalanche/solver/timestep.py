@@ -135,8 +135,9 @@ class BDF2:
         S = self.system
         self.M = np.concatenate([S.mass, S.mass])
         # the consistent mass matrix of an equation, or None: the lumped one (the vector M)
-        self.M_h = S.consistent_mass if self.scheme.mass_h == "consistent" else None
-        self.M_A = S.consistent_mass if self.scheme.mass_A == "consistent" else None
+        # (on a rank's elements only, J's: consistent_mass; M x for the residual: the whole mesh's)
+        self.M_h = S.consistent_mass_all if self.scheme.mass_h == "consistent" else None
+        self.M_A = S.consistent_mass_all if self.scheme.mass_A == "consistent" else None
         d = S.dirichlet
         # the held inflow rows of a consistent h-mass: their M_h dh/dt is inflow (boundary_fluxes)
         self._M_h_inflow = self.M_h[d] if self.M_h is not None and len(d) else None
@@ -277,7 +278,7 @@ class BDF2:
                 if M is None:
                     K.data[S.diag] += c * S.mass
                 else:  # the same pattern: entry by entry
-                    K.data += c * M.data
+                    K.data += c * S.consistent_mass.data
             if len(self.bc):
                 for K in (B.hh, B.hA, B.Ah, B.AA):
                     K.data[self._bc_entries] = 0.0
