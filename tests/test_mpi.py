@@ -100,6 +100,21 @@ def test_one_and_two_ranks_repeat_the_serial_run(runs):
 
 
 @needs_mpi
+def test_the_same_run_on_the_same_ranks_gives_the_same_bits(runs):
+    """The partition (Scotch, seeded, one thread) and hypre are deterministic: nothing differs."""
+    again = str(runs["root"] / "again2")
+    done = mpirun(2, "run", runs["config"], "--out", again, "--set", "solver.newton_tol=0.1",
+                  "--set", "solver.krylov_forcing=0.01", "--set", "solver.krylov_rtol=1e-9", "--set", "time.t_end=0.75")
+    assert done.returncode == 0, done.stderr
+    first = str(runs["root"] / "first2")
+    done = mpirun(2, "run", runs["config"], "--out", first, "--set", "solver.newton_tol=0.1",
+                  "--set", "solver.krylov_forcing=0.01", "--set", "solver.krylov_rtol=1e-9", "--set", "time.t_end=0.75")
+    assert done.returncode == 0, done.stderr
+    a, b = np.load(os.path.join(again, "checkpoint.npz")), np.load(os.path.join(first, "checkpoint.npz"))
+    assert np.array_equal(a["states"], b["states"]) and np.array_equal(a["times"], b["times"])
+
+
+@needs_mpi
 @pytest.mark.parametrize("first,then", [(2, 1), (1, 2)])
 def test_a_restart_on_another_rank_count_repeats_the_run(runs, first, then):
     out = str(runs["root"] / f"restart{first}{then}")

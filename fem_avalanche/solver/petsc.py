@@ -17,6 +17,7 @@ state.
 from __future__ import annotations
 
 import ctypes
+import os
 import time
 
 import numpy as np
@@ -141,6 +142,21 @@ class Partition:
         return np.concatenate([self._buffer[self._h], self._buffer[self._A]])
 
 
+def _fixed_scotch_seed() -> None:
+    """Scotch draws its random numbers from a seed of the clock unless built with a fixed one
+    (Debian's is not), and its threads race: the same mesh would be split differently in every
+    run, and hypre's hierarchies with it. Seeded and on one thread, the same run on the same ranks
+    gives the same bits."""
+    os.environ["SCOTCH_PTHREAD_NUMBER"] = "1"  # read by every Scotch call
+    for name in ("libptscotch-7.0.so", "libscotch-7.0.so"):
+        try:
+            lib = ctypes.CDLL(name)
+            lib.SCOTCH_randomSeed(ctypes.c_long(1))
+            lib.SCOTCH_randomReset()
+        except (OSError, AttributeError):
+            continue
+
+
 def _numbering(part: np.ndarray, size: int):
     """PETSc's numbering of the unknowns: rank by rank, each rank's nodes' h then their A (nodes in
     ascending order). Returns the index of every node's h and A, and the nodes per rank."""
@@ -164,6 +180,7 @@ def _partition(indptr, indices, comm) -> np.ndarray:
     cols = indices[indptr[lo]:indptr[hi]].astype(PETSc.IntType)
     graph = PETSc.Mat().createAIJ(size=((hi - lo, n), (hi - lo, n)), csr=(ptr, cols, np.ones(len(cols))),
                                   comm=comm).convert("mpiadj")
+    _fixed_scotch_seed()
     partitioner = PETSc.MatPartitioning().create(comm=comm)
     partitioner.setType("ptscotch")
     partitioner.setAdjacency(graph)
