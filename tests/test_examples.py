@@ -150,3 +150,20 @@ def test_benchmarks_run_small(tmp_path, name):
         rows.append(json.loads(proc.stdout))
     assert rows[0]["steps"] > 0 and abs(rows[0]["t"][1] - 0.15) < 1e-9
     assert (rows[0]["x0_mean"], rows[0]["h_max"]) == (rows[1]["x0_mean"], rows[1]["h_max"])
+
+
+PVPYTHON = __import__("shutil").which("pvpython")
+
+
+@pytest.mark.skipif(PVPYTHON is None, reason="no pvpython (ParaView)")
+def test_paraview_script_draws_three_panels_of_a_run(tmp_path):
+    cfg = config.defaults().updated(mesh=dict(Lx=40.0, Ly=8.0, dx=1.0), initial=dict(x_center=10.0, width=8.0),
+                                    time=dict(t_end=2.0), output=dict(interval=1.0))
+    Simulation(cfg).run(str(tmp_path / "run"))
+    out = tmp_path / "fig3.png"
+    X = [] if os.environ.get("DISPLAY") else ["xvfb-run", "-a"]  # Debian's ParaView renders through X
+    done = subprocess.run([*X, PVPYTHON, os.path.join(EXAMPLES, "paraview_fig3.py"), str(tmp_path / "run"),
+                           "--times", "0,1.2,2", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "h at t = 0, 1, 2" in done.stdout  # the saved frames nearest the times asked
+    assert out.stat().st_size > 10_000
