@@ -161,6 +161,7 @@ BAD_ARGS = [
     (["soliton", "--h0", "inf"], "--h0"), (["soliton", "--h0", "nan"], "--h0"), (["soliton", "--h0", "1e6"], "--h0"),
     (["soliton", "--h0", "2.285", "--x-min", "nan"], "--x-min"), (["soliton", "--h0", "2.285", "--dx", "nan"], "--dx"),
     (["soliton", "--h0", "2.285", "--dx", "1e-9"], "--dx"),
+    (["soliton", "--h0", "2.285", "--dx", "1e-3"], "--dx"),  # 150 000 nodes: the line's memory, refused
     (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "0"], "--dx"),
     (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "-1"], "--dx"),
     (["stability", "--m", "100", "--q", "0:inf:5"], "--q"),
@@ -406,3 +407,14 @@ def test_a_soliton_search_where_none_exists_ends_at_its_time_limit(tmp_path, cap
     assert not os.path.exists(out)
     assert call(["soliton", "--h0", "2.285", "--time-limit", "-1", "--out", out]) == 2
     assert "--time-limit" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_tolerance_below_the_lines_floor_ends_at_the_floor_not_in_memory(tmp_path, capsys):
+    """--tol 1e-8 (the lowest allowed) cannot be met at m = 102: the resolution stops with exit 1
+    where refining stops helping, in seconds, instead of refining until memory runs out."""
+    start = time.perf_counter()
+    assert call(["stability", "--m", "102", "--alpha", "0.14", "--tol", "1e-8", "--out", str(tmp_path / "s")]) == 1
+    assert time.perf_counter() - start < 120
+    err = capsys.readouterr().err
+    assert "did not reach the tolerance 1e-08" in err and not (tmp_path / "s").exists()

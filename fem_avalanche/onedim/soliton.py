@@ -359,7 +359,14 @@ def _to_mass(sol: Soliton, m: float, grow: bool) -> Soliton:
     raise AssertionError("unreachable")
 
 
-MAX_REFINED_NODES = 400_000  # the largest line the automatic resolution refines to
+# The largest line (nodes) solved: the bordered direct solves' memory grows with the square of the
+# nodes (measured: 0.55 GB at 7 500, 1.3 GB at 15 000; a line of 75 000 exhausted 24 GB).
+MAX_REFINED_NODES = 40_000
+# Second order: each level's change is a quarter of the last. One that falls by less than half,
+# below this (or twice in a row), is the line's floor: refining further only costs (and, at a
+# thousandth of a grain at the front, exhausts memory), so the resolution stops there.
+STALL_BELOW = 1e-5
+MIN_FRONT_DX = 1e-3  # grains: the finest front spacing the automatic resolution goes to
 
 
 def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
@@ -381,7 +388,7 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3) -> tuple[Soliton
     ``tol`` (relative) from one level to the next. Returns the finest soliton and the error
     estimate: Richardson's |Q_k - Q_k-1| / 3 for second order, relative, of each quantity."""
     names = ("V", "h0" if fixed_mass else "m", "h_max")
-    levels = [sol]
+    levels, changes = [sol], []
     while True:
         d = np.diff(levels[-1].x)
         report("soliton", f"level {len(levels)}: dx = {np.max(d):g}, front {np.min(d):g}, {len(levels[-1].x)} nodes:"
@@ -392,7 +399,18 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3) -> tuple[Soliton
             if max(change.values()) < tol:
                 return b, dict(tolerance=tol, levels=len(levels), error_estimate={k: c / 3 for k, c in change.items()},
                                change={k: c for k, c in change.items()})
+            changes.append(max(change.values()))
+            if len(changes) >= 2 and changes[-1] > 0.5 * changes[-2] and (changes[-1] < STALL_BELOW or
+                                                                          len(changes) >= 3 and changes[-2] > 0.5 * changes[-3]):
+                raise SolitonError(f"the resolution did not reach the tolerance {tol:g}: the change from one level"
+                                   f" to the next stopped falling at {changes[-1]:.2g} (levels {len(levels) - 2}-"
+                                   f"{len(levels)}, {len(b.x)} nodes), the floor of refining this line; give a larger"
+                                   " tolerance, or dx and dx_front explicitly")
         last = levels[-1]
+        if 0.5 * float(np.min(np.diff(last.x))) < MIN_FRONT_DX:
+            raise SolitonError(f"the resolution did not reach the tolerance {tol:g} (the last change"
+                               f" {changes[-1]:.2g}) before the front's spacing would fall below {MIN_FRONT_DX:g}"
+                               " grains; give a larger tolerance, or dx and dx_front explicitly")
         try:
             try:
                 levels.append(refine_once(last, fixed_mass))

@@ -30,7 +30,7 @@ from . import stability as stability_mod
 from .steady import Soliton, SolitonError
 from .steady import time_limit as limited
 
-MAX_GIVEN_NODES = 1_000_000  # the largest line an explicit dx may ask for
+MAX_GIVEN_NODES = soliton_mod.MAX_REFINED_NODES  # the largest line an explicit dx may ask for
 MAX_Q, MAX_FAMILY = 10_001, 1000  # wavenumbers of a dispersion curve; members of a family or scan
 TRANSLATION_TOL = 1e-6  # |lambda(0)| / max |lambda| that an automatic resolution refines below
 MAX_TRANSLATION_REFINEMENTS = 3
