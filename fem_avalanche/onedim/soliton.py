@@ -400,8 +400,8 @@ def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3) -> tuple[Soliton
                 return b, dict(tolerance=tol, levels=len(levels), error_estimate={k: c / 3 for k, c in change.items()},
                                change={k: c for k, c in change.items()})
             changes.append(max(change.values()))
-            if len(changes) >= 2 and changes[-1] > 0.5 * changes[-2] and (changes[-1] < STALL_BELOW or
-                                                                          len(changes) >= 3 and changes[-2] > 0.5 * changes[-3]):
+            slow = [b > 0.5 * a for a, b in zip(changes, changes[1:])]  # a level that did not halve the change
+            if slow and slow[-1] and (changes[-1] < STALL_BELOW or len(slow) >= 2 and slow[-2]):
                 raise SolitonError(f"the resolution did not reach the tolerance {tol:g}: the change from one level"
                                    f" to the next stopped falling at {changes[-1]:.2g} (levels {len(levels) - 2}-"
                                    f"{len(levels)}, {len(b.x)} nodes), the floor of refining this line; give a larger"
