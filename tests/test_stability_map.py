@@ -41,7 +41,7 @@ def test_threshold_sweep_brackets_alpha_c_and_agrees_with_the_reduced_theory(tmp
     # theory's criterion 2 V_h zeta1 / V = 1, computed from the soliton's family, lands close by
     assert 0.0125 < alpha_c < 0.015
     assert reduced == pytest.approx(alpha_c, rel=0.05)
-    scan = json.load(open(os.path.join(out, "members", "m0000", "scan.json")))
+    scan = json.load(open(os.path.join(out, "members", row["name"], "scan.json")))
     assert scan["alpha_c"] == pytest.approx(alpha_c, rel=1e-12) and scan["stopped"] is None
 
     # the map's picture: q* over (alpha, delta0) from a map sweep's summary, with this threshold

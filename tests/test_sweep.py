@@ -49,13 +49,16 @@ def test_quickstart_sweep_resumes_and_reruns_only_what_is_missing(tmp_path, caps
     out = str(tmp_path / "out")
     assert cli.main(["sweep", path, "--out", out, "--workers", "2"]) == 0
     rows = summary(out)
-    assert sorted(rows) == ["m0000", "m0001", "m0002", "m0003"]
+    # members are named by their values, after their place in the sweep file
+    assert sorted(rows) == ["m0000_seed=0_noise=0", "m0001_seed=0_noise=0.02", "m0002_seed=1_noise=0",
+                            "m0003_seed=1_noise=0.02"]
+    m0, m1, m2, m3 = sorted(rows)
     assert all(r["status"] == "ok" for r in rows.values())
     assert all(abs(r["mass_drift"]) < 1e-12 and r["steps"] > 0 for r in rows.values())
     assert os.path.exists(os.path.join(out, "summary.png"))
     # each member is an ordinary run directory that `fem-avalanche run` reproduces alone
     alone = str(tmp_path / "alone")
-    member = os.path.join(out, "members", "m0003")
+    member = os.path.join(out, "members", m3)
     assert cli.main(["run", os.path.join(member, "config.toml"), "--out", alone]) == 0
     np.testing.assert_array_equal(np.load(os.path.join(alone, "checkpoint.npz"))["states"],
                                   np.load(os.path.join(member, "checkpoint.npz"))["states"])
@@ -63,16 +66,21 @@ def test_quickstart_sweep_resumes_and_reruns_only_what_is_missing(tmp_path, caps
     assert cli.main(["sweep", path, "--out", out]) == 0  # all four finished: none runs again
     assert mtimes(out) == before
     import shutil
-    shutil.rmtree(os.path.join(out, "members", "m0001"))
+    shutil.rmtree(os.path.join(out, "members", m1))
     assert cli.main(["sweep", path, "--out", out]) == 0
     after = mtimes(out)
-    assert after["m0001"] > before["m0001"] and all(after[m] == before[m] for m in before if m != "m0001")
-    assert summary(out)["m0001"]["front_speed"] == rows["m0001"]["front_speed"]
+    assert after[m1] > before[m1] and all(after[m] == before[m] for m in before if m != m1)
+    assert summary(out)[m1]["front_speed"] == rows[m1]["front_speed"]
     for damaged in (b"[1, 2]", b"{not json"):  # a result that is not one: that member runs again
-        with open(os.path.join(out, "members", "m0002", "result.json"), "wb") as f:
+        with open(os.path.join(out, "members", m2, "result.json"), "wb") as f:
             f.write(damaged)
         assert cli.main(["sweep", path, "--out", out]) == 0
-        assert summary(out)["m0002"]["status"] == "ok"
+        assert summary(out)[m2]["status"] == "ok"
+    # a sweep made when members were m0000, m0001, ...: resumed, its folders are reused, nothing reruns
+    os.rename(os.path.join(out, "members", m0), os.path.join(out, "members", "m0000"))
+    before = mtimes(out)
+    assert cli.main(["sweep", path, "--out", out]) == 0
+    assert mtimes(out) == before and summary(out)[m0]["status"] == "ok"
 
 
 def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):
@@ -80,7 +88,7 @@ def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):
     out = str(tmp_path / "out")
     assert cli.main(["sweep", path, "--out", out]) == 2
     err = capsys.readouterr().err
-    assert "m0001" in err and "parameters.alpha" in err and err.count("\n") == 1
+    assert "m0001_alpha=-0.2" in err and "parameters.alpha" in err and err.count("\n") == 1
     assert not os.path.exists(out)
     bad = tmp_path / "b.toml"
     bad.write_text('[sweep]\nkind = "run"\nbase = "nowhere.toml"\n[vary]\n"initial.seed" = [0]\n')
@@ -119,9 +127,11 @@ def test_a_failing_member_is_reported_and_the_others_succeed(tmp_path, capsys):
     out = str(tmp_path / "out")
     assert cli.main(["sweep", path, "--out", out]) == 1
     rows = summary(out)
-    assert rows["m0000"]["status"] == "ok" and rows["m0001"]["status"] == "failed"
-    assert "dt_min" in rows["m0001"]["message"]
-    assert "failed: m0001" in capsys.readouterr().out
+    ok, failed = sorted(rows)
+    assert ok.startswith("m0000_") and failed.startswith("m0001_")
+    assert rows[ok]["status"] == "ok" and rows[failed]["status"] == "failed"
+    assert "dt_min" in rows[failed]["message"]
+    assert f"failed: {failed}" in capsys.readouterr().out
 
 
 def _free_port():
@@ -246,7 +256,9 @@ def test_a_resumed_sweep_refuses_members_computed_from_other_input(tmp_path, cap
         assert "m0000" in err and ("parameters.alpha" in err or "initial.width" in err) and err.count("\n") == 1, err
     line = tmp_path / "l.toml"
     line.write_text('[sweep]\nkind = "soliton"\n[set]\ndx = 0.5\n[vary]\nm = [60.0]\n')
-    assert cli.main(["sweep", str(line), "--out", out]) == 2 and "holds a run" in capsys.readouterr().err
+    assert cli.main(["sweep", str(line), "--out", out]) == 2 and "not this sweep's" in capsys.readouterr().err
+    other = sweep_file(tmp_path / "c.toml", {"initial.seed": [5]})  # another [vary]: other folders
+    assert cli.main(["sweep", other, "--out", out]) == 2 and "m0000_seed=0" in capsys.readouterr().err
     assert mtimes(out) == before
 
 

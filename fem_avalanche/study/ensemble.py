@@ -29,7 +29,11 @@ class SweepStopped(SolveError):
 
 
 def member_dir(out: str, member: dict) -> str:
-    return os.path.join(out, MEMBERS, member["name"])
+    """DIR/members/NAME; a sweep made before members were named by their values keeps its folders
+    (``m0003``), so that resuming it reuses what they hold."""
+    path = os.path.join(out, MEMBERS, member["name"])
+    legacy = os.path.join(out, MEMBERS, member["name"].split("_")[0])
+    return legacy if not os.path.exists(path) and os.path.isdir(legacy) else path
 
 
 def _summary_rows(out: str, spec: dict) -> list[dict]:

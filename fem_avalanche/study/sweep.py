@@ -26,6 +26,7 @@ import itertools
 import json
 import math
 import os
+import re
 import time
 import tomllib
 
@@ -128,9 +129,18 @@ def load(path: str) -> dict:
     unknown_q = set(extract) - set(QUANTITIES[kind])
     if unknown_q:
         raise SweepError(f"sweep.extract: unknown quantity {sorted(unknown_q)[0]!r}; known: {QUANTITIES[kind]}")
-    members = [dict(name=f"m{i:04d}", kind=kind, base=base, fixed=dict(data.get("set", {})),
-                    varied=dict(zip(lists, combo))) for i, combo in enumerate(combos)]
+    members = [dict(name=member_name(i, dict(zip(lists, combo))), kind=kind, base=base,
+                    fixed=dict(data.get("set", {})), varied=dict(zip(lists, combo))) for i, combo in enumerate(combos)]
     return dict(kind=kind, varied=list(lists), extract=list(extract), members=members)
+
+
+def member_name(index: int, varied: dict) -> str:
+    """A member's folder: its index (the order of the sweep file), then its values, as
+    ``m0003_seed=1_noise=0.02`` (a key's last part; characters a path should not hold as ``_``)."""
+    def value(v):
+        return f"{v:g}" if isinstance(v, float) else ",".join(map(value, v)) if isinstance(v, list) else str(v)
+    name = f"m{index:04d}" + "".join(f"_{k.split('.')[-1]}={value(v)}" for k, v in varied.items())
+    return re.sub(r"[^A-Za-z0-9._=,+-]", "_", name)[:120]
 
 
 LINE_ARGUMENTS = {"soliton": ("h0", "m", "dx", "tol", "x_min", "dx_front", "branch"),

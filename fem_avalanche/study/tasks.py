@@ -138,7 +138,14 @@ def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, r
         if why:
             raise sweep_mod.SweepError(f"{ensemble.member_dir(out, member)}: {why}; the sweep file or its base"
                                        " changed since: give another output directory (or delete that member)")
-    os.makedirs(os.path.join(out, ensemble.MEMBERS), exist_ok=True)
+    folders = os.path.join(out, ensemble.MEMBERS)
+    ours = {os.path.basename(ensemble.member_dir(out, m)) for m in spec["members"]}
+    foreign = sorted(set(os.listdir(folders)) - ours) if os.path.isdir(folders) else []
+    if foreign:  # members are named by their values: another [vary] leaves other folders
+        raise sweep_mod.SweepError(f"{folders} holds members that are not this sweep's ({', '.join(foreign[:3])}"
+                                   f"{', ...' if len(foreign) > 3 else ''}): another sweep's, or this one's before its"
+                                   " file changed; give another output directory")
+    os.makedirs(folders, exist_ok=True)
     report("member", f"sweep: {len(spec['members'])} {spec['kind']} members varying {', '.join(spec['varied'])}"
                      f" on {scheduler or f'a LocalCluster of {workers} processes'}",
            done=0, running=0, failed=0, total=len(spec["members"]), eta=None)
