@@ -19,7 +19,7 @@ from .steady import Soliton, SolitonError, SolitonProblem, problem_for, resolve
 
 __all__ = ["Soliton", "SolitonError", "SolitonProblem", "resolve", "relax", "find_soliton", "line_mesh",
            "continue_h0", "family", "soliton_with_mass", "velocity_slope", "continue_parameters", "reach",
-           "tail", "ahead", "lengthened", "refine_once", "resolved", "front_band"]
+           "tail", "ahead", "lengthened", "refine_once", "front_band"]
 
 
 def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float = LINE_X_MIN,
@@ -359,14 +359,9 @@ def _to_mass(sol: Soliton, m: float, grow: bool) -> Soliton:
     raise AssertionError("unreachable")
 
 
-# The largest line (nodes) solved: the bordered direct solves' memory grows with the square of the
-# nodes (measured: 0.55 GB at 7 500, 1.3 GB at 15 000; a line of 75 000 exhausted 24 GB).
+# The largest line solved: the bordered direct solves' memory grows with the square of the nodes
+# (0.55 GB at 7 500, 1.3 GB at 15 000; 75 000 exhausted 24 GB).
 MAX_REFINED_NODES = 40_000
-# Second order: each level's change is a quarter of the last. One that falls by less than half,
-# below this (or twice in a row), is the line's floor: refining further only costs (and, at a
-# thousandth of a grain at the front, exhausts memory), so the resolution stops there.
-STALL_BELOW = 1e-5
-MIN_FRONT_DX = 1e-3  # grains: the finest front spacing the automatic resolution goes to
 
 
 def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
@@ -381,49 +376,3 @@ def refine_once(sol: Soliton, fixed_mass: bool) -> Soliton:
                          x_max=float(sol.x[-1]), guess=(sol.x, sol.h, sol.A, sol.V), mass=sol.m,
                          dx_front=0.5 * front, keep_phase=True, band=front_band(sol), scheme=sol.scheme)
     return finer if fixed_mass else resolve(finer, h0=sol.h0)
-
-
-def resolved(sol: Soliton, fixed_mass: bool, tol: float = 1e-3) -> tuple[Soliton, dict]:
-    """Refine (``refine_once``) until V, m (or h0 at fixed mass) and h_max change by less than
-    ``tol`` (relative) from one level to the next. Returns the finest soliton and the error
-    estimate: Richardson's |Q_k - Q_k-1| / 3 for second order, relative, of each quantity."""
-    names = ("V", "h0" if fixed_mass else "m", "h_max")
-    levels, changes = [sol], []
-    while True:
-        d = np.diff(levels[-1].x)
-        report("soliton", f"level {len(levels)}: dx = {np.max(d):g}, front {np.min(d):g}, {len(levels[-1].x)} nodes:"
-                           f" V = {levels[-1].V:.7g}, m = {levels[-1].m:.7g}, h_max = {levels[-1].h_max:.6g}")
-        if len(levels) >= 2:
-            a, b = levels[-2], levels[-1]
-            change = {k: abs(getattr(b, k) / getattr(a, k) - 1) for k in names}
-            if max(change.values()) < tol:
-                return b, dict(tolerance=tol, levels=len(levels), error_estimate={k: c / 3 for k, c in change.items()},
-                               change={k: c for k, c in change.items()})
-            changes.append(max(change.values()))
-            slow = [b > 0.5 * a for a, b in zip(changes, changes[1:])]  # a level that did not halve the change
-            if slow and slow[-1] and (changes[-1] < STALL_BELOW or len(slow) >= 2 and slow[-2]):
-                raise SolitonError(f"the resolution did not reach the tolerance {tol:g}: the change from one level"
-                                   f" to the next stopped falling at {changes[-1]:.2g} (levels {len(levels) - 2}-"
-                                   f"{len(levels)}, {len(b.x)} nodes), the floor of refining this line; give a larger"
-                                   " tolerance, or dx and dx_front explicitly")
-        last = levels[-1]
-        if 0.5 * float(np.min(np.diff(last.x))) < MIN_FRONT_DX:
-            raise SolitonError(f"the resolution did not reach the tolerance {tol:g} (the last change"
-                               f" {changes[-1]:.2g}) before the front's spacing would fall below {MIN_FRONT_DX:g}"
-                               " grains; give a larger tolerance, or dx and dx_front explicitly")
-        try:
-            try:
-                levels.append(refine_once(last, fixed_mass))
-            except SolitonError as exc:
-                if not fixed_mass or len(last.x) * 2 > MAX_REFINED_NODES:
-                    raise
-                # Newton from the interpolated profile of a large soliton can stall (at m = 300, Fig. 3
-                # parameters, at the toe ahead of the front); continuation on the finer line does not
-                d = np.diff(last.x)
-                report("soliton", f"refining m = {last.m:.5g} directly failed ({exc});"
-                                  " continuing in m on the finer line")
-                levels.append(reach(last.params, m=last.m, dx=0.5 * float(d.max()), x_min=None,
-                                    dx_front=0.5 * float(d.min())))
-        except SolitonError as exc:
-            raise SolitonError(f"the resolution did not reach the tolerance {tol:g} in V, m and h_max ({exc});"
-                               " give dx and dx_front explicitly") from None

@@ -2,7 +2,7 @@
 
 * ``soliton(params, h0=... | m=...)``: the travelling soliton (Eqs. 7-8) on a deposit h0 or of a
   trapped mass m, by the first route that works (``soliton.reach``). By default the line is refined
-  until V, m (h0 at fixed m) and h_max change by less than ``tol`` (``soliton.resolved``); ``dx``
+  until V, m (h0 at fixed m) and h_max change by less than ``tol`` (``resolution.resolved``); ``dx``
   fixes it instead. On a deposit both members of the family are looked for and ``branch``
   (default ``"large"``, the one a 2D run selects) is taken.
 * ``stability(...)``: its transverse growth rate lambda(q), the reduced theory, and, under the
@@ -25,6 +25,7 @@ from ..errors import ArgumentError
 from ..files import write_csv, write_json
 from ..progress import report, warn
 from . import branches as branches_mod
+from . import resolution
 from . import soliton as soliton_mod
 from . import stability as stability_mod
 from .steady import Soliton, SolitonError
@@ -204,7 +205,7 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
         report("soliton", f"the soliton of mass {s.m:.5g} is on the {b}-m branch (dh0/dm = {slope:.3g})")
     if dx is not None:
         return SolitonReport(s, resolution="as given", dx=dx, dx_front=dx_front, **extra)
-    s, rep = soliton_mod.resolved(s, fixed_mass=m is not None, tol=tol)
+    s, rep = resolution.resolved(s, fixed_mass=m is not None, tol=tol)
     return SolitonReport(s, resolution="automatic", **rep, **extra)
 
 
