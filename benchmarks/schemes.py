@@ -111,6 +111,32 @@ def cost(nodes: int, repeat: int) -> str:
     return "\n".join(lines)
 
 
+def deposit_cost(nodes: int, repeat: int, only) -> str:
+    """Steps of the Fig. 3 stripe on a mostly static deposit (a 4:1 periodic rectangle, dx = 0.5,
+    the stripe at x = 40): seconds per step after five steps, over 40, per variant, alternated."""
+    ny = int(np.sqrt(nodes / 4.0) / 2.0)  # 2 ny cells across, 8 ny along: about 16 ny^2 nodes
+    best, krylov = {}, {}
+    for _ in range(repeat):
+        for name in only:
+            cfg = fa.Config().updated(mesh=dict(Lx=4.0 * ny, Ly=float(ny), dx=0.5), initial=dict(x_center=40.0,
+                                      noise=0.01), solver=dict(linear="amg"), scheme=VARIANTS[name])
+            sim = fa.Simulation(cfg)
+            state = sim.stepper.initial_state(sim.u0)
+            for _ in range(5):
+                state, _ = sim.stepper.step(state, state.dt_next)
+            t, its = time.perf_counter(), 0
+            for _ in range(40):
+                state, rep = sim.stepper.step(state, state.dt_next)
+                its += rep.krylov_iterations
+            best[name] = min(best.get(name, np.inf), (time.perf_counter() - t) / 40)
+            krylov[name] = its / 40
+    first = only[0]
+    lines = [f"a stripe on a static deposit, {sim.system.n} nodes, 40 steps (best of {repeat}, alternated)",
+             f"| scheme | ms / step | / {first} | Krylov / step |", "|---|---|---|---|"]
+    lines += [f"| {n} | {1e3 * best[n]:.0f} | {best[n] / best[first]:.2f} | {krylov[n]:.1f} |" for n in only]
+    return "\n".join(lines)
+
+
 def growth_rates(qs, dx: float, only) -> str:
     from fem_avalanche.onedim import soliton, stability
     from fem_avalanche.study import growth
@@ -169,6 +195,7 @@ def main(argv=None):
     ap.add_argument("--reference", type=float, default=3.048, help="the converged V(100-150)")
     ap.add_argument("--cost", type=int, help="time one step of every variant on about COST nodes")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--deposit", type=int, help="time steps of a stripe on a static deposit of about DEPOSIT nodes")
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
@@ -180,6 +207,10 @@ def main(argv=None):
     if args.growth:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
         print(growth_rates([float(q) for q in args.growth.split(",")], args.dx, only))
+        return
+    if args.deposit:
+        only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
+        print(deposit_cost(args.deposit, args.repeat, only))
         return
     if args.cost:
         print(cost(args.cost, args.repeat))
