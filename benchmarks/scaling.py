@@ -25,10 +25,10 @@ import tempfile
 import time
 
 import numpy as np
+import step  # benchmarks/step.py
 
 import fem_avalanche as fa
 from fem_avalanche import ranks
-from fem_avalanche.solver import backend as backends
 from fem_avalanche.solver import petsc as petsc_mod
 from fem_avalanche.solver.assembly import P1System
 
@@ -48,16 +48,8 @@ P1System.evaluate = _timed_evaluate  # this benchmark's clock on the assembly; n
 
 
 def fluidized_step(nodes: int, backend: str) -> dict:
-    cells = int(round(np.sqrt(nodes)))
-    dom = fa.rectangle(200.0, 200.0, 200.0 / cells)
-    params = fa.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
-    x, y = dom.dof_coords
-    h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
-    A = np.exp(-((x - 100.0) / 20.0) ** 2)
     opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend=backend)
-    system = fa.P1System(dom, params, partition=backends.partition(opts, dom))  # each rank its own elements
-    stepper = fa.BDF2(system, fa.TimeOptions(dt_init=0.1), opts)
-    u0 = np.concatenate([h, A])
+    dom, _, stepper, u0 = step.fluidized(nodes, opts)  # benchmarks/step.py's state
     state = stepper.initial_state(u0)
     a0, hist = stepper.history(state, 0.1)
     r0 = np.linalg.norm(stepper.residual(u0, hist, a0, 0.1, jacobian=False)[0])

@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 import fem_avalanche as fa
+from fem_avalanche.solver import backend as backends
 from fem_avalanche.solver.assembly import reference_evaluate
 
 
@@ -57,9 +58,10 @@ def fluidized(n, solver=None):
     x, y = dom.dof_coords
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     A = np.exp(-((x - 100.0) / 20.0) ** 2)
-    stepper = fa.BDF2(fa.P1System(dom, params), fa.TimeOptions(dt_init=0.1),
-                      solver or fa.SolverOptions(linear="amg", newton_tol=1e-6))  # reaches |R| / |R0| < 1e-8
-    return dom, params, stepper, np.concatenate([h, A])
+    solver = solver or fa.SolverOptions(linear="amg", newton_tol=1e-6)  # reaches |R| / |R0| < 1e-8
+    # under mpirun (benchmarks/scaling.py) each rank assembles its own elements
+    system = fa.P1System(dom, params, partition=backends.partition(solver, dom))
+    return dom, params, fa.BDF2(system, fa.TimeOptions(dt_init=0.1), solver), np.concatenate([h, A])
 
 
 def plain_step(dom, params, stepper, u_old, dt, rtol):

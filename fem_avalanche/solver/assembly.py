@@ -54,7 +54,7 @@ class Blocks:
     hA: sp.csr_matrix
     Ah: sp.csr_matrix
     AA: sp.csr_matrix
-    owner: np.ndarray | None = None  # a distributed assembly's: each node's rank, whose rows are right
+    owner: object | None = None  # a distributed assembly's petsc.Partition: which rank's rows are right
 
     @property
     def n(self) -> int:
@@ -207,7 +207,7 @@ class P1System:
             self.out = dict(e=ed, w=0.5 * length * normal[0] * params.alpha,
                             pos=np.searchsorted(ukeys, fr.astype(np.int64) * n + fc))
             if partition is not None:  # assembled on the facets with an owned end (the flux: on all)
-                mine = (partition.part[ed] == partition.comm.getRank()).any(0)
+                mine = partition.mine[ed].any(0)
                 self.out.update(flux_e=ed, flux_w=self.out["w"], e=ed[:, mine], w=self.out["w"][mine],
                                 pos=self.out["pos"].reshape(-1, 4)[mine].ravel())
 
@@ -296,8 +296,7 @@ class P1System:
         if V:  # Dx and K share the node-graph pattern
             d_hh += eps * self.laplace - V * self.Dx.data
             d_AA += eps * self.laplace - V * self.Dx.data
-        owner = None if self.partition is None else self.partition.part
-        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)), owner=owner)
+        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)), owner=self.partition)
 
     def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
         """Mass rates (inflow, outflow) at the state u, both >= 0 for material passing downhill.
@@ -342,18 +341,21 @@ class P1System:
         """M_ij = int phi_i phi_j, exactly: |K|/12 (1 + delta_ab) per element, on the stiffness
         pattern (no extra non-zeros). Its row sums are the lumped ``mass``, so sum_i (M h)_i is
         the same total mass."""
-        local = (self.area / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
-        return self._csr(self._scatter(local))
+        return self._csr(self._scatter(_element_mass(self.area)))
 
     @cached_property
     def consistent_mass_all(self) -> sp.csr_matrix:
         """``consistent_mass`` of the whole mesh: itself, unless only a rank's elements are assembled."""
         if self.partition is None:
             return self.consistent_mass
-        t = self.domain.dof[self.domain.mesh.t]
-        local = (areas(self.domain.mesh.p, self.domain.mesh.t) / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
+        t, local = self.domain.dof[self.domain.mesh.t], _element_mass(areas(self.domain.mesh.p, self.domain.mesh.t))
         rows, cols = np.broadcast_to(t[:, None, :], local.shape), np.broadcast_to(t[None, :, :], local.shape)
         return sp.csr_matrix((local.ravel(), (rows.ravel(), cols.ravel())), shape=(self.n, self.n))
+
+
+def _element_mass(area: np.ndarray) -> np.ndarray:
+    """int_K phi_a phi_b = |K|/12 (1 + delta_ab): (3, 3, ne)."""
+    return (area / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
 
 
 

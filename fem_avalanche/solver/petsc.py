@@ -79,19 +79,36 @@ def petsc():
 
 
 class Layout:
-    """Which rank owns which node, and every node's PETSc unknowns (h and A). ``part``: the owner
-    of every node, if already chosen (a distributed assembly's), else PT-Scotch's on the graph."""
+    """Which rank owns which node (``part``), and every node's PETSc unknowns (``h``, ``A``):
+    rank by rank, each rank's nodes' h then their A, nodes in ascending order."""
 
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, comm, part: np.ndarray | None = None):
+    def __init__(self, part: np.ndarray, comm):
+        n, size, rank = len(part), comm.getSize(), comm.getRank()
+        counts = np.bincount(part, minlength=size)
+        if size > 1 and counts.min() == 0:
+            raise LinearSolveError(f"the mesh's {n} nodes do not give each of {size} ranks a share")
+        order = np.argsort(part, kind="stable")
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.h = np.empty(n, np.int64)
+        self.h[order] = np.repeat(2 * first, counts) + np.arange(n) - np.repeat(first, counts)
+        self.A = self.h + counts[part]
+        self.part, self.comm, self.counts, self.n = part, comm, counts, n
+        self.mine = part == rank
+        self.own = np.flatnonzero(self.mine)  # ascending: PETSc's local order
+        self.start = int(2 * first[rank])
+        self._buffer = np.empty(2 * n)
+
+    @classmethod
+    def of_graph(cls, indptr: np.ndarray, indices: np.ndarray, comm) -> Layout:
+        """PT-Scotch's owners on the node graph (indptr, indices); on one rank, all of them."""
         n = len(indptr) - 1
-        size, rank = comm.getSize(), comm.getRank()
-        if part is None:
-            part = _partition(indptr, indices, comm) if size > 1 else np.zeros(n, np.int64)
-        self.part = part
-        self.h, self.A, counts = _numbering(part, size)
-        self.own = np.flatnonzero(self.part == rank)  # ascending: PETSc's local order
-        self.counts, self.n = counts, n
-        self.start = int(2 * counts[:rank].sum())
+        return cls(_partition(indptr, indices, comm) if comm.getSize() > 1 else np.zeros(n, np.int64), comm)
+
+    def gather(self, local: np.ndarray) -> np.ndarray:
+        """The whole vector (h then A, node order) on every rank, from each rank's own unknowns
+        (its nodes' h, then their A)."""
+        self.comm.tompi4py().Allgatherv(local, [self._buffer, 2 * self.counts])
+        return np.concatenate([self._buffer[self.h], self._buffer[self.A]])
 
     def rows(self, indptr: np.ndarray, indices: np.ndarray):
         """This rank's rows of [[hh, hA], [Ah, AA]] (one pattern) as a local CSR with PETSc's
@@ -115,7 +132,7 @@ class Layout:
         return pointer, col[order], fills
 
 
-class Partition:
+class Partition(Layout):
     """The nodes each rank owns, for an assembly that each rank does on its own elements only (those
     with an owned vertex, so that its owned rows are complete): ``complete(F)`` gathers the owned
     rows of every rank into the whole F, on every rank."""
@@ -123,23 +140,15 @@ class Partition:
     def __init__(self, t: np.ndarray, n: int):
         """t: (3, ne) dof connectivity of the whole mesh; the owners: PT-Scotch's, on its node graph."""
         import scipy.sparse as sp
-        PETSc = petsc()
-        self.comm = PETSc.COMM_WORLD
+        comm = petsc().COMM_WORLD
         rows, cols = np.repeat(t, 3, axis=0).ravel(), np.tile(t, (3, 1)).ravel()
         graph = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-        self.part = _partition(graph.indptr, graph.indices, self.comm)
-        rank, size = self.comm.getRank(), self.comm.getSize()
-        self.own = np.flatnonzero(self.part == rank)
-        self.elements = np.flatnonzero((self.part[t] == rank).any(0))  # every element of an owned node
-        self._h, self._A, counts = _numbering(self.part, size)  # where the gathered F holds each row
-        self._counts, self._buffer = 2 * counts, np.empty(2 * n)
+        super().__init__(_partition(graph.indptr, graph.indices, comm), comm)
+        self.elements = np.flatnonzero(self.mine[t].any(0))  # every element of an owned node
 
     def complete(self, F: np.ndarray) -> np.ndarray:
         """F (length 2n, right on the owned rows) with every rank's owned rows."""
-        n = len(self.part)
-        mine = np.concatenate([F[:n][self.own], F[n:][self.own]])
-        self.comm.tompi4py().Allgatherv(mine, [self._buffer, self._counts])
-        return np.concatenate([self._buffer[self._h], self._buffer[self._A]])
+        return self.gather(np.concatenate([F[:self.n][self.own], F[self.n:][self.own]]))
 
 
 def _fixed_scotch_seed() -> None:
@@ -155,20 +164,6 @@ def _fixed_scotch_seed() -> None:
             lib.SCOTCH_randomReset()
         except (OSError, AttributeError):
             continue
-
-
-def _numbering(part: np.ndarray, size: int):
-    """PETSc's numbering of the unknowns: rank by rank, each rank's nodes' h then their A (nodes in
-    ascending order). Returns the index of every node's h and A, and the nodes per rank."""
-    n = len(part)
-    counts = np.bincount(part, minlength=size)
-    if size > 1 and counts.min() == 0:
-        raise LinearSolveError(f"the mesh's {n} nodes do not give each of {size} ranks a share")
-    order = np.argsort(part, kind="stable")
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    h = np.empty(n, np.int64)
-    h[order] = np.repeat(2 * first, counts) + np.arange(n) - np.repeat(first, counts)
-    return h, h + counts[part], counts
 
 
 def _partition(indptr, indices, comm) -> np.ndarray:
@@ -207,7 +202,6 @@ class PETScLinearSolver:
         self.options = {**DEFAULT_OPTIONS, **{k: str(v) for k, v in (options or {}).items()}}
         self._key = None
         self.A_preconditioner = None
-        self.seconds = SECONDS
         self.reset()
 
     @classmethod
@@ -235,7 +229,7 @@ class PETScLinearSolver:
         if key == self._key:
             return
         start = time.perf_counter()
-        self.layout = L = Layout(K.indptr, K.indices, self.comm, J.owner)
+        self.layout = L = J.owner if J.owner is not None else Layout.of_graph(K.indptr, K.indices, self.comm)
         self.pointer, self.cols, self.fills = L.rows(K.indptr, K.indices)
         self.pointer = self.pointer.astype(PETSc.IntType)
         self.cols = self.cols.astype(PETSc.IntType)
@@ -247,15 +241,14 @@ class PETScLinearSolver:
         self.r = self.b.duplicate()
         self.ksp = _ksp(PETSc, self.comm, self.mat, self.options, L)
         self._key, self._fresh = key, True
-        self._counts = (2 * L.counts).astype(int)
-        self._gathered = np.empty(N)
-        self.seconds["layout"] += time.perf_counter() - start
+        SECONDS["layout"] += time.perf_counter() - start
 
     @property
     def ghosts(self) -> int:
         """Unknowns of other ranks that this rank's rows couple to: what a product with J receives."""
         lo, hi = self.mat.getOwnershipRange()
-        return int(np.count_nonzero((np.unique(self.cols) < lo) | (np.unique(self.cols) >= hi)))
+        cols = np.unique(self.cols)
+        return int(np.count_nonzero((cols < lo) | (cols >= hi)))
 
     def solve(self, J: Blocks, b: np.ndarray, rtol: float | None = None) -> tuple[np.ndarray, LinearReport]:
         """x with J x = b to the true relative residual ``rtol`` (default: the solver's)."""
@@ -301,14 +294,13 @@ class PETScLinearSolver:
             self._base_its = its
         elif its > 2 * self._base_its + 2:
             self.reset()
-        self.comm.tompi4py().Allgatherv(self.x.getArray(readonly=True), [self._gathered, self._counts])
-        x = np.concatenate([self._gathered[L.h], self._gathered[L.A]])
+        x = L.gather(self.x.getArray(readonly=True))
         self._lap("gather", clock)
         return x, LinearReport("petsc", its, float(res))
 
     def _lap(self, part: str, since: float) -> float:
         now = time.perf_counter()
-        self.seconds[part] += now - since
+        SECONDS[part] += now - since
         return now
 
 
