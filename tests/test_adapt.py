@@ -4,6 +4,10 @@ solvers and restart exactly."""
 import csv
 import glob
 import os
+import signal
+import subprocess
+import sys
+import time
 
 import meshio
 import numpy as np
@@ -16,8 +20,8 @@ from fem_avalanche.meshing.adapt import Adapter, element_sizes
 from fem_avalanche.meshing.locate import locate
 from fem_avalanche.meshing.transfer import transfer
 from fem_avalanche.runner.analysis import sampling_matrix
-from fem_avalanche.runner.output import read_diagnostics
-from fem_avalanche.runner.simulation import Simulation
+from fem_avalanche.runner.output import load_checkpoint, read_diagnostics
+from fem_avalanche.runner.simulation import RunError, Simulation
 from fem_avalanche.solver.assembly import P1System
 from fem_avalanche.viz import render
 
@@ -384,3 +388,66 @@ def test_a_restart_refuses_a_run_whose_front_or_adaptations_went_missing(tmp_pat
         with open(path, "wb") as f:
             f.write(kept)
     Simulation(cfg).run(part, restart=True)  # intact again: it continues
+
+
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGINT"])
+def test_an_adaptive_amg_run_stopped_between_outputs_restarts_bit_for_bit(tmp_path, signal_name, monkeypatch):
+    """A stop between output times saves the AMG preconditioners' matrices with the state, so
+    the restart rebuilds the same ones and repeats the run that was not stopped exactly: the
+    same meshes, steps and fields (before, it drifted by the Krylov tolerance and a later mesh
+    could differ by a few elements)."""
+    from fem_avalanche.errors import request_stop
+    from fem_avalanche.solver.timestep import BDF2
+
+    cfg = adaptive_config(solver=dict(linear="amg", amg_reuse_steps=8), output=dict(interval=3.0))
+    whole = Simulation(cfg)
+    whole.run(str(tmp_path / "whole"))
+    part = str(tmp_path / "part")
+    step, calls = BDF2.step, []
+
+    def stepping(self, state, dt):  # every mesh's stepper, not only the first's
+        calls.append(1)
+        if len(calls) == 23:  # between two rebuilds of the kept hierarchies, after adaptations
+            request_stop(signal_name)
+        return step(self, state, dt)
+    monkeypatch.setattr(BDF2, "step", stepping)
+    with pytest.raises(RunError, match="interrupted"):
+        Simulation(cfg).run(part)
+    monkeypatch.setattr(BDF2, "step", step)
+    ck = load_checkpoint(part)
+    assert "pc_A_data" in ck and 0 < int(ck["pc_age"])  # a kept hierarchy was saved, mid-life
+    again = Simulation(cfg)
+    again.run(part, restart=True)
+    a = read_diagnostics(os.path.join(part, "diagnostics.csv"))
+    b = read_diagnostics(os.path.join(str(tmp_path / "whole"), "diagnostics.csv"))
+    np.testing.assert_array_equal(a["nodes"], b["nodes"])
+    np.testing.assert_array_equal(a["krylov_iterations"], b["krylov_iterations"])
+    np.testing.assert_array_equal(again.state.u, whole.state.u)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_an_adaptive_run_signalled_on_the_command_line_restarts_to_the_same_bits(tmp_path, sig):
+    """The batch system's stop, Ctrl-C and a kill, wherever they land in an adaptive AMG run: the
+    restart (from the stop's checkpoint, or from the last output's after a kill) ends with the
+    uninterrupted run's meshes, steps and fields, bit for bit."""
+    cfg = adaptive_config(solver=dict(linear="amg", amg_reuse_steps=8), time=dict(t_end=10.0),
+                          output=dict(interval=2.5))
+    path = tmp_path / "config.toml"
+    path.write_text(cfg.to_toml())
+    whole = str(tmp_path / "whole")
+    Simulation(cfg).run(whole)
+    out = str(tmp_path / "cut")
+    argv = [sys.executable, "-m", "fem_avalanche.cli", "run", str(path), "--out", out]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 120
+    while time.time() < deadline and not (os.path.exists(diag) and sum(1 for _ in open(diag)) > 70):
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 1), err
+    assert 0 < float(load_checkpoint(out)["times"][-1]) < 10.0  # stopped before the end
+    assert subprocess.run(argv + ["--restart"], capture_output=True).returncode == 0
+    a, b = read_diagnostics(diag), read_diagnostics(os.path.join(whole, "diagnostics.csv"))
+    for key in ("t", "nodes", "newton_iterations", "krylov_iterations", "h_max"):
+        np.testing.assert_array_equal(a[key], b[key])
+    np.testing.assert_array_equal(load_checkpoint(out)["states"], load_checkpoint(whole)["states"])

@@ -186,10 +186,15 @@ class Checkpoints(Observer):
     def output(self, loop, k, state):
         self.save(loop, state)
 
-    def save(self, loop, state) -> None:
+    def save(self, loop, state, stop: bool = False) -> None:
+        """``stop``: the run ends here (a signal, a failure), so the linear solver's kept
+        preconditioners are saved with the state, not rebuilt: a restart then repeats the run that
+        was not stopped, which kept them (at an output time both runs build them anew)."""
         self.front.save(self.out_dir)
-        loop.disc.stepper.linear.reset()  # the restarted run starts from fresh hierarchies too
-        arrays = {}
+        linear = loop.disc.stepper.linear
+        arrays = linear.kept() if stop else {}
+        if not stop:
+            linear.reset()
         for part in self.parts:
             arrays.update(part.arrays())
         if self.mesh is not None:

@@ -265,6 +265,7 @@ class Simulation:
             series = Series(out_dir, disc, lambda: self.point_fields, resumed.entries)
             if mesh is not None:
                 mesh.since = int(ck["adapt_since"]) if "adapt_since" in ck else 0
+            disc.stepper.linear.restore_kept(ck, self.system.n)  # a stop's checkpoint: the kept preconditioners
             start = self._next_output(state.t, resumed.entries)
         else:
             state = self.stepper.initial_state(self.u0)
@@ -310,7 +311,7 @@ class Simulation:
             raise RunError("{exc}: the adaptation failed, after the last checkpoint in {out_dir}; continue from it"
                            " with {restart}", "restart", exc=str(exc), out_dir=out_dir) from exc
         try:
-            rec.checkpoints.save(loop, state)
+            rec.checkpoints.save(loop, state, stop=True)
             rec.series.writer.write_single(os.path.join(out_dir, STOPPED), state.u, self.point_fields)
         except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
             raise RunError("{exc}; saving the state failed too ({again}): the last complete checkpoint in"

@@ -13,7 +13,9 @@ time step. J_AA (a screened Laplacian, m (a0/dt - f_A) + L) changes slowly: its 
 or two symmetric Gauss-Seidel sweeps when the block is diagonally dominant enough, max_i
 sum_j!=i |a_ij| / a_ii < SGS_MAX_RHO, as it is for small dt, else an AMG V-cycle) is
 kept for ``reuse_steps`` steps, or until dt has changed by more than a factor 2, a solve
-failed, or the run wrote a checkpoint (so that a restarted run repeats the uninterrupted one).
+failed, or the run wrote an output checkpoint. A restarted run repeats the uninterrupted one: from
+an output checkpoint both start afresh; a stop's checkpoint holds the matrices the kept
+preconditioners were built from (``kept``), and the restart rebuilds them (``restore_kept``).
 Convergence is judged on the true residual ||b - J x|| / ||b|| recomputed after GMRES, never
 on GMRES's own estimate.
 """
@@ -76,6 +78,7 @@ class LinearSolver:
     def reset(self):
         """Forget every hierarchy (called at checkpoints: a restart starts from this state)."""
         self._amg_A, self._amg_h, self._age, self._dt, self._dt_now = None, None, 0, None, None
+        self._source_A = self._source_h = None  # the matrices the hierarchies were built from
         self._base_its = None  # Krylov iterations of the first solve with the current hierarchies
 
     def new_step(self, dt: float):
@@ -131,13 +134,7 @@ class LinearSolver:
 
     def _hierarchies(self, J: Blocks):
         if self._amg_A is None:
-            K = J.AA
-            d = K.diagonal()
-            rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
-            if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): symmetric GS does
-                self._amg_A = SymmetricGaussSeidel(K, 1 if rho < SGS_TWO_SWEEPS_RHO else 2)
-            else:
-                self._amg_A = _rs_cycle(K)
+            self._build_A(J.AA)
             self._age, self._dt = 0, self._dt_now
         K = J.hh
         rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
@@ -145,13 +142,62 @@ class LinearSolver:
         active[rows[(K.data != 0.0) & (K.indices != rows)]] = True
         idx = np.flatnonzero(active)
         if self._amg_h is None or not np.array_equal(idx, self._amg_h[0]):
-            # every row transports (A > 0 everywhere, as in Fig. 3 runs): K itself, not a copy
-            sub = (K if len(idx) == K.shape[0] else K[idx][:, idx].tocsr()) if len(idx) else None
-            ml = _rs_cycle(sub) if len(idx) > 500 else None
-            lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
-            self._amg_h, self._base_its = (idx, ml, lu), None
+            self._build_h(K, idx)
+            self._base_its = None
         # the static rows are diagonal: solved exactly with the current diagonal
         return self._amg_A, (*self._amg_h, K.diagonal())
+
+    def _build_A(self, K):
+        d = K.diagonal()
+        rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
+        if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): symmetric GS does
+            self._amg_A = SymmetricGaussSeidel(K, 1 if rho < SGS_TWO_SWEEPS_RHO else 2)
+        else:
+            self._amg_A = _rs_cycle(K)
+        self._source_A = K  # J is assembled into new arrays: K stays what the hierarchy was built from
+
+    def _build_h(self, K, idx):
+        # every row transports (A > 0 everywhere, as in Fig. 3 runs): K itself, not a copy
+        sub = (K if len(idx) == K.shape[0] else K[idx][:, idx].tocsr()) if len(idx) else None
+        ml = _rs_cycle(sub) if len(idx) > 500 else None
+        lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
+        self._amg_h, self._source_h = (idx, ml, lu), K
+
+    def kept(self) -> dict:
+        """The kept preconditioners as arrays: the matrices they were built from, their age, dt and
+        first iteration count. A stop's checkpoint holds them, so that a restart rebuilds the very
+        same preconditioners (``restore_kept``) and repeats the uninterrupted run bit for bit."""
+        out = dict(pc_age=self._age, pc_dt=np.nan if self._dt is None else self._dt,
+                   pc_base_its=-1 if self._base_its is None else self._base_its)
+        for name, K in (("A", self._source_A if self._amg_A is not None else None),
+                        ("h", self._source_h if self._amg_h is not None else None)):
+            if K is not None:
+                out.update({f"pc_{name}_data": K.data, f"pc_{name}_indices": K.indices,
+                            f"pc_{name}_indptr": K.indptr})
+        if self._amg_h is not None:
+            out["pc_h_rows"] = self._amg_h[0]
+        return out
+
+    def restore_kept(self, arrays: dict, n: int):
+        """Rebuild what ``kept`` saved (for n nodes); without it (an output checkpoint's, or one of
+        another solver) the hierarchies are built at the first solve, as after ``reset``."""
+        self.reset()
+        if "pc_age" not in arrays:
+            return
+
+        def matrix(name):
+            if f"pc_{name}_data" not in arrays:
+                return None
+            K = sp.csr_matrix(tuple(arrays[f"pc_{name}_{k}"] for k in ("data", "indices", "indptr")), shape=(n, n))
+            return K if K.indptr.shape == (n + 1,) else None
+
+        K_A, K_h = matrix("A"), matrix("h")
+        if K_A is not None:
+            self._build_A(K_A)
+        if K_h is not None:
+            self._build_h(K_h, np.asarray(arrays["pc_h_rows"], dtype=np.intp))
+        self._age, dt, its = int(arrays["pc_age"]), float(arrays["pc_dt"]), int(arrays["pc_base_its"])
+        self._dt, self._base_its = (None if np.isnan(dt) else dt), (None if its < 0 else its)
 
     def _gmres(self, J: Blocks, b: np.ndarray, rtol: float):
         n = J.n

@@ -217,6 +217,14 @@ class PETScLinearSolver:
         """Build the preconditioner anew at the next solve."""
         self._fresh, self._base_its, self._age, self._dt = True, None, 0, None
 
+    def kept(self) -> dict:
+        """Nothing: PETSc's preconditioner is not saved, so a restart from a stop's checkpoint
+        builds it anew and agrees with the run that was not stopped to the solver's tolerance."""
+        return {}
+
+    def restore_kept(self, arrays: dict, n: int):
+        self.reset()
+
     def new_step(self, dt: float):
         self._age += 1
         if self._dt is None or not 0.5 <= dt / self._dt <= 2.0 or self._age > self.reuse_steps:
