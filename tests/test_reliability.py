@@ -409,6 +409,23 @@ def test_a_soliton_search_where_none_exists_ends_at_its_time_limit(tmp_path, cap
     assert "--time-limit" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("argv,reason", [
+    (["--m", "100", "--delta0", "0.01"], "parameter continuation stalled"),  # a fold: none of m = 60 beyond
+    (["--m", "1e9", "--dx", "1"], "is out of reach"),  # the continuation in m would take hours
+])
+def test_a_soliton_search_where_none_is_reachable_stops_in_seconds(tmp_path, capsys, argv, reason):
+    """Not the time limit (600 s by default) but the searches' own bounds end these: a homotopy
+    whose step falls below 1e-4 of the way, a continuation in m whose target is more steps away,
+    at its pace, than it has left. Exit 1, one line, nothing written."""
+    out = str(tmp_path / "s")
+    start = time.monotonic()
+    assert call(["soliton", *argv, "--out", out]) == 1
+    assert time.monotonic() - start < 60
+    err = capsys.readouterr().err
+    assert reason in err and "time limit" not in err and "Traceback" not in err
+    assert not os.path.exists(out)
+
+
 @pytest.mark.slow
 def test_a_tolerance_below_the_lines_floor_ends_at_the_floor_not_in_memory(tmp_path, capsys):
     """--tol 1e-8 (the lowest allowed) cannot be met at m = 102: the resolution stops with exit 1

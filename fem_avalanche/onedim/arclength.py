@@ -26,6 +26,9 @@ FIRST_STEP = 2e-2  # relative mass step of the first (natural) step, which gives
 MAX_STEPS = 400
 MAX_HALVINGS = 8
 EASY_NEWTON = 5  # Newton residuals (iterations + 1) of a step after which ds grows
+# A continuation whose target, at the mean relative pace (d ln m a step) of its last PACE_STEPS
+# steps, needs more steps than it has left stops at once (the pace tends to grow: a lenient test).
+PACE_STEPS = 10
 
 
 def _problem(sol: Soliton) -> SolitonProblem:
@@ -99,9 +102,18 @@ def to_mass(start: Soliton, m: float, grow: bool = False, lengthen=None) -> Soli
     spurious one) or when the steps stall."""
     if abs(m - start.m) <= 1e-9 * m:
         return start
-    up, prev = m > start.m, start
+    up, prev, masses = m > start.m, start, [start.m]
     for cur in path(start, up, m_target=m, grow=grow, lengthen=lengthen):
         report("soliton", f"m = {cur.m:.5g}: V = {cur.V:.5g}, h0 = {cur.h0:.5g}")
+        masses.append(cur.m)
+        if len(masses) > PACE_STEPS and cur.m > 0:  # a target out of reach stops now, not after hours
+            pace = abs(np.log(masses[-1] / masses[-1 - PACE_STEPS])) / PACE_STEPS  # relative: steps grow with m
+            needed = abs(np.log(m / cur.m)) / max(pace, 1e-300)
+            if needed > MAX_STEPS - len(masses):
+                raise SolitonError(f"m = {m:g} is out of reach from m = {cur.m:.5g}: at the pace of the last"
+                                   f" {PACE_STEPS} steps ({100 * pace:.2g}% of m a step) it needs about"
+                                   f" {needed:.0f} more steps, more than the {MAX_STEPS - len(masses)} left of the"
+                                   f" {MAX_STEPS} a continuation may take")
         if abs(cur.m - m) <= 1e-3 * m or (cur.m - m) * (prev.m - m) <= 0:
             sol = resolve(cur, mass=m)
             return lengthen(sol) if grow else sol

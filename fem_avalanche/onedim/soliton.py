@@ -251,10 +251,14 @@ def velocity_slope(fam: list[Soliton]) -> np.ndarray:
     return out
 
 
+MIN_PARAMETER_STEP = 1e-4  # of the way: a homotopy crawling below it has met a fold (no soliton beyond)
+
+
 def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12) -> Soliton:
     """Homotopy in (alpha, phi, delta0, beta) from ``sol.params`` to ``target`` at the fixed
     trapped mass of ``sol`` (h0 free): the route to parameter sets where no first guess is at
-    hand. The step grows by 1.5 after a success and halves after a failure."""
+    hand. The step grows by 1.5 after a success and halves after a failure; it stops (SolitonError)
+    after ``max_halvings`` failures in a row or where the step falls below ``MIN_PARAMETER_STEP``."""
     p0, m = sol.params, sol.m
     names = ("alpha", "phi", "delta0", "beta")
     s, ds = 0.0, 0.1
@@ -265,11 +269,13 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
         try:
             sol = resolve(sol, q, mass=m)
             s, ds, halvings = s + ds, 1.5 * ds, 0
+            report("soliton", f"{s:.3g} of the way to the parameters: V = {sol.V:.5g}, h0 = {sol.h0:.5g}")
         except SolitonError:
             ds, halvings = 0.5 * ds, halvings + 1
-            if halvings > max_halvings:
+            if halvings > max_halvings or ds < MIN_PARAMETER_STEP:
                 raise SolitonError(f"parameter continuation stalled at {s:.3f} of the way from {p0} to {target}"
-                                   f" (m = {m:.4g})") from None
+                                   f" (m = {m:.4g}; the last soliton reached: {sol.params}, a fold beyond which"
+                                   " this mass has none)") from None
     return sol
 
 
