@@ -410,16 +410,18 @@ def test_a_soliton_search_where_none_exists_ends_at_its_time_limit(tmp_path, cap
 
 
 @pytest.mark.parametrize("argv,reason", [
-    (["--m", "100", "--delta0", "0.01"], "parameter continuation stalled"),  # a fold: none of m = 60 beyond
-    (["--m", "1e9", "--dx", "1"], "is out of reach"),  # the continuation in m would take hours
+    (["soliton", "--m", "100", "--delta0", "0.01"], "parameter continuation stalled"),  # a fold
+    (["soliton", "--m", "1e9", "--dx", "1"], "needs about"),  # the continuation in m: hours away
+    (["soliton-family", "--m-range", "1e6:1e7:2"], "more than the 20000 a line may have"),
 ])
 def test_a_soliton_search_where_none_is_reachable_stops_in_seconds(tmp_path, capsys, argv, reason):
     """Not the time limit (600 s by default) but the searches' own bounds end these: a homotopy
     whose step falls below 1e-4 of the way, a continuation in m whose target is more steps away,
-    at its pace, than it has left. Exit 1, one line, nothing written."""
+    at its pace, than it has left, or needs a line longer than any allowed. Exit 1, one line,
+    nothing written."""
     out = str(tmp_path / "s")
     start = time.monotonic()
-    assert call(["soliton", *argv, "--out", out]) == 1
+    assert call([*argv, "--out", out]) == 1
     assert time.monotonic() - start < 60
     err = capsys.readouterr().err
     assert reason in err and "time limit" not in err and "Traceback" not in err

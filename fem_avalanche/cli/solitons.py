@@ -50,9 +50,10 @@ def cmd_soliton_family(args) -> int:
     params = _parameters(args)
     name, text = ("ms", args.m_range) if args.m_range else ("h0s", args.h0_range)
     values = tasks.check_values(parse_range(text, name, tasks.MAX_FAMILY), name, tasks.MAX_FAMILY, strict=True)
-    tasks.check_line(dx=args.dx)
+    tasks.check_line(dx=args.dx, time_limit=args.time_limit)
     prepare_out(args.out, False, args.force, tasks.FAMILY_FILES, remove=False)
-    rep = tasks.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME))
+    rep = tasks.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME),
+                               time_limit=args.time_limit)
     rep.save(args.out)
     plots.family(rep.solitons, os.path.join(args.out, "family.png"))
     fam = rep.solitons
@@ -155,6 +156,8 @@ def register(sub, finite) -> None:
     which.add_argument("--h0-range", metavar="A:B:N", help="deposits h0 (continued in h0)")
     which.add_argument("--m-range", metavar="A:B:N", help="trapped masses m (continued in m, h0 found)")
     fam.add_argument("--dx", type=finite, default=0.25)
+    fam.add_argument("--time-limit", type=finite, default=tasks.TIME_LIMIT,
+                     help=f"seconds the family may take (default {tasks.TIME_LIMIT:g}); then exit 1")
     scheme_flags(fam, equations=("h",), defaults=LINE_SCHEME)
     fam.add_argument("--out", required=True)
     fam.add_argument("--force", action="store_true")

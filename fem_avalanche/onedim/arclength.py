@@ -95,11 +95,13 @@ def path(start: Soliton, up: bool, m_target: float | None = None, grow: bool = F
     raise SolitonError(f"arclength continuation took {MAX_STEPS} steps from m = {start.m:.5g}", last=b)
 
 
-def to_mass(start: Soliton, m: float, grow: bool = False, lengthen=None) -> Soliton:
+def to_mass(start: Soliton, m: float, grow: bool = False, lengthen=None, max_length: float | None = None) -> Soliton:
     """The soliton of trapped mass m on ``start``'s family, by pseudo-arclength steps (``path``)
     aimed at m, and Newton at fixed mass from the last one. Raises SolitonError, with ``last``,
     at a turning point of m before m is reached (on a coarse line the large branch has a
-    spurious one) or when the steps stall."""
+    spurious one) or when the steps stall; without it where m is out of reach: too many steps
+    away at the pace so far, or (``max_length``, with ``grow``) on a line longer than that, the
+    tail of a lengthened line growing in proportion to m."""
     if abs(m - start.m) <= 1e-9 * m:
         return start
     up, prev, masses = m > start.m, start, [start.m]
@@ -114,6 +116,12 @@ def to_mass(start: Soliton, m: float, grow: bool = False, lengthen=None) -> Soli
                                    f" {PACE_STEPS} steps ({100 * pace:.2g}% of m a step) it needs about"
                                    f" {needed:.0f} more steps, more than the {MAX_STEPS - len(masses)} left of the"
                                    f" {MAX_STEPS} a continuation may take")
+        length = cur.x[-1] - cur.x[0]
+        if grow and max_length and m > cur.m and length > start.x[-1] - start.x[0] \
+                and length * m / cur.m > 2.0 * max_length:  # lengthened: the line fits the tail
+            raise SolitonError(f"m = {m:g} is out of reach: the line at m = {cur.m:.5g} is {length:.0f} grains"
+                               f" long, so m = {m:g} needs about {length * m / cur.m:.2g}, more than the"
+                               f" {max_length:g} a line may have")
         if abs(cur.m - m) <= 1e-3 * m or (cur.m - m) * (prev.m - m) <= 0:
             sol = resolve(cur, mass=m)
             return lengthen(sol) if grow else sol

@@ -233,7 +233,7 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = H0, dx: fl
     try:
         if sol.params != params:  # e.g. rounding at the end of continue_parameters: at the start's mass
             sol = resolve(sol, params, mass=sol.m)
-        return to_mass(sol, m, grow=grow, lengthen=lengthened)
+        return to_mass(sol, m, grow=grow, lengthen=lengthened, max_length=MAX_TAIL)
     except SolitonError as exc:
         raise SolitonError(f"no soliton of mass {m:g} reached from m = {sol.m:.4g} (h0 = {sol.h0:.4g}): {exc}",
                            last=exc.last) from None

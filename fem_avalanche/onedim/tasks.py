@@ -309,7 +309,7 @@ class FamilyReport:
 
 
 def soliton_family(params: Parameters | None = None, *, h0s=None, ms=None, dx: float = 0.25,
-                   scheme: SchemeSettings | None = None) -> FamilyReport:
+                   scheme: SchemeSettings | None = None, time_limit: float | None = TIME_LIMIT) -> FamilyReport:
     """The soliton family on the deposits ``h0s`` (continued in h0 from the one found nearest their
     middle), or of the trapped masses ``ms`` (continued in m, both ways from the middle one; the
     line is lengthened as the tails grow).
@@ -320,6 +320,7 @@ def soliton_family(params: Parameters | None = None, *, h0s=None, ms=None, dx: f
     h0s, ms : exactly one: the deposits, or the trapped masses (at most MAX_FAMILY, each > 0).
     dx : the line spacing, the same for every member.
     scheme : the discretization's rules, as in ``soliton``.
+    time_limit : seconds the whole family may take (None: no limit); then SolitonError.
 
     Returns
     -------
@@ -328,8 +329,13 @@ def soliton_family(params: Parameters | None = None, *, h0s=None, ms=None, dx: f
     params = params or Parameters()
     if (h0s is None) == (ms is None):
         raise ArgumentError("give exactly one of {h0s} and {ms}", "h0s", "ms")
-    check_line(dx=dx)
+    check_line(dx=dx, time_limit=time_limit)
     _check_nodes(dx, 150.0, "dx")
+    with limited(time_limit):
+        return _family(params, h0s, ms, dx, scheme)
+
+
+def _family(params: Parameters, h0s, ms, dx: float, scheme) -> FamilyReport:
     if ms is not None:
         return _mass_family(params, check_values(ms, "ms", MAX_FAMILY, strict=True), dx, scheme)
     values = check_values(h0s, "h0s", MAX_FAMILY, strict=True)
