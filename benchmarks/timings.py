@@ -7,9 +7,10 @@
 
 Each case runs its command as a user would (a fresh process, defaults), in DIR/<case>. The
 table (DIR/timings.md, also printed) gives, per case, the wall time, the CPU time of the
-command's processes and the machine's 1-minute load average before it started: a CPU time
-well below the wall time times the threads, or a load above the core count, says the machine
-was shared. Above the table: the date, the commit, the CPU, the cores and the memory.
+command's processes and the machine's load average before it started (1 minute) and when it
+ended (1, 5, 15 minutes): a load above what the case itself uses (about 1 for one process, 2
+for the sweep, the tests and the 2D runs' threads) says the machine was shared. Above the
+table: the date, the commit, the CPU, the cores and the memory.
 """
 import argparse
 import json
@@ -42,6 +43,8 @@ CASES = {
                              "--out", "OUT"], ["--dx", "0.5"], False),
     "fig1.py": ("examples/fig1.py: eight Fig. 1 points at two values of phi",
                 [sys.executable, f"{EX}/fig1.py"], ["--short"], False),
+    "fig1.py-dx0.25": ("examples/fig1.py --dx 0.25 (a line from -300 to 30)",
+                       [sys.executable, f"{EX}/fig1.py", "--dx", "0.25"], ["--short"], False),
     "figure-fig1-quick": ("fem-avalanche figure fig1 --quick",
                           FA + ["figure", "fig1", "--quick", "--out", "OUT/fig1.png"], [], False),
     "figure-fig1": ("fem-avalanche figure fig1 (converged)",
@@ -59,6 +62,9 @@ CASES = {
                          [sys.executable, f"{EX}/chutes.py", "converging", "--out", "OUT"], ["--short"], False),
     "chute-obstacle": ("examples/chutes.py obstacle (cylinder, t = 30)",
                        [sys.executable, f"{EX}/chutes.py", "obstacle", "--out", "OUT"], ["--short"], False),
+    "tests": ("the default test suite (python -m pytest -q: two workers)",
+              [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", os.path.join(ROOT, "tests")],
+              ["-k", "architecture"], False),
     "fig3-strip": ("a strip member of the Fig. 3 ensembles (600 x 150, dx = 2, t = 500)",
                    FA + ["run", f"{EX}/fig3.toml", "--set", "mesh.Ly=150.0", "--set", "mesh.dx=2.0", "--out", "OUT"],
                    SHORT_RUN, True),
@@ -95,19 +101,23 @@ def run_case(name: str, out: str, short: bool) -> dict:
     done = subprocess.run(argv, cwd=where, capture_output=True, text=True)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if done.returncode != 0:
-        raise SystemExit(f"{name}: {' '.join(argv)} failed (exit {done.returncode}): {done.stderr.strip()[-400:]}")
+    if done.returncode != 0:  # said, and kept out of the table; the other cases still run
+        print(f"{name}: {' '.join(argv)} failed (exit {done.returncode}): {(done.stdout + done.stderr)[-600:]}",
+              file=sys.stderr)
+        return None
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return dict(case=name, what=what, wall_s=round(wall, 1), cpu_s=round(cpu, 1), load_before=round(load, 2),
+                load_after=[round(v, 2) for v in os.getloadavg()],
                 command=" ".join(a.replace(ROOT + os.sep, "") for a in argv))
 
 
 def table(info: dict, rows: list[dict]) -> str:
     head = (f"Measured {info['date']} at commit {info['commit']}: {info['cpu']}, {info['cores']} cores,"
             f" {info['memory_gb']} GB, Python {info['python']}.\n\n"
-            "| case | what | wall | CPU | load before |\n|---|---|---|---|---|\n")
+            "| case | what | wall | CPU | load: before; after (1, 5, 15 min) |\n|---|---|---|---|---|\n")
     return head + "".join(f"| {r['case']} | {r['what']} | {_span(r['wall_s'])} | {_span(r['cpu_s'])} |"
-                          f" {r['load_before']:.2f} |\n" for r in rows)
+                          f" {r['load_before']:.2f}; {', '.join(f'{v:.2f}' for v in r['load_after'])} |\n"
+                          for r in rows)
 
 
 def _span(s: float) -> str:
@@ -125,15 +135,22 @@ def main(argv=None):
         raise SystemExit(f"--out {args.out} is not empty; choose another directory")
     names = args.case or [n for n, c in CASES.items() if args.long or not c[3]]
     info, rows = machine(), []
+    failed = []
     for name in names:
-        rows.append(run_case(name, args.out, args.short))
-        print(f"{name}: {rows[-1]['wall_s']} s (load {rows[-1]['load_before']})", file=sys.stderr, flush=True)
+        row = run_case(name, args.out, args.short)
+        if row is None:
+            failed.append(name)
+            continue
+        rows.append(row)
+        print(f"{name}: {row['wall_s']} s (load {row['load_before']})", file=sys.stderr, flush=True)
     text = table(info, rows)
     with open(os.path.join(args.out, "timings.md"), "w") as f:
         f.write(text)
     with open(os.path.join(args.out, "timings.json"), "w") as f:
         json.dump(dict(machine=info, rows=rows), f, indent=1)
     print(text, end="")
+    if failed:
+        raise SystemExit(f"failed: {', '.join(failed)} (above)")
 
 
 if __name__ == "__main__":

@@ -122,6 +122,8 @@ BENCHMARK_RUNS = {  # script, arguments (DIR: the test's directory), rows printe
     "fig3-adaptive": ("fig3.py", ["--adapt", "2", "--t-end", "0.1", "--out", "DIR/ad"], 1),
     "solitons": ("solitons.py", ["--short", "--out", "DIR/sol"], 1),
     "planar_front": ("planar_front.py", ["--dx-min", "2,1,0.5", "--t-end", "0.5", "--out", "DIR/pl"], 3),
+    "timings": ("timings.py", ["--short", "--case", "quickstart", "--case", "soliton-h0", "--out", "DIR/tm"],
+                5),  # the machine, a blank line, the markdown header and rule, then a row per case
     "schemes": ("schemes.py", ["--dx-min", "2,1", "--t-end", "0.5", "--only", "lumped,gauss_all_consistent",
                                "--out", "DIR/sc"], 5),  # the markdown rule line, then two rows per variant
 }
