@@ -146,14 +146,15 @@ def growth_rates(qs, dx: float, only) -> str:
     sol = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0, scheme=line)
     lam = stability.TransverseStability(soliton.reach(params, m=102.0, dx=0.125, x_min=-200.0, scheme=line))
     lines = [f"2D growth rate against lambda(q), walled half-strip, dx = {dx:g}, dt = 0.1, t = 0-20",
-             "| scheme | q | lambda(q) | 2D rate | difference | nodes | seconds |", "|---|---|---|---|---|---|---|"]
+             "| scheme | q | lambda(q) | 2D rate | difference | nodes | Newton iterations a step | seconds |",
+             "|---|---|---|---|---|---|---|---|"]
     for name in only:
         for q in qs:
             ref = lam.leading(q).lam.real
             g = growth.measure(sol, q, dx=dx, x_min=-150.0, x_max=12.0, dt=0.1, t_end=20.0, start="mode", every=0.5,
                                fit_from=0.25, half=True, scheme=fa.SchemeSettings(**VARIANTS[name]))
             lines.append(f"| {name} | {q:g} | {ref:.5f} | {g.rate:.5f} | {g.rate / ref - 1:+.2%} | {g.nodes} |"
-                         f" {g.seconds:.0f} |")
+                         f" {g.newton_iterations / g.steps:.2f} | {g.seconds:.1f} |")
     return "\n".join(lines)
 
 

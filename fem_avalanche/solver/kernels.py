@@ -162,13 +162,19 @@ def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w, jacobian):
     element's h_x = sum_b Gx[b, e] h_b. d0: one value, or one per dof (interpolated). Without
     ``jacobian`` only F (AA and Ah are then empty)."""
     ne, nq = t.shape[1], w.shape[0]
-    F = np.zeros((3, ne))
-    AA = np.zeros((3, 3, ne if jacobian else 0))
-    Ah = np.zeros((3, 3, ne if jacobian else 0))
+    F = np.empty((3, ne))
+    AA = np.empty((3, 3, ne if jacobian else 0))
+    Ah = np.empty((3, 3, ne if jacobian else 0))
     per_dof = d0.shape[0] > 1
     for e in prange(ne):
+        # sums over the points in scalars, each entry written once: AA and int f_h phi_b phi_a
+        # are symmetric (six sums each), and int f_hx d_x phi_b phi_a = Gx_b int f_hx phi_a
         i0, i1, i2 = t[0, e], t[1, e], t[2, e]
         hx = Gx[0, e] * h[i0] + Gx[1, e] * h[i1] + Gx[2, e] * h[i2]
+        F0 = F1 = F2 = 0.0
+        S00 = S01 = S02 = S11 = S12 = S22 = 0.0
+        T00 = T01 = T02 = T11 = T12 = T22 = 0.0
+        U0 = U1 = U2 = 0.0
         for q in range(nq):
             p0, p1, p2 = phi[0, q], phi[1, q], phi[2, q]
             hq = p0 * h[i0] + p1 * h[i1] + p2 * h[i2]
@@ -176,15 +182,36 @@ def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w, jacobian):
             dq = p0 * d0[i0] + p1 * d0[i1] + p2 * d0[i2] if per_dof else d0[0]
             f0, f0_A, f0_h, qq, q_A = _reaction(Aq, hq, dq, beta)
             wq = 2.0 * area[e] * w[q]
-            fv, fA, fh, fx = wq * (f0 + hx * qq), wq * (f0_A + hx * q_A), wq * f0_h, wq * qq
-            for a in range(3):
-                pa = phi[a, q]
-                F[a, e] += fv * pa
-                if not jacobian:
-                    continue
-                for b in range(3):
-                    AA[a, b, e] += fA * phi[b, q] * pa
-                    Ah[a, b, e] += (fh * phi[b, q] + fx * Gx[b, e]) * pa
+            fv = wq * (f0 + hx * qq)
+            F0 += fv * p0
+            F1 += fv * p1
+            F2 += fv * p2
+            if jacobian:
+                fA, fh, fx = wq * (f0_A + hx * q_A), wq * f0_h, wq * qq
+                S00 += fA * p0 * p0
+                S01 += fA * p0 * p1
+                S02 += fA * p0 * p2
+                S11 += fA * p1 * p1
+                S12 += fA * p1 * p2
+                S22 += fA * p2 * p2
+                T00 += fh * p0 * p0
+                T01 += fh * p0 * p1
+                T02 += fh * p0 * p2
+                T11 += fh * p1 * p1
+                T12 += fh * p1 * p2
+                T22 += fh * p2 * p2
+                U0 += fx * p0
+                U1 += fx * p1
+                U2 += fx * p2
+        F[0, e], F[1, e], F[2, e] = F0, F1, F2
+        if jacobian:
+            AA[0, 0, e], AA[0, 1, e], AA[0, 2, e] = S00, S01, S02
+            AA[1, 0, e], AA[1, 1, e], AA[1, 2, e] = S01, S11, S12
+            AA[2, 0, e], AA[2, 1, e], AA[2, 2, e] = S02, S12, S22
+            g0, g1, g2 = Gx[0, e], Gx[1, e], Gx[2, e]
+            Ah[0, 0, e], Ah[0, 1, e], Ah[0, 2, e] = T00 + g0 * U0, T01 + g1 * U0, T02 + g2 * U0
+            Ah[1, 0, e], Ah[1, 1, e], Ah[1, 2, e] = T01 + g0 * U1, T11 + g1 * U1, T12 + g2 * U1
+            Ah[2, 0, e], Ah[2, 1, e], Ah[2, 2, e] = T02 + g0 * U2, T12 + g1 * U2, T22 + g2 * U2
     return F, AA, Ah
 
 
@@ -193,17 +220,24 @@ def gauss_mobility(h, A, t, phi, w):
     """The element mean of g = h^3 A+ by a Gauss rule (weights w for |T| = 1/2), and its
     derivatives in the vertex values: (ne,), (3, ne), (3, ne)."""
     ne, nq = t.shape[1], w.shape[0]
-    g = np.zeros(ne)
-    g_h = np.zeros((3, ne))
-    g_A = np.zeros((3, ne))
+    g = np.empty(ne)
+    g_h = np.empty((3, ne))
+    g_A = np.empty((3, ne))
     for e in prange(ne):
         i0, i1, i2 = t[0, e], t[1, e], t[2, e]
+        ge = h0 = h1 = h2 = a0 = a1 = a2 = 0.0
         for q in range(nq):
             p0, p1, p2 = phi[0, q], phi[1, q], phi[2, q]
             gq, ghq, gAq = _mobility(p0 * h[i0] + p1 * h[i1] + p2 * h[i2], p0 * A[i0] + p1 * A[i1] + p2 * A[i2])
             wq = 2.0 * w[q]
-            g[e] += wq * gq
-            for b in range(3):
-                g_h[b, e] += wq * ghq * phi[b, q]
-                g_A[b, e] += wq * gAq * phi[b, q]
+            ge += wq * gq
+            h0 += wq * ghq * p0
+            h1 += wq * ghq * p1
+            h2 += wq * ghq * p2
+            a0 += wq * gAq * p0
+            a1 += wq * gAq * p1
+            a2 += wq * gAq * p2
+        g[e] = ge
+        g_h[0, e], g_h[1, e], g_h[2, e] = h0, h1, h2
+        g_A[0, e], g_A[1, e], g_A[2, e] = a0, a1, a2
     return g, g_h, g_A
