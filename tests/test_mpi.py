@@ -172,6 +172,34 @@ def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
 
 
 @needs_mpi
+def test_a_restart_after_sigterm_on_as_many_ranks_repeats_the_run_bit_for_bit(runs):
+    """The stop's checkpoint holds every rank's values of the matrix PETSc's kept preconditioner
+    came from: on 2 ranks again the restart rebuilds it and ends with the uninterrupted run's bits."""
+    default = ["--set", "solver.newton_tol=0.1", "--set", "solver.krylov_forcing=0.01", "--set",
+               "solver.krylov_rtol=1e-9", "--set", "time.t_end=12.0", "--set", "output.interval=12.0"]
+    whole = str(runs["root"] / "whole2")
+    done = mpirun(2, "run", runs["config"], "--out", whole, *default)
+    assert done.returncode == 0, done.stderr
+    total = len(open(os.path.join(whole, "diagnostics.csv")).readlines()) - 1
+    out = str(runs["root"] / "cut2")
+    job = mpirun(2, "run", runs["config"], "--out", out, *default, wait=False)
+    diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
+    while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > total // 4):
+        time.sleep(0.05)
+    job.send_signal(signal.SIGTERM)
+    _, err = job.communicate(timeout=120)
+    assert job.returncode == 1, err
+    ck = np.load(os.path.join(out, "checkpoint.npz"))
+    assert 0 < float(ck["times"][-1]) < 12.0 and "pc_petsc_values" in ck.files
+    done = mpirun(2, "run", runs["config"], "--out", out, "--restart", *default)
+    assert done.returncode == 0, done.stderr
+    a, b = np.load(os.path.join(whole, "checkpoint.npz")), np.load(os.path.join(out, "checkpoint.npz"))
+    assert np.array_equal(a["states"], b["states"]) and np.array_equal(a["times"], b["times"])
+    da, db = read_diagnostics(os.path.join(whole, "diagnostics.csv")), read_diagnostics(diag)
+    assert np.array_equal(da["krylov_iterations"], db["krylov_iterations"])
+
+
+@needs_mpi
 def test_a_rank_that_dies_leaves_the_last_checkpoint_to_continue_from(runs):
     out = str(runs["root"] / "killed")
     job = mpirun(2, "run", runs["config"], "--out", out, "--set", "output.interval=0.25", wait=False)

@@ -216,14 +216,38 @@ class PETScLinearSolver:
     def reset(self):
         """Build the preconditioner anew at the next solve."""
         self._fresh, self._base_its, self._age, self._dt = True, None, 0, None
+        self._pc_values = self._restored = None  # the values it was built from; a restart's to build it from
 
     def kept(self) -> dict:
-        """Nothing: PETSc's preconditioner is not saved, so a restart from a stop's checkpoint
-        builds it anew and agrees with the run that was not stopped to the solver's tolerance."""
-        return {}
+        """The values of the matrix the kept preconditioner was built from, every rank's (a
+        collective call), with its age, dt and first iteration count: a stop's checkpoint holds
+        them, and a restart on as many ranks rebuilds the same preconditioner (``restore_kept``)
+        and repeats the run that was not stopped bit for bit. On another rank count the
+        preconditioner is another (hypre's AMG depends on the partition) and is built anew."""
+        if self._fresh or self._pc_values is None:
+            return {}
+        comm = self.comm.tompi4py()
+        parts, keys = comm.gather(self._pc_values, root=0), comm.gather(self._pattern_key(), root=0)
+        data = np.concatenate(parts) if parts is not None else np.zeros(0)
+        counts = np.array([len(x) for x in parts]) if parts is not None else np.zeros(0, np.int64)
+        return dict(pc_petsc_values=data, pc_petsc_counts=counts, pc_petsc_keys=np.array(keys or [], np.int64),
+                    pc_age=self._age,
+                    pc_dt=np.nan if self._dt is None else self._dt,
+                    pc_base_its=-1 if self._base_its is None else self._base_its)
 
     def restore_kept(self, arrays: dict, n: int):
+        """Rebuild, at the first solve, the preconditioner ``kept`` saved, if it was saved on as
+        many ranks (every rank reads its own part); else build one anew then."""
         self.reset()
+        counts = arrays.get("pc_petsc_counts")
+        if counts is None or len(counts) != self.comm.getSize():
+            return
+        rank = self.comm.getRank()
+        start = int(np.sum(counts[:rank]))
+        self._restored = (np.asarray(arrays["pc_petsc_values"][start:start + int(counts[rank])], dtype=float),
+                          int(arrays["pc_petsc_keys"][rank]))
+        self._age, dt, its = int(arrays["pc_age"]), float(arrays["pc_dt"]), int(arrays["pc_base_its"])
+        self._dt, self._base_its = (None if np.isnan(dt) else dt), (None if its < 0 else its)
 
     def new_step(self, dt: float):
         self._age += 1
@@ -265,6 +289,9 @@ class PETScLinearSolver:
         blocks = (J.hh.data, J.hA.data, J.Ah.data, J.AA.data)
         for (dest, src), values in zip(self.fills, blocks):
             self.data[dest] = values[src]
+        if self._restored is not None and self._restored[1] == self._pattern_key():  # this rank's rows, as saved
+            self._rebuild(self._restored[0])  # the preconditioner of the run before the stop, then this J
+        self._restored = None
         self.mat.setValuesCSR(self.pointer, self.cols, self.data)  # every entry of the pattern: no zeroing
         self.mat.assemble()
         self.b.setArray(np.concatenate([b[:n][L.own], b[n:][L.own]]))
@@ -275,6 +302,7 @@ class PETScLinearSolver:
         self.ksp.setTolerances(rtol=tol, atol=0.0, max_it=self.maxiter)
         if self._fresh:  # a new operator to KSP: its next set-up builds the preconditioner from this J
             self.ksp.setOperators(self.mat)
+            self._pc_values = self.data.copy()
         self.ksp.getPC().setReusePreconditioner(not self._fresh)
         self._fresh = False
         clock = self._lap("copy", clock)
@@ -305,6 +333,28 @@ class PETScLinearSolver:
         x = L.gather(self.x.getArray(readonly=True))
         self._lap("gather", clock)
         return x, LinearReport("petsc", its, float(res))
+
+    def _pattern_key(self) -> int:
+        """A checksum of this rank's rows (their columns): the same partition of the same mesh."""
+        cols = self.cols.astype(np.int64)
+        return int(np.sum(cols * (np.arange(len(cols)) % 1009 + 1)) % (2**61 - 1)) + len(cols)
+
+    def _rebuild(self, values: np.ndarray):
+        """Set the preconditioner up from the matrix with these values (this rank's rows), and
+        keep it: the next solves reuse it, as the run that saved them did."""
+        self.mat.setValuesCSR(self.pointer, self.cols, values)
+        self.mat.assemble()
+        self.ksp.setOperators(self.mat)
+        self.ksp.getPC().setReusePreconditioner(False)
+        try:
+            self.ksp.setUp()
+            if self.ksp.getPC().getType() == "fieldsplit":
+                for sub in self.ksp.getPC().getFieldSplitSubKSP():
+                    sub.setUp()
+        except self.PETSc.Error as exc:
+            self.reset()
+            raise LinearSolveError(f"PETSc's preconditioner set-up failed (error {exc.ierr})") from None
+        self._pc_values, self._fresh = values.copy(), False
 
     def _lap(self, part: str, since: float) -> float:
         now = time.perf_counter()
