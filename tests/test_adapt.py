@@ -440,14 +440,16 @@ def test_an_adaptive_run_signalled_on_the_command_line_restarts_to_the_same_bits
     argv = [sys.executable, "-m", "fem_avalanche.cli", "run", str(path), "--out", out]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 120
-    while time.time() < deadline and not (os.path.exists(diag) and sum(1 for _ in open(diag)) > 70):
+    while time.time() < deadline and not (os.path.exists(diag) and sum(1 for _ in open(diag)) > 55):
         time.sleep(0.05)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 1), err
-    assert 0 < float(load_checkpoint(out)["times"][-1]) < 10.0  # stopped before the end
-    assert subprocess.run(argv + ["--restart"], capture_output=True).returncode == 0
+    stopped = float(load_checkpoint(out)["times"][-1])
+    assert 0 < stopped < 10.0, err  # stopped before the end (112 steps; outputs at steps 46, 72, 93)
+    again = subprocess.run(argv + ["--restart"], capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
     a, b = read_diagnostics(diag), read_diagnostics(os.path.join(whole, "diagnostics.csv"))
     for key in ("t", "nodes", "newton_iterations", "krylov_iterations", "h_max"):
-        np.testing.assert_array_equal(a[key], b[key])
+        np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key}, stopped at t = {stopped}")
     np.testing.assert_array_equal(load_checkpoint(out)["states"], load_checkpoint(whole)["states"])

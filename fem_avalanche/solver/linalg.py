@@ -10,8 +10,9 @@ mostly, symmetric Gauss-Seidel (J_AA)::
 J_hh is exactly diagonal on the static deposit (A = 0: no transport), so its AMG works on the
 active rows only and the rest is a diagonal solve; that hierarchy is small and built anew every
 time step. J_AA (a screened Laplacian, m (a0/dt - f_A) + L) changes slowly: its preconditioner (one
-or two symmetric Gauss-Seidel sweeps when the block is diagonally dominant enough, max_i
-sum_j!=i |a_ij| / a_ii < SGS_MAX_RHO, as it is for small dt, else an AMG V-cycle) is
+or two symmetric Gauss-Seidel sweeps when the block is close enough to its diagonal, max_i
+sum_j!=i max(-a_ij, 0) / a_ii < SGS_MAX_RHO, as it is for small dt, else an AMG V-cycle; a
+consistent mass's positive couplings do not count, ``_coupling``) is
 kept for ``reuse_steps`` steps, or until dt has changed by more than a factor 2, a solve
 failed, or the run wrote an output checkpoint. A restarted run repeats the uninterrupted one: from
 an output checkpoint both start afresh; a stop's checkpoint holds the matrices the kept
@@ -148,9 +149,8 @@ class LinearSolver:
         return self._amg_A, (*self._amg_h, K.diagonal())
 
     def _build_A(self, K):
-        d = K.diagonal()
-        rho = float(np.max((abs(K).sum(1).A1 - np.abs(d)) / d))
-        if 0 < rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): symmetric GS does
+        rho = _coupling(K)
+        if rho < SGS_MAX_RHO:  # diagonally dominant enough (small dt): symmetric GS does
             self._amg_A = SymmetricGaussSeidel(K, 1 if rho < SGS_TWO_SWEEPS_RHO else 2)
         else:
             self._amg_A = _rs_cycle(K)
@@ -252,6 +252,16 @@ class LinearSolver:
             self._amg_A = self._amg_h = None
             self._base_its = None
         return x, LinearReport("amg", count[0], r)
+
+
+def _coupling(K) -> float:
+    """max_i sum_j!=i max(-a_ij, 0) / a_ii: how far K is from its diagonal, counting the couplings
+    of a Laplacian (negative), not those of a consistent mass matrix (positive; its D^-1 M has its
+    spectrum in [1/2, 2] on any P1 mesh, so Gauss-Seidel does well on it). For an M-matrix (lumped
+    masses) this is max_i sum_j!=i |a_ij| / a_ii."""
+    d = K.diagonal()
+    negative = sp.csr_matrix((np.minimum(K.data, 0.0), K.indices, K.indptr), shape=K.shape)
+    return float(np.max(-negative.sum(1).A1 / d)) if np.all(d > 0) else np.inf
 
 
 def _renumbering(J: Blocks) -> np.ndarray:
