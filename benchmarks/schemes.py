@@ -3,6 +3,7 @@
     python benchmarks/schemes.py --out DIR [--dx-min 1,0.5,0.25,0.125] [--t-end 150] [--only NAME,...]
     python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
     python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
+    python benchmarks/schemes.py --state RUN_DIR [--steps 30]           # steps from a run's checkpoint
     python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5]          # 2D growth rates against lambda(q)
     python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q)
 
@@ -137,6 +138,45 @@ def deposit_cost(nodes: int, repeat: int, only) -> str:
     return "\n".join(lines)
 
 
+def state_cost(run_dir: str, steps: int, repeat: int, only) -> str:
+    """Steps from a run's own checkpoint (its mesh, state and dt) with each variant's rules,
+    ``steps`` of them, alternated ``repeat`` times in one process: ms a step (best), Newton and
+    Krylov iterations, and which preconditioner J_AA got."""
+    import copy
+
+    from fem_avalanche.config import loader as config
+    from fem_avalanche.runner.simulation import Simulation
+    from fem_avalanche.solver.assembly import P1System
+    from fem_avalanche.solver.timestep import BDF2
+
+    cfg = config.load(os.path.join(run_dir, "config.toml"))
+    sim = Simulation(cfg)
+    start = sim.restore(run_dir).state
+    steppers = {}
+    for name in only:
+        scheme = fa.SchemeSettings(**VARIANTS[name])
+        S = P1System(sim.domain, sim.params, fields=sim.fields, reaction=scheme.reaction, mobility=scheme.mobility)
+        steppers[name] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=sim.inflow_values, scheme=scheme)
+    best, counts = {}, {}
+    for _ in range(repeat):
+        for name, B in steppers.items():
+            state, newton, krylov = copy.deepcopy(start), 0, 0
+            B.linear.reset()
+            t = time.perf_counter()
+            for _ in range(steps):
+                state, rep = B.step(state, state.dt_next)
+                newton, krylov = newton + rep.newton_iterations, krylov + rep.krylov_iterations
+            best[name] = min(best.get(name, np.inf), (time.perf_counter() - t) / steps)
+            counts[name] = (newton / steps, krylov / steps, type(B.linear.A_preconditioner).__name__)
+    first = only[0]
+    lines = [f"{steps} steps from {run_dir} at t = {start.t:g}, {sim.system.n} nodes (best of {repeat}, alternated)",
+             f"| scheme | ms / step | / {first} | Newton, Krylov / step | J_AA's preconditioner |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {n} | {1e3 * best[n]:.0f} | {best[n] / best[first]:.2f} | {counts[n][0]:.2f}, {counts[n][1]:.1f} |"
+              f" {counts[n][2]} |" for n in only]
+    return "\n".join(lines)
+
+
 def growth_rates(qs, dx: float, only) -> str:
     from fem_avalanche.onedim import soliton, stability
     from fem_avalanche.study import growth
@@ -197,6 +237,8 @@ def main(argv=None):
     ap.add_argument("--cost", type=int, help="time one step of every variant on about COST nodes")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--deposit", type=int, help="time steps of a stripe on a static deposit of about DEPOSIT nodes")
+    ap.add_argument("--state", help="time steps from this run directory's checkpoint, per variant")
+    ap.add_argument("--steps", type=int, default=30, help="--state: steps per variant")
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
@@ -208,6 +250,10 @@ def main(argv=None):
     if args.growth:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
         print(growth_rates([float(q) for q in args.growth.split(",")], args.dx, only))
+        return
+    if args.state:
+        only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
+        print(state_cost(args.state, args.steps, args.repeat, only))
         return
     if args.deposit:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
