@@ -186,7 +186,10 @@ def test_a_restart_after_sigterm_on_as_many_ranks_repeats_the_run_bit_for_bit(ru
     diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
     while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > total // 4):
         time.sleep(0.05)
-    job.send_signal(signal.SIGTERM)
+    # to the ranks themselves: mpirun forwards a signal late on a loaded machine (its daemon waits
+    # for a core), and the stop would then land at the end
+    for pid in subprocess.run(["pgrep", "-P", str(job.pid)], capture_output=True, text=True).stdout.split():
+        os.kill(int(pid), signal.SIGTERM)
     _, err = job.communicate(timeout=120)
     assert job.returncode == 1, err
     ck = np.load(os.path.join(out, "checkpoint.npz"))
