@@ -453,3 +453,16 @@ def test_an_adaptive_run_signalled_on_the_command_line_restarts_to_the_same_bits
     for key in ("t", "nodes", "newton_iterations", "krylov_iterations", "h_max"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key}, stopped at t = {stopped}")
     np.testing.assert_array_equal(load_checkpoint(out)["states"], load_checkpoint(whole)["states"])
+
+
+def test_each_adaptation_frees_the_old_meshs_linear_solver(tmp_path, monkeypatch):
+    """A solver with PETSc objects (``close``) is freed when its mesh is replaced, not left to the
+    collector: without it a 2-rank Fig. 3 run held every old mesh's hypre hierarchies (12 GB at
+    t = 380, killed for memory; 775 against 430 MB after 22 adaptations of a third of the domain)."""
+    from fem_avalanche.solver.linalg import LinearSolver
+
+    closed = []
+    monkeypatch.setattr(LinearSolver, "close", lambda self: closed.append(self), raising=False)
+    summary = Simulation(adaptive_config()).run(str(tmp_path / "run"))
+    assert summary.adaptations > 2 and len(closed) == summary.adaptations
+    assert len({id(s) for s in closed}) == len(closed)  # each mesh's own solver, once

@@ -334,6 +334,16 @@ class PETScLinearSolver:
         self._lap("gather", clock)
         return x, LinearReport("petsc", its, float(res))
 
+    def close(self):
+        """Free PETSc's matrix, vectors and KSP (with hypre's hierarchies) now: an adaptive run
+        makes a solver per mesh, and the old ones' PETSc memory must not wait for the collector."""
+        for name in ("ksp", "mat", "b", "x", "r"):
+            obj = getattr(self, name, None)
+            if obj is not None:
+                obj.destroy()
+                setattr(self, name, None)
+        self._key = None
+
     def _pattern_key(self) -> int:
         """A checksum of this rank's rows (their columns): the same partition of the same mesh."""
         cols = self.cols.astype(np.int64)
