@@ -11,8 +11,7 @@ their A. Each rank copies its rows of the four blocks into an MPIAIJ matrix and 
 the serial path's block Gauss-Seidel (linalg.py) with hypre's AMG on both blocks. Every
 ``solver.petsc_options`` entry is a PETSc option under the prefix ``fa_`` (``ksp_type``,
 ``fieldsplit_h_pc_hypre_boomeramg_strong_threshold``, ...), checked before a run starts
-(``check_options``). The solution is gathered on every rank, so all of them go on with the same
-state.
+(``check_options``). The solution is gathered on every rank: all go on with the same state.
 """
 from __future__ import annotations
 
@@ -219,14 +218,12 @@ class PETScLinearSolver:
         self._pc_values = self._restored = None  # the values it was built from; a restart's to build it from
 
     def kept(self) -> dict:
-        """The values of the matrix the kept preconditioner was built from, every rank's (a
-        collective call), with its age, dt and first iteration count: a stop's checkpoint holds
-        them, and a restart on as many ranks rebuilds the same preconditioner (``restore_kept``)
-        and repeats the run that was not stopped bit for bit. On another rank count the
-        preconditioner is another (hypre's AMG depends on the partition) and is built anew."""
+        """Every rank's values of the matrix the kept preconditioner came from (collective), its
+        age, dt and first iterations: for a stop's checkpoint, so that a restart on as many ranks
+        rebuilds it (``restore_kept``); on another rank count hypre's AMG is another one."""
         if self._fresh or self._pc_values is None:
             return {}
-        comm = self.comm.tompi4py()
+        comm = self.comm.tompi4py()  # the parts and checksums on rank 0, which writes
         parts, keys = comm.gather(self._pc_values, root=0), comm.gather(self._pattern_key(), root=0)
         data = np.concatenate(parts) if parts is not None else np.zeros(0)
         counts = np.array([len(x) for x in parts]) if parts is not None else np.zeros(0, np.int64)
@@ -236,8 +233,7 @@ class PETScLinearSolver:
                     pc_base_its=-1 if self._base_its is None else self._base_its)
 
     def restore_kept(self, arrays: dict, n: int):
-        """Rebuild, at the first solve, the preconditioner ``kept`` saved, if it was saved on as
-        many ranks (every rank reads its own part); else build one anew then."""
+        """Rebuild at the first solve what ``kept`` saved on as many ranks; else build anew."""
         self.reset()
         counts = arrays.get("pc_petsc_counts")
         if counts is None or len(counts) != self.comm.getSize():
@@ -335,23 +331,18 @@ class PETScLinearSolver:
         return x, LinearReport("petsc", its, float(res))
 
     def close(self):
-        """Free PETSc's matrix, vectors and KSP (with hypre's hierarchies) now: an adaptive run
-        makes a solver per mesh, and the old ones' PETSc memory must not wait for the collector."""
+        """Free PETSc's matrix, vectors and KSP with hypre's hierarchies (a new mesh's solver replaces this)."""
         for name in ("ksp", "mat", "b", "x", "r"):
-            obj = getattr(self, name, None)
-            if obj is not None:
-                obj.destroy()
-                setattr(self, name, None)
-        self._key = None
+            if getattr(self, name, None) is not None:
+                getattr(self, name).destroy()
+        self.ksp = self.mat = self.b = self.x = self.r = self._key = None
 
-    def _pattern_key(self) -> int:
-        """A checksum of this rank's rows (their columns): the same partition of the same mesh."""
+    def _pattern_key(self) -> int:  # a checksum of this rank's rows: the same partition of the same mesh
         cols = self.cols.astype(np.int64)
         return int(np.sum(cols * (np.arange(len(cols)) % 1009 + 1)) % (2**61 - 1)) + len(cols)
 
     def _rebuild(self, values: np.ndarray):
-        """Set the preconditioner up from the matrix with these values (this rank's rows), and
-        keep it: the next solves reuse it, as the run that saved them did."""
+        """Set the preconditioner up from these values of this rank's rows, and keep it."""
         self.mat.setValuesCSR(self.pointer, self.cols, values)
         self.mat.assemble()
         self.ksp.setOperators(self.mat)
