@@ -470,7 +470,7 @@ def test_each_adaptation_frees_the_old_meshs_linear_solver(tmp_path, monkeypatch
     from fem_avalanche.solver.linalg import LinearSolver
 
     closed = []
-    monkeypatch.setattr(LinearSolver, "close", lambda self: closed.append(self), raising=False)
+    monkeypatch.setattr(LinearSolver, "close", lambda self: closed.append(self))
     summary = Simulation(adaptive_config()).run(str(tmp_path / "run"))
     assert summary.adaptations > 2 and len(closed) == summary.adaptations
     assert len({id(s) for s in closed}) == len(closed)  # each mesh's own solver, once

@@ -89,9 +89,7 @@ class AdaptiveMesh:
             self.adapter.keep_sizes(old.dof_coords[:, bad], dof_sizes(old)[bad])
             new = self.adapter.adapted(old, state.u, again=True)
         built = self.build(new)
-        close = getattr(disc.stepper.linear, "close", None)  # PETSc's objects of the old mesh, freed now
-        if close is not None:
-            close()
+        disc.stepper.linear.close()  # the old mesh's solver (PETSc's objects), freed now
         states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
         self.since = 0
         done = Adaptation(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],

@@ -192,9 +192,11 @@ class Checkpoints(Observer):
         was not stopped, which kept them (at an output time both runs build them anew)."""
         self.front.save(self.out_dir)
         linear = loop.disc.stepper.linear
-        arrays = linear.kept() if stop else {}
-        if not stop:
+        if stop:
+            arrays = linear.kept()
+        else:
             linear.reset()
+            arrays = {}
         for part in self.parts:
             arrays.update(part.arrays())
         if self.mesh is not None:

@@ -163,6 +163,9 @@ class LinearSolver:
         lu = spla.splu(sub.tocsc()) if sub is not None and ml is None else None
         self._amg_h, self._source_h = (idx, ml, lu), K
 
+    def close(self):
+        """Nothing to free before the collector does (``PETScLinearSolver.close`` has)."""
+
     def kept(self) -> dict:
         """The kept preconditioners as arrays: the matrices they were built from, their age, dt and
         first iteration count. A stop's checkpoint holds them, so that a restart rebuilds the very
