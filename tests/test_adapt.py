@@ -390,32 +390,46 @@ def test_a_restart_refuses_a_run_whose_front_or_adaptations_went_missing(tmp_pat
     Simulation(cfg).run(part, restart=True)  # intact again: it continues
 
 
-@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGINT"])
-def test_an_adaptive_amg_run_stopped_between_outputs_restarts_bit_for_bit(tmp_path, signal_name, monkeypatch):
+@pytest.mark.parametrize("signal_name,when", [("SIGTERM", "mid"), ("SIGINT", "mid"), ("SIGTERM", "due")])
+def test_an_adaptive_amg_run_stopped_between_outputs_restarts_bit_for_bit(tmp_path, signal_name, when, monkeypatch):
     """A stop between output times saves the AMG preconditioners' matrices with the state, so
     the restart rebuilds the same ones and repeats the run that was not stopped exactly: the
     same meshes, steps and fields (before, it drifted by the Krylov tolerance and a later mesh
-    could differ by a few elements)."""
+    could differ by a few elements). "due": the stop lands on a step after which the mesh was
+    due; the continued run adapts before its first step, as the whole run did (before, it took
+    that step on the old mesh)."""
     from fem_avalanche.errors import request_stop
+    from fem_avalanche.runner.adaptive import AdaptiveMesh
     from fem_avalanche.solver.timestep import BDF2
 
     cfg = adaptive_config(solver=dict(linear="amg", amg_reuse_steps=8), output=dict(interval=3.0))
     whole = Simulation(cfg)
     whole.run(str(tmp_path / "whole"))
     part = str(tmp_path / "part")
-    step, calls = BDF2.step, []
+    step, due, calls = BDF2.step, AdaptiveMesh.due, []
 
     def stepping(self, state, dt):  # every mesh's stepper, not only the first's
         calls.append(1)
         if len(calls) == 23:  # between two rebuilds of the kept hierarchies, after adaptations
             request_stop(signal_name)
         return step(self, state, dt)
-    monkeypatch.setattr(BDF2, "step", stepping)
+
+    def due_then_stop(self, disc, u):
+        calls.append(1)
+        if due(self, disc, u) and len(calls) > 20:
+            request_stop(signal_name)
+        return self.pending
+    if when == "mid":
+        monkeypatch.setattr(BDF2, "step", stepping)
+    else:
+        monkeypatch.setattr(AdaptiveMesh, "due", due_then_stop)
     with pytest.raises(RunError, match="interrupted"):
         Simulation(cfg).run(part)
     monkeypatch.setattr(BDF2, "step", step)
+    monkeypatch.setattr(AdaptiveMesh, "due", due)
     ck = load_checkpoint(part)
     assert "pc_A_data" in ck and 0 < int(ck["pc_age"])  # a kept hierarchy was saved, mid-life
+    assert bool(ck["adapt_pending"]) == (when == "due")
     again = Simulation(cfg)
     again.run(part, restart=True)
     a = read_diagnostics(os.path.join(part, "diagnostics.csv"))
@@ -427,10 +441,9 @@ def test_an_adaptive_amg_run_stopped_between_outputs_restarts_bit_for_bit(tmp_pa
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
 def test_an_adaptive_run_signalled_on_the_command_line_restarts_to_the_same_bits(tmp_path, sig):
-    """The batch system's stop, Ctrl-C and a kill, wherever they land in an adaptive AMG run: after
-    a kill the restart (from the last output's checkpoint) ends with the uninterrupted run's
-    meshes, steps and fields, bit for bit; after SIGTERM or SIGINT (from the stop's checkpoint)
-    with its end state to the solver's tolerance."""
+    """The batch system's stop, Ctrl-C and a kill, wherever they land in an adaptive AMG run: the
+    restart (after a kill from the last output's checkpoint, else from the stop's) ends with the
+    uninterrupted run's meshes, steps and fields, bit for bit."""
     cfg = adaptive_config(solver=dict(linear="amg", amg_reuse_steps=8), time=dict(t_end=10.0),
                           output=dict(interval=2.5))
     path = tmp_path / "config.toml"
@@ -451,13 +464,6 @@ def test_an_adaptive_run_signalled_on_the_command_line_restarts_to_the_same_bits
     again = subprocess.run(argv + ["--restart"], capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     a, b = read_diagnostics(diag), read_diagnostics(os.path.join(whole, "diagnostics.csv"))
-    if sig != signal.SIGKILL:
-        # Not yet bit for bit after every SIGTERM or SIGINT: a stop at t = 3.66 of this run once
-        # continued 4e-4 apart in t (the in-process test's stops repeat the run exactly)
-        assert a["t"][-1] == b["t"][-1] == 10.0
-        for key in ("x0_mean", "h_max"):
-            assert a[key][-1] == pytest.approx(b[key][-1], rel=2e-3), (key, stopped)
-        return
     for key in ("t", "nodes", "newton_iterations", "krylov_iterations", "h_max"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key}, stopped at t = {stopped}")
     np.testing.assert_array_equal(load_checkpoint(out)["states"], load_checkpoint(whole)["states"])

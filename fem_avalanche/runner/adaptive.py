@@ -53,7 +53,9 @@ class Adaptation:
 class AdaptiveMesh:
     """Adapt + transfer + rebuild, for ``TimeLoop`` (and any loop of BDF2 steps).
 
-    ``since`` counts the steps since the last adaptation (a checkpoint keeps it)."""
+    ``since`` counts the steps since the last adaptation, and ``pending`` says that the last step
+    found the mesh due and it has not followed yet (a checkpoint keeps both: a run stopped right
+    after such a step adapts first when it continues, as the run that was not stopped did)."""
 
     def __init__(self, adapter: Adapter, build: Callable[[Domain], Discretization], inflow: tuple[float, float],
                  transfer_tol: float = 0.0, atol: float = 1.0, rtol: float = 0.0, keep_passes: int | None = None,
@@ -62,12 +64,13 @@ class AdaptiveMesh:
         self.transfer_tol, self.atol, self.rtol = transfer_tol, atol, rtol
         self.keep_passes = KEEP_PASSES if keep_passes is None else keep_passes
         self.check = check
-        self.since = 0
+        self.since, self.pending = 0, False
 
     def due(self, disc: Discretization, u: np.ndarray) -> bool:
         """After an accepted step: whether the mesh should follow the state now."""
         self.since += 1
-        return self.adapter.due(disc.domain, u, self.since)
+        self.pending = self.adapter.due(disc.domain, u, self.since)
+        return self.pending
 
     def adapt(self, disc: Discretization, state: State) -> tuple[Discretization, State, Adaptation]:
         """The state on a mesh adapted to it, the new discretization, and what was done."""
@@ -91,7 +94,7 @@ class AdaptiveMesh:
         built = self.build(new)
         disc.stepper.linear.close()  # the old mesh's solver (PETSc's objects), freed now
         states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
-        self.since = 0
+        self.since, self.pending = 0, False
         done = Adaptation(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
                           transfer_error=float(err.max(initial=0.0)), seconds=time.perf_counter() - start)
         return built, dataclasses.replace(state, states=states), done

@@ -1,11 +1,11 @@
 """The time loop of a run: a stepper, an optional adaptive mesh, and observers.
 
 ``TimeLoop(disc, observers, mesh).run(state, times)`` advances the state to each output time
-(k, t_k) of ``times``. After every accepted step each observer's ``step`` is called; then, if
-the mesh is due, it follows the state (``AdaptiveMesh``) and each observer's ``remeshed`` is
-called; at every output time each observer's ``output``. A stop asked for by a signal lands
-after a step (``errors.check_stop``), never inside one; ``latest`` is then the last accepted
-state, whatever stopped the loop.
+(k, t_k) of ``times``. After every accepted step each observer's ``step`` is called; if the
+mesh is then due, it follows the state before the next step (``AdaptiveMesh``) and each
+observer's ``remeshed`` is called; at every output time each observer's ``output``. A stop
+asked for by a signal lands after a step (``errors.check_stop``), never inside one; ``latest``
+is then the last accepted state, whatever stopped the loop.
 """
 from __future__ import annotations
 
@@ -50,12 +50,14 @@ class TimeLoop:
         check_stop()  # one noted before this loop began (the previous run of a sweep)
         for k, t_out in times:
             while t_out > state.t + 1e-12 * max(1.0, t_out):
-                state = self.disc.stepper.advance(state, t_out, self._after_step)
-                if t_out > state.t + 1e-12 * max(1.0, t_out):  # paused: the mesh is due
+                # due after the last step (advance paused there, or it reached an output time, or
+                # the run was stopped there and continues now): the mesh follows before the next
+                if self.mesh is not None and self.mesh.pending:
                     self.disc, state, done = self.mesh.adapt(self.disc, state)
                     self.latest = state
                     for o in self.observers:
                         o.remeshed(self, done)
+                state = self.disc.stepper.advance(state, t_out, self._after_step)
             for o in self.observers:
                 o.output(self, k, state)
         return state

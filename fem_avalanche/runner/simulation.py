@@ -265,6 +265,7 @@ class Simulation:
             series = Series(out_dir, disc, lambda: self.point_fields, resumed.entries)
             if mesh is not None:
                 mesh.since = int(ck["adapt_since"]) if "adapt_since" in ck else 0
+                mesh.pending = bool(ck["adapt_pending"]) if "adapt_pending" in ck else False
             disc.stepper.linear.restore_kept(ck, self.system.n)  # a stop's checkpoint: the kept preconditioners
             start = self._next_output(state.t, resumed.entries)
         else:
