@@ -1,4 +1,6 @@
+import hashlib
 import os
+import shutil
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # One test per core (pytest -n 2): each on one thread, as the members of a sweep are, so that
@@ -9,11 +11,44 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 import numpy as np  # noqa: E402  (after the thread settings, which numpy and numba read at import)
 import pytest  # noqa: E402
 
+from fem_avalanche import cli  # noqa: E402
 from fem_avalanche.config import loader as config  # noqa: E402
+from fem_avalanche.files import LOCK  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MESHES = os.path.join(ROOT, "meshes")
 EXAMPLES = os.path.join(ROOT, "examples")
+
+# a tiny quick start, and the command line as a function (the run-directory tests)
+QUICK = os.path.join(EXAMPLES, "quickstart.toml")
+TINY = ["--set", "mesh.Lx=20.0", "--set", "mesh.Ly=2.0", "--set", "mesh.dx=1.0", "--set", "time.t_end=1.0",
+        "--set", "output.interval=0.5", "--set", "initial.x_center=5.0", "--set", "initial.width=6.0"]
+
+
+def call(argv):
+    try:
+        return cli.main(argv)
+    except SystemExit as exc:  # argparse
+        return exc.code
+
+
+def snapshot(d):
+    return {n: hashlib.sha256(open(os.path.join(d, n), "rb").read()).hexdigest()
+            for n in sorted(os.listdir(d)) if os.path.isfile(os.path.join(d, n)) and n != LOCK}
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("runs") / "R")
+    assert cli.main(["run", QUICK, "--out", out] + TINY) == 0
+    return out
+
+
+@pytest.fixture
+def run_copy(finished_run, tmp_path):
+    out = str(tmp_path / "R")
+    shutil.copytree(finished_run, out)
+    return out
 
 
 def small_config(**sections):

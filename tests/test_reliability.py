@@ -1,9 +1,7 @@
 """Bad input is refused with exit 2 and one line naming it, before anything is touched; a stopped
 run keeps every step it accepted; a directory is used by one run at a time."""
 import fcntl
-import hashlib
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -12,42 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from fem_avalanche import cli
 from fem_avalanche.runner.output import LOCK, load_checkpoint, read_diagnostics
 from fem_avalanche.runner.simulation import RunError, Simulation
 from fem_avalanche.solver.timestep import TimeStepError
 
-from conftest import EXAMPLES, MESHES, small_config
-
-QUICK = os.path.join(EXAMPLES, "quickstart.toml")
-TINY = ["--set", "mesh.Lx=20.0", "--set", "mesh.Ly=2.0", "--set", "mesh.dx=1.0", "--set", "time.t_end=1.0",
-        "--set", "output.interval=0.5", "--set", "initial.x_center=5.0", "--set", "initial.width=6.0"]
-
-
-def call(argv):
-    try:
-        return cli.main(argv)
-    except SystemExit as exc:  # argparse
-        return exc.code
-
-
-def snapshot(d):
-    return {n: hashlib.sha256(open(os.path.join(d, n), "rb").read()).hexdigest()
-            for n in sorted(os.listdir(d)) if os.path.isfile(os.path.join(d, n)) and n != LOCK}
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("runs") / "R")
-    assert cli.main(["run", QUICK, "--out", out] + TINY) == 0
-    return out
-
-
-@pytest.fixture
-def run_copy(finished_run, tmp_path):
-    out = str(tmp_path / "R")
-    shutil.copytree(finished_run, out)
-    return out
+from conftest import MESHES, QUICK, TINY, call, small_config, snapshot
 
 
 def _write(path, data: bytes):

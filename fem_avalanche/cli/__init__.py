@@ -16,7 +16,7 @@ import threading
 
 from .. import ranks
 from ..errors import AvalancheError, interrupted, request_stop
-from . import figures, run, solitons, sweeps
+from . import doctor, figures, run, solitons, sweeps
 from .common import UsageError, attached, flag
 
 __all__ = ["main", "build_parser", "UsageError"]
@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--debug", action="store_true", help="show the Python traceback of an error")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run.register(sub, finite)
+    doctor.register(sub, finite)
     solitons.register(sub, finite)
     sweeps.register(sub, finite)
     figures.register(sub, finite)
