@@ -21,13 +21,16 @@ from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import Simulation
 from fem_avalanche.solver.petsc import parse_options
 
-from conftest import small_config
+from conftest import call, small_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MPI_PYTHON = os.environ.get("FEM_AVALANCHE_MPI_PYTHON", os.path.join(ROOT, ".venv-mpi", "bin", "python"))
 MPIRUN = shutil.which("mpirun")
 needs_mpi = pytest.mark.skipif(not (MPIRUN and os.path.exists(MPI_PYTHON)),
                                reason="no MPI environment (.venv-mpi, docs/parallel.md)")
+# one worker runs them all, one job at a time: two jobs of busy-waiting ranks at once on two
+# cores slowed one past its deadline, and each worker would repeat the module's runs
+pytestmark = pytest.mark.xdist_group("mpi")
 
 TIGHT = dict(krylov_rtol=1e-13, krylov_forcing=1e-13, newton_tol=1e-5)
 CASES = {
@@ -169,6 +172,7 @@ def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
     ck = np.load(os.path.join(out, "checkpoint.npz"))
     steps = int(ck["steps"])
     assert steps > 20 and len(open(diag).readlines()) == steps + 1  # every accepted step, once
+    assert call(["doctor", out]) == 0  # a serial process, without PETSc, checks the directory
 
 
 @needs_mpi
@@ -216,6 +220,7 @@ def test_a_rank_that_dies_leaves_the_last_checkpoint_to_continue_from(runs):
     assert job.returncode != 0  # mpirun ends the job; the exit status is the dead rank's
     t = float(np.load(ck)["times"][-1])
     assert 0 < t < 1.5
+    assert call(["doctor", out]) == 0  # the exit status is mpirun's, so doctor says whether it can continue
     done = mpirun(1, "run", runs["config"], "--out", out, "--restart")
     assert done.returncode == 0, done.stderr
     assert float(np.load(ck)["times"][-1]) == 1.5

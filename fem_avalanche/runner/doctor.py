@@ -90,8 +90,11 @@ def check_run(out_dir: str) -> Checkup:
     holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps}"
                  + (f" (saved when the run stopped; fields in {STOPPED})" if stop else " (at an output time)"))
     finished = t >= cfg.time.t_end * (1 - 1e-12)
-    try:  # a finished run is asked whether a longer one could continue it
-        sim = Simulation(config_mod.load(saved, [f"time.t_end={2 * t + 1.0!r}"]) if finished else cfg)
+    # a finished run is asked whether a longer one could continue it; the serial backend checks
+    # an MPI run's directory too (a restart may change [solver])
+    ask = [f"time.t_end={2 * t + 1.0!r}"] if finished else []
+    try:
+        sim = Simulation(config_mod.load(saved, ask + ['solver.backend="scipy"']))
         sim.restore(out_dir)
     except (AvalancheError, OSError) as exc:
         return Checkup(out_dir, holds, BROKEN, str(exc))
