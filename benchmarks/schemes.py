@@ -5,7 +5,8 @@
     python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
     python benchmarks/schemes.py --state RUN_DIR [--steps 30]           # steps from a run's checkpoint
     python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5]          # 2D growth rates against lambda(q)
-    python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q)
+    python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q); p2: V
+    python benchmarks/schemes.py --pattern                              # non-zeros per unknown, P1 and P2
 
 Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
 adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
@@ -199,17 +200,24 @@ def growth_rates(qs, dx: float, only) -> str:
 
 
 def line(qs, only) -> str:
-    from fem_avalanche.onedim import soliton, stability
+    from fem_avalanche.onedim import soliton, stability, steady
 
     params = fa.Parameters(alpha=0.08, delta0=1.15)
     dxs = (1.0, 0.5, 0.25, 0.125)
+    only = ["lumped"] + [n for n in only if n != "lumped"]  # the V errors are against its extrapolation
     lines = ["soliton m = 102 (alpha 0.08, delta0 1.15), uniform line on [-200, 30]",
              "| scheme | dx | V | V error | h_max | lambda(0) | "
              + " | ".join(f"lambda({q:g})" for q in qs) + " | seconds |",
              "|---" * (6 + len(qs)) + "|"]
     for name in only:
         rows = []
-        for dx in dxs:
+        if name == "p2":  # P2 elements of twice the size: the same unknowns; no lambda(q) (the line's box scheme is P1)
+            start = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0, scheme=fa.SchemeSettings())
+            for dx in dxs:
+                t = time.perf_counter()
+                rows.append((2 * dx, steady.on_p2(start, 2 * dx, mass=102.0), math.nan, [math.nan] * len(qs),
+                             time.perf_counter() - t))
+        for dx in dxs if name != "p2" else ():
             t = time.perf_counter()
             sol = soliton.reach(params, m=102.0, dx=dx, x_min=-200.0, scheme=fa.SchemeSettings(**VARIANTS[name]))
             T = stability.TransverseStability(sol)
@@ -219,11 +227,29 @@ def line(qs, only) -> str:
         a, b, c = (r[1].V for r in rows[1:])
         p = math.log2((a - b) / (b - c)) if (a - b) * (b - c) > 0 else math.nan
         limit = c + (c - b) / (2**p - 1) if p > 0 else math.nan
+        if name == "lumped":
+            reference = limit  # every other variant's V error is against the lumped extrapolation too
+        own, limit = limit, (reference if name != "lumped" else limit)
         for dx, sol, l0, lam, sec in rows:
             lines.append(f"| {name} | {dx:g} | {sol.V:.6f} | {sol.V / limit - 1:+.3%} | {sol.h_max:.4f} | {l0:.1e} | "
                          + " | ".join(f"{v:.5f}" for v in lam) + f" | {sec:.1f} |")
-        lines.append(f"| {name} | extrapolated (order {p:.2f}) | {limit:.6f} | | | | " + " | " * (len(qs) - 1) + " | |")
+        lines.append(f"| {name} | extrapolated (order {p:.2f}) | {own:.6f} | {own / limit - 1:+.4%} | | | "
+                     + " | " * (len(qs) - 1) + " | |")
     return "\n".join(lines)
+
+
+def pattern() -> str:
+    """Non-zeros per unknown of a P1 and a P2 mass matrix with the same unknowns (P1 on the
+    triangles refined once) on the structured square of the 2D meshes."""
+    from skfem import Basis, BilinearForm, ElementTriP1, ElementTriP2, MeshTri, asm
+
+    mesh = MeshTri.init_tensor(*[np.linspace(0.0, 1.0, 101)] * 2)
+    mass = BilinearForm(lambda u, v, w: u * v)
+    rows = []
+    for name, m, e in (("P1", mesh.refined(), ElementTriP1()), ("P2", mesh, ElementTriP2())):
+        K = asm(mass, Basis(m, e))
+        rows.append(f"| {name} | {K.shape[0]} | {K.nnz} | {K.nnz / K.shape[0]:.2f} |")
+    return "\n".join(["| element | unknowns | non-zeros | per unknown |", "|---|---|---|---|", *rows])
 
 
 def main(argv=None):
@@ -242,9 +268,13 @@ def main(argv=None):
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
+    ap.add_argument("--pattern", action="store_true", help="non-zeros per unknown of P1 and P2 matrices")
     args = ap.parse_args(argv)
+    if args.pattern:
+        print(pattern())
+        return
     if args.line:
-        only = args.only.split(",") if args.only else list(VARIANTS)
+        only = args.only.split(",") if args.only else [*VARIANTS, "p2"]
         print(line([float(q) for q in args.line.split(",")], only))
         return
     if args.growth:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fem_avalanche.config.settings import SchemeSettings
-from fem_avalanche.onedim import soliton, stability
+from fem_avalanche.onedim import soliton, stability, steady
 from fem_avalanche.onedim.tasks import soliton as soliton_task
 from fem_avalanche.solver import model
 
@@ -47,6 +47,44 @@ def test_the_line_jacobian_is_the_residual_s_derivative(base, name):
         return prob.residual_jacobian(w[:N], w[N:2 * N], w[-2], w[-1], jacobian=False)[0]
     fd = (G(z + eps * dz) - G(z - eps * dz)) / (2 * eps)
     assert np.abs(J @ dz - fd).max() < 1e-6 * np.abs(fd).max()
+
+
+def test_the_p2_line_jacobian_is_the_residual_s_derivative_and_its_mass_exact(base):
+    sol = steady.on_p2(base, 1.0)
+    assert sol.residual < 1e-9 and len(sol.x) == 2 * round((base.x[-1] - base.x[0]) / 1.0) + 1
+    prob = soliton.problem_for(sol)
+    assert prob.degree == 2
+    # int phi_i dx of P2: the trapped mass of a quadratic is exact
+    q = 1.0 + 0.1 * sol.x + 0.01 * sol.x**2
+    a, b = sol.x[0], sol.x[-1]
+    assert prob.mass @ q == pytest.approx((b - a) + 0.05 * (b**2 - a**2) + 0.01 / 3 * (b**3 - a**3), rel=1e-13)
+    rng = np.random.default_rng(0)
+    N = len(sol.x)
+    z = np.concatenate([sol.h, sol.A, [sol.V, sol.h0]])
+    dz = rng.standard_normal(len(z)) * 1e-2
+    dz[N:2 * N] *= sol.A > 0.05
+    _, J = prob.residual_jacobian(sol.h, sol.A, sol.V, sol.h0)
+
+    def G(w):
+        return prob.residual_jacobian(w[:N], w[N:2 * N], w[-2], w[-1], jacobian=False)[0]
+    fd = (G(z + 1e-6 * dz) - G(z - 1e-6 * dz)) / 2e-6
+    assert np.abs(J @ dz - fd).max() < 1e-6 * np.abs(fd).max()
+    with pytest.raises(ValueError, match="P2"):
+        stability.TransverseStability(sol)
+
+
+def test_p2_converges_faster_to_the_p1_lines_extrapolated_speed(base):
+    """The P2 reference (skfem.asm) against the 2D default's P1 rules on the line: V by P2 agrees
+    with P1's Richardson extrapolation, at a higher observed order, and at the same unknowns P2's
+    V is several times closer."""
+    p1 = [_on(base, SCHEMES["gauss_all"], dx).V for dx in (0.25, 0.125, 0.0625)]
+    p2 = [steady.on_p2(base, dx).V for dx in (1.0, 0.5, 0.25)]
+    order = np.log2((p1[0] - p1[1]) / (p1[1] - p1[2]))
+    assert 1.8 < order < 2.3
+    limit = p1[2] + (p1[2] - p1[1]) / (2**order - 1)
+    e = np.abs(np.array(p2) - limit)  # P2's error changes sign from 1 to 0.5: its order from |e|
+    assert np.log2(e[0] / e[1]) > 2.5 and e[2] < 5e-7 * limit
+    assert e[1] < abs(p1[0] - limit) / 5  # 601 unknowns each
 
 
 @pytest.mark.parametrize("name", ["consistent", "gauss_all"])

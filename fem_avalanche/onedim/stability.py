@@ -86,6 +86,8 @@ class TransverseStability:
     """The linearized co-moving problem about ``sol``: lambda B u = L(q) u, u = (h_hat, A_hat)."""
 
     def __init__(self, sol: Soliton):
+        if sol.weights is not None:
+            raise ValueError("lambda(q) is computed on P1 lines (a box scheme); this soliton is P2 (steady.on_p2)")
         self.sol = sol
         x = sol.x
         self.N = N = len(x) - 1  # cells; nodes 0..N, node N (x_max) held

@@ -7,7 +7,8 @@ is the paper's Eqs. (7)-(8): the h-equation integrated once from the undisturbed
     -V A_x = f(A, h, h_x) + A_xx,     A(x_max) = 0, natural condition behind,    (8)
 
 plus a phase condition A(0) = a_phase that fixes the translation. Given h0, the unknowns are
-(h, A, V); given the trapped mass m = int (h - h0) dx, h0 is an unknown too. P1 elements;
+(h, A, V); given the trapped mass m = int (h - h0) dx, h0 is an unknown too. P1 elements (P2 as
+a reference: ``on_p2``);
 the A-equation is the model's own weak form (``model.weak_forms``: reaction_A and its
 Jacobian) plus the co-moving term; Eq. (7) is tested with the 2D scheme's rules
 (``SchemeSettings``): V (h - h0) with the lumped or the consistent mass (``mass_h``), the
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import trapezoid
-from skfem import BilinearForm, CellBasis, ElementLineP1, LinearForm, MeshLine, asm
+from skfem import BilinearForm, CellBasis, ElementLineP1, ElementLineP2, LinearForm, MeshLine, asm
 from skfem.helpers import grad
 
 from ..config.settings import SchemeSettings
@@ -41,6 +42,8 @@ LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
 LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
 _g, _w = np.polynomial.legendre.leggauss(3)
 LINE_GAUSS = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # exact to degree 5 on the reference [0, 1]
+_g, _w = np.polynomial.legendre.leggauss(5)
+LINE_GAUSS5 = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # degree 9: P2's reaction (A^3 v is of degree 8)
 
 
 LINE_SCHEME = SchemeSettings.lumped()  # the line tools' default rules
@@ -89,10 +92,13 @@ class Soliton:
     residual: float
     newton_residuals: list
     scheme: SchemeSettings = LINE_SCHEME
+    weights: np.ndarray | None = None  # P2: int phi_i dx of each dof (else the trapezoid rule)
 
     @property
     def m(self) -> float:
         """Trapped mass int (h - h0) dx (trapezoid = the vertex rule of the P1 function)."""
+        if self.weights is not None:
+            return float(self.weights @ (self.h - self.h0))
         return float(trapezoid(self.h - self.h0, self.x))
 
     @property
@@ -149,45 +155,77 @@ def _flux_forms(p: Parameters):
 
 class SolitonProblem:
     """The discrete steady problem on a line mesh (nodes ``x``, front pinned at x = 0), with the
-    rules of ``scheme`` (``bm``: the flux's basis, ``bv``: the reaction's)."""
+    rules of ``scheme`` (``bm``: the flux's basis, ``bv``: the reaction's).
 
-    def __init__(self, params: Parameters, x: np.ndarray, a_phase: float, scheme: SchemeSettings | None = None):
+    ``degree = 2``: P2 elements, a reference through ``skfem.asm`` (the 2D solver is P1). ``x``
+    then lists every dof in order, the elements' vertices x[::2] and their midpoints x[1::2];
+    the masses are consistent and every term is integrated by the 5-point Gauss rule."""
+
+    def __init__(self, params: Parameters, x: np.ndarray, a_phase: float, scheme: SchemeSettings | None = None,
+                 degree: int = 1):
         self.params, self.x = params, np.asarray(x, float)
         self.scheme = scheme = scheme or LINE_SCHEME
         if not (self.x[0] < 0.0 < self.x[-1]):
             raise ValueError("the line mesh must contain x = 0 (the front) in its interior")
-        mesh = MeshLine(self.x)
-        reaction_rule, mobility_rule = line_rules(scheme)
-        self.bm = CellBasis(mesh, ElementLineP1(), quadrature=mobility_rule)
-        self.bv = CellBasis(mesh, ElementLineP1(), quadrature=reaction_rule)
+        self.degree, self._perm = degree, None
+        if degree == 1:
+            mesh, element = MeshLine(self.x), ElementLineP1()
+            reaction_rule, mobility_rule = line_rules(scheme)
+            exact, gauss = LINE_VERTEX, LINE_GAUSS  # the vertex rule is exact for grad(u) v
+        elif degree == 2:
+            if len(self.x) % 2 == 0 or not np.allclose(self.x[1::2], 0.5 * (self.x[:-1:2] + self.x[2::2])):
+                raise ValueError("P2: x must be the vertices x[::2] with their midpoints x[1::2] between")
+            if scheme != SchemeSettings():
+                raise ValueError("P2 is offered with the default rules only (consistent masses, Gauss)")
+            mesh, element = MeshLine(np.ascontiguousarray(self.x[::2])), ElementLineP2()
+            reaction_rule = mobility_rule = exact = gauss = LINE_GAUSS5
+            # skfem numbers the vertices first, then one midpoint per element: where each lands in x
+            nv = mesh.p.shape[1]
+            self._perm = np.r_[2 * np.arange(nv), 2 * np.arange(nv - 1) + 1]
+            self._order = np.argsort(self._perm)
+        else:
+            raise ValueError(f"degree must be 1 or 2, got {degree!r}")
+        self.bm = CellBasis(mesh, element, quadrature=mobility_rule)
+        self.bv = CellBasis(mesh, element, quadrature=reaction_rule)
         self.N = N = len(self.x)
         self.forms = weak_forms(params)
         self.flux, self.flux_dh, self.flux_dA, adv = _flux_forms(params)
-        vertex = CellBasis(mesh, ElementLineP1(), quadrature=LINE_VERTEX)  # exact for grad(u) v
-        self.C = asm(adv, vertex).tocsr()
-        self.mass = np.asarray(asm(self.forms.mass, vertex).sum(1)).ravel()  # lumped
-        consistent = asm(self.forms.mass, CellBasis(mesh, ElementLineP1(), quadrature=LINE_GAUSS)).tocsr()
+        exact = CellBasis(mesh, element, quadrature=exact)
+        self.C = self._asm(adv, exact).tocsr()
+        self.mass = np.asarray(self._asm(self.forms.mass, exact).sum(1)).ravel()  # lumped
+        consistent = self._asm(self.forms.mass, CellBasis(mesh, element, quadrature=gauss)).tocsr()
         self.M_h = consistent if scheme.mass_h == "consistent" else sp.diags(self.mass).tocsr()
         self.M_A = consistent if scheme.mass_A == "consistent" else sp.diags(self.mass).tocsr()
         self.phase_node = int(np.argmin(np.abs(self.x)))
         self.a_phase = a_phase
         self.ahead = N - 1  # A = 0 held here
 
+    def _asm(self, form, basis, **w):
+        """skfem's asm, in the order of x (P2: skfem's own order permuted)."""
+        K = asm(form, basis, **w)
+        if self._perm is None:
+            return K
+        return K[self._order] if K.ndim == 1 else K.tocsr()[self._order][:, self._order]
+
+    def _fields(self, basis, h, A):
+        if self._perm is not None:
+            h, A = h[self._perm], A[self._perm]
+        return dict(h=basis.interpolate(h), A=basis.interpolate(A))
+
     def residual_jacobian(self, h, A, V, h0, jacobian=True):
         """G = (Eq. 7 rows, Eq. 8 rows, phase) and dG/d(h, A, V, h0) as a sparse matrix."""
-        N, bm, bv, f = self.N, self.bm, self.bv, self.forms
-        wm = dict(h=bm.interpolate(h), A=bm.interpolate(A))
-        wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
-        Gh = V * (self.M_h @ (h - h0)) - asm(self.flux, bm, **wm)
-        GA = asm(f.reaction_A, bv, **wv) - V * (self.C @ A)
+        N, bm, bv, f, asm_ = self.N, self.bm, self.bv, self.forms, self._asm
+        wm, wv = self._fields(bm, h, A), self._fields(bv, h, A)
+        Gh = V * (self.M_h @ (h - h0)) - asm_(self.flux, bm, **wm)
+        GA = asm_(f.reaction_A, bv, **wv) - V * (self.C @ A)
         GA[self.ahead] = A[self.ahead]
         G = np.concatenate([Gh, GA, [A[self.phase_node] - self.a_phase]])
         if not jacobian:
             return G, None
-        hh = V * self.M_h - asm(self.flux_dh, bm, **wm)
-        hA = -asm(self.flux_dA, bm, **wm)
-        Ah = asm(f.reaction_dh, bv, **wv).tolil()
-        AA = (asm(f.reaction_dA, bv, **wv) - V * self.C).tolil()
+        hh = V * self.M_h - asm_(self.flux_dh, bm, **wm)
+        hA = -asm_(self.flux_dA, bm, **wm)
+        Ah = asm_(f.reaction_dh, bv, **wv).tolil()
+        AA = (asm_(f.reaction_dA, bv, **wv) - V * self.C).tolil()
         Ah[self.ahead, :] = 0.0
         AA[self.ahead, :] = 0.0
         AA[self.ahead, self.ahead] = 1.0
@@ -222,7 +260,7 @@ class SolitonProblem:
                 raise SolitonError(f"Newton diverged (residuals {residuals})")
             if residuals[-1] <= tol:
                 sol = Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]), self.params,
-                              residuals[-1], residuals, self.scheme)
+                              residuals[-1], residuals, self.scheme, self._weights())
                 return self._check(sol)
             d = banded.solve(J, -G, N)
             step = 1.0
@@ -242,8 +280,11 @@ class SolitonProblem:
                 G, _ = self.system(z, mass, jacobian=False, constraint=constraint)
                 residuals.append(float(np.linalg.norm(G)))
                 return self._check(Soliton(self.x, z[:N], z[N:2 * N], float(z[-2]), float(z[-1]),
-                                           self.params, residuals[-1], residuals, self.scheme))
+                                           self.params, residuals[-1], residuals, self.scheme, self._weights()))
         raise SolitonError(f"Newton did not converge in {max_iter} iterations (residuals {residuals[-5:]})")
+
+    def _weights(self) -> np.ndarray | None:
+        return None if self.degree == 1 else self.mass
 
     def mass_row(self) -> np.ndarray:
         """m = row . (h, A, V, h0): the trapped mass is linear in the unknowns."""
@@ -289,4 +330,23 @@ def problem_for(sol: Soliton, x: np.ndarray | None = None, params: Parameters | 
     """The steady problem of ``sol``'s scheme, on its mesh and phase unless given others."""
     if a_phase is None:
         a_phase = float(sol.A[np.argmin(np.abs(sol.x))])
-    return SolitonProblem(params or sol.params, sol.x if x is None else x, a_phase, sol.scheme)
+    return SolitonProblem(params or sol.params, sol.x if x is None else x, a_phase, sol.scheme,
+                          degree=1 if sol.weights is None else 2)
+
+
+def p2_nodes(x_min: float, x_max: float, dx: float) -> np.ndarray:
+    """The dofs of P2 elements of size dx on [x_min, x_max] with a vertex at x = 0: the vertices
+    and, between each two, the midpoint."""
+    v = np.linspace(x_min, x_max, int(round((x_max - x_min) / dx)) + 1)
+    v = v - v[np.argmin(np.abs(v))]
+    return np.ravel(np.c_[v[:-1], 0.5 * (v[:-1] + v[1:])]).tolist() + [v[-1]]
+
+
+def on_p2(sol: Soliton, dx: float, mass: float | None = None) -> Soliton:
+    """The soliton of ``sol``'s deposit h0 (or of trapped mass ``mass``) and phase on P2
+    elements of size dx over sol's line, by Newton from sol's profile: the P2 reference of the
+    line tools' P1 (docs/accuracy.md)."""
+    x = np.array(p2_nodes(sol.x[0], sol.x[-1], dx))
+    a_phase = float(np.interp(0.0, sol.x, sol.A))
+    prob = SolitonProblem(sol.params, x, a_phase, SchemeSettings(), degree=2)
+    return prob.solve(np.interp(x, sol.x, sol.h), np.interp(x, sol.x, sol.A), sol.V, sol.h0, mass=mass)
