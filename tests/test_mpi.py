@@ -247,3 +247,65 @@ def test_the_petsc_backend_without_petsc4py_is_refused_naming_the_key(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 2 and done.stderr.startswith("error: solver.backend = petsc")
     assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+LAUNCHER = f"{MPIRUN} {'--allow-run-as-root ' if os.geteuid() == 0 else ''}--oversubscribe -n {{ranks}}"
+
+
+def _mpi_sweep(path, ranks, t_end=1.5):
+    """The periodic case, two seeds, as a sweep whose members are MPI jobs of ``ranks`` ranks."""
+    base = os.path.join(os.path.dirname(path), "base.toml")
+    with open(base, "w") as f:
+        f.write(config("periodic", time=dict(t_end=t_end)).to_toml())
+    launch = f'ranks = {ranks}\nlauncher = "{LAUNCHER}"\npython = "{MPI_PYTHON}"\n' if ranks else ""
+    with open(path, "w") as f:
+        f.write(f'[sweep]\nkind = "run"\nbase = "base.toml"\n{launch}[vary]\n"initial.seed" = [1, 2]\n')
+    return path
+
+
+@needs_mpi
+def test_a_sweep_of_mpi_members_gives_the_serial_sweeps_numbers(tmp_path, capsys):
+    from test_sweep import summary
+
+    os.environ["OMPI_MCA_mpi_yield_when_idle"] = "0"
+    serial, jobs = str(tmp_path / "serial"), str(tmp_path / "jobs")
+    assert call(["sweep", _mpi_sweep(str(tmp_path / "s0.toml"), 0), "--out", serial, "--workers", "1"]) == 0
+    assert call(["sweep", _mpi_sweep(str(tmp_path / "s2.toml"), 2), "--out", jobs, "--workers", "1"]) == 0
+    a, b = summary(serial), summary(jobs)
+    assert sorted(a) == sorted(b) and len(a) == 2
+    for name in a:
+        assert a[name]["status"] == b[name]["status"] == "ok"
+        for key in ("front_speed", "mass_drift", "steps", "nodes"):
+            assert b[name][key] == pytest.approx(a[name][key], rel=1e-9, abs=1e-13), (name, key)
+        same_run(os.path.join(serial, "members", name), os.path.join(jobs, "members", name))
+    assert os.path.exists(os.path.join(jobs, ".launch", f"{sorted(a)[0]}.log"))
+
+
+@needs_mpi
+def test_an_mpi_member_stopped_by_its_sweep_saves_its_state_and_continues(tmp_path):
+    import threading
+
+    from fem_avalanche.config import loader
+    from fem_avalanche.study import launch
+
+    os.environ["OMPI_MCA_mpi_yield_when_idle"] = "0"
+    path = _mpi_sweep(str(tmp_path / "s.toml"), 2)
+    job = launch.settings({"ranks": 2, "launcher": LAUNCHER, "python": MPI_PYTHON}, str(tmp_path), path)
+    cfg = loader.load(str(tmp_path / "base.toml"), {"time.t_end": 1000.0, "output.interval": 500.0})
+    out, stop = str(tmp_path / "members" / "m"), str(tmp_path / "STOP")
+    os.makedirs(out)
+
+    def stop_after_some_steps():
+        diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
+        while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > 20):
+            time.sleep(0.1)
+        open(stop, "w").close()
+    threading.Thread(target=stop_after_some_steps, daemon=True).start()
+    with pytest.raises(launch.MemberStopped, match="its state saved"):
+        launch.run(job, "m", cfg, out, str(tmp_path), stop)
+    t = float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1])
+    assert 0 < t < 100.0
+    os.unlink(stop)
+    shorter = loader.load(str(tmp_path / "base.toml"), {"time.t_end": t + 0.5, "output.interval": 500.0})
+    launch.run(job, "m", shorter, out, str(tmp_path), stop)  # continued from the stop, to t_end
+    assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == t + 0.5

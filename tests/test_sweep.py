@@ -100,6 +100,33 @@ def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):
         sweep.load(str(zipped))
 
 
+@pytest.mark.parametrize("launch, culprit", [
+    ("ranks = 0", "sweep.ranks"), ("ranks = 2.5", "sweep.ranks"), ("ranks = 100000", "sweep.ranks"),
+    ('ranks = 2\nlauncher = "no-such-launcher -n {ranks}"', "sweep.launcher"),
+    ('ranks = 2\nlauncher = "mpirun \'-n"', "sweep.launcher"),
+    ('ranks = 2\npython = "nowhere/python"', "sweep.python"),
+    ('kind = "soliton"\nranks = 2', "sweep.ranks"),
+])
+def test_bad_mpi_member_settings_exit_2_naming_the_key(tmp_path, capsys, launch, culprit):
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]})
+    text = open(path).read().replace('[sweep]\nkind = "run"\n', "[sweep]\n" + (
+        launch if "kind" in launch else 'kind = "run"\n' + launch) + "\n")
+    open(path, "w").write(text)
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert culprit in err and err.count("\n") == 1, err
+    assert not os.path.exists(out)
+
+
+def test_an_mpi_member_needs_a_backend_that_runs_on_ranks(tmp_path, capsys):
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]}, {"solver.backend": "scipy"})
+    text = open(path).read().replace('kind = "run"\n', 'kind = "run"\nranks = 2\nlauncher = "true"\n')
+    open(path, "w").write(text)
+    assert cli.main(["sweep", path, "--out", str(tmp_path / "out")]) == 2
+    assert "solver.backend" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("vary, culprit", [
     ({"fields.phi": ["0.5", "0.5 - x"]}, "fields.phi"),
     ({"initial.x_center": [12.0, 500.0]}, "initial.x_center"),

@@ -48,6 +48,7 @@ from ..runner.output import load_checkpoint
 from ..runner.simulation import Simulation
 from ..runner.tasks import load_run
 from ..viz import plots
+from . import launch
 
 KINDS = ("run", "soliton", "stability", "stability-scan")
 MAX_MEMBERS = 10_000
@@ -96,15 +97,22 @@ def load(path: str) -> dict:
     if unknown:
         raise SweepError(f"{path}: unknown section(s) {sorted(unknown)}; expected [sweep], [set], [vary], [base]")
     sw = data.get("sweep", {})
-    bad = set(sw) - {"kind", "base", "mode", "extract"}
+    bad = set(sw) - {"kind", "base", "mode", "extract", "ranks", "launcher", "python"}
     if bad:
-        raise SweepError(f"sweep.{sorted(bad)[0]}: unknown key; expected kind, base, mode, extract")
+        raise SweepError(f"sweep.{sorted(bad)[0]}: unknown key; expected kind, base, mode, extract, ranks, launcher,"
+                         " python")
     kind, mode = sw.get("kind", "run"), sw.get("mode", "product")
     if kind not in KINDS:
         raise SweepError(f"sweep.kind must be one of {KINDS}, got {kind!r}")
+    here = os.path.dirname(os.path.abspath(path))
+    try:
+        job = launch.settings(sw, here, path)
+    except InputError as exc:
+        raise SweepError(str(exc)) from None
+    if job is not None and kind != "run":
+        raise SweepError(f"sweep.ranks, sweep.launcher: only run members are MPI jobs, not {kind} ({path})")
     if mode not in ("product", "zip"):
         raise SweepError(f"sweep.mode must be 'product' or 'zip', got {mode!r}")
-    here = os.path.dirname(os.path.abspath(path))
     base = sw.get("base")
     if kind == "run":
         if not isinstance(base, str):
@@ -129,7 +137,7 @@ def load(path: str) -> dict:
     unknown_q = set(extract) - set(QUANTITIES[kind])
     if unknown_q:
         raise SweepError(f"sweep.extract: unknown quantity {sorted(unknown_q)[0]!r}; known: {QUANTITIES[kind]}")
-    members = [dict(name=member_name(i, dict(zip(lists, combo))), kind=kind, base=base,
+    members = [dict(name=member_name(i, dict(zip(lists, combo))), kind=kind, base=base, launch=job,
                     fixed=dict(data.get("set", {})), varied=dict(zip(lists, combo))) for i, combo in enumerate(combos)]
     return dict(kind=kind, varied=list(lists), extract=list(extract), members=members)
 
@@ -209,6 +217,8 @@ def validate(member: dict):
             if not 0.0 <= cfg.initial.x_center <= length:
                 raise InputError(f"initial.x_center = {cfg.initial.x_center:g} lies outside the mesh (0 to"
                                  f" {length:g} from its left end)")
+            if member.get("launch") and member["launch"]["ranks"] > 1 and cfg.solver.backend == "scipy":
+                raise InputError("solver.backend = scipy runs one process, and sweep.ranks > 1 asks for MPI jobs")
             return cfg
         return line_call(member)
     except ArgumentError as exc:
@@ -251,17 +261,25 @@ def run_member(member: dict, out: str) -> dict:
 
 
 def _run(member: dict, out: str) -> dict:
-    """A run member, continued from its checkpoint if it has one (and only reread if it had ended)."""
+    """A run member, continued from its checkpoint if it has one (and only reread if it had ended);
+    in this process, or as an MPI job (``launch``)."""
     cfg = validate(member)
-    sim = Simulation(cfg)
     restart = os.path.exists(os.path.join(out, CHECKPOINT))
-    if restart and float(load_checkpoint(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12):
-        summary = load_run(out).summary()  # the run had ended; only its result was lost
+    if restart and _ended(out, cfg):
+        pass  # the run had ended; only its result was lost
+    elif member.get("launch"):
+        sweep_dir = os.path.dirname(os.path.dirname(os.path.abspath(out)))
+        launch.run(member["launch"], member["name"], cfg, out, sweep_dir, os.path.join(sweep_dir, STOP))
     else:  # a member that died before its first checkpoint starts again
-        summary = sim.run(out, restart=restart, overwrite=not restart)
+        Simulation(cfg).run(out, restart=restart, overwrite=not restart)
     record = load_run(out)
+    summary = record.summary()
     return dict(run_quantities(record.diagnostics, record.front), front_speed=summary.front_speed,
-                mass_drift=summary.mass_drift, steps=summary.steps, nodes=sim.domain.ndof)
+                mass_drift=summary.mass_drift, steps=summary.steps, nodes=launch.nodes(out))
+
+
+def _ended(out: str, cfg) -> bool:
+    return float(load_checkpoint(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12)
 
 
 def run_quantities(d: dict, front: dict) -> dict:

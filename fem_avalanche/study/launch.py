@@ -1,0 +1,115 @@
+"""A run member as an MPI job: ``[sweep] ranks = N`` starts each run member as
+``LAUNCHER PYTHON -m fem_avalanche.cli run CONFIG --out DIR``, from the Dask worker that holds it.
+
+The launcher is ``mpirun -n {ranks}`` by default (``srun -n {ranks}`` on a SLURM allocation);
+``python`` is the interpreter with petsc4py (docs/parallel.md). The member's resolved config is
+written to ``SWEEP/.launch/NAME.toml`` (outside ``members/``, where the run would find a foreign
+file), the job's output to ``NAME.log`` beside it. A sweep stopping (its STOP file) sends the job
+SIGTERM: every rank saves the state after its step and the job exits 1, to be continued by the
+next ``sweep`` as an in-process member would be.
+"""
+from __future__ import annotations
+
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import time
+
+from ..errors import AvalancheError, InputError, SolveError
+from ..files import CHECKPOINT, atomic_text
+from ..runner.output import load_checkpoint
+
+MAX_RANKS = 4096
+LAUNCHER = "mpirun -n {ranks}"
+LAUNCH_DIR = ".launch"  # in the sweep's directory
+POLL = 0.2  # seconds between looks at the job and at the sweep's STOP file
+
+
+class MemberStopped(AvalancheError):
+    """The job stopped (SIGTERM, the sweep's STOP file) with its state saved; the sweep continues it."""
+
+
+def settings(sw: dict, here: str, where: str) -> dict | None:
+    """``ranks``, ``launcher``, ``python`` of a [sweep] table, checked (None: members in process)."""
+    ranks = sw.get("ranks", 1)
+    if not isinstance(ranks, int) or isinstance(ranks, bool) or not 1 <= ranks <= MAX_RANKS:
+        raise InputError(f"sweep.ranks must be an integer in [1, {MAX_RANKS}], got {ranks!r} ({where})")
+    if ranks == 1 and "launcher" not in sw:
+        return None
+    launcher = sw.get("launcher", LAUNCHER)
+    if not isinstance(launcher, str) or not launcher.strip():
+        raise InputError(f"sweep.launcher must be a command such as {LAUNCHER!r}, got {launcher!r} ({where})")
+    try:
+        words = [w.replace("{ranks}", str(ranks)) for w in shlex.split(launcher)]
+    except ValueError as exc:
+        raise InputError(f"sweep.launcher: {exc} ({where})") from None
+    if shutil.which(words[0]) is None:
+        raise InputError(f"sweep.launcher: {words[0]!r} is not a command on this machine ({where})")
+    python = sw.get("python", "")
+    if not isinstance(python, str):
+        raise InputError(f"sweep.python must name a Python interpreter, got {python!r} ({where})")
+    python = os.path.normpath(os.path.join(here, python)) if python else _this_python()
+    if not (os.path.isfile(python) and os.access(python, os.X_OK)):
+        raise InputError(f"sweep.python: {python} is not an executable ({where})")
+    return dict(ranks=ranks, command=words, python=python)
+
+
+def _this_python() -> str:
+    import sys
+    return sys.executable
+
+
+def run(launch: dict, name: str, cfg, out: str, sweep_dir: str, stop_file: str) -> None:
+    """Run (or continue, from DIR's checkpoint) one member as a job; raise if it did not end."""
+    folder = os.path.join(sweep_dir, LAUNCH_DIR)
+    os.makedirs(folder, exist_ok=True)
+    config = os.path.join(folder, f"{name}.toml")
+    atomic_text(config, cfg.to_toml())
+    restart = os.path.exists(os.path.join(out, CHECKPOINT))
+    argv = [*launch["command"], launch["python"], "-m", "fem_avalanche.cli", "run", config, "--out", out,
+            "--restart" if restart else "--force"]
+    # one core per rank: numba's threads would only contend with the other ranks and workers
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    log = os.path.join(folder, f"{name}.log")
+    with open(log, "a") as f:
+        f.write(f"$ {shlex.join(argv)}\n")
+        f.flush()
+        job = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        asked = False
+        while job.poll() is None:
+            if not asked and os.path.exists(stop_file):
+                job.send_signal(signal.SIGTERM)  # mpirun forwards it to every rank
+                asked = True
+            time.sleep(POLL)
+    if job.returncode == 0:
+        return
+    said = _last_error(log)
+    if job.returncode == 2:
+        raise InputError(f"the MPI job refused its input: {said} ({log})")
+    saved = _saved(out)
+    if job.returncode == 1 and saved:
+        raise MemberStopped(f"stopped at t = {saved}, its state saved: {said}; the next sweep continues it")
+    raise SolveError(f"the MPI job ended with status {job.returncode} ({said or 'no message'}; {log});"
+                     + (f" its last checkpoint (t = {saved}) is kept, the next sweep continues from it" if saved
+                        else " no checkpoint was written"))
+
+
+def _saved(out: str) -> str:
+    try:
+        return f"{float(load_checkpoint(out)['times'][-1]):.6g}"
+    except InputError:
+        return ""
+
+
+def _last_error(log: str) -> str:
+    with open(log, errors="replace") as f:
+        lines = [line.strip() for line in f if line.strip()]
+    errors = [line for line in lines if line.startswith("error:")]
+    return (errors or lines or [""])[-1][:300]
+
+
+def nodes(out: str) -> int:
+    """Unknowns per field of the run's last mesh (as an in-process member reports them)."""
+    return int(load_checkpoint(out)["states"].shape[1] // 2)
