@@ -244,19 +244,21 @@ class P1System:
             g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
         if self.mobility == "gauss":
             g, g_hb, g_Ab = self._gauss_mobility(h, A)
-        m, threaded = self.mass, parallel_rows(self.n)
+        m, threaded, nodal = self.mass, parallel_rows(self.n), self.reaction != "gauss"
         if threaded:  # the same bits as the numpy lines below, on numba's threads
-            f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
             Fh = gathered_sums(self._vstarts, self._ventries, (g * s).ravel(), self.n)
+            if nodal:
+                f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
         else:
-            f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
             Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
-        Hx = csr_dot(self.Dx, h)
-        if self.reaction == "gauss":
+            if nodal:
+                f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
+        if nodal:
+            Hx = csr_dot(self.Dx, h)
+            FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
+        else:  # the Gauss rule needs no nodal values of f (nor h_x at the nodes)
             Fg, g_AA, g_Ah = self._gauss_reaction(h, A, jacobian)
             FA = csr_dot(self._L, A) - Fg
-        else:
-            FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
         if self.out is not None:
             o = self.out
             gf, gf_h, gf_A = mobility(h[o["e"]].mean(0), A[o["e"]].mean(0))
