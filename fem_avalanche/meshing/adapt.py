@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
+from .. import ranks
 from ..config.settings import AdaptSettings
 from ..errors import SolveError
 from ..parallel import workers
@@ -157,9 +158,11 @@ class Adapter:
             d, _ = self._core_tree.query(self._wrap(domain.mesh.p[:, t].mean(1)).T,
                                          distance_upper_bound=self.s.trigger * self.s.buffer, workers=workers())
             self._safe = (domain, np.flatnonzero(~np.isfinite(d)))
-        s, n = self.s, domain.ndof
-        return bool(_any_marked(domain.mesh.p, domain.mesh.t, self._safe[1], u[:n][domain.dof], u[n:][domain.dof],
-                                float(s.A_above), float(s.grad_h), float(s.grad_A)))
+        s, n, outside = self.s, domain.ndof, self._safe[1]
+        if ranks.size() > 1:  # the mesh is every rank's: each looks at its share, and they agree
+            outside = np.array_split(outside, ranks.size())[ranks.rank()]
+        return ranks.any_rank(bool(_any_marked(domain.mesh.p, domain.mesh.t, outside, u[:n][domain.dof],
+                                               u[n:][domain.dof], float(s.A_above), float(s.grad_h), float(s.grad_A))))
 
     @property
     def core(self) -> np.ndarray | None:
