@@ -126,6 +126,7 @@ BENCHMARK_RUNS = {  # script, arguments (DIR: the test's directory), rows printe
                 5),  # the machine, a blank line, the markdown header and rule, then a row per case
     "schemes": ("schemes.py", ["--dx-min", "2,1", "--t-end", "0.5", "--only", "lumped,gauss_all_consistent",
                                "--out", "DIR/sc"], 5),  # the markdown rule line, then two rows per variant
+    "schemes-pattern": ("schemes.py", ["--pattern"], 3),  # the rule line, then P1's and P2's rows
 }
 
 
