@@ -172,6 +172,9 @@ def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
     ck = np.load(os.path.join(out, "checkpoint.npz"))
     steps = int(ck["steps"])
     assert steps > 20 and len(open(diag).readlines()) == steps + 1  # every accepted step, once
+    # rank 0 wrote the stop's files before any rank left (mpirun ends the job at the first exit)
+    assert os.path.exists(os.path.join(out, "stopped.vtu")) and bool(ck["stopped"])
+    assert not [n for n in os.listdir(out) if n.startswith(".tmp-")]
     assert call(["doctor", out]) == 0  # a serial process, without PETSc, checks the directory
 
 

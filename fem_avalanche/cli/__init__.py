@@ -80,6 +80,10 @@ def _main(args) -> int:
         if args.debug:
             raise
         print(f"error: {exc.render(flag)}", file=sys.stderr)  # the arguments it names, by their flags
+        if getattr(exc, "all_ranks", False):
+            # mpirun ends the job at the first rank's exit, so no rank leaves before rank 0 has written
+            # the stop's files and said so (only for an error every rank raised: else a barrier hangs)
+            ranks.barrier()
         return exc.exit_code
     except OSError as exc:  # an unwritable, missing or full output location
         if args.debug:

@@ -86,9 +86,12 @@ def check_run(out_dir: str) -> Checkup:
     except InputError as exc:
         return Checkup(out_dir, holds, BROKEN, str(exc))
     t, steps = float(ck["times"][-1]), int(ck["steps"])
-    stop = os.path.isfile(os.path.join(out_dir, STOPPED))
-    holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps}"
-                 + (f" (saved when the run stopped; fields in {STOPPED})" if stop else " (at an output time)"))
+    stop, fields = bool(ck.get("stopped", False)), os.path.isfile(os.path.join(out_dir, STOPPED))
+    if stop or fields:
+        where = f"fields in {STOPPED}" if fields else f"{STOPPED} was not written; the checkpoint holds the state"
+        holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (saved when the run stopped; {where})")
+    else:
+        holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (at an output time)")
     finished = t >= cfg.time.t_end * (1 - 1e-12)
     # a finished run is asked whether a longer one could continue it; the serial backend checks
     # an MPI run's directory too (a restart may change [solver])

@@ -204,6 +204,7 @@ class Checkpoints(Observer):
             arrays.update(mesh_p=dom.mesh.p, mesh_t=dom.mesh.t, adapt_keep=a.keep, adapt_count=a.adaptations,
                           adapt_core=a.core if a.core is not None else np.zeros((2, 0)), adapt_since=self.mesh.since,
                           adapt_pending=self.mesh.pending)
+        arrays["stopped"] = stop  # between output times: doctor says so even if stopped.vtu was lost
         save_checkpoint(self.out_dir, times=np.array(state.times), states=np.array(state.states),
                         dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
                         newton_ratio=state.newton_ratio, ratio_age=state.ratio_age, **arrays)

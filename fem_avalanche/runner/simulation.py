@@ -323,10 +323,12 @@ class Simulation:
         self.state = state
         why = "interrupted" if interrupted(exc) else str(exc)
         detail = getattr(self.stepper, "last_failure", "")
-        raise RunError("{why}. The last accepted state (t = {t:.6g}, step {steps}) is saved in {out_dir}"
+        err = RunError("{why}. The last accepted state (t = {t:.6g}, step {steps}) is saved in {out_dir}"
                        " ({checkpoint}; fields in {stopped}); continue with {restart}", "restart",
                        why=why + (f"; last Newton failure: {detail}" if detail else ""), t=state.t, steps=state.steps,
-                       out_dir=out_dir, checkpoint=CHECKPOINT, stopped=STOPPED) from exc
+                       out_dir=out_dir, checkpoint=CHECKPOINT, stopped=STOPPED)
+        err.all_ranks = True  # every MPI rank stopped here (the command line waits for all before exiting)
+        raise err from exc
 
     def _summary(self, out_dir: str, state: State, rec: _Records, loop: TimeLoop) -> RunSummary:
         S, diag = self.system, rec.diagnostics
