@@ -48,7 +48,7 @@ def mpirun(n, *args, timeout=600, wait=True):
     """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout."""
     cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
            MPI_PYTHON, "-m", "fem_avalanche.cli", *args]
-    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "1"}
     if not wait:
         return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
@@ -270,7 +270,6 @@ def _mpi_sweep(path, ranks, t_end=1.5):
 def test_a_sweep_of_mpi_members_gives_the_serial_sweeps_numbers(tmp_path, capsys):
     from test_sweep import summary
 
-    os.environ["OMPI_MCA_mpi_yield_when_idle"] = "0"
     serial, jobs = str(tmp_path / "serial"), str(tmp_path / "jobs")
     assert call(["sweep", _mpi_sweep(str(tmp_path / "s0.toml"), 0), "--out", serial, "--workers", "1"]) == 0
     assert call(["sweep", _mpi_sweep(str(tmp_path / "s2.toml"), 2), "--out", jobs, "--workers", "1"]) == 0
@@ -291,7 +290,6 @@ def test_an_mpi_member_stopped_by_its_sweep_saves_its_state_and_continues(tmp_pa
     from fem_avalanche.config import loader
     from fem_avalanche.study import launch
 
-    os.environ["OMPI_MCA_mpi_yield_when_idle"] = "0"
     path = _mpi_sweep(str(tmp_path / "s.toml"), 2)
     job = launch.settings({"ranks": 2, "launcher": LAUNCHER, "python": MPI_PYTHON}, str(tmp_path), path)
     cfg = loader.load(str(tmp_path / "base.toml"), {"time.t_end": 1000.0, "output.interval": 500.0})
