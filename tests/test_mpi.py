@@ -28,9 +28,6 @@ MPI_PYTHON = os.environ.get("FEM_AVALANCHE_MPI_PYTHON", os.path.join(ROOT, ".ven
 MPIRUN = shutil.which("mpirun")
 needs_mpi = pytest.mark.skipif(not (MPIRUN and os.path.exists(MPI_PYTHON)),
                                reason="no MPI environment (.venv-mpi, docs/parallel.md)")
-# one worker runs them all, one job at a time: two jobs of busy-waiting ranks at once on two
-# cores slowed one past its deadline, and each worker would repeat the module's runs
-pytestmark = pytest.mark.xdist_group("mpi")
 
 TIGHT = dict(krylov_rtol=1e-13, krylov_forcing=1e-13, newton_tol=1e-5)
 CASES = {
@@ -48,7 +45,7 @@ def mpirun(n, *args, timeout=600, wait=True):
     """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout."""
     cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
            MPI_PYTHON, "-m", "fem_avalanche.cli", *args]
-    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "1"}
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
     if not wait:
         return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
