@@ -19,8 +19,8 @@ QUICK = os.path.join(EXAMPLES, "quickstart.toml")
 SHORT = {"time.t_end": 2.0, "output.interval": 1.0, "mesh.Lx": 40.0, "initial.x_center": 12.0}
 
 
-def sweep_file(path, vary, extra_set=None, kind="run"):
-    lines = ["[sweep]", f'kind = "{kind}"', f'base = "{QUICK}"', "[set]"]
+def sweep_file(path, vary, extra_set=None, kind="run", sweep_keys=""):
+    lines = ["[sweep]", f'kind = "{kind}"', f'base = "{QUICK}"', *sweep_keys.splitlines(), "[set]"]
     lines += [f'"{k}" = {v!r}' for k, v in dict(SHORT, **(extra_set or {})).items()]
     lines += ["[vary]"] + [f'"{k}" = {v!r}' for k, v in vary.items()]
     path.write_text("\n".join(lines) + "\n")
@@ -100,31 +100,27 @@ def test_a_bad_value_exits_2_before_any_member_starts(tmp_path, capsys):
         sweep.load(str(zipped))
 
 
-@pytest.mark.parametrize("launch, culprit", [
-    ("ranks = 0", "sweep.ranks"), ("ranks = 2.5", "sweep.ranks"), ("ranks = 100000", "sweep.ranks"),
-    ('ranks = 2\nlauncher = "no-such-launcher -n {ranks}"', "sweep.launcher"),
-    ('ranks = 2\nlauncher = "mpirun \'-n"', "sweep.launcher"),
-    ('ranks = 2\npython = "nowhere/python"', "sweep.python"),
-    ('kind = "soliton"\nranks = 2', "sweep.ranks"),
-])
-def test_bad_mpi_member_settings_exit_2_naming_the_key(tmp_path, capsys, launch, culprit):
-    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]})
-    text = open(path).read().replace('[sweep]\nkind = "run"\n', "[sweep]\n" + (
-        launch if "kind" in launch else 'kind = "run"\n' + launch) + "\n")
-    open(path, "w").write(text)
-    out = str(tmp_path / "out")
+def refused_up_front(path, out, capsys, culprit):
+    """The sweep exits 2 with one line naming culprit, and makes no directory."""
     assert cli.main(["sweep", path, "--out", out]) == 2
     err = capsys.readouterr().err
     assert culprit in err and err.count("\n") == 1, err
     assert not os.path.exists(out)
 
 
-def test_an_mpi_member_needs_a_backend_that_runs_on_ranks(tmp_path, capsys):
-    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]}, {"solver.backend": "scipy"})
-    text = open(path).read().replace('kind = "run"\n', 'kind = "run"\nranks = 2\nlauncher = "true"\n')
-    open(path, "w").write(text)
-    assert cli.main(["sweep", path, "--out", str(tmp_path / "out")]) == 2
-    assert "solver.backend" in capsys.readouterr().err
+@pytest.mark.parametrize("kind, launch, culprit", [
+    ("run", "ranks = 0", "sweep.ranks"), ("run", "ranks = 2.5", "sweep.ranks"),
+    ("run", "ranks = 100000", "sweep.ranks"),
+    ("run", 'ranks = 2\nlauncher = "no-such-launcher -n {ranks}"', "sweep.launcher"),
+    ("run", 'ranks = 2\nlauncher = "mpirun \'-n"', "sweep.launcher"),
+    ("run", 'ranks = 2\npython = "nowhere/python"', "sweep.python"),
+    ("soliton", "ranks = 2", "sweep.ranks"),
+    ("run", 'ranks = 2\nlauncher = "true"', "solver.backend"),  # with the scipy backend (below)
+])
+def test_bad_mpi_member_settings_exit_2_naming_the_key(tmp_path, capsys, kind, launch, culprit):
+    backend = {"solver.backend": "scipy"} if culprit == "solver.backend" else None
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0]}, backend, kind=kind, sweep_keys=launch)
+    refused_up_front(path, str(tmp_path / "out"), capsys, culprit)
 
 
 @pytest.mark.parametrize("vary, culprit", [
@@ -139,11 +135,7 @@ def test_a_member_the_run_would_refuse_is_refused_before_any_starts(tmp_path, ca
         (tmp_path / "garbage.msh").write_text("not a mesh")
         text = open(path).read().replace("[set]", 'mode = "zip"\n[set]')
         open(path, "w").write(text.replace("garbage.msh", str(tmp_path / "garbage.msh")))
-    out = str(tmp_path / "out")
-    assert cli.main(["sweep", path, "--out", out]) == 2
-    err = capsys.readouterr().err
-    assert culprit in err and err.count("\n") == 1, err
-    assert not os.path.exists(out)
+    refused_up_front(path, str(tmp_path / "out"), capsys, culprit)
 
 
 def test_a_failing_member_is_reported_and_the_others_succeed(tmp_path, capsys):

@@ -15,6 +15,7 @@ import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import time
 
 from ..errors import AvalancheError, InputError, SolveError
@@ -50,15 +51,10 @@ def settings(sw: dict, here: str, where: str) -> dict | None:
     python = sw.get("python", "")
     if not isinstance(python, str):
         raise InputError(f"sweep.python must name a Python interpreter, got {python!r} ({where})")
-    python = os.path.normpath(os.path.join(here, python)) if python else _this_python()
+    python = os.path.normpath(os.path.join(here, python)) if python else sys.executable
     if not (os.path.isfile(python) and os.access(python, os.X_OK)):
         raise InputError(f"sweep.python: {python} is not an executable ({where})")
     return dict(ranks=ranks, command=words, python=python)
-
-
-def _this_python() -> str:
-    import sys
-    return sys.executable
 
 
 def run(launch: dict, name: str, cfg, out: str, sweep_dir: str, stop_file: str) -> None:
