@@ -85,6 +85,48 @@ def any_rank(flag: bool) -> bool:
     return bool(c.allreduce(bool(flag), op=MPI.LOR))
 
 
+# Open MPI 4's mpirun, sent SIGTERM or SIGINT, sends the ranks SIGCONT, then SIGTERM this many
+# seconds later and SIGKILL as many after that (MCA odls_base_sigkill_timeout, 1 unless set): the
+# ranks have that long to save, which a large state may need more than
+GRACE_PARAM = "odls_base_sigkill_timeout"
+GRACE_NEEDED = 30.0
+
+
+def stop_grace() -> float | None:
+    """Seconds Open MPI's mpirun gives its ranks to save after it passes a stop on; None outside Open MPI."""
+    if "OMPI_COMM_WORLD_SIZE" not in os.environ:
+        return None
+    value = os.environ.get("OMPI_MCA_" + GRACE_PARAM)
+    files = [os.path.expanduser("~/.openmpi/mca-params.conf"), "/etc/openmpi/openmpi-mca-params.conf"]
+    if "OPAL_PREFIX" in os.environ:
+        files.append(os.path.join(os.environ["OPAL_PREFIX"], "etc", "openmpi-mca-params.conf"))
+    for name in files if value is None else ():
+        try:
+            with open(name, errors="replace") as f:
+                for line in f:
+                    key, eq, given = line.split("#")[0].partition("=")
+                    if eq and key.strip() == GRACE_PARAM:
+                        value = given.strip()
+        except OSError:
+            continue
+        if value is not None:
+            break
+    try:
+        return float(value) if value is not None else 1.0
+    except ValueError:
+        return 1.0
+
+
+def stop_warning() -> str | None:
+    """A line for the user when a stop sent to mpirun would kill the ranks before they save."""
+    grace = stop_grace()
+    if grace is None or grace >= GRACE_NEEDED:
+        return None
+    return (f"mpirun passes SIGTERM or Ctrl-C on to the ranks {grace:g} s late and SIGKILLs them {grace:g} s"
+            f" after that, maybe before they have saved: stop with --stop-file, or set"
+            f" OMPI_MCA_{GRACE_PARAM}={GRACE_NEEDED:g} (docs/parallel.md)")
+
+
 def petsc_path() -> None:
     """Make Debian's petsc4py importable: its package is found through /usr/lib/petsc, an
     alternative that only PETSc's -dev package sets; without it, through the real-number build in

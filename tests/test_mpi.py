@@ -41,11 +41,15 @@ CASES = {
 }
 
 
-def mpirun(n, *args, timeout=600, wait=True):
-    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout."""
+def mpirun(n, *args, timeout=600, wait=True, grace="60"):
+    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout,
+    with the grace after a stop that the docs tell users to give (None: Open MPI's 1 s)."""
     cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
            MPI_PYTHON, "-m", "fem_avalanche.cli", *args]
-    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0",
+           "OMPI_MCA_odls_base_sigkill_timeout": grace}
+    if grace is None:
+        del env["OMPI_MCA_odls_base_sigkill_timeout"]
     if not wait:
         return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
@@ -85,9 +89,9 @@ def runs(tmp_path_factory):
     Simulation(cfg).run(str(root / "scipy"))
     out = {"scipy": str(root / "scipy"), "root": root, "config": str(path)}
     for n in (1, 2):
-        done = mpirun(n, "run", str(path), "--out", str(root / f"petsc{n}"))
+        done = mpirun(n, "run", str(path), "--out", str(root / f"petsc{n}"), grace=None)
         assert done.returncode == 0, done.stderr
-        out[n] = str(root / f"petsc{n}")
+        out[n], out[f"stderr{n}"] = str(root / f"petsc{n}"), done.stderr
     return out
 
 
@@ -97,6 +101,14 @@ def test_one_and_two_ranks_repeat_the_serial_run(runs):
     same_run(runs["scipy"], runs[2])
     d = read_diagnostics(os.path.join(runs[2], "diagnostics.csv"))
     assert np.abs(d["mass_drift"]).max() < 1e-13  # periodic: the mass is exact on two ranks too
+
+
+@needs_mpi
+def test_a_job_that_a_stop_could_kill_before_it_saves_is_warned(runs):
+    """Open MPI passes a stop sent to mpirun on to the ranks 1 s late, and SIGKILLs them 1 s later."""
+    for n in (1, 2):
+        assert "warning: mpirun passes SIGTERM or Ctrl-C on to the ranks 1 s late" in runs[f"stderr{n}"]
+        assert "--stop-file" in runs[f"stderr{n}"] and "OMPI_MCA_odls_base_sigkill_timeout=30" in runs[f"stderr{n}"]
 
 
 @needs_mpi
@@ -155,9 +167,10 @@ def test_a_bad_petsc_option_is_refused_before_the_run(runs, setting, key):
 
 @needs_mpi
 def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
+    """Open MPI's mpirun passes the signal on ``grace`` seconds late, and SIGKILLs as long after."""
     out = str(runs["root"] / "term")
-    job = mpirun(2, "run", runs["config"], "--out", out, "--set", "time.t_end=1000", "--set", "output.interval=500",
-                 wait=False)
+    job = mpirun(2, "run", runs["config"], "--out", out, "--set", "time.t_end=1e6", "--set", "output.interval=5e5",
+                 wait=False, grace="10")
     diag = os.path.join(out, "diagnostics.csv")
     deadline = time.time() + 300
     while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > 20):
@@ -176,7 +189,7 @@ def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
 
 
 @needs_mpi
-def test_a_restart_after_sigterm_on_as_many_ranks_repeats_the_run_bit_for_bit(runs):
+def test_a_restart_after_a_stop_on_as_many_ranks_repeats_the_run_bit_for_bit(runs):
     """The stop's checkpoint holds every rank's values of the matrix PETSc's kept preconditioner
     came from: on 2 ranks again the restart rebuilds it and ends with the uninterrupted run's bits."""
     default = ["--set", "solver.newton_tol=0.1", "--set", "solver.krylov_forcing=0.01", "--set",
@@ -186,14 +199,12 @@ def test_a_restart_after_sigterm_on_as_many_ranks_repeats_the_run_bit_for_bit(ru
     assert done.returncode == 0, done.stderr
     total = len(open(os.path.join(whole, "diagnostics.csv")).readlines()) - 1
     out = str(runs["root"] / "cut2")
-    job = mpirun(2, "run", runs["config"], "--out", out, *default, wait=False)
+    stop = str(runs["root"] / "STOP")
+    job = mpirun(2, "run", runs["config"], "--out", out, *default, "--stop-file", stop, wait=False, grace=None)
     diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
     while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > total // 4):
         time.sleep(0.05)
-    # to the ranks themselves: mpirun forwards a signal late on a loaded machine (its daemon waits
-    # for a core), and the stop would then land at the end
-    for pid in subprocess.run(["pgrep", "-P", str(job.pid)], capture_output=True, text=True).stdout.split():
-        os.kill(int(pid), signal.SIGTERM)
+    open(stop, "w").close()  # at once, on every rank: a signal to mpirun reaches them late
     _, err = job.communicate(timeout=120)
     assert job.returncode == 1, err
     ck = np.load(os.path.join(out, "checkpoint.npz"))
@@ -307,3 +318,26 @@ def test_an_mpi_member_stopped_by_its_sweep_saves_its_state_and_continues(tmp_pa
     shorter = loader.load(str(tmp_path / "base.toml"), {"time.t_end": t + 0.5, "output.interval": 500.0})
     launch.run(job, "m", shorter, out, str(tmp_path), stop)  # continued from the stop, to t_end
     assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == t + 0.5
+
+
+@pytest.mark.parametrize("env, conf, grace", [
+    ({}, None, None),  # not under Open MPI
+    ({"OMPI_COMM_WORLD_SIZE": "2"}, None, 1.0),  # Open MPI's default
+    ({"OMPI_COMM_WORLD_SIZE": "2", "OMPI_MCA_odls_base_sigkill_timeout": "90"}, "5", 90.0),  # the variable wins
+    ({"OMPI_COMM_WORLD_SIZE": "2"}, "120", 120.0),  # the user's MCA file
+    ({"OMPI_COMM_WORLD_SIZE": "2", "OMPI_MCA_odls_base_sigkill_timeout": "soon"}, None, 1.0),
+])
+def test_the_grace_after_a_stop_is_read_as_open_mpi_reads_it(monkeypatch, tmp_path, env, conf, grace):
+    from fem_avalanche import ranks
+    for var in ("OMPI_COMM_WORLD_SIZE", "OMPI_MCA_odls_base_sigkill_timeout", "OPAL_PREFIX"):
+        monkeypatch.delenv(var, raising=False)
+    for var, value in env.items():
+        monkeypatch.setenv(var, value)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    if conf is not None:
+        (tmp_path / ".openmpi").mkdir()
+        (tmp_path / ".openmpi" / "mca-params.conf").write_text(
+            f"# a comment\nbtl = ^openib\nodls_base_sigkill_timeout = {conf}  # seconds\n")
+    assert ranks.stop_grace() == grace
+    warned = ranks.stop_warning()
+    assert (warned is not None) == (grace is not None and grace < ranks.GRACE_NEEDED)

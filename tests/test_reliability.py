@@ -288,22 +288,33 @@ def test_a_stop_noted_after_the_last_step_stops_the_next_run(tmp_path):
     errors.check_stop()  # nothing is left noted
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, "stop file"])
 def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path, sig):
-    """Ctrl-C, and SIGTERM (a batch system's stop, kill): the run saves its last step, exit 1."""
-    out = str(tmp_path / "C")
-    argv = [sys.executable, "-m", "fem_avalanche.cli", "run", QUICK, "--out", out, "--set", "time.t_end=200.0"]
+    """Ctrl-C, SIGTERM (a batch system's stop, kill) and ``--stop-file`` (what an MPI job is stopped
+    by at once): the run saves its last step, exit 1."""
+    out, stop = str(tmp_path / "C"), str(tmp_path / "STOP")
+    argv = [sys.executable, "-m", "fem_avalanche.cli", "run", QUICK, "--out", out, "--set", "time.t_end=200.0",
+            "--stop-file", stop]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     diag = os.path.join(out, "diagnostics.csv")
     deadline = time.time() + 60
     while time.time() < deadline and not (os.path.exists(diag) and sum(1 for _ in open(diag)) > 20):
         time.sleep(0.2)
-    proc.send_signal(sig)
+    if sig == "stop file":
+        open(stop, "w").close()
+    else:
+        proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     assert "interrupted" in err and "Traceback" not in err and "--restart" in err
     ck = load_checkpoint(out)
-    assert int(ck["steps"]) >= 20
+    assert int(ck["steps"]) >= 20 and float(ck["times"][-1]) < 200.0
+
+
+def test_a_stop_file_that_exists_before_the_run_is_refused(tmp_path, capsys):
+    (tmp_path / "STOP").write_text("")
+    assert call(["run", QUICK, "--out", str(tmp_path / "R"), "--stop-file", str(tmp_path / "STOP")] + TINY) == 2
+    assert "--stop-file" in capsys.readouterr().err and not (tmp_path / "R").exists()
 
 
 def test_force_never_writes_into_a_folder_of_other_files(tmp_path, capsys):

@@ -2,13 +2,16 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
+from .. import ranks
 from ..config import loader as config_mod
 from ..config.ranges import parse_levels
 from ..config.settings import SECTIONS
 from ..constants import DEAD_A
+from ..errors import watch_stop_file
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
 from ..meshing import chutes
 from ..runner.analysis import LINEAR_RMS
@@ -22,9 +25,17 @@ from .common import UsageError, scheme_flags, scheme_of
 def cmd_run(args) -> int:
     if not args.restart and os.path.abspath(args.config) == os.path.abspath(os.path.join(args.out, CONFIG)):
         raise UsageError(f"{args.config} is the config.toml a run into {args.out} writes: copy it out of --out first")
+    if args.stop_file and os.path.lexists(args.stop_file):
+        raise UsageError(f"--stop-file {args.stop_file} exists already: the run would stop after its first step")
     cfg = config_mod.load(args.config, args.set)
     sim = Simulation(cfg)  # mesh, fields and initial state checked before anything is touched
-    s = sim.run(args.out, restart=args.restart, overwrite=args.force)
+    if not args.stop_file and (warning := ranks.stop_warning()):
+        print(f"warning: {warning}", file=sys.stderr)
+    watch_stop_file(os.path.abspath(args.stop_file) if args.stop_file else None)
+    try:
+        s = sim.run(args.out, restart=args.restart, overwrite=args.force)
+    finally:
+        watch_stop_file(None)
     d = read_diagnostics(os.path.join(args.out, DIAGNOSTICS))
     if np.any(d["flux_in"] != 0) or np.any(d["flux_out"] != 0):  # an open domain: the balance is what counts
         mass = f"mass balance {d['mass_balance'][-1]:+.2e} (the mass itself changed by {s.mass_drift:+.2e})"
@@ -110,6 +121,9 @@ def register(sub, finite) -> None:
                      help="override one config entry (repeatable)")
     run.add_argument("--restart", action="store_true", help="continue from DIR/checkpoint.npz")
     run.add_argument("--force", action="store_true", help="replace the results in a non-empty DIR")
+    run.add_argument("--stop-file", metavar="PATH", default=None,
+                     help="stop as SIGTERM does (state saved, exit 1) once PATH exists, looked for after every"
+                          " step: how to stop an MPI job at once (mpirun delays a signal)")
     run.set_defaults(func=cmd_run)
 
     an = sub.add_parser("analyze", help="front analysis of every saved frame of a run (front_frames.csv/.npz)")

@@ -4,9 +4,10 @@
 The launcher is ``mpirun -n {ranks}`` by default (``srun -n {ranks}`` on a SLURM allocation);
 ``python`` is the interpreter with petsc4py (docs/parallel.md). The member's resolved config is
 written to ``SWEEP/.launch/NAME.toml`` (outside ``members/``, where the run would find a foreign
-file), the job's output to ``NAME.log`` beside it. A sweep stopping (its STOP file) sends the job
-SIGTERM: every rank saves the state after its step and the job exits 1, to be continued by the
-next ``sweep`` as an in-process member would be.
+file), the job's output to ``NAME.log`` beside it. The job watches the sweep's STOP file
+(``run --stop-file``; a signal to mpirun reaches the ranks late): when the sweep stops, every rank
+saves the state after its step and the job exits 1, to be continued by the next ``sweep`` as an
+in-process member would be.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import time
 
+from .. import ranks
 from ..errors import AvalancheError, InputError, SolveError
 from ..files import CHECKPOINT, atomic_text
 from ..runner.output import load_checkpoint
@@ -26,6 +28,7 @@ MAX_RANKS = 4096
 LAUNCHER = "mpirun -n {ranks}"
 LAUNCH_DIR = ".launch"  # in the sweep's directory
 POLL = 0.2  # seconds between looks at the job and at the sweep's STOP file
+STOP_WAIT = 180.0  # seconds a job has to stop after the STOP file, before its launcher is sent SIGTERM
 
 
 class MemberStopped(AvalancheError):
@@ -65,20 +68,22 @@ def run(launch: dict, name: str, cfg, out: str, sweep_dir: str, stop_file: str) 
     atomic_text(config, cfg.to_toml())
     restart = os.path.exists(os.path.join(out, CHECKPOINT))
     argv = [*launch["command"], launch["python"], "-m", "fem_avalanche.cli", "run", config, "--out", out,
-            "--restart" if restart else "--force"]
+            "--restart" if restart else "--force", "--stop-file", stop_file]
     # one core per rank: numba's threads would only contend with the other ranks and workers
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    # should the SIGTERM below be needed, Open MPI gives the ranks this long to save (else 1 s)
+    env.setdefault(f"OMPI_MCA_{ranks.GRACE_PARAM}", f"{ranks.GRACE_NEEDED:g}")
     log = os.path.join(folder, f"{name}.log")
     with open(log, "a") as f:
         f.write(f"$ {shlex.join(argv)}\n")
         f.flush()
         job = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-        asked = False
-        while job.poll() is None:
-            if not asked and os.path.exists(stop_file):
-                job.send_signal(signal.SIGTERM)  # mpirun forwards it to every rank
-                asked = True
-            time.sleep(POLL)
+        try:
+            _wait(job, stop_file)
+        finally:
+            if job.poll() is None:  # this worker is going away (an error, a kill): leave no job running
+                job.send_signal(signal.SIGTERM)
+                job.wait()
     if job.returncode == 0:
         return
     said = _last_error(log)
@@ -90,6 +95,18 @@ def run(launch: dict, name: str, cfg, out: str, sweep_dir: str, stop_file: str) 
     raise SolveError(f"the MPI job ended with status {job.returncode} ({said or 'no message'}; {log});"
                      + (f" its last checkpoint (t = {saved}) is kept, the next sweep continues from it" if saved
                         else " no checkpoint was written"))
+
+
+def _wait(job, stop_file: str) -> None:
+    """Wait for the job; once the STOP file appears, give it STOP_WAIT seconds to stop by itself."""
+    asked = None
+    while job.poll() is None:
+        if asked is None and os.path.exists(stop_file):
+            asked = time.monotonic()
+        if asked is not None and time.monotonic() - asked > STOP_WAIT:
+            job.send_signal(signal.SIGTERM)
+            job.wait()
+        time.sleep(POLL)
 
 
 def _saved(out: str) -> str:
