@@ -19,7 +19,7 @@ import pytest
 from fem_avalanche.errors import InputError
 from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import Simulation
-from fem_avalanche.solver.petsc import parse_options
+from fem_avalanche.solver.petsc_options import parse_options
 
 from conftest import call, small_config
 
@@ -189,18 +189,20 @@ def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
 
 
 @needs_mpi
-def test_a_restart_after_a_stop_on_as_many_ranks_repeats_the_run_bit_for_bit(runs):
+@pytest.mark.parametrize("n", [1, 2])
+def test_a_restart_after_a_stop_on_as_many_ranks_repeats_the_run_bit_for_bit(runs, n):
     """The stop's checkpoint holds every rank's values of the matrix PETSc's kept preconditioner
-    came from: on 2 ranks again the restart rebuilds it and ends with the uninterrupted run's bits."""
+    came from: on as many ranks again the restart rebuilds it and ends with the uninterrupted run's
+    bits (on one rank PETSc's matrix holds the solver's own array)."""
     default = ["--set", "solver.newton_tol=0.1", "--set", "solver.krylov_forcing=0.01", "--set",
                "solver.krylov_rtol=1e-9", "--set", "time.t_end=12.0", "--set", "output.interval=12.0"]
-    whole = str(runs["root"] / "whole2")
-    done = mpirun(2, "run", runs["config"], "--out", whole, *default)
+    whole = str(runs["root"] / f"whole{n}")
+    done = mpirun(n, "run", runs["config"], "--out", whole, *default)
     assert done.returncode == 0, done.stderr
     total = len(open(os.path.join(whole, "diagnostics.csv")).readlines()) - 1
-    out = str(runs["root"] / "cut2")
-    stop = str(runs["root"] / "STOP")
-    job = mpirun(2, "run", runs["config"], "--out", out, *default, "--stop-file", stop, wait=False, grace=None)
+    out = str(runs["root"] / f"cut{n}")
+    stop = str(runs["root"] / f"STOP{n}")
+    job = mpirun(n, "run", runs["config"], "--out", out, *default, "--stop-file", stop, wait=False, grace=None)
     diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
     while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > total // 4):
         time.sleep(0.05)
@@ -209,7 +211,7 @@ def test_a_restart_after_a_stop_on_as_many_ranks_repeats_the_run_bit_for_bit(run
     assert job.returncode == 1, err
     ck = np.load(os.path.join(out, "checkpoint.npz"))
     assert 0 < float(ck["times"][-1]) < 12.0 and "pc_petsc_values" in ck.files
-    done = mpirun(2, "run", runs["config"], "--out", out, "--restart", *default)
+    done = mpirun(n, "run", runs["config"], "--out", out, "--restart", *default)
     assert done.returncode == 0, done.stderr
     a, b = np.load(os.path.join(whole, "checkpoint.npz")), np.load(os.path.join(out, "checkpoint.npz"))
     assert np.array_equal(a["states"], b["states"]) and np.array_equal(a["times"], b["times"])

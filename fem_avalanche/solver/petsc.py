@@ -11,7 +11,7 @@ their A. Each rank copies its rows of the four blocks into an MPIAIJ matrix and 
 the serial path's block Gauss-Seidel (linalg.py) with hypre's AMG on both blocks. Every
 ``solver.petsc_options`` entry is a PETSc option under the prefix ``fa_`` (``ksp_type``,
 ``fieldsplit_h_pc_hypre_boomeramg_strong_threshold``, ...), checked before a run starts
-(``check_options``). The solution is gathered on every rank: all go on with the same state.
+(petsc_options.py). The solution is gathered on every rank: all go on with the same state.
 """
 from __future__ import annotations
 
@@ -25,43 +25,12 @@ from .. import ranks
 from ..errors import InputError
 from .assembly import Blocks
 from .linalg import LinearReport, LinearSolveError
+from .petsc_options import DEFAULT_OPTIONS, PREFIX, checked_options
 
-PREFIX = "fa_"
-_CHECKED: set = set()  # option strings already checked in this process
 # wall seconds of this rank's parts of the solves, summed over every solver of the process (an
 # adaptive run makes one per mesh): partition and layout, copying J into PETSc, the
 # preconditioner's set-up, the Krylov iterations, gathering the solution (benchmarks/scaling.py)
 SECONDS = dict(layout=0.0, copy=0.0, pc_setup=0.0, ksp_solve=0.0, gather=0.0)
-DEFAULT_OPTIONS = {
-    "ksp_type": "gmres", "ksp_gmres_restart": "30", "ksp_pc_side": "right", "ksp_norm_type": "unpreconditioned",
-    "pc_type": "fieldsplit", "pc_fieldsplit_type": "multiplicative",
-    "fieldsplit_h_ksp_type": "preonly", "fieldsplit_h_pc_type": "hypre", "fieldsplit_h_pc_hypre_type": "boomeramg",
-    "fieldsplit_A_ksp_type": "preonly", "fieldsplit_A_pc_type": "hypre", "fieldsplit_A_pc_hypre_type": "boomeramg",
-}
-
-
-def parse_options(text: str) -> dict:
-    """``-key value -flag ...`` (PETSc's command-line form) as {key: value}; a flag's value is ""."""
-    options, key = {}, None
-    for token in text.split():
-        if token.startswith("-") and not _number(token):
-            key = token.lstrip("-")
-            if not key:
-                raise InputError(f"solver.petsc_options: {token!r} is not an option name")
-            options[key] = ""
-        elif key is None or options[key]:
-            raise InputError(f"solver.petsc_options: the value {token!r} follows no option (write -name value)")
-        else:
-            options[key] = token
-    return options
-
-
-def _number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
 
 
 def petsc():
@@ -126,7 +95,8 @@ class Layout:
         where = np.empty(len(order), np.int64)
         where[order] = np.arange(len(order))
         m = len(slots)
-        fills = [(where[b * m:(b + 1) * m], slots) for b in range(4)]
+        src = None if m == len(indices) else slots  # one rank: every entry, in order
+        fills = [(where[b * m:(b + 1) * m], src) for b in range(4)]
         pointer = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=2 * k))])
         return pointer, col[order], fills
 
@@ -206,10 +176,7 @@ class PETScLinearSolver:
     @classmethod
     def from_options(cls, s) -> PETScLinearSolver:
         """From the ``[solver]`` section, its ``petsc_options`` checked (once per process)."""
-        options = parse_options(s.petsc_options)
-        if s.petsc_options not in _CHECKED:
-            check_options(options)
-            _CHECKED.add(s.petsc_options)
+        options = checked_options(s.petsc_options)
         return cls(s.krylov_rtol, s.krylov_maxiter, options, s.amg_reuse_steps)
 
     def reset(self):
@@ -263,8 +230,11 @@ class PETScLinearSolver:
         self.cols = self.cols.astype(PETSc.IntType)
         self.data = np.zeros(len(self.cols))
         N, k = 2 * J.n, 2 * len(L.own)
-        self.mat = PETSc.Mat().createAIJ(size=((k, N), (k, N)), csr=(self.pointer, self.cols, self.data),
-                                         comm=self.comm)
+        if self.comm.getSize() == 1:  # PETSc's matrix holds self.data itself: its values are set in place
+            self.mat = PETSc.Mat().createAIJWithArrays((N, N), (self.pointer, self.cols, self.data), comm=self.comm)
+        else:
+            self.mat = PETSc.Mat().createAIJ(size=((k, N), (k, N)), csr=(self.pointer, self.cols, self.data),
+                                             comm=self.comm)
         self.b, self.x = self.mat.createVecs()
         self.r = self.b.duplicate()
         self.ksp = _ksp(PETSc, self.comm, self.mat, self.options, L)
@@ -283,13 +253,12 @@ class PETScLinearSolver:
         self._setup(J)
         L, n, clock = self.layout, J.n, time.perf_counter()
         blocks = (J.hh.data, J.hA.data, J.Ah.data, J.AA.data)
-        for (dest, src), values in zip(self.fills, blocks):
-            self.data[dest] = values[src]
         if self._restored is not None and self._restored[1] == self._pattern_key():  # this rank's rows, as saved
             self._rebuild(self._restored[0])  # the preconditioner of the run before the stop, then this J
         self._restored = None
-        self.mat.setValuesCSR(self.pointer, self.cols, self.data)  # every entry of the pattern: no zeroing
-        self.mat.assemble()
+        for (dest, src), values in zip(self.fills, blocks):
+            self.data[dest] = values if src is None else values[src]
+        self._load(self.data)
         self.b.setArray(np.concatenate([b[:n][L.own], b[n:][L.own]]))
         bnorm = self.b.norm()
         if bnorm == 0.0:
@@ -341,10 +310,18 @@ class PETScLinearSolver:
         cols = self.cols.astype(np.int64)
         return int(np.sum(cols * (np.arange(len(cols)) % 1009 + 1)) % (2**61 - 1)) + len(cols)
 
+    def _load(self, values: np.ndarray):
+        """The matrix's values: this rank's rows, every entry of the pattern (no zeroing)."""
+        if self.comm.getSize() == 1:
+            if values is not self.data:
+                self.data[:] = values
+        else:
+            self.mat.setValuesCSR(self.pointer, self.cols, values)
+        self.mat.assemble()  # also tells the KSP that the values changed
+
     def _rebuild(self, values: np.ndarray):
         """Set the preconditioner up from these values of this rank's rows, and keep it."""
-        self.mat.setValuesCSR(self.pointer, self.cols, values)
-        self.mat.assemble()
+        self._load(values)
         self.ksp.setOperators(self.mat)
         self.ksp.getPC().setReusePreconditioner(False)
         try:
@@ -377,44 +354,3 @@ def _ksp(PETSc, comm, mat, options: dict, layout: Layout):
         ksp.getPC().setFieldSplitIS(("h", fields[0]), ("A", fields[1]))
     ksp.setFromOptions()
     return ksp
-
-
-def check_options(options: dict) -> None:
-    """Refuse (InputError naming ``solver.petsc_options.KEY``) an option PETSc does not take: one
-    whose value it rejects, or one that a solve of a small system of this kind never reads."""
-    PETSc = petsc()
-    import scipy.sparse as sp
-    n = 8  # a 1D Laplacian per block, coupled: the smallest system with the run's structure
-    K = sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
-    C = sp.csr_matrix((0.1 * np.ones(K.nnz), K.indices, K.indptr), shape=K.shape)
-    J = Blocks(K, C, C.copy(), K.copy())
-    for key in list(options) + [None]:  # each alone (to name it), then all together
-        trial = {key: options[key]} if key is not None else dict(options)
-        name = f"solver.petsc_options.{key}" if key is not None else "solver.petsc_options"
-        try:
-            PETScLinearSolver(1e-8, 200, trial).solve(J, np.ones(2 * n))
-            if key is not None and _unused(PETSc, PREFIX + key):
-                raise InputError(f"{name}: not an option PETSc reads for this solver (the prefix {PREFIX} is"
-                                 " added; PETSc's -help lists the KSP's and PC's options)")
-        except (PETSc.Error, LinearSolveError) as exc:
-            raise InputError(f"{name} = {trial.get(key, '')!r}: PETSc refuses it"
-                             f" ({getattr(exc, 'ierr', exc)})") from None
-        finally:
-            opts = PETSc.Options()
-            for k in {**DEFAULT_OPTIONS, **trial}:
-                if opts.hasName(PREFIX + k):
-                    opts.delValue(PREFIX + k)
-
-
-def _unused(PETSc, name: str) -> bool:
-    """Whether PETSc never read option ``name`` (PetscOptionsUsed, which petsc4py does not wrap;
-    False where the library is not found)."""
-    major, minor, _ = PETSc.Sys.getVersion()
-    try:
-        lib = ctypes.CDLL(f"libpetsc_real.so.{major}.{minor}")
-    except OSError:
-        return False
-    used = ctypes.c_int(0)
-    if lib.PetscOptionsUsed(None, name.encode(), ctypes.byref(used)) != 0:
-        return False
-    return not used.value
