@@ -41,15 +41,16 @@ CASES = {
 }
 
 
-def mpirun(n, *args, timeout=600, wait=True, grace="60"):
-    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout,
-    with the grace after a stop that the docs tell users to give (None: Open MPI's 1 s)."""
+def mpirun(n, *args, timeout=600, wait=True, grace=None):
+    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout;
+    ``grace``: Open MPI's odls_base_sigkill_timeout (None: its default, 1 s; a job with a dead rank
+    takes twice that to end)."""
     cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
            MPI_PYTHON, "-m", "fem_avalanche.cli", *args]
-    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0",
-           "OMPI_MCA_odls_base_sigkill_timeout": grace}
-    if grace is None:
-        del env["OMPI_MCA_odls_base_sigkill_timeout"]
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
+    env.pop("OMPI_MCA_odls_base_sigkill_timeout", None)
+    if grace is not None:
+        env["OMPI_MCA_odls_base_sigkill_timeout"] = grace
     if not wait:
         return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
@@ -89,7 +90,7 @@ def runs(tmp_path_factory):
     Simulation(cfg).run(str(root / "scipy"))
     out = {"scipy": str(root / "scipy"), "root": root, "config": str(path)}
     for n in (1, 2):
-        done = mpirun(n, "run", str(path), "--out", str(root / f"petsc{n}"), grace=None)
+        done = mpirun(n, "run", str(path), "--out", str(root / f"petsc{n}"))
         assert done.returncode == 0, done.stderr
         out[n], out[f"stderr{n}"] = str(root / f"petsc{n}"), done.stderr
     return out
@@ -202,7 +203,7 @@ def test_a_restart_after_a_stop_on_as_many_ranks_repeats_the_run_bit_for_bit(run
     total = len(open(os.path.join(whole, "diagnostics.csv")).readlines()) - 1
     out = str(runs["root"] / f"cut{n}")
     stop = str(runs["root"] / f"STOP{n}")
-    job = mpirun(n, "run", runs["config"], "--out", out, *default, "--stop-file", stop, wait=False, grace=None)
+    job = mpirun(n, "run", runs["config"], "--out", out, *default, "--stop-file", stop, wait=False)
     diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
     while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > total // 4):
         time.sleep(0.05)

@@ -11,7 +11,7 @@ their A. Each rank copies its rows of the four blocks into an MPIAIJ matrix and 
 the serial path's block Gauss-Seidel (linalg.py) with hypre's AMG on both blocks. Every
 ``solver.petsc_options`` entry is a PETSc option under the prefix ``fa_`` (``ksp_type``,
 ``fieldsplit_h_pc_hypre_boomeramg_strong_threshold``, ...), checked before a run starts
-(petsc_options.py). The solution is gathered on every rank: all go on with the same state.
+(``check_options``). The solution is gathered on every rank: all go on with the same state.
 """
 from __future__ import annotations
 
@@ -25,7 +25,9 @@ from .. import ranks
 from ..errors import InputError
 from .assembly import Blocks
 from .linalg import LinearReport, LinearSolveError
-from .petsc_options import DEFAULT_OPTIONS, PREFIX, checked_options
+from .petsc_options import DEFAULT_OPTIONS, PREFIX, parse_options, unused
+
+_CHECKED: set = set()  # option strings already checked in this process
 
 # wall seconds of this rank's parts of the solves, summed over every solver of the process (an
 # adaptive run makes one per mesh): partition and layout, copying J into PETSc, the
@@ -354,3 +356,39 @@ def _ksp(PETSc, comm, mat, options: dict, layout: Layout):
         ksp.getPC().setFieldSplitIS(("h", fields[0]), ("A", fields[1]))
     ksp.setFromOptions()
     return ksp
+
+
+def checked_options(text: str) -> dict:
+    """``parse_options(text)``, checked the first time this process sees ``text``."""
+    options = parse_options(text)
+    if text not in _CHECKED:
+        check_options(options)
+        _CHECKED.add(text)
+    return options
+
+
+def check_options(options: dict) -> None:
+    """Refuse (InputError naming ``solver.petsc_options.KEY``) an option PETSc does not take: one
+    whose value it rejects, or one that a solve of a small system of this kind never reads."""
+    PETSc = petsc()
+    import scipy.sparse as sp
+    n = 8  # a 1D Laplacian per block, coupled: the smallest system with the run's structure
+    K = sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
+    C = sp.csr_matrix((0.1 * np.ones(K.nnz), K.indices, K.indptr), shape=K.shape)
+    J = Blocks(K, C, C.copy(), K.copy())
+    for key in list(options) + [None]:  # each alone (to name it), then all together
+        trial = {key: options[key]} if key is not None else dict(options)
+        name = f"solver.petsc_options.{key}" if key is not None else "solver.petsc_options"
+        try:
+            PETScLinearSolver(1e-8, 200, trial).solve(J, np.ones(2 * n))
+            if key is not None and unused(PETSc, PREFIX + key):
+                raise InputError(f"{name}: not an option PETSc reads for this solver (the prefix {PREFIX} is"
+                                 " added; PETSc's -help lists the KSP's and PC's options)")
+        except (PETSc.Error, LinearSolveError) as exc:
+            raise InputError(f"{name} = {trial.get(key, '')!r}: PETSc refuses it"
+                             f" ({getattr(exc, 'ierr', exc)})") from None
+        finally:
+            opts = PETSc.Options()
+            for k in {**DEFAULT_OPTIONS, **trial}:
+                if opts.hasName(PREFIX + k):
+                    opts.delValue(PREFIX + k)
