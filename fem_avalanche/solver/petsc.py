@@ -16,6 +16,7 @@ the serial path's block Gauss-Seidel (linalg.py) with hypre's AMG on both blocks
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import time
 
@@ -318,7 +319,12 @@ class PETScLinearSolver:
             if values is not self.data:
                 self.data[:] = values
         else:
-            self.mat.setValuesCSR(self.pointer, self.cols, values)
+            values = np.ascontiguousarray(values, dtype=np.float64)
+            update = _update_function(self.PETSc)
+            # the values straight into PETSc's own arrays (a copy), where MatSetValuesCSR searches
+            # for every entry's place: 1 ms against 40 for 2 million entries
+            if update is None or update(self.mat.handle, values.ctypes.data) != 0:
+                self.mat.setValuesCSR(self.pointer, self.cols, values)
         self.mat.assemble()  # also tells the KSP that the values changed
 
     def _rebuild(self, values: np.ndarray):
@@ -340,6 +346,19 @@ class PETScLinearSolver:
         now = time.perf_counter()
         SECONDS[part] += now - since
         return now
+
+
+@functools.cache
+def _update_function(PETSc):
+    """PETSc's MatUpdateMPIAIJWithArray, which petsc4py does not wrap: an MPIAIJ matrix's new
+    values in the (sorted) CSR order it was made with; None where the library is not found."""
+    major, minor, _ = PETSc.Sys.getVersion()
+    try:
+        update = ctypes.CDLL(f"libpetsc_real.so.{major}.{minor}").MatUpdateMPIAIJWithArray
+    except (OSError, AttributeError):
+        return None
+    update.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    return update
 
 
 def _ksp(PETSc, comm, mat, options: dict, layout: Layout):
