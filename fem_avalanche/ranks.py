@@ -90,6 +90,7 @@ def any_rank(flag: bool) -> bool:
 # ranks have that long to save, which a large state may need more than
 GRACE_PARAM = "odls_base_sigkill_timeout"
 GRACE_NEEDED = 30.0
+SYSTEM_MCA_FILE = "/etc/openmpi/openmpi-mca-params.conf"  # Debian's
 
 
 def stop_grace() -> float | None:
@@ -97,7 +98,7 @@ def stop_grace() -> float | None:
     if "OMPI_COMM_WORLD_SIZE" not in os.environ:
         return None
     value = os.environ.get("OMPI_MCA_" + GRACE_PARAM)
-    files = [os.path.expanduser("~/.openmpi/mca-params.conf"), "/etc/openmpi/openmpi-mca-params.conf"]
+    files = [os.path.expanduser("~/.openmpi/mca-params.conf"), SYSTEM_MCA_FILE]
     if "OPAL_PREFIX" in os.environ:
         files.append(os.path.join(os.environ["OPAL_PREFIX"], "etc", "openmpi-mca-params.conf"))
     for name in files if value is None else ():

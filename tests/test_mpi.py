@@ -337,6 +337,7 @@ def test_the_grace_after_a_stop_is_read_as_open_mpi_reads_it(monkeypatch, tmp_pa
     for var, value in env.items():
         monkeypatch.setenv(var, value)
     monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setattr(ranks, "SYSTEM_MCA_FILE", str(tmp_path / "none.conf"))
     if conf is not None:
         (tmp_path / ".openmpi").mkdir()
         (tmp_path / ".openmpi" / "mca-params.conf").write_text(
