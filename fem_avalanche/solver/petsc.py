@@ -321,8 +321,8 @@ class PETScLinearSolver:
         else:
             values = np.ascontiguousarray(values, dtype=np.float64)
             update = _update_function(self.PETSc)
-            # the values straight into PETSc's own arrays (a copy), where MatSetValuesCSR searches
-            # for every entry's place: 1 ms against 40 for 2 million entries
+            # the values straight into PETSc's own arrays, where MatSetValuesCSR searches for
+            # every entry's place (docs/parallel.md: the copy's cost)
             if update is None or update(self.mat.handle, values.ctypes.data) != 0:
                 self.mat.setValuesCSR(self.pointer, self.cols, values)
         self.mat.assemble()  # also tells the KSP that the values changed
