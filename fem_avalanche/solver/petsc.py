@@ -26,7 +26,7 @@ from .. import ranks
 from ..errors import InputError
 from .assembly import Blocks
 from .linalg import LinearReport, LinearSolveError
-from .petsc_options import DEFAULT_OPTIONS, PREFIX, parse_options, unused
+from .petsc_options import DEFAULT_OPTIONS, PREFIX, library, parse_options, unused
 
 _CHECKED: set = set()  # option strings already checked in this process
 
@@ -352,12 +352,9 @@ class PETScLinearSolver:
 def _update_function(PETSc):
     """PETSc's MatUpdateMPIAIJWithArray, which petsc4py does not wrap: an MPIAIJ matrix's new
     values in the (sorted) CSR order it was made with; None where the library is not found."""
-    major, minor, _ = PETSc.Sys.getVersion()
-    try:
-        update = ctypes.CDLL(f"libpetsc_real.so.{major}.{minor}").MatUpdateMPIAIJWithArray
-    except (OSError, AttributeError):
-        return None
-    update.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    update = getattr(library(PETSc), "MatUpdateMPIAIJWithArray", None)
+    if update is not None:
+        update.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
     return update
 
 

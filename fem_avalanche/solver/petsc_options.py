@@ -3,6 +3,7 @@ and whether PETSc read an option (the solver's ``check_options`` refuses one it 
 from __future__ import annotations
 
 import ctypes
+import functools
 
 from ..errors import InputError
 
@@ -39,15 +40,20 @@ def _number(token: str) -> bool:
     return True
 
 
-def unused(PETSc, name: str) -> bool:
-    """Whether PETSc never read option ``name`` (PetscOptionsUsed, which petsc4py does not wrap;
-    False where the library is not found)."""
+@functools.cache
+def library(PETSc):
+    """PETSc's shared library (ctypes), for the few functions petsc4py does not wrap; None if not found."""
     major, minor, _ = PETSc.Sys.getVersion()
     try:
-        lib = ctypes.CDLL(f"libpetsc_real.so.{major}.{minor}")
+        return ctypes.CDLL(f"libpetsc_real.so.{major}.{minor}")
     except OSError:
-        return False
+        return None
+
+
+def unused(PETSc, name: str) -> bool:
+    """Whether PETSc never read option ``name`` (PetscOptionsUsed; False where the library is not found)."""
+    lib = library(PETSc)
     used = ctypes.c_int(0)
-    if lib.PetscOptionsUsed(None, name.encode(), ctypes.byref(used)) != 0:
+    if lib is None or lib.PetscOptionsUsed(None, name.encode(), ctypes.byref(used)) != 0:
         return False
     return not used.value
