@@ -13,6 +13,7 @@ the one-process answer.
 from __future__ import annotations
 
 import os
+import pickle
 import sys
 
 # set by the MPI launchers (Open MPI, MPICH/Hydra, PMIx, Slurm's srun)
@@ -74,6 +75,36 @@ def barrier() -> None:
     c = comm()
     if c is not None and c.Get_size() > 1:
         c.Barrier()
+
+
+def on_root(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` on rank 0 alone, its result or the error it raised given to every
+    rank, which return or raise it alike (the error marked ``all_ranks``). For a decision that reads
+    the file system: rank 0 may already be writing what another rank would read, and ranks that
+    decided apart would each wait for the other in a different collective, for ever."""
+    c = comm()
+    if c is None or c.Get_size() == 1:
+        return fn(*args, **kwargs)
+    result = error = None
+    if c.Get_rank() == 0:
+        try:
+            result = fn(*args, **kwargs)
+        except BaseException as exc:  # a stop too: the others must not wait for an answer
+            error = exc
+            error.all_ranks = True
+    sent = error
+    if error is not None:
+        try:
+            pickle.dumps(error)
+        except Exception:
+            sent = RuntimeError(f"{type(error).__name__}: {error}")
+    result, received = c.bcast((result, sent), root=0)
+    if received is not None:
+        if error is not None:
+            raise error
+        received.all_ranks = True
+        raise received
+    return result
 
 
 def any_rank(flag: bool) -> bool:

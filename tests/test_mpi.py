@@ -6,6 +6,7 @@ are skipped. The solver's tolerances are tightened so that the answer does not d
 preconditioner (pyamg or hypre, on one rank or two) took the Krylov iterations: what is left to
 compare is the discretization, which must be the same on any number of ranks.
 """
+import fcntl
 import os
 import shutil
 import signal
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 
 from fem_avalanche.errors import InputError
+from fem_avalanche.files import LOCK
 from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import Simulation
 from fem_avalanche.solver.petsc_options import parse_options
@@ -41,12 +43,12 @@ CASES = {
 }
 
 
-def mpirun(n, *args, timeout=600, wait=True, grace=None):
-    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout;
-    ``grace``: Open MPI's odls_base_sigkill_timeout (None: its default, 1 s; a job with a dead rank
-    takes twice that to end)."""
+def mpirun(n, *args, timeout=600, wait=True, grace=None, script=None):
+    """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout
+    (``script``: a Python file run instead of the module, with ARGS); ``grace``: Open MPI's
+    odls_base_sigkill_timeout (None: its default, 1 s; a job with a dead rank takes twice that to end)."""
     cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
-           MPI_PYTHON, "-m", "fem_avalanche.cli", *args]
+           MPI_PYTHON, *([str(script)] if script else ["-m", "fem_avalanche.cli"]), *args]
     env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
     env.pop("OMPI_MCA_odls_base_sigkill_timeout", None)
     if grace is not None:
@@ -164,6 +166,56 @@ def test_a_bad_petsc_option_is_refused_before_the_run(runs, setting, key):
     errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and key in errors[0], done.stderr  # rank 0's line only
     assert not out.exists()
+
+
+# the command line with rank 1 late by SECONDS between reading its input and the run's lock, as a
+# loaded machine makes it: meanwhile rank 0 writes its first files into --out
+LATE_RANK = """
+import contextlib, sys, time
+from fem_avalanche import ranks
+from fem_avalanche.cli import main
+from fem_avalanche.runner import simulation
+
+lock = simulation.run_lock
+
+@contextlib.contextmanager
+def late(out_dir):
+    if ranks.rank() == 1:
+        time.sleep(SECONDS)
+    with lock(out_dir):
+        yield
+
+simulation.run_lock = late
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@needs_mpi
+def test_a_late_rank_takes_the_decisions_of_rank_0(runs, tmp_path):
+    """Only rank 0 checks --out: a late rank that looked itself would find rank 0's first files
+    there, refuse alone and leave rank 0 waiting for it for ever."""
+    script = tmp_path / "late.py"
+    script.write_text(LATE_RANK.replace("SECONDS", "3"))
+    out = str(tmp_path / "late")
+    done = mpirun(2, "run", runs["config"], "--out", out, "--set", "time.t_end=0.1", script=script, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == 0.1
+
+
+@needs_mpi
+def test_a_directory_in_use_is_refused_on_every_rank(runs, tmp_path):
+    """rank 0 holds the run's lock; when another run has it, every rank stops, not rank 0 alone."""
+    out = tmp_path / "busy"
+    out.mkdir()
+    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        done = mpirun(2, "run", runs["config"], "--out", str(out), timeout=120)
+    finally:
+        os.close(fd)
+    assert done.returncode == 2, done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "in use by another run" in errors[0], done.stderr
 
 
 @needs_mpi

@@ -25,8 +25,8 @@ from .common import UsageError, scheme_flags, scheme_of
 def cmd_run(args) -> int:
     if not args.restart and os.path.abspath(args.config) == os.path.abspath(os.path.join(args.out, CONFIG)):
         raise UsageError(f"{args.config} is the config.toml a run into {args.out} writes: copy it out of --out first")
-    if args.stop_file and os.path.lexists(args.stop_file):
-        raise UsageError(f"--stop-file {args.stop_file} exists already: the run would stop after its first step")
+    if args.stop_file:  # decided once for all MPI ranks: the file may appear while they start
+        ranks.on_root(_absent_stop_file, args.stop_file)
     cfg = config_mod.load(args.config, args.set)
     sim = Simulation(cfg)  # mesh, fields and initial state checked before anything is touched
     if not args.stop_file and (warning := ranks.stop_warning()):
@@ -54,6 +54,11 @@ def cmd_run(args) -> int:
         print(f"  {s.adaptations} adaptations ({ADAPTATIONS}); largest transfer error"
               f" {s.transfer_error_max:.2g} of the step's tolerance")
     return 0
+
+
+def _absent_stop_file(path: str) -> None:
+    if os.path.lexists(path):
+        raise UsageError(f"--stop-file {path} exists already: the run would stop after its first step")
 
 
 def _rate(rate: float) -> str:

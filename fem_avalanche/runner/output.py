@@ -147,22 +147,17 @@ _HELD: set = set()
 @contextlib.contextmanager
 def run_lock(out_dir: str):
     """Hold DIR/.fem-avalanche.lock (flock: released even if the process is killed); a second run
-    into the same directory is refused. Re-entrant within one process."""
+    into the same directory is refused. Re-entrant within one process. Under MPI rank 0 holds it,
+    and a refusal is raised on every rank."""
     key = os.path.realpath(out_dir)
-    if key in _HELD or not ranks.is_root():  # the other MPI ranks write nothing
+    if key in _HELD:
         yield
         return
-    path = os.path.join(out_dir, LOCK)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = ranks.on_root(_lock, out_dir)
+    if not ranks.is_root():  # the other MPI ranks write nothing
+        yield
+        return
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-            raise ArgumentError("{path} is in use by another run (pid {pid}); wait for it or choose another {out}",
-                                "out", path=out_dir, pid=other) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
         _HELD.add(key)
         try:
             yield
@@ -171,6 +166,20 @@ def run_lock(out_dir: str):
             os.ftruncate(fd, 0)
     finally:
         os.close(fd)
+
+
+def _lock(out_dir: str) -> int:
+    fd = os.open(os.path.join(out_dir, LOCK), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise ArgumentError("{path} is in use by another run (pid {pid}); wait for it or choose another {out}",
+                            "out", path=out_dir, pid=other) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd
 
 
 def save_front(out_dir: str, t, y, x0) -> None:

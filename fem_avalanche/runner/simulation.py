@@ -236,16 +236,18 @@ class Simulation:
             raise ArgumentError("{out_dir} must name a directory", "out_dir")
         if os.path.exists(out_dir) and not os.path.isdir(out_dir):
             raise ArgumentError("{out_dir} {v} exists and is not a directory", "out_dir", v=out_dir)
+        # under MPI rank 0 checks out_dir for all ranks (ranks.on_root): the others could see what it
+        # has begun to write and stop alone, leaving it waiting for them
         if restart:
-            prepare_out(out_dir, True, False, RUN_FILES)
+            ranks.on_root(prepare_out, out_dir, True, False, RUN_FILES)
             resumed = self.restore(out_dir)  # checked before anything is written
         else:  # refused before the lock file is made: a refused directory is left as it was
-            prepare_out(out_dir, False, overwrite, RUN_FILES, series=True, remove=False)
-        ranks.barrier()  # every MPI rank has checked out_dir before rank 0 writes to it
-        os.makedirs(out_dir, exist_ok=True)
+            ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True, remove=False)
+        ranks.barrier()  # every MPI rank has read its restart before rank 0 writes to out_dir
+        ranks.on_root(os.makedirs, out_dir, exist_ok=True)
         with run_lock(out_dir):
             if not restart:
-                prepare_out(out_dir, False, overwrite, RUN_FILES, series=True)
+                ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True)
             report("run", f"mesh: {self.domain.describe()}", out_dir=out_dir, restart=restart)
             self.cfg.scheme.warn_if_coarse(self.front_dx)
             return self._run(out_dir, resumed if restart else None)

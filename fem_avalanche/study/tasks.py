@@ -5,6 +5,7 @@ import os
 import re
 from dataclasses import dataclass
 
+from .. import ranks
 from ..config.settings import SchemeSettings
 from ..errors import ArgumentError
 from ..files import prepare_out, write_csv
@@ -71,7 +72,7 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
     if study == "self" and scheme not in (None, SchemeSettings()):
         raise ArgumentError("{scheme} applies to a space or time study, not self", "scheme")
     if out is not None:
-        prepare_out(out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both files are rewritten whole
+        ranks.on_root(prepare_out, out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both rewritten whole
     kind = mesh or "structured"
     if study == "space":
         st = verification.space_study(kind, **({"levels": list(levels)} if levels else {}), scheme=scheme)
