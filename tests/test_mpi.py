@@ -373,6 +373,10 @@ def test_an_mpi_member_stopped_by_its_sweep_saves_its_state_and_continues(tmp_pa
     shorter = loader.load(str(tmp_path / "base.toml"), {"time.t_end": t + 0.5, "output.interval": 500.0})
     launch.run(job, "m", shorter, out, str(tmp_path), stop)  # continued from the stop, to t_end
     assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == t + 0.5
+    open(stop, "w").close()
+    with pytest.raises(launch.MemberStopped, match="not started"):  # not a refused input
+        launch.run(job, "m", shorter, str(tmp_path / "members" / "n"), str(tmp_path), stop)
+    assert not os.path.exists(tmp_path / "members" / "n")
 
 
 @pytest.mark.parametrize("env, conf, grace", [

@@ -62,6 +62,8 @@ def settings(sw: dict, here: str, where: str) -> dict | None:
 
 def run(launch: dict, name: str, cfg, out: str, sweep_dir: str, stop_file: str) -> None:
     """Run (or continue, from DIR's checkpoint) one member as a job; raise if it did not end."""
+    if os.path.exists(stop_file):  # the sweep is stopping (the job would refuse the file as its input)
+        raise MemberStopped("not started: the sweep is stopping; the next sweep runs it")
     folder = os.path.join(sweep_dir, LAUNCH_DIR)
     os.makedirs(folder, exist_ok=True)
     config = os.path.join(folder, f"{name}.toml")
