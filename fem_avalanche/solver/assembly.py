@@ -32,8 +32,10 @@ from .kernels import (
     gauss_reaction,
     reaction_nodal,
     row_scaled,
+    scattered_sums,
     slot_entries,
     transport_blocks,
+    transport_scattered,
 )
 from .model import (
     CENTROID_RULE,
@@ -172,8 +174,6 @@ class P1System:
             self.pos = np.searchsorted(ukeys, keys)
             self._starts = np.searchsorted(self.pos[order], np.arange(len(ukeys) + 1)).astype(np.int64)
         self._entries = slot_entries(order, self.S_area)
-        # the Gauss rules' element blocks are gathered per slot too (kept only where they are used)
-        self._order = order.astype(np.int64) if "gauss" in (reaction, mobility) else None
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
         self.nnz = len(ukeys)
@@ -217,12 +217,6 @@ class P1System:
     # -- helpers -------------------------------------------------------------------------------
     def _scatter(self, local: np.ndarray) -> np.ndarray:
         return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
-
-    def _gather(self, local: np.ndarray) -> np.ndarray:
-        """``_scatter``'s sums (to round-off: another order within a slot), gathered per slot on numba's
-        threads."""
-        with threads_for(self.t.shape[1]):
-            return gathered_sums(self._starts, self._order, np.ascontiguousarray(local).reshape(-1), self.nnz)
 
     def _csr(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
@@ -275,10 +269,9 @@ class P1System:
 
         # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
-        if self.mobility == "gauss":  # dg/du_b varies with b: the local entries, summed by bincount
-            c = (p.alpha * self.inv_phi) * g
-            d_hh = self._gather(c * self.S_area + s[:, None, :] * g_hb[None, :, :])
-            d_hA = self._gather(s[:, None, :] * g_Ab[None, :, :])
+        if self.mobility == "gauss":  # dg/du_b varies with b: the local entries, summed as bincount does
+            d_hh, d_hA = transport_scattered(self.pos, self.S_area, s, (p.alpha * self.inv_phi) * g, g_hb, g_Ab,
+                                             self.nnz)
         else:
             with threads_for(self.t.shape[1]):
                 d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
@@ -336,7 +329,7 @@ class P1System:
         F = np.bincount(self.vpos, Fl.ravel(), minlength=self.n)
         if not jacobian:
             return F, None, None
-        return F, self._gather(AAl), self._gather(Ahl)
+        return F, *(scattered_sums(self.pos, b.reshape(-1), self.nnz) for b in (AAl, Ahl))
 
     @cached_property
     def consistent_mass(self) -> sp.csr_matrix:

@@ -91,6 +91,36 @@ def gathered_sums(starts, entries, w, n):
     return out
 
 
+@njit(cache=True)
+def scattered_sums(pos, w, n):
+    """np.bincount(pos, w, minlength=n) to the bit (the same order), without its checks. Serial:
+    summing element-local entries onto a pattern is memory-bound, and on this 2-core machine a
+    threaded gather over the slots was slower than this one pass (benchmarks/jacobian_parts.py)."""
+    out = np.zeros(n)
+    for i in range(pos.shape[0]):
+        out[pos[i]] += w[i]
+    return out
+
+
+@njit(cache=True)
+def transport_scattered(pos, S, s, c_g, g_h, g_A, n):
+    """The transport blocks where g's derivatives differ by vertex (a Gauss rule's): over the local
+    entries (a, b, e) in ``scattered_sums``' order, hh += c_g[e] S[a, b, e] + s[a, e] g_h[b, e] and
+    hA += s[a, e] g_A[b, e] at pos; g_h, g_A: (3, ne), d g_e / d u_b."""
+    ne = c_g.shape[0]
+    hh = np.zeros(n)
+    hA = np.zeros(n)
+    for a in range(3):
+        for b in range(3):
+            base = (3 * a + b) * ne
+            for e in range(ne):
+                k = pos[base + e]
+                w = s[a, e]
+                hh[k] += c_g[e] * S[a, b, e] + w * g_h[b, e]
+                hA[k] += w * g_A[b, e]
+    return hh, hA
+
+
 @njit(parallel=True, cache=True)
 def row_scaled(indptr, c, data):
     """The data of diag(c) K for the CSR matrix (indptr, data), threaded over rows."""

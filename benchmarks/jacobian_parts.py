@@ -1,0 +1,76 @@
+"""Where one evaluation of F and J goes, per scheme: the element kernels and the sums onto the pattern.
+
+    python benchmarks/jacobian_parts.py [--nodes 60000] [--threads 1] [--repeat 9]
+
+On the fluidized periodic square of benchmarks/step.py: F(u) and F(u) with J for the lumped scheme
+and for the default (Gauss) rules, then the default's parts one by one: the centroid terms, the
+Gauss mobility and reaction kernels, and the sums of their element blocks onto the CSR pattern
+(``kernels.transport_scattered``, ``kernels.scattered_sums``). Milliseconds, best of --repeat, in
+one process.
+"""
+import argparse
+import time
+
+import numba
+import numpy as np
+from step import fluidized
+
+from fem_avalanche.solver import assembly as asm
+from fem_avalanche.solver import kernels as K
+from fem_avalanche.solver.assembly import P1System
+
+
+def best(f, repeat):
+    out = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()
+        out = min(out, time.perf_counter() - t)
+    return 1e3 * out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--nodes", type=int, default=60000)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=9)
+    args = ap.parse_args(argv)
+    numba.set_num_threads(args.threads)
+    dom, params, _, u = fluidized(args.nodes)
+    r = args.repeat
+    for name, rules in (("lumped", ("nodal", "centroid")), ("default", ("gauss", "gauss"))):
+        S = P1System(dom, params, reaction=rules[0], mobility=rules[1])
+        S.evaluate(u)
+        S.evaluate(u, False)
+        print(f"{name}: F {best(lambda: S.evaluate(u, False), r):.2f} ms, F and J"
+              f" {best(lambda: S.evaluate(u), r):.2f} ms ({S.n} nodes, {S.t.shape[1]} elements,"
+              f" {args.threads} thread(s))")
+    h, A = S.split(u)
+    p = params
+
+    def reaction(jacobian):
+        return K.gauss_reaction(h, A, S.t, S._Gx, S.area, S._delta0, p.beta, asm.GAUSS_PHI, asm.GAUSS_W, jacobian)
+
+    def mobility():
+        return K.gauss_mobility(h, A, S.t, asm.GAUSS_PHI, asm.GAUSS_W)
+
+    g, g_hb, g_Ab = mobility()
+    _, _, _, s = K.element_terms(h, A, S.t, S.G, S.area, p.alpha, S._inv_phi)
+    c = (p.alpha * S.inv_phi) * g
+    _, AA, Ah = reaction(True)
+    parts = {
+        "centroid terms (element_terms)": lambda: K.element_terms(h, A, S.t, S.G, S.area, p.alpha, S._inv_phi),
+        "Gauss mobility kernel": mobility,
+        "Gauss reaction kernel, F": lambda: reaction(False),
+        "Gauss reaction kernel, F and J": lambda: reaction(True),
+        "the mobility's blocks on the pattern": lambda: K.transport_scattered(S.pos, S.S_area, s, c, g_hb, g_Ab,
+                                                                              S.nnz),
+        "the reaction's blocks on the pattern": lambda: [K.scattered_sums(S.pos, b.ravel(), S.nnz) for b in (AA, Ah)],
+    }
+    for name, f in parts.items():
+        f()
+        print(f"  {name}: {best(f, r):.2f} ms")
+
+
+if __name__ == "__main__":
+    main()
