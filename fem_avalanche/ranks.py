@@ -15,12 +15,14 @@ from __future__ import annotations
 import os
 import pickle
 import sys
+import time
 
 # set by the MPI launchers (Open MPI, MPICH/Hydra, PMIx, Slurm's srun)
 _LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
 
 _comm = None
 _checked = False
+_leaving = None  # a communicator of its own for leave_together, whatever collective the others are in
 
 
 def under_mpi() -> bool:
@@ -41,6 +43,8 @@ def comm():
                 _comm = None
             else:
                 _comm = MPI.COMM_WORLD
+                global _leaving
+                _leaving = _comm.Dup()  # collective: every rank asks for comm() first at the same point
                 _share_cores()
     return _comm
 
@@ -79,9 +83,9 @@ def barrier() -> None:
 
 def on_root(fn, *args, **kwargs):
     """``fn(*args, **kwargs)`` on rank 0 alone, its result or the error it raised given to every
-    rank, which return or raise it alike (the error marked ``all_ranks``). For a decision that reads
-    the file system: rank 0 may already be writing what another rank would read, and ranks that
-    decided apart would each wait for the other in a different collective, for ever."""
+    rank, which return or raise it alike. For a decision that reads the file system: rank 0 may
+    already be writing what another rank would read, and ranks that decided apart would each wait
+    for the other in a different collective."""
     c = comm()
     if c is None or c.Get_size() == 1:
         return fn(*args, **kwargs)
@@ -91,20 +95,38 @@ def on_root(fn, *args, **kwargs):
             result = fn(*args, **kwargs)
         except BaseException as exc:  # a stop too: the others must not wait for an answer
             error = exc
-            error.all_ranks = True
     sent = error
-    if error is not None:
-        try:
-            pickle.dumps(error)
-        except Exception:
-            sent = RuntimeError(f"{type(error).__name__}: {error}")
+    try:
+        pickle.dumps(error)
+    except Exception:
+        sent = RuntimeError(f"{type(error).__name__}: {error}")
     result, received = c.bcast((result, sent), root=0)
     if received is not None:
-        if error is not None:
-            raise error
-        received.all_ranks = True
-        raise received
+        raise error if error is not None else received
     return result
+
+
+LEAVE_WAIT = 60.0  # seconds a rank that stops with an error waits for the others to stop with it
+
+
+def leave_together() -> bool:
+    """Wait, up to LEAVE_WAIT seconds, for every rank to get here too (each leaving with an error,
+    having taken the same decision): True if they did, or without MPI. False: this rank stops alone
+    while the others wait for it in some collective, and the job would hang: ``abort`` it."""
+    c = comm()
+    if c is None or c.Get_size() == 1:
+        return True
+    request, deadline = _leaving.Ibarrier(), time.monotonic() + LEAVE_WAIT
+    while not request.Test():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def abort(code: int) -> None:
+    """End every rank of the job now (MPI_Abort); mpirun exits non-zero and names this rank."""
+    comm().Abort(code)
 
 
 def any_rank(flag: bool) -> bool:

@@ -202,6 +202,36 @@ def test_a_late_rank_takes_the_decisions_of_rank_0(runs, tmp_path):
     assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == 0.1
 
 
+ALONE_RANK = """
+import sys
+from fem_avalanche import ranks
+from fem_avalanche.cli import main
+from fem_avalanche.errors import InputError
+from fem_avalanche.runner import simulation
+
+def alone(self, out_dir, resumed):
+    raise InputError("rank 1 stops alone")
+
+if ranks.rank() == 1:
+    simulation.Simulation._run = alone
+ranks.LEAVE_WAIT = 3.0
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@needs_mpi
+def test_a_rank_that_stops_alone_ends_the_job_and_says_why(runs, tmp_path):
+    """The class of the hang above: whatever makes one rank stop while the others wait for it in a
+    collective, the job ends (MPI_Abort) and that rank's message reaches the user."""
+    script = tmp_path / "alone.py"
+    script.write_text(ALONE_RANK)
+    start = time.time()
+    done = mpirun(2, "run", runs["config"], "--out", str(tmp_path / "alone"), "--set", "time.t_end=1e6",
+                  "--set", "output.interval=5e5", script=script, timeout=120)
+    assert done.returncode != 0 and time.time() - start < 100
+    assert "error: rank 1 stops alone [MPI rank 1 stopped alone: ending the job]" in done.stderr, done.stderr
+
+
 @needs_mpi
 def test_a_directory_in_use_is_refused_on_every_rank(runs, tmp_path):
     """rank 0 holds the run's lock; when another run has it, every rank stops, not rank 0 alone."""

@@ -79,31 +79,33 @@ def _main(args) -> int:
     except AvalancheError as exc:
         if args.debug:
             raise
-        print(f"error: {exc.render(flag)}", file=sys.stderr)  # the arguments it names, by their flags
-        if getattr(exc, "all_ranks", False):
-            # mpirun ends the job at the first rank's exit, so no rank leaves before rank 0 has written
-            # the stop's files and said so (only for an error every rank raised: else a barrier hangs)
-            ranks.barrier()
-        return exc.exit_code
+        return _leave(exc.exit_code, f"error: {exc.render(flag)}")  # the arguments it names, by their flags
     except OSError as exc:  # an unwritable, missing or full output location
         if args.debug:
             raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return _leave(2, f"error: {exc}")
     except KeyboardInterrupt:
         if args.debug:
             raise
-        print("error: interrupted", file=sys.stderr)
-        return 1
+        return _leave(1, "error: interrupted")
     except Exception as exc:
         if args.debug:
             raise
         if interrupted(exc):  # the signal arrived inside a compiled (numba) kernel
-            print("error: interrupted", file=sys.stderr)
-            return 1
-        print(f"internal error: {type(exc).__name__}: {exc} (a bug; rerun with --debug for the traceback)",
-              file=sys.stderr)
-        return 3
+            return _leave(1, "error: interrupted")
+        return _leave(3, f"internal error: {type(exc).__name__}: {exc} (a bug; rerun with --debug for the traceback)")
+
+
+def _leave(code: int, line: str) -> int:
+    """Say line (rank 0) and return code. Under mpirun no rank leaves before the others have
+    stopped too: mpirun ends the job at the first exit, maybe before rank 0 has written a stop's
+    files and said so. A rank that stops alone (the others wait for it in a collective) says so on
+    its own stderr and ends the job, which would otherwise hang."""
+    print(line, file=sys.stderr)
+    if not ranks.leave_together():
+        print(f"{line} [MPI rank {ranks.rank()} stopped alone: ending the job]", file=sys.__stderr__, flush=True)
+        ranks.abort(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -329,7 +329,6 @@ class Simulation:
                        " ({checkpoint}; fields in {stopped}); continue with {restart}", "restart",
                        why=why + (f"; last Newton failure: {detail}" if detail else ""), t=state.t, steps=state.steps,
                        out_dir=out_dir, checkpoint=CHECKPOINT, stopped=STOPPED)
-        err.all_ranks = True  # every MPI rank stopped here (the command line waits for all before exiting)
         raise err from exc
 
     def _summary(self, out_dir: str, state: State, rec: _Records, loop: TimeLoop) -> RunSummary:
