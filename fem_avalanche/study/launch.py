@@ -19,7 +19,6 @@ import subprocess
 import sys
 import time
 
-from .. import ranks
 from ..errors import AvalancheError, InputError, SolveError
 from ..files import CHECKPOINT, atomic_text
 from ..runner.output import load_checkpoint
@@ -73,8 +72,8 @@ def run(launch: dict, name: str, cfg, out: str, sweep_dir: str, stop_file: str) 
             "--restart" if restart else "--force", "--stop-file", stop_file]
     # one core per rank: numba's threads would only contend with the other ranks and workers
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    # should the SIGTERM below be needed, Open MPI gives the ranks this long to save (else 1 s)
-    env.setdefault(f"OMPI_MCA_{ranks.GRACE_PARAM}", f"{ranks.GRACE_NEEDED:g}")
+    # Open MPI's grace for a SIGTERM (odls_base_sigkill_timeout) is left as it is: mpirun waits twice
+    # that long at any exit but success, also after a stop by the file, which is the way stops come here
     log = os.path.join(folder, f"{name}.log")
     with open(log, "a") as f:
         f.write(f"$ {shlex.join(argv)}\n")
