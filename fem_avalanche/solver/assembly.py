@@ -216,7 +216,8 @@ class P1System:
 
     # -- helpers -------------------------------------------------------------------------------
     def _scatter(self, local: np.ndarray) -> np.ndarray:
-        return np.bincount(self.pos, local.ravel(), minlength=self.nnz)
+        """The sums of element-local entries (a, b, e) on the pattern (np.bincount's, faster)."""
+        return scattered_sums(self.pos, np.ascontiguousarray(local).reshape(-1), self.nnz)
 
     def _csr(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
@@ -329,7 +330,7 @@ class P1System:
         F = np.bincount(self.vpos, Fl.ravel(), minlength=self.n)
         if not jacobian:
             return F, None, None
-        return F, *(scattered_sums(self.pos, b.reshape(-1), self.nnz) for b in (AAl, Ahl))
+        return F, self._scatter(AAl), self._scatter(Ahl)
 
     @cached_property
     def consistent_mass(self) -> sp.csr_matrix:
