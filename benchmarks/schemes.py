@@ -4,7 +4,7 @@
     python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
     python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
     python benchmarks/schemes.py --state RUN_DIR [--steps 30]           # steps from a run's checkpoint
-    python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5]          # 2D growth rates against lambda(q)
+    python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5] [--dt 0.025]  # 2D growth rates against lambda(q)
     python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q); p2: V
     python benchmarks/schemes.py --pattern                              # non-zeros per unknown, P1 and P2
 
@@ -15,9 +15,10 @@ dx_min: mean nodes, steps, mean dt, wall time, V over t = 100-150, its error aga
 0.0625, docs/adaptive.md), the observed order, h_max at t = 150, and the smallest A before clipping.
 
 ``--growth Q``: the 2D growth rate of a transverse mode of the soliton of docs/stability.md (alpha
-0.08, delta0 1.15, m = 102) on the walled half-strip (``study.growth.measure``, dt = 0.1, to
-t = 20, moving window) at ``--dx``, for the default and the all-Gauss consistent scheme, against
-lambda(q) from the line problem at dx = 0.125.
+0.08, delta0 1.15, m = 102) on the walled half-strip (``study.growth.measure``, fixed steps
+``--dt``, to t = 20, moving window) at ``--dx``, for the lumped and the default scheme, against
+the converged lambda(q) of the line problem (extrapolated from dx = 0.0625 and 0.03125). Several
+``--dt`` halvings also give the rate extrapolated to dt -> 0.
 
 ``--line Q``: the soliton tool's V, h_max and lambda(q) at the wavenumbers Q for the same soliton
 (m = 102) on uniform lines dx = 1, 0.5, 0.25, 0.125, per variant, with the translation eigenvalue
@@ -178,24 +179,43 @@ def state_cost(run_dir: str, steps: int, repeat: int, only) -> str:
     return "\n".join(lines)
 
 
-def growth_rates(qs, dx: float, only) -> str:
+def line_reference(params, qs, dxs=(0.0625, 0.03125)):
+    """lambda(q) of the converged line problem: the lumped line at the two finest ``dxs``,
+    extrapolated at order 2 (observed: 1.9-2.0 from dx = 0.125 on)."""
     from fem_avalanche.onedim import soliton, stability
+
+    line = fa.SchemeSettings.lumped()
+    lam = [stability.TransverseStability(soliton.reach(params, m=102.0, dx=dx, x_min=-200.0, scheme=line))
+           for dx in dxs]
+    coarse, fine = ([T.leading(q).lam.real for q in qs] for T in lam)
+    return [f + (f - c) / 3.0 for c, f in zip(coarse, fine)]
+
+
+def growth_rates(qs, dx: float, dts, only) -> str:
+    from fem_avalanche.onedim import soliton
     from fem_avalanche.study import growth
 
     params = fa.Parameters(alpha=0.08, delta0=1.15)
-    line = fa.SchemeSettings.lumped()  # the start and the reference as in every earlier table
-    sol = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0, scheme=line)
-    lam = stability.TransverseStability(soliton.reach(params, m=102.0, dx=0.125, x_min=-200.0, scheme=line))
-    lines = [f"2D growth rate against lambda(q), walled half-strip, dx = {dx:g}, dt = 0.1, t = 0-20",
-             "| scheme | q | lambda(q) | 2D rate | difference | nodes | Newton iterations a step | seconds |",
-             "|---|---|---|---|---|---|---|---|"]
+    # the start as in every earlier table; the rate is the 2D solver's
+    sol = soliton.reach(params, m=102.0, dx=0.25, x_min=-200.0, scheme=fa.SchemeSettings.lumped())
+    refs = dict(zip(qs, line_reference(params, qs)))
+    lines = [f"2D growth rate against lambda(q) (the line extrapolated from dx = 0.0625, 0.03125), walled "
+             f"half-strip, dx = {dx:g}, fixed dt, t = 0-20",
+             "| scheme | q | dt | lambda(q) | 2D rate | difference | nodes | Newton iterations a step | seconds |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name in only:
         for q in qs:
-            ref = lam.leading(q).lam.real
-            g = growth.measure(sol, q, dx=dx, x_min=-150.0, x_max=12.0, dt=0.1, t_end=20.0, start="mode", every=0.5,
-                               fit_from=0.25, half=True, scheme=fa.SchemeSettings(**VARIANTS[name]))
-            lines.append(f"| {name} | {q:g} | {ref:.5f} | {g.rate:.5f} | {g.rate / ref - 1:+.2%} | {g.nodes} |"
-                         f" {g.newton_iterations / g.steps:.2f} | {g.seconds:.1f} |")
+            rates = []
+            for dt in dts:
+                g = growth.measure(sol, q, dx=dx, x_min=-150.0, x_max=12.0, dt=dt, t_end=20.0, start="mode",
+                                   every=0.5, fit_from=0.25, half=True, scheme=fa.SchemeSettings(**VARIANTS[name]))
+                rates.append(g.rate)
+                lines.append(f"| {name} | {q:g} | {dt:g} | {refs[q]:.6f} | {g.rate:.6f} | {g.rate / refs[q] - 1:+.2%} |"
+                             f" {g.nodes} | {g.newton_iterations / g.steps:.2f} | {g.seconds:.1f} |")
+            if len(dts) > 1 and dts[-1] == dts[-2] / 2:  # BDF2: the time error falls 4x a halving
+                limit = rates[-1] + (rates[-1] - rates[-2]) / 3.0
+                lines.append(f"| {name} | {q:g} | -> 0 | {refs[q]:.6f} | {limit:.6f} |"
+                             f" {limit / refs[q] - 1:+.2%} | | | |")
     return "\n".join(lines)
 
 
@@ -267,6 +287,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=30, help="--state: steps per variant")
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
+    ap.add_argument("--dt", default="0.025", help="--growth: comma-separated fixed steps (halvings: also dt -> 0)")
     ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
     ap.add_argument("--pattern", action="store_true", help="non-zeros per unknown of P1 and P2 matrices")
     args = ap.parse_args(argv)
@@ -279,7 +300,8 @@ def main(argv=None):
         return
     if args.growth:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
-        print(growth_rates([float(q) for q in args.growth.split(",")], args.dx, only))
+        print(growth_rates([float(q) for q in args.growth.split(",")], args.dx,
+                           [float(dt) for dt in args.dt.split(",")], only))
         return
     if args.state:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
