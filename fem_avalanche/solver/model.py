@@ -12,15 +12,17 @@ round-off-negative A can never make it anti-diffusive. ``beta`` is used exactly 
 paper (no hidden sign flip); docs/paper.md discusses its sign.
 
 Spatial operator ``F(u)`` (u = (h, A), P1 test function v), written so that the semi-discrete
-system reads ``M du/dt + F(u) = 0`` with the lumped mass ``M``::
+system reads ``M du/dt + F(u) = 0``::
 
-    F_h(v) = int alpha h^3 A+ (grad h . grad v / phi - d_x v)  dx   [centroid rule]
+    F_h(v) = int alpha h^3 A+ (grad h . grad v / phi - d_x v)  dx
              + int_outflow alpha h^3 A+ n_x v ds                      [edge-midpoint rule]
-    F_A(v) = int grad A . grad v dx - int f(A, h, h_x) v dx        [vertex rule = lumping]
+    F_A(v) = int grad A . grad v dx - int f(A, h, h_x) v dx
 
-Quadrature is part of the method: the mobility is taken at the element centroid, and the reaction
-at the vertices (mass lumping). With P1 on a non-obtuse mesh this keeps the A-equation an
-M-matrix, so A stays non-negative and the static deposit (A = 0) stays exactly still.
+Quadrature is part of the method (``SchemeSettings``). The default takes the reaction and the
+mobility by a 6-point Gauss rule of degree 4, and M consistent. The lumped scheme takes the
+mobility at the element centroid, the reaction at the vertices and M lumped; with P1 on a
+non-obtuse mesh its A-equation is an M-matrix, so A stays non-negative. A static deposit (A = 0)
+stays exactly still with either.
 """
 from __future__ import annotations
 
@@ -93,8 +95,9 @@ def weak_forms(p: Parameters) -> WeakForms:
     """Weak forms of F and of its Jacobian blocks dF/du, as scikit-fem forms.
 
     Fields passed as ``h``, ``A`` (DiscreteFields of the current state), and optionally ``phi``
-    and ``delta0`` (a varying inclination; else the constants of p). Use the centroid rule for
-    ``transport*`` and the vertex rule for ``reaction*``/``diffusion_A``/``mass``. Long on purpose:
+    and ``delta0`` (a varying inclination; else the constants of p). Integrate each by its rule in the
+    scheme (the lumped scheme: the centroid rule for ``transport*``, the vertex rule for
+    ``reaction*`` and ``mass``; the default: the 6-point Gauss rule). Long on purpose:
     ten small forms that read like the equations, side by side.
     """
     phi = lambda w: w["phi"] if "phi" in w else p.phi
