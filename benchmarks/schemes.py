@@ -3,7 +3,7 @@
     python benchmarks/schemes.py --out DIR [--dx-min 1,0.5,0.25,0.125] [--t-end 150] [--only NAME,...]
     python benchmarks/schemes.py --from DIR [--reference 3.048]        # the table, in markdown
     python benchmarks/schemes.py --cost 60000 [--repeat 3]              # one step's cost per variant
-    python benchmarks/schemes.py --state RUN_DIR [--steps 30]           # steps from a run's checkpoint
+    python benchmarks/schemes.py --state RUN_DIR [--steps 30] [--renumber]  # steps from a run's checkpoint
     python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5] [--dt 0.025]  # 2D growth rates against lambda(q)
     python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q); p2: V
     python benchmarks/schemes.py --pattern                              # non-zeros per unknown, P1 and P2
@@ -140,10 +140,36 @@ def deposit_cost(nodes: int, repeat: int, only) -> str:
     return "\n".join(lines)
 
 
-def state_cost(run_dir: str, steps: int, repeat: int, only) -> str:
+def renumbered_start(sim, start):
+    """The checkpoint's mesh in the order adapted meshes get (``meshtri.renumbered``), with its
+    state, fields and inflow values moved to the new dof numbers: (domain, state, fields, inflow)."""
+    import copy
+
+    from fem_avalanche.meshing.meshtri import renumbered
+
+    old = sim.domain
+    new = sim.adapter.domain_of(*renumbered(old.mesh))
+    p = new.mesh.p
+    node = np.empty(p.shape[1], np.int64)  # new node -> old node (the same points, reordered)
+    node[np.lexsort(p)] = np.lexsort(old.mesh.p)
+    dof = np.empty(new.ndof, np.int64)  # new dof -> old dof
+    dof[new.dof] = old.dof[node]
+    n = old.ndof
+
+    def moved(u):
+        return np.concatenate([u[:n][dof], u[n:][dof]]) if np.ndim(u) and len(u) == 2 * n else u
+
+    state = copy.deepcopy(start)
+    state.states = [moved(u) for u in start.states]
+    fields = {k: v[dof] for k, v in sim.fields.items()} if sim.fields else sim.fields
+    return new, state, fields, moved(sim.inflow_values)
+
+
+def state_cost(run_dir: str, steps: int, repeat: int, only, renumber: bool = False) -> str:
     """Steps from a run's own checkpoint (its mesh, state and dt) with each variant's rules,
     ``steps`` of them, alternated ``repeat`` times in one process: ms a step (best), Newton and
-    Krylov iterations, and which preconditioner J_AA got."""
+    Krylov iterations, and which preconditioner J_AA got. ``renumber``: also on the checkpoint's
+    mesh renumbered as adapted meshes are now (a checkpoint written before keeps the old order)."""
     import copy
 
     from fem_avalanche.config import loader as config
@@ -154,15 +180,20 @@ def state_cost(run_dir: str, steps: int, repeat: int, only) -> str:
     cfg = config.load(os.path.join(run_dir, "config.toml"))
     sim = Simulation(cfg)
     start = sim.restore(run_dir).state
-    steppers = {}
+    cases = {"": (sim.domain, start, sim.fields, sim.inflow_values)}
+    if renumber:
+        cases[", renumbered"] = renumbered_start(sim, start)
+    steppers, starts = {}, {}
     for name in only:
         scheme = fa.SchemeSettings(**VARIANTS[name])
-        S = P1System(sim.domain, sim.params, fields=sim.fields, reaction=scheme.reaction, mobility=scheme.mobility)
-        steppers[name] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=sim.inflow_values, scheme=scheme)
+        for label, (domain, state, fields, inflow) in cases.items():
+            S = P1System(domain, sim.params, fields=fields, reaction=scheme.reaction, mobility=scheme.mobility)
+            steppers[name + label] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=inflow, scheme=scheme)
+            starts[name + label] = state
     best, counts = {}, {}
     for _ in range(repeat):
         for name, B in steppers.items():
-            state, newton, krylov = copy.deepcopy(start), 0, 0
+            state, newton, krylov = copy.deepcopy(starts[name]), 0, 0
             B.linear.reset()
             t = time.perf_counter()
             for _ in range(steps):
@@ -170,7 +201,7 @@ def state_cost(run_dir: str, steps: int, repeat: int, only) -> str:
                 newton, krylov = newton + rep.newton_iterations, krylov + rep.krylov_iterations
             best[name] = min(best.get(name, np.inf), (time.perf_counter() - t) / steps)
             counts[name] = (newton / steps, krylov / steps, type(B.linear.A_preconditioner).__name__)
-    first = only[0]
+    only, first = list(steppers), next(iter(steppers))
     lines = [f"{steps} steps from {run_dir} at t = {start.t:g}, {sim.system.n} nodes (best of {repeat}, alternated)",
              f"| scheme | ms / step | / {first} | Newton, Krylov / step | J_AA's preconditioner |",
              "|---|---|---|---|---|"]
@@ -285,6 +316,7 @@ def main(argv=None):
     ap.add_argument("--deposit", type=int, help="time steps of a stripe on a static deposit of about DEPOSIT nodes")
     ap.add_argument("--state", help="time steps from this run directory's checkpoint, per variant")
     ap.add_argument("--steps", type=int, default=30, help="--state: steps per variant")
+    ap.add_argument("--renumber", action="store_true", help="--state: also on the mesh renumbered as adapted ones are")
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     ap.add_argument("--dt", default="0.025", help="--growth: comma-separated fixed steps (halvings: also dt -> 0)")
@@ -305,7 +337,7 @@ def main(argv=None):
         return
     if args.state:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
-        print(state_cost(args.state, args.steps, args.repeat, only))
+        print(state_cost(args.state, args.steps, args.repeat, only, args.renumber))
         return
     if args.deposit:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]

@@ -109,6 +109,34 @@ def test_size_field_is_met_and_coarsening_follows_the_front():
     assert h2[np.abs(c2[0] - 15.0) < 1].min() >= 2.0 and h2[np.abs(c2[0] - 45.0) < 1].max() <= 0.5 * 1.05
 
 
+def test_an_adapted_mesh_is_the_refined_one_in_an_order_with_locality(monkeypatch):
+    """adapted() renumbers the refined mesh (reverse Cuthill-McKee, elements by their first vertex): the
+    same triangles, each element's vertices close in number, and the same order every time."""
+    from fem_avalanche.meshing import adapt
+
+    base = M.rectangle(80.0, 16.0, 4.0)
+    u = Initial(x_center=20.0, width=10.0)(base)
+    dom, again = (Adapter(base, AdaptSettings(**ADAPT)).adapted(base, u) for _ in range(2))
+    monkeypatch.setattr(adapt, "renumbered", lambda mesh: mesh)
+    raw = Adapter(base, AdaptSettings(**ADAPT)).adapted(base, u)
+
+    def triangles(m):
+        return {tuple(sorted(map(tuple, np.round(m.p[:, c].T, 12)))) for c in m.t.T}
+
+    def span(m):  # the largest vertex number less the smallest, per element
+        return m.t.max(0) - m.t.min(0)
+
+    assert triangles(dom.mesh) == triangles(raw.mesh) and dom.mesh.t.shape == raw.mesh.t.shape
+    n = dom.mesh.p.shape[1]
+    assert np.median(span(raw.mesh)) > 0.2 * n  # refinement appends the new nodes: spread over the range
+    assert span(dom.mesh).max() < 0.05 * n  # about the nodes across the strip
+    assert np.array_equal(dom.mesh.p, again.mesh.p) and np.array_equal(dom.mesh.t, again.mesh.t)
+    def dofs(d):  # a periodic dof may stand for either image of its node
+        return sorted(map(tuple, np.round(np.mod(d.dof_coords.T, [80.0, 16.0]), 12)))
+
+    assert dofs(dom) == dofs(raw)
+
+
 @pytest.mark.parametrize("criteria", [dict(grad_h=0.05, grad_A=0.02), dict(grad_h=0.1, grad_A=0.0, A_above=0.3)])
 def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
     """``Adapter.due`` asks a compiled one-pass kernel whether any element outside the safe zone

@@ -155,6 +155,37 @@ def test_benchmarks_run_small(tmp_path, name):
     assert (rows[0]["x0_mean"], rows[0]["h_max"]) == (rows[1]["x0_mean"], rows[1]["h_max"])
 
 
+def test_the_state_benchmark_steps_a_renumbered_checkpoint_as_the_original(tmp_path, monkeypatch):
+    """schemes.py --state --renumber: the checkpoint of a periodic adaptive run moved to the
+    renumbered mesh takes the same step (the same values at the same points, to round-off)."""
+    import copy
+
+    from fem_avalanche.solver.assembly import P1System
+    from fem_avalanche.solver.timestep import BDF2
+
+    monkeypatch.syspath_prepend(BENCHMARKS)
+    spec = importlib.util.spec_from_file_location("schemes", os.path.join(BENCHMARKS, "schemes.py"))
+    schemes = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(schemes)
+    sections = dict(mesh=dict(Lx=60.0, Ly=12.0), initial=dict(x_center=15.0, width=10.0, noise=0.01, seed=2),
+                    time=dict(t_end=2.0), output=dict(interval=1.0),
+                    adapt=dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3))
+    Simulation(config.defaults().updated(**sections)).run(str(tmp_path / "run"))
+    sections["time"]["t_end"] = 3.0
+    sim = Simulation(config.defaults().updated(**sections))
+    start = sim.restore(str(tmp_path / "run")).state
+    domain, moved, fields, inflow = schemes.renumbered_start(sim, start)
+    assert not np.array_equal(domain.mesh.t, sim.domain.mesh.t)  # RCM starts anew: a new order
+    after = []
+    for dom, state, u_D in ((sim.domain, start, sim.inflow_values), (domain, moved, inflow)):
+        S = P1System(dom, sim.params, fields=fields, reaction="gauss", mobility="gauss")
+        state, _ = BDF2(S, sim.cfg.time, sim.cfg.solver, u_dirichlet=u_D).step(copy.deepcopy(state), 0.05)
+        n = dom.ndof
+        key = np.lexsort(np.round(np.mod(dom.dof_coords, [[60.0], [12.0]]), 9))  # the dofs by their points
+        after.append(np.concatenate([state.u[:n][key], state.u[n:][key]]))
+    assert np.abs(after[0] - after[1]).max() < 1e-10
+
+
 PVPYTHON = __import__("shutil").which("pvpython")
 
 

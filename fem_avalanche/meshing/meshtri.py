@@ -9,13 +9,20 @@ pair), so ``np.unique`` on the keys gives the same ``facets`` and ``t2f``, about
 ``refined_across`` is ``refined(marked)`` on a periodic mesh: the closure of the red-green-blue
 refinement also passes between the two images of each seam facet, as between the two elements
 of an interior facet, so that a seam is refined like any other line of the mesh.
+
+``renumbered`` orders the nodes of a mesh by reverse Cuthill-McKee and its elements by their
+smallest vertex. Refinement appends every new node, so an adapted mesh's elements span its
+whole node range; in the new order an element's vertices and its neighbours' lie close in
+memory, where the assembly's sums onto the matrix pattern and the sparse products read and write.
 """
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
+import scipy.sparse as sp
 import skfem
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 
 class MeshTri(skfem.MeshTri):
@@ -48,3 +55,18 @@ class MeshTri(skfem.MeshTri):
             facets[a] = facets[b] = facets[a] | facets[b]
         doflocs, t, subdomains = self._adaptive_split_elements(m, facets, self._subdomains)
         return dataclasses.replace(self, doflocs=doflocs, t=t, _boundaries=None, _subdomains=subdomains)
+
+
+def renumbered(mesh: MeshTri) -> tuple[np.ndarray, np.ndarray]:
+    """(p, t) of the same mesh with its nodes in reverse Cuthill-McKee order of the node graph
+    and its elements by their smallest vertex (a stable sort). Each element keeps its vertices
+    (sorted, as ``MeshTri`` keeps them), so it is the same triangulation; the order depends only
+    on the mesh (the same on every rank)."""
+    n = mesh.p.shape[1]
+    i, j = mesh.facets
+    graph = sp.csr_matrix((np.ones(2 * i.size, np.int8), (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+    order = reverse_cuthill_mckee(graph, symmetric_mode=True)  # new -> old
+    new = np.empty(n, dtype=mesh.t.dtype)
+    new[order] = np.arange(n, dtype=mesh.t.dtype)
+    t = np.sort(new[mesh.t], axis=0)
+    return np.ascontiguousarray(mesh.p[:, order]), np.ascontiguousarray(t[:, np.argsort(t[0], kind="stable")])
