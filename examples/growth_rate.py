@@ -7,13 +7,17 @@ case of docs/stability.md) is extruded on a periodic strip one wavelength 2 pi/q
 perturbed at that wavenumber and run by the 2D solver (growth.measure: lab frame, moving
 window, fixed BDF2 steps). The table compares the fitted rate with lambda(q) from
 stability.py on the line mesh; rate_early / rate_late are the fits on the two halves of the fit
-window (equal when the growth is exponential); ``main`` returns the rows. About 10-30 minutes per q at dx = 0.5.
+window (equal when the growth is exponential); ``main`` returns the rows. The step is the
+largest on which the front crosses at most a quarter cell (``growth.step_for``; 0.05 here), the
+scheme the default one (``--lumped``: the lumped one). About 2-3 minutes per q at dx = 0.5 on one
+thread (q = 0.06: 68 250 nodes, 800 steps, 136 s).
 ``--short`` (the test's mode, seconds): q = 0.15 on a coarse half-strip to t = 4, a smoke test only.
 """
 import argparse
 import csv
 import os
 
+from fem_avalanche.config.settings import SchemeSettings
 from fem_avalanche.onedim import soliton, stability
 from fem_avalanche.solver import model
 from fem_avalanche.study import growth
@@ -29,10 +33,12 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--dx", type=float, default=0.5, help="2D mesh size (cells are square)")
     ap.add_argument("--dx-1d", type=float, default=0.25, help="line mesh of the soliton and lambda(q)")
     ap.add_argument("--x-min", type=float, default=-150.0, help="outflow end of the 2D strip")
-    ap.add_argument("--dt", type=float, default=0.1)
+    ap.add_argument("--dt", type=float, default=None,
+                    help="fixed step (default: the front crosses at most a quarter cell a step)")
     ap.add_argument("--t-end", type=float, default=40.0)
     ap.add_argument("--start", choices=("mode", "shift"), default="mode")
     ap.add_argument("--half", action="store_true", help="walled half-strip [0, pi/q]: same mode, half the cost")
+    ap.add_argument("--lumped", action="store_true", help="the 2D solver with the lumped scheme (default: the default)")
     ap.add_argument("--out", default="growth_rate.csv")
     ap.add_argument("--short", action="store_true", help="one q, coarse and brief (the test's mode)")
     args = ap.parse_args(argv)
@@ -53,7 +59,7 @@ def main(argv=None) -> list[dict]:
         lam = theory.leading(q).lam.real
         g = growth.measure(sol, q, dx=args.dx, x_min=args.x_min, x_max=12.0, dt=args.dt,
                            t_end=args.t_end, start=args.start, every=0.5, fit_from=0.25,
-                           half=args.half)
+                           half=args.half, scheme=SchemeSettings.lumped() if args.lumped else None)
         row = dict(q=q, lambda_1d=lam, rate_2d=g.rate, rel_diff=g.rate / lam - 1.0,
                    rate_early=g.rate_early, rate_late=g.rate_late, nodes=g.nodes, steps=g.steps,
                    seconds=round(g.seconds))

@@ -123,6 +123,30 @@ def test_walled_half_strip_holds_the_cosine_mode_exactly(soliton_alpha008):
     assert full.amplitudes[-1] != full.amplitudes[0]  # something happened
 
 
+def test_the_default_step_keeps_the_front_within_a_quarter_cell_and_a_longer_one_is_warned_of(
+        soliton_alpha008, caplog):
+    """dt=None: the largest step that divides the sampling interval with |V| dt <= dx / 4 (the
+    rate's time error 0.25% or less, docs/accuracy.md) and dt <= 0.1; an explicit longer step
+    runs, with a warning that names the cells a step and the step to take."""
+    for V, dx, every in ((2.34, 0.5, 0.5), (2.34, 0.5, 2.0), (1.95, 0.25, 0.5), (0.3, 1.0, 2.0), (-2.0, 0.5, 0.7)):
+        dt = growth.step_for(V, dx, every)
+        n = every / dt
+        assert abs(V) * dt <= 0.25 * dx * (1 + 1e-12) and dt <= 0.1 + 1e-15 and abs(n - round(n)) < 1e-9
+        assert abs(V) * every / (round(n) - 1) > 0.25 * dx or every / (round(n) - 1) > 0.1  # the largest
+    sol, _ = soliton_alpha008
+    kw = dict(dx=1.0, x_min=-40.0, x_max=10.0, t_end=1.6, every=0.4, fit_from=0.0, half=True, solver="direct",
+              start="mode", scheme=SchemeSettings.lumped())
+    notes = {}
+    for dt in (0.2, None):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="fem_avalanche"):
+            g = growth.measure(sol, 0.3, dt=dt, **kw)
+        notes[dt] = [r.getMessage() for r in caplog.records if getattr(r, "event", None) == "growth"]
+        assert g.steps == round(1.6 / (dt or growth.step_for(sol.V, 1.0, 0.4)))
+    assert not notes[None] and len(notes[0.2]) == 1
+    assert "0.47 cells a step" in notes[0.2][0] and "take dt <= 0.107" in notes[0.2][0]
+
+
 @pytest.fixture(scope="module")
 def soliton_fig3():
     """The Fig. 3 parameters' soliton with the stripe's mass, m = 40."""

@@ -17,6 +17,11 @@ Why not the co-moving frame, where the soliton is steady and dt could be large: 
 static deposit becomes pure advection u_t = V u_x, which central (Galerkin) differences carry
 undamped and with reversed group velocity for short waves; at the front tip these sawtooth
 waves grew and swamped the mode. In the lab frame the deposit does not move and has no waves.
+
+The time step: the front crosses |V| dt / dx cells a step, and BDF2's time error in the rate
+grows with it (measured on the default scheme at dx = 0.5: up to 1.1% at 0.47 cells a step,
+0.24% at 0.23, 0.06% at 0.12; docs/accuracy.md). ``dt=None`` takes the largest step of at most
+``CELLS_PER_STEP`` cells (and 0.1) that divides the sampling interval; a longer one is warned of.
 """
 from __future__ import annotations
 
@@ -31,16 +36,34 @@ from ..meshing.adapt import Adapter
 from ..meshing.domain import rectangle
 from ..onedim.stability import TransverseStability
 from ..onedim.steady import Soliton
-from ..progress import report
+from ..progress import report, warn
 from ..runner.adaptive import AdaptiveMesh, Discretization
 from ..runner.analysis import FrontTracker, fit_slope, sampling_matrix
 from ..runner.loop import Observer, TimeLoop, output_times
 from ..solver.assembly import P1System
 from ..solver.timestep import BDF2
 
+CELLS_PER_STEP = 0.25  # |V| dt / dx: the front's cells a step at which the rate's time error is 0.25%
+
 
 class GrowthError(SolveError):
     pass
+
+
+def step_for(V: float, dx: float, every: float) -> float:
+    """The fixed step of ``measure(dt=None)``: the largest one that divides ``every`` with
+    |V| dt <= CELLS_PER_STEP dx and dt <= 0.1."""
+    dt_max = min(0.1, CELLS_PER_STEP * dx / max(abs(V), 1e-12))
+    return every / np.ceil(every / dt_max - 1e-9)
+
+
+def _warn_if_long(V: float, dt: float, dx: float) -> None:
+    cells = abs(V) * dt / dx
+    if cells > CELLS_PER_STEP * (1 + 1e-9):
+        warn("growth", f"growth rate: the front moves {cells:.2f} cells a step (|V| dt / dx, dt = {dt:g},"
+             f" dx = {dx:g}); its time error can reach 1% at 0.5 cells a step and 0.25% at"
+             f" {CELLS_PER_STEP:g} (docs/accuracy.md): take dt <= {CELLS_PER_STEP * dx / abs(V):.3g}, or dt=None",
+             cells_per_step=cells)
 
 
 @dataclass
@@ -122,7 +145,7 @@ class MovingWindow:
 def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
             x_min: float | None = None, x_max: float | None = None, shift: float = 0.05,
             start: str = "shift", t_end: float = 60.0, fit_from: float = 0.4, every: float = 2.0,
-            dt: float = 0.1, half: bool = False, solver: str = "auto",
+            dt: float | None = None, half: bool = False, solver: str = "auto",
             diagonals: str = "checker", scheme: SchemeSettings | None = None) -> GrowthMeasurement:
     """Run the extruded soliton with a cos(q y) perturbation to t_end with fixed BDF2 steps dt
     (the error controller would follow the front across every node) and fit the growth rate of
@@ -139,12 +162,18 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
 
     ``diagonals``: "checker" (default) or "parallel", the cut of the cells
     (``mesh.rectangle``); the parallel mesh has no mirror lines, so not with ``half``.
-    ``scheme``: the 2D scheme's rules (``SchemeSettings``; default: the default scheme)."""
+    ``scheme``: the 2D scheme's rules (``SchemeSettings``; default: the default scheme).
+    ``dt``: the fixed step; None takes ``step_for(sol.V, dx, every)`` (module docstring), and a
+    step on which the front crosses more than ``CELLS_PER_STEP`` cells is warned of."""
     scheme = scheme or SchemeSettings()
-    for name, val in (("q", q), ("dx", dx), ("dt", dt), ("t_end", t_end)):
+    for name, val in (("q", q), ("dx", dx), ("every", every), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
+    dt = step_for(sol.V, dx, every) if dt is None else dt
+    if not dt > 0:
+        raise GrowthError(f"dt must be > 0, got {dt}")
     scheme.warn_if_coarse(dx)
+    _warn_if_long(sol.V, dt, dx)
     if half and diagonals != "checker":
         raise GrowthError(f"the walled half-strip needs the checkerboard mesh, got diagonals={diagonals!r}")
     x_min = float(sol.x[0]) if x_min is None else x_min
@@ -242,6 +271,7 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     for name, val in (("q", q), ("dt", dt), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
+    _warn_if_long(sol.V, dt, adapt.dx_min)
     W = np.pi / q
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
