@@ -259,18 +259,21 @@ def _projection(q: float, rows: np.ndarray, ny: int, half: bool) -> np.ndarray:
 
 def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float | None = None,
                      x_max: float | None = None, shift: float = 0.05, start: str = "mode", t_end: float = 12.0,
-                     fit_from: float = 0.4, every: float = 1.0, dt: float = 0.05,
+                     fit_from: float = 0.4, every: float = 1.0, dt: float | None = None,
                      solver: str = "auto", scheme: SchemeSettings | None = None) -> GrowthMeasurement:
     """``measure`` on the walled half-strip [0, pi/q] with an adaptive mesh (adapt.py) instead of
     the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
     the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
-    the same points on every mesh); the rate is that of its cos(q y) coefficient. ``scheme``: as
-    in ``measure``."""
+    the same points on every mesh); the rate is that of its cos(q y) coefficient. ``scheme``,
+    ``dt``: as in ``measure``, the step chosen for the front's cells of adapt.dx_min."""
     scheme = scheme or SchemeSettings()
     scheme.warn_if_coarse(adapt.dx_min)
-    for name, val in (("q", q), ("dt", dt), ("t_end", t_end)):
+    for name, val in (("q", q), ("every", every), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
+    dt = step_for(sol.V, adapt.dx_min, every) if dt is None else dt
+    if not dt > 0:
+        raise GrowthError(f"dt must be > 0, got {dt}")
     _warn_if_long(sol.V, dt, adapt.dx_min)
     W = np.pi / q
     x_min = float(sol.x[0]) if x_min is None else x_min
