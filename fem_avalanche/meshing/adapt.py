@@ -17,7 +17,7 @@ facet splits its image, so the seam is refined like any interior line and both i
 same nodes. Boundary tags pass to the facets that lie on
 a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
 base mesh's polygon). The adapted mesh's nodes and elements are then put in an order with
-locality (``meshtri.renumbered``): at 200 000 nodes F and J evaluate about 20% faster on it.
+locality (``meshtri.renumbered``; what it gains: docs/performance.md).
 
 The size field also keeps, where asked (``keep_sizes``), the sizes at which a coarsening would
 have changed the fields by more than adapt.transfer_tol (the transfer of states: transfer.py).

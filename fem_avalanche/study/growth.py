@@ -19,8 +19,7 @@ undamped and with reversed group velocity for short waves; at the front tip thes
 waves grew and swamped the mode. In the lab frame the deposit does not move and has no waves.
 
 The time step: the front crosses |V| dt / dx cells a step, and BDF2's time error in the rate
-grows with it (measured on the default scheme at dx = 0.5: up to 1.1% at 0.47 cells a step,
-0.24% at 0.23, 0.06% at 0.12; docs/accuracy.md). ``dt=None`` takes the largest step of at most
+grows with it (measured: docs/accuracy.md). ``dt=None`` takes the largest step of at most
 ``CELLS_PER_STEP`` cells (and 0.1) that divides the sampling interval; a longer one is warned of.
 """
 from __future__ import annotations
