@@ -162,10 +162,8 @@ def renumbered_start(sim, start):
     from fem_avalanche.meshing.meshtri import renumbered
 
     old = sim.domain
-    new = sim.adapter.domain_of(*renumbered(old.mesh))
-    p = new.mesh.p
-    node = np.empty(p.shape[1], np.int64)  # new node -> old node (the same points, reordered)
-    node[np.lexsort(p)] = np.lexsort(old.mesh.p)
+    p, t, node = renumbered(old.mesh)  # node: new node -> old node
+    new = sim.adapter.domain_of(p, t)
     dof = np.empty(new.ndof, np.int64)  # new dof -> old dof
     dof[new.dof] = old.dof[node]
     n = old.ndof

@@ -117,7 +117,7 @@ def test_an_adapted_mesh_is_the_refined_one_in_an_order_with_locality(monkeypatc
     base = M.rectangle(80.0, 16.0, 4.0)
     u = Initial(x_center=20.0, width=10.0)(base)
     dom, again = (Adapter(base, AdaptSettings(**ADAPT)).adapted(base, u) for _ in range(2))
-    monkeypatch.setattr(adapt, "renumbered", lambda mesh: mesh)
+    monkeypatch.setattr(adapt, "renumbered", lambda mesh: (mesh.p, mesh.t, np.arange(mesh.p.shape[1])))
     raw = Adapter(base, AdaptSettings(**ADAPT)).adapted(base, u)
 
     def triangles(m):

@@ -235,7 +235,8 @@ class Adapter:
         self.adaptations += 0 if again else 1
         if mesh.t.shape[1] == self.base.mesh.t.shape[1]:  # not refined: the base mesh, in its own order
             return self.domain_of(mesh.p, mesh.t)
-        return self.domain_of(*renumbered(mesh))
+        p, t, _ = renumbered(mesh)
+        return self.domain_of(p, t)
 
     def domain_of(self, p: np.ndarray, t: np.ndarray) -> Domain:
         """The Domain of an adapted mesh (p, t): periodic map and the base's boundary tags."""

@@ -57,11 +57,11 @@ class MeshTri(skfem.MeshTri):
         return dataclasses.replace(self, doflocs=doflocs, t=t, _boundaries=None, _subdomains=subdomains)
 
 
-def renumbered(mesh: MeshTri) -> tuple[np.ndarray, np.ndarray]:
-    """(p, t) of the same mesh with its nodes in reverse Cuthill-McKee order of the node graph
-    and its elements by their smallest vertex (a stable sort). Each element keeps its vertices
-    (sorted, as ``MeshTri`` keeps them), so it is the same triangulation; the order depends only
-    on the mesh (the same on every rank)."""
+def renumbered(mesh: MeshTri) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p, t, order) of the same mesh with its nodes in reverse Cuthill-McKee order of the node
+    graph (``order``: new node -> old node) and its elements by their smallest vertex (a stable
+    sort). Each element keeps its vertices (sorted, as ``MeshTri`` keeps them), so it is the same
+    triangulation; the order depends only on the mesh (the same on every rank)."""
     n = mesh.p.shape[1]
     i, j = mesh.facets
     graph = sp.csr_matrix((np.ones(2 * i.size, np.int8), (np.r_[i, j], np.r_[j, i])), shape=(n, n))
@@ -69,4 +69,5 @@ def renumbered(mesh: MeshTri) -> tuple[np.ndarray, np.ndarray]:
     new = np.empty(n, dtype=mesh.t.dtype)
     new[order] = np.arange(n, dtype=mesh.t.dtype)
     t = np.sort(new[mesh.t], axis=0)
-    return np.ascontiguousarray(mesh.p[:, order]), np.ascontiguousarray(t[:, np.argsort(t[0], kind="stable")])
+    t = np.ascontiguousarray(t[:, np.argsort(t[0], kind="stable")])
+    return np.ascontiguousarray(mesh.p[:, order]), t, order
