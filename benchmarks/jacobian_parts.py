@@ -15,7 +15,6 @@ import numba
 import numpy as np
 from step import fluidized
 
-from fem_avalanche.solver import assembly as asm
 from fem_avalanche.solver import kernels as K
 from fem_avalanche.solver.assembly import P1System
 
@@ -49,10 +48,10 @@ def main(argv=None):
     p = params
 
     def reaction(jacobian):
-        return K.gauss_reaction(h, A, S.t, S._Gx, S.area, S._delta0, p.beta, asm.GAUSS_PHI, asm.GAUSS_W, jacobian)
+        return K.gauss_reaction(h, A, S.t, S._Gx, S.area, S._delta0, p.beta, S.gauss_phi, S.gauss_w, jacobian)
 
     def mobility():
-        return K.gauss_mobility(h, A, S.t, asm.GAUSS_PHI, asm.GAUSS_W)
+        return K.gauss_mobility(h, A, S.t, S.gauss_phi, S.gauss_w)
 
     g, g_hb, g_Ab = mobility()
     _, _, _, s = K.element_terms(h, A, S.t, S.G, S.area, p.alpha, S._inv_phi)

@@ -7,7 +7,7 @@
     python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5] [--dt 0.025]  # 2D growth rates against lambda(q)
     python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q); p2: V
     python benchmarks/schemes.py --pattern                              # non-zeros per unknown, P1 and P2
-    ... --gauss-degree 2                                                # an experiment: the 2D Gauss rule of 3 points
+    ... --gauss-degree 2                                                # every variant with scheme.gauss_degree = 2
 
 Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
 adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
@@ -31,6 +31,7 @@ alternated ``--repeat`` times in one process; the best time of each, and its rat
 """
 import argparse
 import contextlib
+import dataclasses
 import io
 import math
 import os
@@ -46,7 +47,7 @@ import planar_front  # noqa: E402  (benchmarks/planar_front.py)
 import fem_avalanche as fa  # noqa: E402
 from fem_avalanche.runner.output import read_diagnostics  # noqa: E402
 
-LUMPED = {"mass_h": "lumped", "mass_A": "lumped", "reaction": "nodal", "mobility": "centroid"}
+LUMPED = {"mass_h": "lumped", "mass_A": "lumped", "reaction": "nodal", "mobility": "centroid", "gauss_degree": 4}
 VARIANTS = {name: dict(LUMPED, **kw) for name, kw in {  # name -> [scheme], every key given
     "lumped": {},
     "consistent": {"mass_h": "consistent", "mass_A": "consistent"},
@@ -67,17 +68,10 @@ VARIANTS = {name: dict(LUMPED, **kw) for name, kw in {  # name -> [scheme], ever
 REFERENCE = {"V_50_100": 2.681, "V_100_150": 3.048, "V_150_300": 3.361, "h_max_150": 6.280}
 
 
-def gauss_rule(degree: int) -> None:
-    """An experiment, in this process only: the 2D assembly's Gauss rule (the reaction's and the
-    mobility's, ``assembly.GAUSS_PHI`` and ``GAUSS_W``) replaced by scikit-fem's rule of this
-    degree (2: three points). The line tools and the scikit-fem reference forms keep theirs."""
-    from skfem.quadrature import get_quadrature
-    from skfem.refdom import RefTri
-
-    from fem_avalanche.solver import assembly
-
-    X, W = get_quadrature(RefTri, degree)
-    assembly.GAUSS_PHI, assembly.GAUSS_W = np.array([1.0 - X[0] - X[1], X[0], X[1]]), W
+def with_degree(degree: int) -> None:
+    """Every variant's Gauss rules (``scheme.gauss_degree``) of this degree, in this process."""
+    for kw in VARIANTS.values():
+        kw["gauss_degree"] = degree
 
 
 def table(root: str, reference: float) -> str:
@@ -110,7 +104,8 @@ def cost(nodes: int, repeat: int) -> str:
     steppers = {}
     for name, kw in VARIANTS.items():
         scheme = fa.SchemeSettings(**kw)
-        S = fa.P1System(dom, params, reaction=scheme.reaction, mobility=scheme.mobility)
+        S = fa.P1System(dom, params, reaction=scheme.reaction, mobility=scheme.mobility,
+                        gauss_degree=scheme.gauss_degree)
         steppers[name] = fa.BDF2(S, base_stepper.time, base_stepper.solver, scheme=scheme)
     for _ in range(repeat):
         for name, st in steppers.items():
@@ -177,12 +172,12 @@ def renumbered_start(sim, start):
     return new, state, fields, moved(sim.inflow_values)
 
 
-def state_cost(run_dir: str, steps: int, repeat: int, only, renumber: bool = False, degrees=(4,)) -> str:
+def state_cost(run_dir: str, steps: int, repeat: int, only, renumber: bool = False, degrees=None) -> str:
     """Steps from a run's own checkpoint (its mesh, state and dt) with each variant's rules,
     ``steps`` of them, alternated ``repeat`` times in one process: ms a step (best), Newton and
     Krylov iterations, and which preconditioner J_AA got. ``renumber``: also on the checkpoint's
     mesh renumbered as adapted meshes are now (a checkpoint written before keeps the old order).
-    ``degrees``: the Gauss variants with the 2D Gauss rule of each degree (``gauss_rule``)."""
+    ``degrees``: the Gauss variants with the Gauss rules of each degree (None: the variant's)."""
     import copy
 
     from fem_avalanche.config import loader as config
@@ -196,20 +191,21 @@ def state_cost(run_dir: str, steps: int, repeat: int, only, renumber: bool = Fal
     cases = {"": (sim.domain, start, sim.fields, sim.inflow_values)}
     if renumber:
         cases[", renumbered"] = renumbered_start(sim, start)
-    steppers, starts, rules = {}, {}, {}
+    steppers, starts = {}, {}
     for name in only:
-        scheme = fa.SchemeSettings(**VARIANTS[name])
-        gauss = "gauss" in (scheme.reaction, scheme.mobility)
+        base = fa.SchemeSettings(**VARIANTS[name])
+        gauss = "gauss" in (base.reaction, base.mobility)
         for label, (domain, state, fields, inflow) in cases.items():
-            for d in degrees if gauss else (4,):
-                key = name + label + (f", degree {d}" if gauss and len(degrees) > 1 else "")
-                S = P1System(domain, sim.params, fields=fields, reaction=scheme.reaction, mobility=scheme.mobility)
+            for d in degrees if gauss and degrees else (base.gauss_degree,):
+                scheme = dataclasses.replace(base, gauss_degree=d)
+                key = name + label + (f", degree {d}" if gauss and degrees and len(degrees) > 1 else "")
+                S = P1System(domain, sim.params, fields=fields, reaction=scheme.reaction, mobility=scheme.mobility,
+                             gauss_degree=scheme.gauss_degree)
                 steppers[key] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=inflow, scheme=scheme)
-                starts[key], rules[key] = state, d
+                starts[key] = state
     best, counts = {}, {}
     for _ in range(repeat):
         for name, B in steppers.items():
-            gauss_rule(rules[name])  # read at each evaluation
             state, newton, krylov = copy.deepcopy(starts[name]), 0, 0
             B.linear.reset()
             t = time.perf_counter()
@@ -334,17 +330,15 @@ def main(argv=None):
     ap.add_argument("--state", help="time steps from this run directory's checkpoint, per variant")
     ap.add_argument("--steps", type=int, default=30, help="--state: steps per variant")
     ap.add_argument("--renumber", action="store_true", help="--state: also on the mesh renumbered as adapted ones are")
-    ap.add_argument("--gauss-degrees", default="4", help="--state: the Gauss variants with each degree of 2D rule")
+    ap.add_argument("--gauss-degrees", help="--state: the Gauss variants with each of these comma-separated degrees")
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     ap.add_argument("--dt", default="0.025", help="--growth: comma-separated fixed steps (halvings: also dt -> 0)")
     ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
     ap.add_argument("--pattern", action="store_true", help="non-zeros per unknown of P1 and P2 matrices")
-    ap.add_argument("--gauss-degree", type=int, default=4,
-                    help="an experiment: the 2D fast path's Gauss rule (reaction, mobility) of this degree instead")
+    ap.add_argument("--gauss-degree", type=int, default=4, help="every variant's scheme.gauss_degree")
     args = ap.parse_args(argv)
-    if args.gauss_degree != 4:
-        gauss_rule(args.gauss_degree)
+    with_degree(args.gauss_degree)
     if args.pattern:
         print(pattern())
         return
@@ -360,7 +354,7 @@ def main(argv=None):
     if args.state:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
         print(state_cost(args.state, args.steps, args.repeat, only, args.renumber,
-                         [int(d) for d in args.gauss_degrees.split(",")]))
+                         [int(d) for d in args.gauss_degrees.split(",")] if args.gauss_degrees else None))
         return
     if args.deposit:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]

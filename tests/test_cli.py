@@ -121,6 +121,30 @@ def test_restart_refuses_a_different_run(tmp_path, capsys):
     assert main(["run", QUICK, "--out", out, "--restart"] + TINY + ["--set", "time.t_end=1.5"]) == 0
 
 
+def test_restart_of_a_run_written_before_a_scheme_key_keeps_its_rule(tmp_path, capsys, monkeypatch):
+    """A config.toml from before scheme.gauss_degree (or [scheme]) existed ran with the older rules
+    (config.ADDED_KEYS), whatever today's default: a restart that would change them is refused
+    and names the key; with the old value given it continues. The older value is set here to
+    one that is not the default, so that the test tells the two apart."""
+    from fem_avalanche.config import loader
+    from fem_avalanche.config.settings import SchemeSettings
+
+    old, default = 6, SchemeSettings().gauss_degree
+    assert old != default
+    monkeypatch.setitem(loader.ADDED_KEYS, "scheme", dict(loader.ADDED_KEYS["scheme"], gauss_degree=old))
+    out = tmp_path / "run"
+    assert main(["run", QUICK, "--out", str(out)] + TINY + ["--set", "time.t_end=0.5",
+                                                           "--set", f"scheme.gauss_degree={old}"]) == 0
+    saved = out / "config.toml"
+    lines = saved.read_text().splitlines()
+    saved.write_text("\n".join(ln for ln in lines if not ln.startswith("gauss_degree")) + "\n")
+    capsys.readouterr()
+    again = ["run", QUICK, "--out", str(out), "--restart"] + TINY
+    assert main(again) == 2
+    assert f"scheme.gauss_degree: {old} -> {default}" in capsys.readouterr().err
+    assert main(again + ["--set", f"scheme.gauss_degree={old}"]) == 0
+
+
 def test_a_failing_run_keeps_its_last_state(tmp_path, capsys):
     """Newton that can never converge drives dt below dt_min: exit 1, state saved, restartable."""
     out = str(tmp_path / "run")

@@ -142,7 +142,7 @@ def test_the_stability_problem_takes_the_soliton_s_a_mass(base):
 def test_the_soliton_report_names_its_scheme():
     rep = soliton_task(PARAMS, m=60.0, dx=0.5, scheme=SCHEMES["gauss_all"])
     assert rep.record()["scheme"] == dict(mass_h="consistent", mass_A="consistent", reaction="gauss",
-                                          mobility="gauss")
+                                          mobility="gauss", gauss_degree=SCHEMES["gauss_all"].gauss_degree)
 
 
 def test_the_command_line_takes_the_scheme_s_flags(tmp_path):
@@ -151,8 +151,13 @@ def test_the_command_line_takes_the_scheme_s_flags(tmp_path):
     from fem_avalanche.cli import main
     out = tmp_path / "s"
     assert main(["soliton", "--m", "60", "--dx", "0.5", "--reaction", "gauss", "--mass-h", "consistent",
-                 "--out", str(out)]) == 0
+                 "--gauss-degree", "6", "--out", str(out)]) == 0
     rec = json.loads((out / "soliton.json").read_text())  # the rest: the line's default, lumped
-    assert rec["scheme"] == dict(mass_h="consistent", mass_A="lumped", reaction="gauss", mobility="centroid")
-    lib = soliton_task(PARAMS, m=60.0, dx=0.5, scheme=replace(LUMPED, reaction="gauss", mass_h="consistent"))
+    assert rec["scheme"] == dict(mass_h="consistent", mass_A="lumped", reaction="gauss", mobility="centroid",
+                                 gauss_degree=6)
+    lib = soliton_task(PARAMS, m=60.0, dx=0.5, scheme=replace(LUMPED, reaction="gauss", mass_h="consistent",
+                                                              gauss_degree=6))
     assert rec["V"] == lib.soliton.V
+    other = soliton_task(PARAMS, m=60.0, dx=0.5, scheme=replace(LUMPED, reaction="gauss", mass_h="consistent",
+                                                                gauss_degree=2))
+    assert other.soliton.V != lib.soliton.V  # the flag reached the line's rule

@@ -99,10 +99,11 @@ def test_a_bad_scheme_names_its_key():
         fa.SchemeSettings(mass_A="diagonal")
 
 
-@pytest.mark.parametrize("mobility, varying", [("centroid", False), ("centroid", True), ("gauss", True)])
-def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying):
-    """The reaction (and the mobility) by the degree-4 Gauss rule: F and every Jacobian block equal
-    skfem.asm of the model's own forms with that rule (to round-off), and dF/du is F's derivative,
+@pytest.mark.parametrize("mobility, varying, degree", [("centroid", False, 4), ("centroid", True, 4),
+                                                     ("gauss", True, 4), ("gauss", True, 2), ("gauss", False, 6)])
+def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying, degree):
+    """The reaction (and the mobility) by the Gauss rule of each degree: F and every Jacobian block
+    equal skfem.asm of the model's own forms with that rule (to round-off), and dF/du is F's derivative,
     on walls, an inflow, an outflow and a varying inclination (the transport's 1/phi is the
     element centroid's with either mobility rule). A > 0 where the mobility is Gauss: A+ has a
     kink at 0."""
@@ -113,11 +114,12 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying):
     fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
     if varying:
         fields["phi"] = 0.5 + 0.1 * np.sin(x / 7)
-    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility=mobility)
+    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility=mobility, gauss_degree=degree)
     rng = np.random.default_rng(0)
     u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + (0.05 if mobility == "gauss" else -0.1)])
     F, B = S.evaluate(u)
-    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss", mobility=mobility)
+    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss", mobility=mobility,
+                                gauss_degree=degree)
     np.testing.assert_allclose(F, Fr, rtol=0, atol=1e-13 * np.abs(Fr).max())
     for k in ("hh", "hA", "Ah", "AA"):
         ref = getattr(Br, k).toarray()
@@ -125,8 +127,30 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying):
     v = rng.normal(size=2 * S.n)
     fd = (S.evaluate(u + 1e-6 * v, jacobian=False)[0] - S.evaluate(u - 1e-6 * v, jacobian=False)[0]) / 2e-6
     assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
-    nodal = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="nodal", mobility="centroid").evaluate(u)[0]
-    assert np.abs(nodal - F).max() > 1e-4 * np.abs(F).max()  # another rule, another F
+    for other in ({"reaction": "nodal", "mobility": "centroid"},
+                  {"reaction": "gauss", "mobility": mobility, "gauss_degree": 6 if degree == 4 else 4}):
+        F_other = fa.P1System(dom, fa.Parameters(), fields=fields, **other).evaluate(u)[0]
+        assert np.abs(F_other - F).max() > 1e-6 * np.abs(F).max()  # another rule, another F
+
+
+def test_gauss_degree_is_checked_and_followed_by_the_line_tools():
+    """scheme.gauss_degree: a rule scikit-fem has with positive weights, else the key is named;
+    the line's rule is Gauss-Legendre exact to one degree more (2 points for 2, 3 for 4)."""
+    from fem_avalanche.onedim.steady import line_rules
+
+    for bad in (3, 0, 2.0):
+        with pytest.raises(fa.ConfigError, match="scheme.gauss_degree"):
+            fa.SchemeSettings(gauss_degree=bad)
+    with pytest.raises(ValueError, match="gauss_degree"):
+        fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), gauss_degree=3)
+    for degree, points in ((2, 2), (4, 3), (6, 4)):
+        reaction, mob = line_rules(fa.SchemeSettings(gauss_degree=degree))
+        X, W = reaction
+        assert X.shape == (1, points) and W.sum() == pytest.approx(1.0) and reaction is mob
+        f = np.polynomial.Polynomial(np.arange(1.0, degree + 3))  # degree + 1: integrated exactly
+        assert W @ f(X[0]) == pytest.approx(f.integ()(1.0), rel=1e-13)
+    lumped_rules = line_rules(dataclasses.replace(LUMPED, gauss_degree=2))
+    assert lumped_rules[0][1].size == 2 and lumped_rules[1][1].size == 1  # the vertex and midpoint rules
 
 
 def test_gauss_reaction_keeps_the_mass_exact_and_a_deposit_still(tmp_path):

@@ -7,7 +7,7 @@ import sys
 import time
 from collections import deque
 
-from ..config.settings import MASS_MATRICES, MOBILITY_RULES, REACTION_RULES, SchemeSettings
+from ..config.settings import GAUSS_DEGREES, MASS_MATRICES, MOBILITY_RULES, REACTION_RULES, SchemeSettings
 from ..errors import InputError
 from ..progress import LOGGER, duration
 
@@ -15,7 +15,7 @@ from ..progress import LOGGER, duration
 FLAGS = {"out": "--out", "out_dir": "--out", "overwrite": "--force", "qs": "--q", "alphas": "--alpha-range",
          "h0s": "--h0-range", "ms": "--m-range", "levels": "--levels", "steps": "--levels", "name": "NAME",
          "dims": "--set",
-         "scheme": "--mass-h/--mass-A/--reaction/--mobility"}
+         "scheme": "--mass-h/--mass-A/--reaction/--mobility/--gauss-degree"}
 
 
 def flag(name: str) -> str:
@@ -23,7 +23,7 @@ def flag(name: str) -> str:
 
 
 def scheme_flags(parser, equations=("h", "A"), defaults: SchemeSettings | None = None) -> None:
-    """--mass-h [--mass-A] --reaction --mobility: the discretization's rules ([scheme]), defaulting
+    """--mass-h [--mass-A] --reaction --mobility --gauss-degree: the discretization's rules ([scheme]), defaulting
     to ``defaults`` (the 2D default scheme if None)."""
     d = defaults or SchemeSettings()
     for eq in equations:
@@ -34,13 +34,15 @@ def scheme_flags(parser, equations=("h", "A"), defaults: SchemeSettings | None =
                         help=f"the reaction's quadrature (scheme.reaction; default {d.reaction})")
     parser.add_argument("--mobility", choices=MOBILITY_RULES, default=d.mobility,
                         help=f"the mobility's quadrature (scheme.mobility; default {d.mobility})")
+    parser.add_argument("--gauss-degree", type=int, choices=GAUSS_DEGREES, default=d.gauss_degree,
+                        help=f"the degree of the gauss rules (scheme.gauss_degree; default {d.gauss_degree})")
 
 
 def scheme_of(args, defaults: SchemeSettings | None = None) -> SchemeSettings:
     """The ``SchemeSettings`` of the flags ``scheme_flags`` added (a mass flag not added: ``defaults``')."""
     d = defaults or SchemeSettings()
     return SchemeSettings(mass_h=getattr(args, "mass_h", d.mass_h), mass_A=getattr(args, "mass_A", d.mass_A),
-                          reaction=args.reaction, mobility=args.mobility)
+                          reaction=args.reaction, mobility=args.mobility, gauss_degree=args.gauss_degree)
 
 
 class UsageError(InputError):

@@ -29,7 +29,7 @@ from .settings import (
     TimeOptions,
 )
 
-__all__ = ["Config", "ConfigError", "load", "defaults", "reference_table", "SCHEMA"]
+__all__ = ["Config", "ConfigError", "load", "load_saved", "defaults", "reference_table", "SCHEMA"]
 
 # What a restart may change; anything else must match the checkpointed run.
 RESTART_MUTABLE = {"time": {"t_end", "dt_min", "dt_max", "rtol", "atol"}, "output": {"interval"},
@@ -104,6 +104,23 @@ class Config:
         return [f"{s}.{k}: {old_d[s][k]!r} -> {new_d[s][k]!r}"
                 for s, entries in SCHEMA.items() for k in entries
                 if k not in RESTART_MUTABLE.get(s, ()) and old_d[s][k] != new_d[s][k]]
+
+
+# Keys added after runs were written with them fixed: the value a run's config.toml without the
+# key ran with (the lumped scheme before [scheme] existed; the 6-point rule before gauss_degree).
+ADDED_KEYS = {"scheme": dict(mass_h="lumped", mass_A="lumped", reaction="nodal", mobility="centroid",
+                             gauss_degree=4)}
+
+
+def load_saved(path: str, overrides=()) -> Config:
+    """A run's own config.toml, as ``load``, with each key of ``ADDED_KEYS`` that it lacks taking
+    the value the run had, not today's default (so a restart cannot change the scheme silently)."""
+    load(path)  # the file's own checks
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    older = {f"{s}.{k}": v for s, keys in ADDED_KEYS.items() for k, v in keys.items() if k not in data.get(s, {})}
+    given = overrides if isinstance(overrides, dict) else dict(_parse_override(o) for o in overrides)
+    return load(path, {**older, **given})
 
 
 def defaults() -> Config:

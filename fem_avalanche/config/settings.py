@@ -25,6 +25,7 @@ MASS_MATRICES = ("lumped", "consistent")
 MAX_THICKNESS = 1e4  # grains: h^3 of the mobility stays far from overflow (the paper's layers: 2-8)
 REACTION_RULES = ("nodal", "gauss")
 MOBILITY_RULES = ("centroid", "gauss")
+GAUSS_DEGREES = (2, 4, 6)  # scikit-fem's triangle rules of 3, 6 and 12 points, all weights positive
 MAX_FRAMES = 100_000  # output frames of one run
 MAX_LINES = 100_000  # sampling lines of the front analysis
 MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
@@ -371,10 +372,13 @@ class SchemeSettings(_Section):
                                     " stiffness pattern) or `lumped` (the vertex rule); either keeps the mass exact")
     mass_A: str = doc("consistent", "mass matrix of the A-equation: `consistent` or `lumped` (with the nodal"
                                     " reaction an M-matrix, so A >= 0 without clipping)")
-    reaction: str = doc("gauss", "quadrature of the reaction int f(A, h, h_x) v: `gauss` (a 6-point rule of degree"
-                                 " 4 per element) or `nodal` (the vertex rule: f at the nodes, with the nodal h_x)")
-    mobility: str = doc("gauss", "quadrature of the mobility h^3 A+ in the flux of h: `gauss` (the 6-point rule of"
-                                 " degree 4) or `centroid` (one point per element)")
+    reaction: str = doc("gauss", "quadrature of the reaction int f(A, h, h_x) v: `gauss` (the Gauss rule of"
+                                 " `gauss_degree` per element) or `nodal` (the vertex rule: f at the nodes, with"
+                                 " the nodal h_x)")
+    mobility: str = doc("gauss", "quadrature of the mobility h^3 A+ in the flux of h: `gauss` (the Gauss rule of"
+                                 " `gauss_degree`) or `centroid` (one point per element)")
+    gauss_degree: int = doc(4, "degree of the `gauss` rules: 2, 4 or 6 (triangles: 3, 6 or 12 points; the line"
+                               " tools: Gauss-Legendre of 2, 3 or 4 points)")
 
     FRONT_DX = 0.5  # the largest front cell the default rules were checked stable at (1: not)
 
@@ -408,6 +412,8 @@ class SchemeSettings(_Section):
                  f"must be one of {REACTION_RULES}, got {self.reaction!r}")
         _require(self.mobility in MOBILITY_RULES, "scheme.mobility",
                  f"must be one of {MOBILITY_RULES}, got {self.mobility!r}")
+        _require(self.gauss_degree in GAUSS_DEGREES, "scheme.gauss_degree",
+                 f"must be one of {GAUSS_DEGREES}, got {self.gauss_degree!r}")
 
 
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,

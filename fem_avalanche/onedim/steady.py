@@ -25,7 +25,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -40,10 +40,16 @@ from . import banded
 
 LINE_MIDPOINT = (np.array([[0.5]]), np.array([1.0]))
 LINE_VERTEX = (np.array([[0.0, 1.0]]), np.array([0.5, 0.5]))
-_g, _w = np.polynomial.legendre.leggauss(3)
-LINE_GAUSS = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # exact to degree 5 on the reference [0, 1]
-_g, _w = np.polynomial.legendre.leggauss(5)
-LINE_GAUSS5 = (0.5 * (_g[None, :] + 1.0), 0.5 * _w)  # degree 9: P2's reaction (A^3 v is of degree 8)
+
+
+def line_gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre of this many points on the reference [0, 1]: exact to degree 2 points - 1."""
+    g, w = np.polynomial.legendre.leggauss(points)
+    return 0.5 * (g[None, :] + 1.0), 0.5 * w
+
+
+LINE_GAUSS = line_gauss(3)  # exact to degree 5: the consistent mass
+LINE_GAUSS5 = line_gauss(5)  # degree 9: P2's reaction (A^3 v is of degree 8)
 
 
 LINE_SCHEME = SchemeSettings.lumped()  # the line tools' default rules
@@ -62,9 +68,11 @@ def time_limit(seconds: float | None):
 
 
 def line_rules(scheme: SchemeSettings) -> tuple:
-    """(reaction rule, mobility rule) on the line for the 2D scheme's choices."""
-    return (LINE_GAUSS if scheme.reaction == "gauss" else LINE_VERTEX,
-            LINE_GAUSS if scheme.mobility == "gauss" else LINE_MIDPOINT)
+    """(reaction rule, mobility rule) on the line for the 2D scheme's choices: "gauss" of degree d
+    is the line's Gauss-Legendre rule of d/2 + 1 points (exact to degree d + 1)."""
+    gauss = line_gauss(scheme.gauss_degree // 2 + 1)
+    return (gauss if scheme.reaction == "gauss" else LINE_VERTEX,
+            gauss if scheme.mobility == "gauss" else LINE_MIDPOINT)
 
 
 class SolitonError(SolveError):
@@ -175,7 +183,7 @@ class SolitonProblem:
         elif degree == 2:
             if len(self.x) % 2 == 0 or not np.allclose(self.x[1::2], 0.5 * (self.x[:-1:2] + self.x[2::2])):
                 raise ValueError("P2: x must be the vertices x[::2] with their midpoints x[1::2] between")
-            if scheme != SchemeSettings():
+            if replace(scheme, gauss_degree=SchemeSettings().gauss_degree) != SchemeSettings():
                 raise ValueError("P2 is offered with the default rules only (consistent masses, Gauss)")
             mesh, element = MeshLine(np.ascontiguousarray(self.x[::2])), ElementLineP2()
             reaction_rule = mobility_rule = exact = gauss = LINE_GAUSS5

@@ -71,7 +71,7 @@ def check_run(out_dir: str) -> Checkup:
     saved = os.path.join(out_dir, CONFIG)
     if not os.path.isfile(saved):
         raise InputError(f"{out_dir}: not a run directory (no {CONFIG})")
-    cfg = config_mod.load(saved)
+    cfg = config_mod.load_saved(saved)
     holds = [f"{CONFIG}: t_end = {cfg.time.t_end:g}" + (f", adaptive to dx_min = {cfg.adapt.dx_min:g}"
                                                          if cfg.adapt.enabled else ""),
              _frames(out_dir), f"{DIAGNOSTICS}: {count_rows(os.path.join(out_dir, DIAGNOSTICS))} steps"]
@@ -97,7 +97,7 @@ def check_run(out_dir: str) -> Checkup:
     # an MPI run's directory too (a restart may change [solver])
     ask = [f"time.t_end={2 * t + 1.0!r}"] if finished else []
     try:
-        sim = Simulation(config_mod.load(saved, ask + ['solver.backend="scipy"']))
+        sim = Simulation(config_mod.load_saved(saved, ask + ['solver.backend="scipy"']))
         sim.restore(out_dir)
     except (AvalancheError, OSError) as exc:
         return Checkup(out_dir, holds, BROKEN, str(exc))

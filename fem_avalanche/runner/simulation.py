@@ -116,7 +116,8 @@ class Simulation:
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
         self.point_fields = {k: v[domain.dof] for k, v in self.fields.items()}  # written with h and A
         self.system = S = P1System(domain, self.params, fields=self.fields, reaction=cfg.scheme.reaction,
-                                   mobility=cfg.scheme.mobility, partition=backend.partition(cfg.solver, domain))
+                                   mobility=cfg.scheme.mobility, gauss_degree=cfg.scheme.gauss_degree,
+                                   partition=backend.partition(cfg.solver, domain))
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values, scheme=cfg.scheme)
         self.disc = Discretization(domain, S, self.stepper)
         return self.disc
@@ -182,7 +183,7 @@ class Simulation:
         saved = os.path.join(out_dir, CONFIG)
         if not os.path.isfile(saved):
             raise ArgumentError("{restart}: no {name} in {v}", "restart", name=CONFIG, v=out_dir)
-        diff = config_mod.load(saved).restart_differences(self.cfg)
+        diff = config_mod.load_saved(saved).restart_differences(self.cfg)
         if diff:
             raise InputError("the restart's config changes the run: " + "; ".join(diff))
         ck = load_checkpoint(out_dir)

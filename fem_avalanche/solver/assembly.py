@@ -19,7 +19,7 @@ from skfem import CellBasis, ElementTriP1, FacetBasis, asm
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTri
 
-from ..config.settings import SchemeSettings
+from ..config.settings import GAUSS_DEGREES, SchemeSettings
 from ..meshing.domain import Domain
 from ..meshing.geometry import areas, jacobian
 from ..parallel import parallel_rows, threads_for
@@ -98,9 +98,11 @@ def lumped_mass(domain: Domain, area: np.ndarray | None = None) -> np.ndarray:
     return np.bincount(domain.dof[t].ravel(), np.tile(area / 3.0, 3), minlength=domain.ndof)
 
 
-GAUSS_ORDER = 4  # the Gauss rule of the reaction: exact for f polynomial of degree 3 in A times phi
-_X, GAUSS_W = get_quadrature(RefTri, GAUSS_ORDER)
-GAUSS_PHI = np.array([1.0 - _X[0] - _X[1], _X[0], _X[1]])  # (3, nq): the P1 basis at the points
+def triangle_rule(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """scikit-fem's Gauss rule of this degree on the reference triangle: the P1 basis at its
+    points, (3, nq), and its weights, (nq,) (summing to 1/2)."""
+    X, W = get_quadrature(RefTri, degree)
+    return np.array([1.0 - X[0] - X[1], X[0], X[1]]), W
 
 
 class P1System:
@@ -108,10 +110,11 @@ class P1System:
 
     def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
                  frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str | None = None,
-                 mobility: str | None = None, partition=None):
+                 mobility: str | None = None, gauss_degree: int | None = None, partition=None):
         """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
-        ``reaction``: "nodal" (the vertex rule) or "gauss" (``GAUSS_ORDER``) for int f v;
+        ``reaction``: "nodal" (the vertex rule) or "gauss" for int f v;
         ``mobility``: "centroid" or "gauss" for int h^3 A+ (...) in the flux of h (1/phi: the centroid's);
+        ``gauss_degree``: the degree of the "gauss" rules (``triangle_rule``);
         None: the default scheme's (``SchemeSettings``); ``partition`` (petsc.Partition): assemble
         only this MPI rank's elements, F completed by the other ranks' rows, J right on its own rows.
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
@@ -123,7 +126,11 @@ class P1System:
             raise ValueError(f"reaction must be 'nodal' or 'gauss', got {reaction!r}")
         if mobility not in ("centroid", "gauss"):
             raise ValueError(f"mobility must be 'centroid' or 'gauss', got {mobility!r}")
-        self.reaction, self.mobility = reaction, mobility
+        gauss_degree = SchemeSettings().gauss_degree if gauss_degree is None else gauss_degree
+        if gauss_degree not in GAUSS_DEGREES:
+            raise ValueError(f"gauss_degree must be one of {GAUSS_DEGREES}, got {gauss_degree!r}")
+        self.reaction, self.mobility, self.gauss_degree = reaction, mobility, gauss_degree
+        self.gauss_phi, self.gauss_w = triangle_rule(gauss_degree)
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
         # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
         # from the outflow; eps = V dx / 2 (upwinding) damps it. Used only to relax to a soliton.
@@ -315,18 +322,18 @@ class P1System:
         return float(self.mass @ u[: self.n])
 
     def _gauss_mobility(self, h: np.ndarray, A: np.ndarray):
-        """The element mean of g = h^3 A+ by the degree-``GAUSS_ORDER`` rule, (1/|K|) int_K g, and
+        """The element mean of g = h^3 A+ by the ``gauss_degree`` rule, (1/|K|) int_K g, and
         its derivatives in the vertex values, d/dh_b and d/dA_b: (ne,), (3, ne), (3, ne)."""
         with threads_for(self.t.shape[1]):
-            return gauss_mobility(h, A, self.t, GAUSS_PHI, GAUSS_W)
+            return gauss_mobility(h, A, self.t, self.gauss_phi, self.gauss_w)
 
     def _gauss_reaction(self, h: np.ndarray, A: np.ndarray, jacobian: bool):
-        """int f(A, h, h_x) phi_a over each element by the degree-``GAUSS_ORDER`` rule (h_x: the
+        """int f(A, h, h_x) phi_a over each element by the ``gauss_degree`` rule (h_x: the
         element's), summed: F_a; and, if asked, the data of int f_A phi_b phi_a and
         int (f_h phi_b + f_hx d_x phi_b) phi_a on the pattern (J_AA's and J_Ah's reaction parts)."""
         with threads_for(self.t.shape[1]):
             Fl, AAl, Ahl = gauss_reaction(h, A, self.t, self._Gx, self.area, self._delta0, self.params.beta,
-                                          GAUSS_PHI, GAUSS_W, jacobian)
+                                          self.gauss_phi, self.gauss_w, jacobian)
         F = np.bincount(self.vpos, Fl.ravel(), minlength=self.n)
         if not jacobian:
             return F, None, None
@@ -356,21 +363,24 @@ def _element_mass(area: np.ndarray) -> np.ndarray:
 
 
 def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
-                       fields: dict | None = None, reaction: str | None = None, mobility: str | None = None):
+                       fields: dict | None = None, reaction: str | None = None, mobility: str | None = None,
+                       gauss_degree: int | None = None):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
     unfolded mesh, then restricted to periodic dofs, ``P^T K P``; the reaction by the vertex rule,
-    or (``reaction="gauss"``) by scikit-fem's rule of degree ``GAUSS_ORDER``, and the transport at
+    or (``reaction="gauss"``) by scikit-fem's rule of degree ``gauss_degree``, and the transport at
     the centroid or (``mobility="gauss"``) by that rule (None: the default scheme's). Slow; for tests."""
-    reaction = SchemeSettings().reaction if reaction is None else reaction
-    mobility = SchemeSettings().mobility if mobility is None else mobility
+    d = SchemeSettings()
+    reaction = d.reaction if reaction is None else reaction
+    mobility = d.mobility if mobility is None else mobility
+    degree = d.gauss_degree if gauss_degree is None else gauss_degree
 
 
     forms = weak_forms(params)
     mesh, P, n = domain.mesh, domain.P, domain.ndof
     h, A = P @ u[:n], P @ u[n:]
-    bc = (CellBasis(mesh, ElementTriP1(), intorder=GAUSS_ORDER) if mobility == "gauss"
+    bc = (CellBasis(mesh, ElementTriP1(), intorder=degree) if mobility == "gauss"
           else CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE))
-    bv = (CellBasis(mesh, ElementTriP1(), intorder=GAUSS_ORDER) if reaction == "gauss"
+    bv = (CellBasis(mesh, ElementTriP1(), intorder=degree) if reaction == "gauss"
           else CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE))
     wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
     wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))

@@ -338,7 +338,7 @@ def stale(member: dict, out: str, cfg=None) -> str | None:
         if not run_files:
             return None
         try:
-            saved = config.load(os.path.join(out, "config.toml"))
+            saved = config.load_saved(os.path.join(out, "config.toml"))
         except AvalancheError as exc:
             return f"its config.toml is not readable ({exc})"
         diff = saved.restart_differences(cfg if cfg is not None else validate(member))
