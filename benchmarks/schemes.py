@@ -7,7 +7,7 @@
     python benchmarks/schemes.py --growth 0.06,0.08 [--dx 0.5] [--dt 0.025]  # 2D growth rates against lambda(q)
     python benchmarks/schemes.py --line 0.06,0.07,0.08 [--only ...]    # the line tools' V and lambda(q); p2: V
     python benchmarks/schemes.py --pattern                              # non-zeros per unknown, P1 and P2
-    ... --gauss-degree 2                                                # every variant with scheme.gauss_degree = 2
+    ... --gauss-degree 4                                                # every variant with scheme.gauss_degree = 4
 
 Each variant is ``benchmarks/planar_front.py`` (the Fig. 3 stripe on a periodic strip 2 wide,
 adaptive, no noise) with its [scheme] settings, into DIR/NAME. The table gives, per variant and
@@ -31,7 +31,6 @@ alternated ``--repeat`` times in one process; the best time of each, and its rat
 """
 import argparse
 import contextlib
-import dataclasses
 import io
 import math
 import os
@@ -47,7 +46,8 @@ import planar_front  # noqa: E402  (benchmarks/planar_front.py)
 import fem_avalanche as fa  # noqa: E402
 from fem_avalanche.runner.output import read_diagnostics  # noqa: E402
 
-LUMPED = {"mass_h": "lumped", "mass_A": "lumped", "reaction": "nodal", "mobility": "centroid", "gauss_degree": 4}
+LUMPED = {"mass_h": "lumped", "mass_A": "lumped", "reaction": "nodal", "mobility": "centroid",
+          "gauss_degree": fa.SchemeSettings().gauss_degree}
 VARIANTS = {name: dict(LUMPED, **kw) for name, kw in {  # name -> [scheme], every key given
     "lumped": {},
     "consistent": {"mass_h": "consistent", "mass_A": "consistent"},
@@ -74,6 +74,18 @@ def with_degree(degree: int) -> None:
         kw["gauss_degree"] = degree
 
 
+def expanded(only, degrees=None) -> dict:
+    """{label: [scheme] settings} of the variants ``only``, each Gauss variant once per degree in
+    ``degrees`` (None: its own), labelled "NAME, degree D" where there are several."""
+    out = {}
+    for name in only:
+        kw = VARIANTS[name]
+        gauss = "gauss" in (kw["reaction"], kw["mobility"])
+        for d in degrees if gauss and degrees else (kw["gauss_degree"],):
+            out[name + (f", degree {d}" if gauss and degrees and len(degrees) > 1 else "")] = dict(kw, gauss_degree=d)
+    return out
+
+
 def table(root: str, reference: float) -> str:
     ref = dict(REFERENCE, V_100_150=reference)
     keys = ("V_50_100", "V_100_150", "V_150_300", "h_max_150")
@@ -95,14 +107,15 @@ def table(root: str, reference: float) -> str:
     return "\n".join(lines)
 
 
-def cost(nodes: int, repeat: int) -> str:
+def cost(nodes: int, repeat: int, only=None, degrees=None) -> str:
     import step  # benchmarks/step.py: the fluidized square
 
-    best = {name: float("inf") for name in VARIANTS}
+    variants = expanded(only or list(VARIANTS), degrees)
+    best = {name: float("inf") for name in variants}
     newton = {}
     dom, params, base_stepper, u0 = step.fluidized(nodes)
     steppers = {}
-    for name, kw in VARIANTS.items():
+    for name, kw in variants.items():
         scheme = fa.SchemeSettings(**kw)
         S = fa.P1System(dom, params, reaction=scheme.reaction, mobility=scheme.mobility,
                         gauss_degree=scheme.gauss_degree)
@@ -115,23 +128,24 @@ def cost(nodes: int, repeat: int) -> str:
             _, rep = st.solve_step(state, 0.1)
             best[name] = min(best[name], time.perf_counter() - t)
             newton[name] = (rep.newton, rep.krylov)
+    first = next(iter(variants))
     lines = [f"one backward-Euler step, dt = 0.1, {dom.ndof} nodes (best of {repeat}, alternated)",
-             "| scheme | seconds | / lumped | Newton | Krylov |", "|---|---|---|---|---|"]
-    for name in VARIANTS:
-        lines.append(f"| {name} | {best[name]:.3f} | {best[name] / best['lumped']:.2f} | {newton[name][0]} |"
+             f"| scheme | seconds | / {first} | Newton | Krylov |", "|---|---|---|---|---|"]
+    for name in variants:
+        lines.append(f"| {name} | {best[name]:.3f} | {best[name] / best[first]:.2f} | {newton[name][0]} |"
                      f" {newton[name][1]} |")
     return "\n".join(lines)
 
 
-def deposit_cost(nodes: int, repeat: int, only) -> str:
+def deposit_cost(nodes: int, repeat: int, only, degrees=None) -> str:
     """Steps of the Fig. 3 stripe on a mostly static deposit (a 4:1 periodic rectangle, dx = 0.5,
     the stripe at x = 40): seconds per step after five steps, over 40, per variant, alternated."""
     ny = int(np.sqrt(nodes / 4.0) / 2.0)  # 2 ny cells across, 8 ny along: about 16 ny^2 nodes
-    best, krylov = {}, {}
+    best, krylov, variants = {}, {}, expanded(only, degrees)
     for _ in range(repeat):
-        for name in only:
+        for name, kw in variants.items():
             cfg = fa.Config().updated(mesh=dict(Lx=4.0 * ny, Ly=float(ny), dx=0.5), initial=dict(x_center=40.0,
-                                      noise=0.01), solver=dict(linear="amg"), scheme=VARIANTS[name])
+                                      noise=0.01), solver=dict(linear="amg"), scheme=kw)
             sim = fa.Simulation(cfg)
             state = sim.stepper.initial_state(sim.u0)
             for _ in range(5):
@@ -142,10 +156,10 @@ def deposit_cost(nodes: int, repeat: int, only) -> str:
                 its += rep.krylov_iterations
             best[name] = min(best.get(name, np.inf), (time.perf_counter() - t) / 40)
             krylov[name] = its / 40
-    first = only[0]
+    first = next(iter(variants))
     lines = [f"a stripe on a static deposit, {sim.system.n} nodes, 40 steps (best of {repeat}, alternated)",
              f"| scheme | ms / step | / {first} | Krylov / step |", "|---|---|---|---|"]
-    lines += [f"| {n} | {1e3 * best[n]:.0f} | {best[n] / best[first]:.2f} | {krylov[n]:.1f} |" for n in only]
+    lines += [f"| {n} | {1e3 * best[n]:.0f} | {best[n] / best[first]:.2f} | {krylov[n]:.1f} |" for n in variants]
     return "\n".join(lines)
 
 
@@ -192,17 +206,14 @@ def state_cost(run_dir: str, steps: int, repeat: int, only, renumber: bool = Fal
     if renumber:
         cases[", renumbered"] = renumbered_start(sim, start)
     steppers, starts = {}, {}
-    for name in only:
-        base = fa.SchemeSettings(**VARIANTS[name])
-        gauss = "gauss" in (base.reaction, base.mobility)
+    for name, kw in expanded(only, degrees).items():
+        scheme = fa.SchemeSettings(**kw)
         for label, (domain, state, fields, inflow) in cases.items():
-            for d in degrees if gauss and degrees else (base.gauss_degree,):
-                scheme = dataclasses.replace(base, gauss_degree=d)
-                key = name + label + (f", degree {d}" if gauss and degrees and len(degrees) > 1 else "")
-                S = P1System(domain, sim.params, fields=fields, reaction=scheme.reaction, mobility=scheme.mobility,
-                             gauss_degree=scheme.gauss_degree)
-                steppers[key] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=inflow, scheme=scheme)
-                starts[key] = state
+            key = name + label
+            S = P1System(domain, sim.params, fields=fields, reaction=scheme.reaction, mobility=scheme.mobility,
+                         gauss_degree=scheme.gauss_degree)
+            steppers[key] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=inflow, scheme=scheme)
+            starts[key] = state
     best, counts = {}, {}
     for _ in range(repeat):
         for name, B in steppers.items():
@@ -330,15 +341,18 @@ def main(argv=None):
     ap.add_argument("--state", help="time steps from this run directory's checkpoint, per variant")
     ap.add_argument("--steps", type=int, default=30, help="--state: steps per variant")
     ap.add_argument("--renumber", action="store_true", help="--state: also on the mesh renumbered as adapted ones are")
-    ap.add_argument("--gauss-degrees", help="--state: the Gauss variants with each of these comma-separated degrees")
+    ap.add_argument("--gauss-degrees", help="--state, --deposit, --cost: the Gauss variants with each of these"
+                                            " comma-separated degrees, alternated")
     ap.add_argument("--growth", help="comma-separated wavenumbers: growth rates against lambda(q)")
     ap.add_argument("--dx", type=float, default=0.5, help="--growth: the 2D mesh size")
     ap.add_argument("--dt", default="0.025", help="--growth: comma-separated fixed steps (halvings: also dt -> 0)")
     ap.add_argument("--line", help="comma-separated wavenumbers: the line tools' V and lambda(q) per variant")
     ap.add_argument("--pattern", action="store_true", help="non-zeros per unknown of P1 and P2 matrices")
-    ap.add_argument("--gauss-degree", type=int, default=4, help="every variant's scheme.gauss_degree")
+    ap.add_argument("--gauss-degree", type=int, default=fa.SchemeSettings().gauss_degree,
+                    help="every variant's scheme.gauss_degree (default: the library's)")
     args = ap.parse_args(argv)
     with_degree(args.gauss_degree)
+    degrees = [int(d) for d in args.gauss_degrees.split(",")] if args.gauss_degrees else None
     if args.pattern:
         print(pattern())
         return
@@ -354,14 +368,14 @@ def main(argv=None):
     if args.state:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
         print(state_cost(args.state, args.steps, args.repeat, only, args.renumber,
-                         [int(d) for d in args.gauss_degrees.split(",")] if args.gauss_degrees else None))
+                         degrees))
         return
     if args.deposit:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
-        print(deposit_cost(args.deposit, args.repeat, only))
+        print(deposit_cost(args.deposit, args.repeat, only, degrees))
         return
     if args.cost:
-        print(cost(args.cost, args.repeat))
+        print(cost(args.cost, args.repeat, args.only.split(",") if args.only else None, degrees))
         return
     if args.out:
         names = args.only.split(",") if args.only else list(VARIANTS)

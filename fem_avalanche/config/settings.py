@@ -377,7 +377,7 @@ class SchemeSettings(_Section):
                                  " the nodal h_x)")
     mobility: str = doc("gauss", "quadrature of the mobility h^3 A+ in the flux of h: `gauss` (the Gauss rule of"
                                  " `gauss_degree`) or `centroid` (one point per element)")
-    gauss_degree: int = doc(4, "degree of the `gauss` rules: 2, 4 or 6 (triangles: 3, 6 or 12 points; the line"
+    gauss_degree: int = doc(2, "degree of the `gauss` rules: 2, 4 or 6 (triangles: 3, 6 or 12 points; the line"
                                " tools: Gauss-Legendre of 2, 3 or 4 points)")
 
     FRONT_DX = 0.5  # the largest front cell the default rules were checked stable at (1: not)
@@ -405,15 +405,9 @@ class SchemeSettings(_Section):
         return cls(mass_h="lumped", mass_A="lumped", reaction="nodal", mobility="centroid")
 
     def check(self):
-        for k in ("mass_h", "mass_A"):
-            _require(getattr(self, k) in MASS_MATRICES, f"scheme.{k}",
-                     f"must be one of {MASS_MATRICES}, got {getattr(self, k)!r}")
-        _require(self.reaction in REACTION_RULES, "scheme.reaction",
-                 f"must be one of {REACTION_RULES}, got {self.reaction!r}")
-        _require(self.mobility in MOBILITY_RULES, "scheme.mobility",
-                 f"must be one of {MOBILITY_RULES}, got {self.mobility!r}")
-        _require(self.gauss_degree in GAUSS_DEGREES, "scheme.gauss_degree",
-                 f"must be one of {GAUSS_DEGREES}, got {self.gauss_degree!r}")
+        for k, allowed in (("mass_h", MASS_MATRICES), ("mass_A", MASS_MATRICES), ("reaction", REACTION_RULES),
+                           ("mobility", MOBILITY_RULES), ("gauss_degree", GAUSS_DEGREES)):
+            _require(getattr(self, k) in allowed, f"scheme.{k}", f"must be one of {allowed}, got {getattr(self, k)!r}")
 
 
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,

@@ -19,7 +19,7 @@ system reads ``M du/dt + F(u) = 0``::
     F_A(v) = int grad A . grad v dx - int f(A, h, h_x) v dx
 
 Quadrature is part of the method (``SchemeSettings``). The default takes the reaction and the
-mobility by a 6-point Gauss rule of degree 4, and M consistent. The lumped scheme takes the
+mobility by a Gauss rule (``gauss_degree``: 2, three points), and M consistent. The lumped scheme takes the
 mobility at the element centroid, the reaction at the vertices and M lumped; with P1 on a
 non-obtuse mesh its A-equation is an M-matrix, so A stays non-negative. A static deposit (A = 0)
 stays exactly still with either.
@@ -97,7 +97,7 @@ def weak_forms(p: Parameters) -> WeakForms:
     Fields passed as ``h``, ``A`` (DiscreteFields of the current state), and optionally ``phi``
     and ``delta0`` (a varying inclination; else the constants of p). Integrate each by its rule in the
     scheme (the lumped scheme: the centroid rule for ``transport*``, the vertex rule for
-    ``reaction*`` and ``mass``; the default: the 6-point Gauss rule). Long on purpose:
+    ``reaction*`` and ``mass``; the default: a Gauss rule). Long on purpose:
     ten small forms that read like the equations, side by side.
     """
     phi = lambda w: w["phi"] if "phi" in w else p.phi
