@@ -252,7 +252,7 @@ class P1System:
             if nodal:
                 f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
         else:
-            Fh = np.bincount(self.vpos, (g * s).ravel(), minlength=self.n)
+            Fh = scattered_sums(self.vpos, (g * s).ravel(), self.n)  # np.bincount's bits, faster
             if nodal:
                 f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
         if nodal:
@@ -334,7 +334,7 @@ class P1System:
         with threads_for(self.t.shape[1]):
             Fl, AAl, Ahl = gauss_reaction(h, A, self.t, self._Gx, self.area, self._delta0, self.params.beta,
                                           self.gauss_phi, self.gauss_w, jacobian)
-        F = np.bincount(self.vpos, Fl.ravel(), minlength=self.n)
+        F = scattered_sums(self.vpos, Fl.ravel(), self.n)  # np.bincount's bits, faster
         if not jacobian:
             return F, None, None
         return F, self._scatter(AAl), self._scatter(Ahl)
