@@ -127,6 +127,8 @@ BENCHMARK_RUNS = {  # script, arguments (DIR: the test's directory), rows printe
     "schemes": ("schemes.py", ["--dx-min", "2,1", "--t-end", "0.5", "--only", "lumped,gauss_all_consistent",
                                "--out", "DIR/sc"], 5),  # the markdown rule line, then two rows per variant
     "schemes-pattern": ("schemes.py", ["--pattern"], 3),  # the rule line, then P1's and P2's rows
+    "schemes-cost": ("schemes.py", ["--cost", "2000", "--repeat", "1", "--only", "lumped,gauss_all_consistent",
+                                    "--gauss-degrees", "4,2"], 5),  # the header and rule, then a row a rule
     "schemes-degree-4": ("schemes.py", ["--dx-min", "2", "--t-end", "0.5", "--only", "gauss_all_consistent",
                                         "--gauss-degree", "4", "--out", "DIR/s4"], 2),  # the rule line, one row
 }
