@@ -143,6 +143,12 @@ def test_restart_of_a_run_written_before_a_scheme_key_keeps_its_rule(tmp_path, c
     assert main(again) == 2
     assert f"scheme.gauss_degree: {old} -> {default}" in capsys.readouterr().err
     assert main(again + ["--set", f"scheme.gauss_degree={old}"]) == 0
+    # the degree of rules a scheme does not use is no difference
+    from fem_avalanche.config.loader import Config
+    lumped = Config().updated(scheme=dict(mass_h="lumped", mass_A="lumped", reaction="nodal", mobility="centroid"))
+    assert lumped.updated(scheme=dict(gauss_degree=4)).restart_differences(lumped) == []
+    assert Config().updated(scheme=dict(gauss_degree=4)).restart_differences(Config()) == [
+        f"scheme.gauss_degree: 4 -> {default}"]
 
 
 def test_a_failing_run_keeps_its_last_state(tmp_path, capsys):

@@ -382,10 +382,13 @@ class SchemeSettings(_Section):
 
     FRONT_DX = 0.5  # the largest front cell the default rules were checked stable at (1: not)
 
+    @property
+    def gauss(self) -> bool:  # whether a Gauss rule is used (else gauss_degree changes nothing)
+        return "gauss" in (self.reaction, self.mobility)
+
     def coarse_front(self, dx: float) -> str | None:
-        """What to say of cells of size dx at the front: the consistent h-mass with the Gauss
-        mobility shows a spurious transverse growth at dx = 1 (+0.11 at q = 0.15, where 0.5 and
-        the lumped scheme at 1 decay; docs/accuracy.md); None where nothing needs saying."""
+        """What to say of cells of size dx at the front (the consistent h-mass with the Gauss mobility
+        grows a spurious transverse mode at dx = 1; docs/accuracy.md); None where nothing needs saying."""
         if self.mass_h != "consistent" or self.mobility != "gauss" or dx <= self.FRONT_DX * (1 + 1e-6):
             return None
         return (f"cells of {dx:.3g} at the front: the scheme's consistent h-mass with the Gauss mobility is checked"
@@ -400,8 +403,7 @@ class SchemeSettings(_Section):
 
     @classmethod
     def lumped(cls) -> "SchemeSettings":
-        """The lumped scheme (lumped masses, nodal reaction, centroid mobility): the default of
-        releases before 2026-12-18, an M-matrix A-equation."""
+        """The lumped scheme (lumped masses, nodal reaction, centroid mobility; an M-matrix A-equation)."""
         return cls(mass_h="lumped", mass_A="lumped", reaction="nodal", mobility="centroid")
 
     def check(self):
