@@ -98,6 +98,7 @@ def test_show_progress_prints_a_run_s_steps_from_python(tmp_path):
         logging.getLogger("fem_avalanche").removeHandler(handler)
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("mesh: ")
+    assert lines[1] == "scheme: " + cfg.scheme.describe()  # what is solved, before the steps
     assert sum(line.startswith("t = ") for line in lines) == summary.steps  # one event per step
 
 

@@ -202,7 +202,7 @@ def test_the_growth_rate_follows_the_scheme():
     default (q = 0.15 decays, outside the unstable band), from another discretization."""
     from fem_avalanche.config.settings import SchemeSettings
 
-    # dx = 0.5: at dx = 1 the default rules grow this mode (+0.11; SchemeSettings.coarse_front)
+    # dx = 0.5: at dx = 1 the default rules grow this mode (+0.11; SchemeSettings.warn_if_coarse)
     kw = dict(dx=0.5, x_min=-60.0, x_max=12.0, dt=0.2, t_end=4.0, start="mode", every=0.5, fit_from=0.25, half=True)
     rates = {}
     for name, scheme in (("lumped", SchemeSettings.lumped()), ("default", SchemeSettings())):

@@ -133,6 +133,15 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying, deg
         assert np.abs(F_other - F).max() > 1e-6 * np.abs(F).max()  # another rule, another F
 
 
+def test_the_scheme_says_what_it_integrates_how():
+    assert fa.SchemeSettings().describe() == ("consistent masses; the reaction and the mobility by the 3-point"
+                                              " Gauss rule (degree 2)")
+    assert LUMPED.describe() == "lumped masses; the reaction at the vertices, the mobility at the centroid"
+    mixed = dataclasses.replace(LUMPED, mass_h="consistent", reaction="gauss", gauss_degree=6)
+    assert mixed.describe() == ("consistent h-, lumped A-mass; the reaction by the 12-point Gauss rule (degree 6),"
+                                " the mobility at the centroid")
+
+
 def test_gauss_degree_is_checked_and_followed_by_the_line_tools():
     """scheme.gauss_degree: a rule scikit-fem has with positive weights, else the key is named;
     the line's rule is Gauss-Legendre exact to one degree more (2 points for 2, 3 for 4)."""

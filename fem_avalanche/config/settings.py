@@ -25,7 +25,7 @@ MASS_MATRICES = ("lumped", "consistent")
 MAX_THICKNESS = 1e4  # grains: h^3 of the mobility stays far from overflow (the paper's layers: 2-8)
 REACTION_RULES = ("nodal", "gauss")
 MOBILITY_RULES = ("centroid", "gauss")
-GAUSS_DEGREES = (2, 4, 6)  # scikit-fem's triangle rules of 3, 6 and 12 points, all weights positive
+GAUSS_DEGREES = {2: 3, 4: 6, 6: 12}  # degree: points of scikit-fem's triangle rule (all weights positive)
 MAX_FRAMES = 100_000  # output frames of one run
 MAX_LINES = 100_000  # sampling lines of the front analysis
 MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
@@ -382,24 +382,24 @@ class SchemeSettings(_Section):
 
     FRONT_DX = 0.5  # the largest front cell the default rules were checked stable at (1: not)
 
-    @property
-    def gauss(self) -> bool:  # whether a Gauss rule is used (else gauss_degree changes nothing)
-        return "gauss" in (self.reaction, self.mobility)
-
-    def coarse_front(self, dx: float) -> str | None:
-        """What to say of cells of size dx at the front (the consistent h-mass with the Gauss mobility
-        grows a spurious transverse mode at dx = 1; docs/accuracy.md); None where nothing needs saying."""
-        if self.mass_h != "consistent" or self.mobility != "gauss" or dx <= self.FRONT_DX * (1 + 1e-6):
-            return None
-        return (f"cells of {dx:.3g} at the front: the scheme's consistent h-mass with the Gauss mobility is checked"
-                f" on cells of {self.FRONT_DX:g} and finer (on cells of 1 a transverse mode grows that decays on finer"
-                " meshes, docs/accuracy.md); refine the front, or take the lumped scheme (scheme.mass_h = \"lumped\")")
-
     def warn_if_coarse(self, dx: float) -> None:
-        """A warning (``progress.warn``, event "scheme") where ``coarse_front(dx)`` has something to say."""
-        note = self.coarse_front(dx)
-        if note:
-            warn("scheme", note, front_dx=dx)
+        """A warning (``progress.warn``, event "scheme") for cells of dx at the front coarser than
+        FRONT_DX, where the consistent h-mass with the Gauss mobility grows a spurious transverse
+        mode (at dx = 1; docs/accuracy.md)."""
+        if self.mass_h == "consistent" and self.mobility == "gauss" and dx > self.FRONT_DX * (1 + 1e-6):
+            warn("scheme", f"cells of {dx:.3g} at the front: the scheme's consistent h-mass with the Gauss mobility is"
+                 f" checked on cells of {self.FRONT_DX:g} and finer (on cells of 1 a transverse mode grows that decays"
+                 " on finer meshes, docs/accuracy.md); refine the front, or take the lumped scheme (scheme.mass_h ="
+                 " \"lumped\")", front_dx=dx)
+
+    def describe(self) -> str:
+        """One line for a run's log: the mass matrices and the quadrature rules."""
+        rule = f"the {GAUSS_DEGREES[self.gauss_degree]}-point Gauss rule (degree {self.gauss_degree})"
+        masses = f"{self.mass_h} masses" if self.mass_h == self.mass_A else f"{self.mass_h} h-, {self.mass_A} A-mass"
+        if self.reaction == self.mobility == "gauss":
+            return f"{masses}; the reaction and the mobility by {rule}"
+        return (f"{masses}; the reaction {'by ' + rule if self.reaction == 'gauss' else 'at the vertices'}, the"
+                f" mobility {'by ' + rule if self.mobility == 'gauss' else 'at the centroid'}")
 
     @classmethod
     def lumped(cls) -> "SchemeSettings":
@@ -408,7 +408,7 @@ class SchemeSettings(_Section):
 
     def check(self):
         for k, allowed in (("mass_h", MASS_MATRICES), ("mass_A", MASS_MATRICES), ("reaction", REACTION_RULES),
-                           ("mobility", MOBILITY_RULES), ("gauss_degree", GAUSS_DEGREES)):
+                           ("mobility", MOBILITY_RULES), ("gauss_degree", tuple(GAUSS_DEGREES))):
             _require(getattr(self, k) in allowed, f"scheme.{k}", f"must be one of {allowed}, got {getattr(self, k)!r}")
 
 

@@ -250,6 +250,7 @@ class Simulation:
             if not restart:
                 ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True)
             report("run", f"mesh: {self.domain.describe()}", out_dir=out_dir, restart=restart)
+            report("run", f"scheme: {self.cfg.scheme.describe()}")
             self.cfg.scheme.warn_if_coarse(self.front_dx)
             return self._run(out_dir, resumed if restart else None)
 

@@ -128,7 +128,7 @@ class P1System:
             raise ValueError(f"mobility must be 'centroid' or 'gauss', got {mobility!r}")
         gauss_degree = SchemeSettings().gauss_degree if gauss_degree is None else gauss_degree
         if gauss_degree not in GAUSS_DEGREES:
-            raise ValueError(f"gauss_degree must be one of {GAUSS_DEGREES}, got {gauss_degree!r}")
+            raise ValueError(f"gauss_degree must be one of {tuple(GAUSS_DEGREES)}, got {gauss_degree!r}")
         self.reaction, self.mobility, self.gauss_degree = reaction, mobility, gauss_degree
         self.gauss_phi, self.gauss_w = triangle_rule(gauss_degree)
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
