@@ -103,8 +103,7 @@ def test_fast_step_equals_the_plain_skfem_step(lumped):
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     u0 = np.concatenate([h, np.exp(-((x - 100.0) / 20.0) ** 2)])
     dt = 0.1
-    stepper = BDF2(P1System(dom, params, reaction=scheme.reaction, mobility=scheme.mobility,
-                            gauss_degree=scheme.gauss_degree), TimeOptions(dt_init=dt),
+    stepper = BDF2(P1System.of(dom, params, scheme), TimeOptions(dt_init=dt),
                    SolverOptions(linear="amg", newton_tol=1e-8, direct_max_dofs=1), scheme=scheme)
     fast, rep = stepper.solve_step(stepper.initial_state(u0), dt)
     assert rep.krylov > rep.newton  # GMRES really ran

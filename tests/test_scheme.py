@@ -152,6 +152,8 @@ def test_gauss_degree_is_checked_and_followed_by_the_line_tools():
             fa.SchemeSettings(gauss_degree=bad)
     with pytest.raises(ValueError, match="gauss_degree"):
         fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), gauss_degree=3)
+    S = fa.P1System.of(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), dataclasses.replace(LUMPED, gauss_degree=6))
+    assert (S.reaction, S.mobility, S.gauss_w.size) == ("nodal", "centroid", 12)
     for degree, points in ((2, 2), (4, 3), (6, 4)):
         reaction, mob = line_rules(fa.SchemeSettings(gauss_degree=degree))
         X, W = reaction

@@ -115,9 +115,8 @@ class Simulation:
         self.domain = domain
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
         self.point_fields = {k: v[domain.dof] for k, v in self.fields.items()}  # written with h and A
-        self.system = S = P1System(domain, self.params, fields=self.fields, reaction=cfg.scheme.reaction,
-                                   mobility=cfg.scheme.mobility, gauss_degree=cfg.scheme.gauss_degree,
-                                   partition=backend.partition(cfg.solver, domain))
+        self.system = S = P1System.of(domain, self.params, cfg.scheme, fields=self.fields,
+                                      partition=backend.partition(cfg.solver, domain))
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values, scheme=cfg.scheme)
         self.disc = Discretization(domain, S, self.stepper)
         return self.disc

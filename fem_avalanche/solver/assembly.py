@@ -222,6 +222,12 @@ class P1System:
         self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
 
     # -- helpers -------------------------------------------------------------------------------
+    @classmethod
+    def of(cls, domain: Domain, params: Parameters, scheme: SchemeSettings, **kw) -> "P1System":
+        """The system with ``scheme``'s quadrature rules (its masses are the time stepper's)."""
+        return cls(domain, params, reaction=scheme.reaction, mobility=scheme.mobility,
+                   gauss_degree=scheme.gauss_degree, **kw)
+
     def _scatter(self, local: np.ndarray) -> np.ndarray:
         """The sums of element-local entries (a, b, e) on the pattern (np.bincount's, faster)."""
         return scattered_sums(self.pos, np.ascontiguousarray(local).reshape(-1), self.nnz)
@@ -361,7 +367,6 @@ def _element_mass(area: np.ndarray) -> np.ndarray:
     return (area / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
 
 
-
 def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
                        fields: dict | None = None, reaction: str | None = None, mobility: str | None = None,
                        gauss_degree: int | None = None):
@@ -373,8 +378,6 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
     reaction = d.reaction if reaction is None else reaction
     mobility = d.mobility if mobility is None else mobility
     degree = d.gauss_degree if gauss_degree is None else gauss_degree
-
-
     forms = weak_forms(params)
     mesh, P, n = domain.mesh, domain.P, domain.ndof
     h, A = P @ u[:n], P @ u[n:]
@@ -412,8 +415,6 @@ def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobi
 
 def reference_mass(domain: Domain) -> np.ndarray:
     """Lumped mass: the vertex rule applied to int u v."""
-
-
     bv = CellBasis(domain.mesh, ElementTriP1(), quadrature=VERTEX_RULE)
     M = asm(weak_forms(Parameters()).mass, bv)
     return np.asarray((domain.P.T @ M @ domain.P).sum(1)).ravel()

@@ -178,8 +178,7 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
     dom, nx, ny, dy = _strip(q, dx, dy, x_max - x_min, half, diagonals)
-    S = P1System(dom, sol.params, reaction=scheme.reaction, mobility=scheme.mobility,
-                 gauss_degree=scheme.gauss_degree)
+    S = P1System.of(dom, sol.params, scheme)
     n = S.n
     x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
     u0 = _initial(sol, q, start, shift, x, y)
@@ -294,8 +293,7 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     grid = np.array([np.clip(X.ravel(), 1e-9, xs[-1]), np.clip(Y.ravel(), 1e-9, W - 1e-9)])
 
     def setup(dom):
-        S = P1System(dom, sol.params, reaction=scheme.reaction, mobility=scheme.mobility,
-                     gauss_degree=scheme.gauss_degree)
+        S = P1System.of(dom, sol.params, scheme)
         u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
         stepper = BDF2(S, TimeOptions.fixed(dt, t_end),
                        SolverOptions(linear=solver), u_dirichlet=u_D, scheme=scheme)

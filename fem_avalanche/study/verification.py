@@ -186,8 +186,7 @@ def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int,
     """The MMS from the exact initial state to t = T, with the load M s(t) (M: the scheme's mass
     matrix of each equation, lumped or consistent)."""
     scheme = scheme or SchemeSettings()
-    S = P1System(dom, ms.params, reaction=scheme.reaction, mobility=scheme.mobility,
-                 gauss_degree=scheme.gauss_degree)
+    S = P1System.of(dom, ms.params, scheme)
     xd, yd = dom.dof_coords
 
     def times_mass(kind, v):
