@@ -365,8 +365,7 @@ def main(argv=None):
         return
     if args.state:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]
-        print(state_cost(args.state, args.steps, args.repeat, only, args.renumber,
-                         degrees))
+        print(state_cost(args.state, args.steps, args.repeat, only, args.renumber, degrees))
         return
     if args.deposit:
         only = args.only.split(",") if args.only else ["lumped", "gauss_all_consistent"]

@@ -131,6 +131,7 @@ def test_an_adapted_mesh_is_the_refined_one_in_an_order_with_locality(monkeypatc
     assert np.median(span(raw.mesh)) > 0.2 * n  # refinement appends the new nodes: spread over the range
     assert span(dom.mesh).max() < 0.05 * n  # about the nodes across the strip
     assert np.array_equal(dom.mesh.p, again.mesh.p) and np.array_equal(dom.mesh.t, again.mesh.t)
+
     def dofs(d):  # a periodic dof may stand for either image of its node
         return sorted(map(tuple, np.round(np.mod(d.dof_coords.T, [80.0, 16.0]), 12)))
 
