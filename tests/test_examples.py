@@ -203,7 +203,7 @@ def test_paraview_script_draws_three_panels_of_a_run(tmp_path):
     for _ in range(2):  # under load Xvfb may not yet serve when ParaView makes its view (SIGABRT): once more
         done = subprocess.run([*X, PVPYTHON, os.path.join(EXAMPLES, "paraview_fig3.py"), str(tmp_path / "run"),
                                "--times", "0,1.2,2", "--out", str(out)], capture_output=True, text=True, timeout=300)
-        if done.returncode != 134:
+        if done.returncode != 134 and "Signal: SIGABRT" not in done.stderr:  # xvfb-run may report it as 5
             break
     assert done.returncode == 0, done.stderr[-2000:]
     assert "h at t = 0, 1, 2" in done.stdout  # the saved frames nearest the times asked
