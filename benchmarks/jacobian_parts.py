@@ -1,12 +1,12 @@
-"""Where one evaluation of F and J goes, per scheme: the element kernels and the sums onto the pattern.
+"""Where one evaluation of F and J goes, per scheme: the element kernels and the rest.
 
     python benchmarks/jacobian_parts.py [--nodes 60000] [--threads 1] [--repeat 9]
 
 On the fluidized periodic square of benchmarks/step.py: F(u) and F(u) with J for the lumped scheme
-and for the default (Gauss) rules, then the default's parts one by one: the centroid terms, the
-Gauss mobility and reaction kernels, and the sums of their element blocks onto the CSR pattern
-(``kernels.transport_scattered``, ``kernels.scattered_sums``). Milliseconds, best of --repeat, in
-one process.
+and for the default (Gauss) rules, then the default's element pass alone
+(``kernels.gauss_assembly``: the Gauss rules' terms, each summed onto the pattern where it falls),
+with the reaction and without it (the mobility's share). Milliseconds, best of --repeat, in one
+process.
 """
 import argparse
 import time
@@ -47,24 +47,14 @@ def main(argv=None):
     h, A = S.split(u)
     p = params
 
-    def reaction(jacobian):
-        return K.gauss_reaction(h, A, S.t, S._Gx, S.area, S._delta0, p.beta, S.gauss_phi, S.gauss_w, jacobian)
+    def element_pass(reaction, jacobian):
+        return K.gauss_assembly(h, A, S.t, S.G, S.area, p.alpha, S._inv_phi, S._delta0, p.beta, S._rule_g,
+                                (S.gauss_phi, S.gauss_w), S.pos, S.laplace, reaction, jacobian)
 
-    def mobility():
-        return K.gauss_mobility(h, A, S.t, S.gauss_phi, S.gauss_w)
-
-    g, g_hb, g_Ab = mobility()
-    _, _, _, s = K.element_terms(h, A, S.t, S.G, S.area, p.alpha, S._inv_phi)
-    c = (p.alpha * S.inv_phi) * g
-    _, AA, Ah = reaction(True)
     parts = {
-        "centroid terms (element_terms)": lambda: K.element_terms(h, A, S.t, S.G, S.area, p.alpha, S._inv_phi),
-        "Gauss mobility kernel": mobility,
-        "Gauss reaction kernel, F": lambda: reaction(False),
-        "Gauss reaction kernel, F and J": lambda: reaction(True),
-        "the mobility's blocks on the pattern": lambda: K.transport_scattered(S.pos, S.S_area, s, c, g_hb, g_Ab,
-                                                                              S.nnz),
-        "the reaction's blocks on the pattern": lambda: [K.scattered_sums(S.pos, b.ravel(), S.nnz) for b in (AA, Ah)],
+        "the Gauss rules' element pass, F": lambda: element_pass(True, False),
+        "the Gauss rules' element pass, F and J": lambda: element_pass(True, True),
+        "the same without the reaction (the mobility's), F and J": lambda: element_pass(False, True),
     }
     for name, f in parts.items():
         f()

@@ -4,8 +4,8 @@ For P1 every integral in ``model.weak_forms`` reduces, element by element, to a 
 constant gradients with coefficients taken at the centroid or the vertices. Everything that does
 not depend on the state is built once: element gradients and areas, the sparsity pattern of the
 node graph (shared by all four Jacobian blocks), and the position in the CSR data array of every
-element-local entry. A Jacobian assembly is then a handful of vectorised products and one
-``np.bincount`` per block, instead of scikit-fem's COO->CSR conversion. ``tests/test_assembly.py``
+element-local entry. A Jacobian assembly is then a few compiled passes that sum the element
+entries onto that pattern (kernels.py), instead of scikit-fem's COO->CSR conversion. ``tests/test_assembly.py``
 checks this against ``skfem.asm`` of the forms themselves.
 """
 from __future__ import annotations
@@ -28,14 +28,12 @@ from .kernels import (
     csr_matvec,
     element_terms,
     gathered_sums,
-    gauss_mobility,
-    gauss_reaction,
+    gauss_assembly,
     reaction_nodal,
     row_scaled,
     scattered_sums,
     slot_entries,
     transport_blocks,
-    transport_scattered,
 )
 from .model import (
     CENTROID_RULE,
@@ -131,6 +129,10 @@ class P1System:
             raise ValueError(f"gauss_degree must be one of {tuple(GAUSS_DEGREES)}, got {gauss_degree!r}")
         self.reaction, self.mobility, self.gauss_degree = reaction, mobility, gauss_degree
         self.gauss_phi, self.gauss_w = triangle_rule(gauss_degree)
+        self.gauss = "gauss" in (reaction, mobility)  # F's and J's element terms by gauss_assembly
+        # the mobility's rule there: the centroid is the one-point rule
+        self._rule_g = (self.gauss_phi, self.gauss_w) if mobility == "gauss" else (np.full((3, 1), 1.0 / 3.0),
+                                                                                     np.array([0.5]))
         # In a frame moving downhill at V, u_t gains +V u_x: F -> F - V D_x u + eps K u. Where
         # A = 0 that is pure advection, which central D_x carries with sawtooth noise reflected
         # from the outflow; eps = V dx / 2 (upwinding) damps it. Used only to relax to a soliton.
@@ -172,13 +174,15 @@ class P1System:
         new = np.empty(len(sk), bool)
         new[0], new[1:] = True, sk[1:] != sk[:-1]
         ukeys = sk[new]
-        self.pos = np.empty(len(keys), np.int64)
+        if len(keys) >= 2**31:
+            raise ValueError(f"{ne} elements: more local entries than 32-bit slot indices address")
+        self.pos = np.empty(len(keys), np.int32)  # half the memory traffic of int64 in the sums
         self.pos[order] = np.cumsum(new) - 1
         # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
         self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
         if partition is not None:  # rows no owned element reaches keep their diagonal (BDF2 adds M there)
             ukeys = np.union1d(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
-            self.pos = np.searchsorted(ukeys, keys)
+            self.pos = np.searchsorted(ukeys, keys).astype(np.int32)
             self._starts = np.searchsorted(self.pos[order], np.arange(len(ukeys) + 1)).astype(np.int64)
         self._entries = slot_entries(order, self.S_area)
         self.indices = (ukeys % n).astype(np.int32)
@@ -246,26 +250,28 @@ class P1System:
         """F(u) and, if asked, the Blocks of dF/du (before boundary conditions)."""
         p = self.params
         h, A = self.split(u)
-        # g, g_h, g_A at the centroids; s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a),
-        # the transport test weights (kernels.py)
-        with threads_for(self.t.shape[1]):
-            g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
-        if self.mobility == "gauss":
-            g, g_hb, g_Ab = self._gauss_mobility(h, A)
         m, threaded, nodal = self.mass, parallel_rows(self.n), self.reaction != "gauss"
-        if threaded:  # the same bits as the numpy lines below, on numba's threads
-            Fh = gathered_sums(self._vstarts, self._ventries, (g * s).ravel(), self.n)
-            if nodal:
-                f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
+        if self.gauss:  # the Gauss rules' terms, summed in one pass (kernels.py)
+            Fh, Fg, d_hh, d_hA, d_Ah, d_AA = gauss_assembly(
+                h, A, self.t, self.G, self.area, p.alpha, self._inv_phi, self._delta0, p.beta, self._rule_g,
+                (self.gauss_phi, self.gauss_w), self.pos, self.laplace, not nodal, jacobian)
         else:
-            Fh = scattered_sums(self.vpos, (g * s).ravel(), self.n)  # np.bincount's bits, faster
-            if nodal:
-                f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
+            # g, g_h, g_A at the centroids; s[a, e] = |K| alpha (grad h . grad phi_a / phi - d_x phi_a),
+            # the transport test weights (kernels.py)
+            with threads_for(self.t.shape[1]):
+                g, g_h, g_A, s = element_terms(h, A, self.t, self.G, self.area, p.alpha, self._inv_phi)
+            if threaded:  # the same bits as scattered_sums, on numba's threads
+                Fh = gathered_sums(self._vstarts, self._ventries, (g * s).ravel(), self.n)
+            else:
+                Fh = scattered_sums(self.vpos, (g * s).ravel(), self.n)  # np.bincount's bits, faster
         if nodal:
+            if threaded:
+                f0, f0_A, f0_h, q, q_A = reaction_nodal(A, h, self._delta0, p.beta)
+            else:
+                f0, f0_A, f0_h, q, q_A = reaction_split(A, h, p, self.delta0)
             Hx = csr_dot(self.Dx, h)
             FA = csr_dot(self._L, A) - (m * f0 + q * Hx)
         else:  # the Gauss rule needs no nodal values of f (nor h_x at the nodes)
-            Fg, g_AA, g_Ah = self._gauss_reaction(h, A, jacobian)
             FA = csr_dot(self._L, A) - Fg
         if self.out is not None:
             o = self.out
@@ -283,18 +289,13 @@ class P1System:
 
         # Transport blocks: hh = mobility-weighted stiffness + (dg/dh_b) s_a with dh_c/dh_b = 1/3;
         # hA = (dg/dA_b) s_a, each entry computed in the slot it is summed into (kernels.py).
-        if self.mobility == "gauss":  # dg/du_b varies with b: the local entries, summed as bincount does
-            d_hh, d_hA = transport_scattered(self.pos, self.S_area, s, (p.alpha * self.inv_phi) * g, g_hb, g_Ab,
-                                             self.nnz)
-        else:
+        if not self.gauss:
             with threads_for(self.t.shape[1]):
                 d_hh, d_hA = transport_blocks(self._starts, *self._entries, s, (p.alpha * self.inv_phi) * g,
                                               g_h / 3.0, g_A / 3.0)
         # Reaction blocks, nodal: d(m f0 + q D_x h)/dh = diag(m f0_h) + diag(q) D_x, and
         # d/dA = diag(m f0_A + q_A D_x h).
-        if self.reaction == "gauss":
-            d_Ah, d_AA = -g_Ah, self.laplace - g_AA
-        else:
+        if nodal:
             d_Ah = row_scaled(self.indptr, -q, self.Dx.data) if threaded else -q[self.rows] * self.Dx.data
             d_Ah[self.diag] -= m * f0_h
             d_AA = self.laplace.copy()
@@ -326,24 +327,6 @@ class P1System:
     def total_mass(self, u: np.ndarray) -> float:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
         return float(self.mass @ u[: self.n])
-
-    def _gauss_mobility(self, h: np.ndarray, A: np.ndarray):
-        """The element mean of g = h^3 A+ by the ``gauss_degree`` rule, (1/|K|) int_K g, and
-        its derivatives in the vertex values, d/dh_b and d/dA_b: (ne,), (3, ne), (3, ne)."""
-        with threads_for(self.t.shape[1]):
-            return gauss_mobility(h, A, self.t, self.gauss_phi, self.gauss_w)
-
-    def _gauss_reaction(self, h: np.ndarray, A: np.ndarray, jacobian: bool):
-        """int f(A, h, h_x) phi_a over each element by the ``gauss_degree`` rule (h_x: the
-        element's), summed: F_a; and, if asked, the data of int f_A phi_b phi_a and
-        int (f_h phi_b + f_hx d_x phi_b) phi_a on the pattern (J_AA's and J_Ah's reaction parts)."""
-        with threads_for(self.t.shape[1]):
-            Fl, AAl, Ahl = gauss_reaction(h, A, self.t, self._Gx, self.area, self._delta0, self.params.beta,
-                                          self.gauss_phi, self.gauss_w, jacobian)
-        F = scattered_sums(self.vpos, Fl.ravel(), self.n)  # np.bincount's bits, faster
-        if not jacobian:
-            return F, None, None
-        return F, self._scatter(AAl), self._scatter(Ahl)
 
     @cached_property
     def consistent_mass(self) -> sp.csr_matrix:

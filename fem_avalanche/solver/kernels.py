@@ -9,6 +9,7 @@ at the centroid). ``transport_blocks`` computes each entry where it is summed: e
 the node graph gathers the local entries that fall on it (``slot_entries``), so the threads never
 write to the same place and the result is the same in every run and on any number of threads.
 The slots' entry lists come from the sort that builds the pattern (``assembly.P1System``).
+The Gauss rules' terms (``gauss_assembly``) are summed in one serial pass over the elements instead.
 """
 from __future__ import annotations
 
@@ -102,25 +103,6 @@ def scattered_sums(pos, w, n):
     return out
 
 
-@njit(cache=True)
-def transport_scattered(pos, S, s, c_g, g_h, g_A, n):
-    """The transport blocks where g's derivatives differ by vertex (a Gauss rule's): over the local
-    entries (a, b, e) in ``scattered_sums``' order, hh += c_g[e] S[a, b, e] + s[a, e] g_h[b, e] and
-    hA += s[a, e] g_A[b, e] at pos; g_h, g_A: (3, ne), d g_e / d u_b."""
-    ne = c_g.shape[0]
-    hh = np.zeros(n)
-    hA = np.zeros(n)
-    for a in range(3):
-        for b in range(3):
-            base = (3 * a + b) * ne
-            for e in range(ne):
-                k = pos[base + e]
-                w = s[a, e]
-                hh[k] += c_g[e] * S[a, b, e] + w * g_h[b, e]
-                hA[k] += w * g_A[b, e]
-    return hh, hA
-
-
 @njit(parallel=True, cache=True)
 def row_scaled(indptr, c, data):
     """The data of diag(c) K for the CSR matrix (indptr, data), threaded over rows."""
@@ -184,90 +166,116 @@ def element_terms(h, A, t, G, area, alpha, inv_phi):
     return g, g_h, g_A, s
 
 
-@njit(parallel=True, cache=True)
-def gauss_reaction(h, A, t, Gx, area, d0, beta, phi, w, jacobian):
-    """The reaction by a Gauss rule (points phi: (3, nq) basis values, weights w for |T| = 1/2):
-    per element e, F[a, e] = int_e f phi_a, AA[a, b, e] = int_e f_A phi_b phi_a and
-    Ah[a, b, e] = int_e (f_h phi_b + f_hx d_x phi_b) phi_a, with f = f0(A, h) + h_x q(A) and the
-    element's h_x = sum_b Gx[b, e] h_b. d0: one value, or one per dof (interpolated). Without
-    ``jacobian`` only F (AA and Ah are then empty)."""
-    ne, nq = t.shape[1], w.shape[0]
-    F = np.empty((3, ne))
-    AA = np.empty((3, 3, ne if jacobian else 0))
-    Ah = np.empty((3, 3, ne if jacobian else 0))
-    per_dof = d0.shape[0] > 1
-    for e in prange(ne):
-        # sums over the points in scalars, each entry written once: AA and int f_h phi_b phi_a
-        # are symmetric (six sums each), and int f_hx d_x phi_b phi_a = Gx_b int f_hx phi_a
-        i0, i1, i2 = t[0, e], t[1, e], t[2, e]
-        hx = Gx[0, e] * h[i0] + Gx[1, e] * h[i1] + Gx[2, e] * h[i2]
-        F0 = F1 = F2 = 0.0
-        S00 = S01 = S02 = S11 = S12 = S22 = 0.0
-        T00 = T01 = T02 = T11 = T12 = T22 = 0.0
-        U0 = U1 = U2 = 0.0
-        for q in range(nq):
-            p0, p1, p2 = phi[0, q], phi[1, q], phi[2, q]
-            hq = p0 * h[i0] + p1 * h[i1] + p2 * h[i2]
-            Aq = p0 * A[i0] + p1 * A[i1] + p2 * A[i2]
-            dq = p0 * d0[i0] + p1 * d0[i1] + p2 * d0[i2] if per_dof else d0[0]
-            f0, f0_A, f0_h, qq, q_A = _reaction(Aq, hq, dq, beta)
-            wq = 2.0 * area[e] * w[q]
-            fv = wq * (f0 + hx * qq)
-            F0 += fv * p0
-            F1 += fv * p1
-            F2 += fv * p2
-            if jacobian:
-                fA, fh, fx = wq * (f0_A + hx * q_A), wq * f0_h, wq * qq
-                S00 += fA * p0 * p0
-                S01 += fA * p0 * p1
-                S02 += fA * p0 * p2
-                S11 += fA * p1 * p1
-                S12 += fA * p1 * p2
-                S22 += fA * p2 * p2
-                T00 += fh * p0 * p0
-                T01 += fh * p0 * p1
-                T02 += fh * p0 * p2
-                T11 += fh * p1 * p1
-                T12 += fh * p1 * p2
-                T22 += fh * p2 * p2
-                U0 += fx * p0
-                U1 += fx * p1
-                U2 += fx * p2
-        F[0, e], F[1, e], F[2, e] = F0, F1, F2
-        if jacobian:
-            AA[0, 0, e], AA[0, 1, e], AA[0, 2, e] = S00, S01, S02
-            AA[1, 0, e], AA[1, 1, e], AA[1, 2, e] = S01, S11, S12
-            AA[2, 0, e], AA[2, 1, e], AA[2, 2, e] = S02, S12, S22
-            g0, g1, g2 = Gx[0, e], Gx[1, e], Gx[2, e]
-            Ah[0, 0, e], Ah[0, 1, e], Ah[0, 2, e] = T00 + g0 * U0, T01 + g1 * U0, T02 + g2 * U0
-            Ah[1, 0, e], Ah[1, 1, e], Ah[1, 2, e] = T01 + g0 * U1, T11 + g1 * U1, T12 + g2 * U1
-            Ah[2, 0, e], Ah[2, 1, e], Ah[2, 2, e] = T02 + g0 * U2, T12 + g1 * U2, T22 + g2 * U2
-    return F, AA, Ah
+@njit(cache=True)
+def gauss_assembly(h, A, t, G, area, alpha, inv_phi, d0, beta, rule_g, rule_f, pos, laplace, reaction, jacobian):
+    """The terms that the Gauss rules integrate, element by element, each summed where it falls:
 
+        F_h[a] += g_e s_a,              g_e = (1/|K|) int_K h^3 A+ (rule_g),
+        F_r[a] += int_K f phi_a          (rule_f; only with ``reaction``),
+        hh[a, b] += (alpha / phi) g_e S_ab + s_a dg_e/dh_b,   hA[a, b] += s_a dg_e/dA_b,
+        Ah[a, b] -= int_K (f_h phi_b + f_hx d_x phi_b) phi_a,   AA = laplace - sum int_K f_A phi_b phi_a,
 
-@njit(parallel=True, cache=True)
-def gauss_mobility(h, A, t, phi, w):
-    """The element mean of g = h^3 A+ by a Gauss rule (weights w for |T| = 1/2), and its
-    derivatives in the vertex values: (ne,), (3, ne), (3, ne)."""
-    ne, nq = t.shape[1], w.shape[0]
-    g = np.empty(ne)
-    g_h = np.empty((3, ne))
-    g_A = np.empty((3, ne))
-    for e in prange(ne):
+    with f = f0(A, h) + h_x q(A) (the element's h_x), s_a = |K| alpha (grad h . grad phi_a / phi -
+    d_x phi_a), S_ab = |K| grad phi_a . grad phi_b. Rules (phi, w): the P1 basis at the points,
+    (3, nq), and weights for |T| = 1/2; pos[(3 a + b) ne + e]: the CSR slot of each local entry;
+    t: (3, ne) dofs; G: (3, 2, ne) gradients; inv_phi: one value or one per element; d0: one value
+    or one per dof (interpolated). Returns (F_h, F_r, hh, hA, Ah, AA); without ``jacobian`` the
+    blocks are empty, without ``reaction`` F_r, Ah and AA.
+
+    One serial pass, written out in scalars: it writes each element's entries near each other,
+    where element blocks from a threaded kernel are written out and read back, and its bits are
+    the same on any number of threads. Helper functions for the two rules made it 2-3x slower."""
+    ne, n, nnz = t.shape[1], h.shape[0], laplace.shape[0]
+    m, mr = (nnz, nnz if reaction else 0) if jacobian else (0, 0)
+    Fh, Fr = np.zeros(n), np.zeros(n if reaction else 0)
+    hh, hA, Ah = np.zeros(m), np.zeros(m), np.zeros(mr)
+    AA = laplace.copy() if reaction and jacobian else np.zeros(0)
+    per_dof, per_element = d0.shape[0] > 1, inv_phi.shape[0] > 1
+    (pg, wg), (pf, wf) = rule_g, rule_f
+    g_h, g_A, s = np.empty(3), np.empty(3), np.empty(3)
+    RA, Rh = np.empty((3, 3)), np.empty((3, 3))
+    for e in range(ne):
         i0, i1, i2 = t[0, e], t[1, e], t[2, e]
-        ge = h0 = h1 = h2 = a0 = a1 = a2 = 0.0
-        for q in range(nq):
-            p0, p1, p2 = phi[0, q], phi[1, q], phi[2, q]
-            gq, ghq, gAq = _mobility(p0 * h[i0] + p1 * h[i1] + p2 * h[i2], p0 * A[i0] + p1 * A[i1] + p2 * A[i2])
-            wq = 2.0 * w[q]
+        h0, h1, h2, A0, A1, A2 = h[i0], h[i1], h[i2], A[i0], A[i1], A[i2]
+        hx = h0 * G[0, 0, e] + h1 * G[1, 0, e] + h2 * G[2, 0, e]
+        hy = h0 * G[0, 1, e] + h1 * G[1, 1, e] + h2 * G[2, 1, e]
+        ip = inv_phi[e] if per_element else inv_phi[0]
+        ar = area[e]
+        for a in range(3):
+            s[a] = alpha * ar * ((hx * G[a, 0, e] + hy * G[a, 1, e]) * ip - G[a, 0, e])
+        ge = 0.0  # the mobility's element mean, and its derivatives in the vertex values
+        g_h[0] = g_h[1] = g_h[2] = g_A[0] = g_A[1] = g_A[2] = 0.0
+        for q in range(wg.shape[0]):
+            p0, p1, p2 = pg[0, q], pg[1, q], pg[2, q]
+            gq, ghq, gAq = _mobility(p0 * h0 + p1 * h1 + p2 * h2, p0 * A0 + p1 * A1 + p2 * A2)
+            wq = 2.0 * wg[q]
             ge += wq * gq
-            h0 += wq * ghq * p0
-            h1 += wq * ghq * p1
-            h2 += wq * ghq * p2
-            a0 += wq * gAq * p0
-            a1 += wq * gAq * p1
-            a2 += wq * gAq * p2
-        g[e] = ge
-        g_h[0, e], g_h[1, e], g_h[2, e] = h0, h1, h2
-        g_A[0, e], g_A[1, e], g_A[2, e] = a0, a1, a2
-    return g, g_h, g_A
+            g_h[0] += wq * ghq * p0
+            g_h[1] += wq * ghq * p1
+            g_h[2] += wq * ghq * p2
+            g_A[0] += wq * gAq * p0
+            g_A[1] += wq * gAq * p1
+            g_A[2] += wq * gAq * p2
+        Fh[i0] += ge * s[0]
+        Fh[i1] += ge * s[1]
+        Fh[i2] += ge * s[2]
+        if reaction:
+            # sums over the points in scalars: int f_A phi_b phi_a and int f_h phi_b phi_a are
+            # symmetric (six sums each), and int f_hx d_x phi_b phi_a = d_x phi_b int f_hx phi_a
+            F0 = F1 = F2 = 0.0
+            S00 = S01 = S02 = S11 = S12 = S22 = 0.0
+            T00 = T01 = T02 = T11 = T12 = T22 = 0.0
+            U0 = U1 = U2 = 0.0
+            for q in range(wf.shape[0]):
+                p0, p1, p2 = pf[0, q], pf[1, q], pf[2, q]
+                dq = p0 * d0[i0] + p1 * d0[i1] + p2 * d0[i2] if per_dof else d0[0]
+                f0, f0_A, f0_h, qq, q_A = _reaction(p0 * A0 + p1 * A1 + p2 * A2, p0 * h0 + p1 * h1 + p2 * h2, dq,
+                                                    beta)
+                wq = 2.0 * ar * wf[q]
+                fv = wq * (f0 + hx * qq)
+                F0 += fv * p0
+                F1 += fv * p1
+                F2 += fv * p2
+                if jacobian:
+                    fA, fh, fx = wq * (f0_A + hx * q_A), wq * f0_h, wq * qq
+                    S00 += fA * p0 * p0
+                    S01 += fA * p0 * p1
+                    S02 += fA * p0 * p2
+                    S11 += fA * p1 * p1
+                    S12 += fA * p1 * p2
+                    S22 += fA * p2 * p2
+                    T00 += fh * p0 * p0
+                    T01 += fh * p0 * p1
+                    T02 += fh * p0 * p2
+                    T11 += fh * p1 * p1
+                    T12 += fh * p1 * p2
+                    T22 += fh * p2 * p2
+                    U0 += fx * p0
+                    U1 += fx * p1
+                    U2 += fx * p2
+            Fr[i0] += F0
+            Fr[i1] += F1
+            Fr[i2] += F2
+            if jacobian:
+                g0, g1, g2 = G[0, 0, e], G[1, 0, e], G[2, 0, e]
+                RA[0, 0], RA[0, 1], RA[0, 2] = S00, S01, S02
+                RA[1, 0], RA[1, 1], RA[1, 2] = S01, S11, S12
+                RA[2, 0], RA[2, 1], RA[2, 2] = S02, S12, S22
+                Rh[0, 0], Rh[0, 1], Rh[0, 2] = T00 + g0 * U0, T01 + g1 * U0, T02 + g2 * U0
+                Rh[1, 0], Rh[1, 1], Rh[1, 2] = T01 + g0 * U1, T11 + g1 * U1, T12 + g2 * U1
+                Rh[2, 0], Rh[2, 1], Rh[2, 2] = T02 + g0 * U2, T12 + g1 * U2, T22 + g2 * U2
+                # the reaction's entries in a loop of their own: with all four blocks in one
+                # loop the pass took 1.5x as long
+                for a in range(3):
+                    for b in range(3):
+                        k = pos[(3 * a + b) * ne + e]
+                        AA[k] -= RA[a, b]
+                        Ah[k] -= Rh[a, b]
+        if jacobian:
+            c = alpha * ip * ge
+            for a in range(3):
+                for b in range(3):
+                    k = pos[(3 * a + b) * ne + e]
+                    hh[k] += c * ar * (G[a, 0, e] * G[b, 0, e] + G[a, 1, e] * G[b, 1, e]) + s[a] * g_h[b]
+                    hA[k] += s[a] * g_A[b]
+    return Fh, Fr, hh, hA, Ah, AA
