@@ -99,14 +99,15 @@ def test_a_bad_scheme_names_its_key():
         fa.SchemeSettings(mass_A="diagonal")
 
 
-@pytest.mark.parametrize("mobility, varying, degree", [("centroid", False, 4), ("centroid", True, 4),
-                                                     ("gauss", True, 4), ("gauss", True, 2), ("gauss", False, 6)])
-def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying, degree):
-    """The reaction (and the mobility) by the Gauss rule of each degree: F and every Jacobian block
-    equal skfem.asm of the model's own forms with that rule (to round-off), and dF/du is F's derivative,
-    on walls, an inflow, an outflow and a varying inclination (the transport's 1/phi is the
-    element centroid's with either mobility rule). A > 0 where the mobility is Gauss: A+ has a
-    kink at 0."""
+@pytest.mark.parametrize("reaction, mobility, varying, degree", [
+    ("gauss", "centroid", False, 4), ("gauss", "centroid", True, 4), ("gauss", "gauss", True, 4),
+    ("gauss", "gauss", True, 2), ("gauss", "gauss", False, 6), ("nodal", "gauss", True, 2)])
+def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(reaction, mobility, varying, degree):
+    """The reaction and/or the mobility by the Gauss rule of each degree: F and every Jacobian block
+    equal skfem.asm of the model's own forms with those rules (to round-off), and dF/du is F's
+    derivative, on walls, an inflow, an outflow and a varying inclination (the transport's 1/phi
+    is the element centroid's with either mobility rule). A > 0 where the mobility is Gauss: A+
+    has a kink at 0."""
     from fem_avalanche.solver.assembly import reference_evaluate
 
     dom = fa.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
@@ -114,11 +115,11 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying, deg
     fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
     if varying:
         fields["phi"] = 0.5 + 0.1 * np.sin(x / 7)
-    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction="gauss", mobility=mobility, gauss_degree=degree)
+    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction=reaction, mobility=mobility, gauss_degree=degree)
     rng = np.random.default_rng(0)
     u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + (0.05 if mobility == "gauss" else -0.1)])
     F, B = S.evaluate(u)
-    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction="gauss", mobility=mobility,
+    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction=reaction, mobility=mobility,
                                 gauss_degree=degree)
     np.testing.assert_allclose(F, Fr, rtol=0, atol=1e-13 * np.abs(Fr).max())
     for k in ("hh", "hA", "Ah", "AA"):
@@ -128,7 +129,7 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(mobility, varying, deg
     fd = (S.evaluate(u + 1e-6 * v, jacobian=False)[0] - S.evaluate(u - 1e-6 * v, jacobian=False)[0]) / 2e-6
     assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
     for other in ({"reaction": "nodal", "mobility": "centroid"},
-                  {"reaction": "gauss", "mobility": mobility, "gauss_degree": 6 if degree == 4 else 4}):
+                  {"reaction": reaction, "mobility": mobility, "gauss_degree": 6 if degree == 4 else 4}):
         F_other = fa.P1System(dom, fa.Parameters(), fields=fields, **other).evaluate(u)[0]
         assert np.abs(F_other - F).max() > 1e-6 * np.abs(F).max()  # another rule, another F
 
