@@ -153,7 +153,6 @@ class P1System:
         ref = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
         self.G = np.einsum("aj,ije->aie", ref, inv_T)  # (3, 2, ne)
         self.area = 0.5 * np.abs(det)
-        self._Gx = np.ascontiguousarray(self.G[:, 0, :])  # d phi_a / dx per element, for the kernels
         self.S_area = self.area * np.einsum("aie,bie->abe", self.G, self.G)  # |K| grad phi_a . grad phi_b
         fields = fields or {}
         # 1/phi at the centroid (mean of the nodal values of phi), and delta0 at the dofs
