@@ -80,7 +80,7 @@ def expanded(only, degrees=None) -> dict:
     out = {}
     for name in only:
         kw = VARIANTS[name]
-        gauss = "gauss" in (kw["reaction"], kw["mobility"])
+        gauss = fa.SchemeSettings(**kw).uses_gauss
         for d in degrees if gauss and degrees else (kw["gauss_degree"],):
             out[name + (f", degree {d}" if gauss and degrees and len(degrees) > 1 else "")] = dict(kw, gauss_degree=d)
     return out

@@ -101,8 +101,7 @@ class Config:
     def restart_differences(self, new: Config) -> list[str]:
         """Keys that differ between this (checkpointed) config and a restart's, outside RESTART_MUTABLE."""
         old_d, new_d = self.to_dict(), new.to_dict()
-        gauss = [c.scheme.reaction == "gauss" or c.scheme.mobility == "gauss" for c in (self, new)]
-        unused = set() if any(gauss) else {("scheme", "gauss_degree")}  # the degree of rules not used
+        unused = set() if self.scheme.uses_gauss or new.scheme.uses_gauss else {("scheme", "gauss_degree")}
         return [f"{s}.{k}: {old_d[s][k]!r} -> {new_d[s][k]!r}"
                 for s, entries in SCHEMA.items() for k in entries
                 if k not in RESTART_MUTABLE.get(s, ()) and (s, k) not in unused and old_d[s][k] != new_d[s][k]]

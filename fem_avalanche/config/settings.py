@@ -130,8 +130,7 @@ class Parameters(_Section):
 @dataclass(frozen=True)
 class FieldSettings(_Section):
     section = "fields"
-    phi: str = doc("", "a varying inclination: numpy expression of x, y replacing `parameters.phi`"
-                       " (docs/chutes.md)")
+    phi: str = doc("", "a varying inclination: numpy expression of x, y replacing `parameters.phi` (docs/chutes.md)")
     delta0: str = doc("", "likewise for `parameters.delta0`")
 
     def check(self):
@@ -382,15 +381,16 @@ class SchemeSettings(_Section):
 
     FRONT_DX = 0.5  # the largest front cell the default rules were checked stable at (1: not)
 
+    @property
+    def uses_gauss(self) -> bool:  # whether a term takes the Gauss rule, so that gauss_degree matters
+        return "gauss" in (self.reaction, self.mobility)
+
     def warn_if_coarse(self, dx: float) -> None:
-        """A warning (``progress.warn``, event "scheme") for cells of dx at the front coarser than
-        FRONT_DX, where the consistent h-mass with the Gauss mobility grows a spurious transverse
-        mode (at dx = 1; docs/accuracy.md)."""
+        """Warn (event "scheme") if front cells of dx > FRONT_DX may grow a spurious mode (docs/accuracy.md)."""
         if self.mass_h == "consistent" and self.mobility == "gauss" and dx > self.FRONT_DX * (1 + 1e-6):
-            warn("scheme", f"cells of {dx:.3g} at the front: the scheme's consistent h-mass with the Gauss mobility is"
-                 f" checked on cells of {self.FRONT_DX:g} and finer (on cells of 1 a transverse mode grows that decays"
-                 " on finer meshes, docs/accuracy.md); refine the front, or take the lumped scheme (scheme.mass_h ="
-                 " \"lumped\")", front_dx=dx)
+            warn("scheme", f"cells of {dx:.3g} at the front: the consistent h-mass with the Gauss mobility is checked"
+                 f" on cells of {self.FRONT_DX:g} and finer (on cells of 1 a transverse mode grows that decays on finer"
+                 ' meshes, docs/accuracy.md); refine the front, or set scheme.mass_h = "lumped"', front_dx=dx)
 
     def describe(self) -> str:
         """One line for a run's log: the mass matrices and the quadrature rules."""
