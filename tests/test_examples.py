@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -200,11 +201,12 @@ def test_paraview_script_draws_three_panels_of_a_run(tmp_path):
     Simulation(cfg).run(str(tmp_path / "run"))
     out = tmp_path / "fig3.png"
     X = [] if os.environ.get("DISPLAY") else ["xvfb-run", "-a"]  # Debian's ParaView renders through X
-    for _ in range(2):  # under load Xvfb may not yet serve when ParaView makes its view (SIGABRT): once more
+    for attempt in range(3):  # under load ParaView may fail to make its X window (SIGABRT): try again
         done = subprocess.run([*X, PVPYTHON, os.path.join(EXAMPLES, "paraview_fig3.py"), str(tmp_path / "run"),
                                "--times", "0,1.2,2", "--out", str(out)], capture_output=True, text=True, timeout=300)
         if done.returncode != 134 and "Signal: SIGABRT" not in done.stderr:  # xvfb-run may report it as 5
             break
+        time.sleep(2.0 * (attempt + 1))
     assert done.returncode == 0, done.stderr[-2000:]
     assert "h at t = 0, 1, 2" in done.stdout  # the saved frames nearest the times asked
     assert out.stat().st_size > 10_000
