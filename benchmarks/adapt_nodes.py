@@ -14,7 +14,7 @@ import numpy as np
 
 from fem_avalanche.config import loader as config
 from fem_avalanche.meshing.adapt import Adapter, base_domain
-from fem_avalanche.runner.output import load_checkpoint
+from fem_avalanche.runner import checkpoint
 
 SETTINGS = [("default", 8.0, 0.5), ("default", 4.0, 0.5), ("default", 2.0, 1.0),
             ("front only", 8.0, 0.5), ("front only", 4.0, 0.5), ("front only", 2.0, 1.0)]
@@ -29,7 +29,7 @@ def main():
     settings = SETTINGS
     if args.settings:
         settings = [(m, float(b), float(g)) for m, b, g in (v.split(",") for v in args.settings)]
-    cfg, ck = config.load(f"{args.run}/config.toml"), load_checkpoint(args.run)
+    cfg, ck = config.load(f"{args.run}/config.toml"), checkpoint.read(args.run)
     here = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
     domain, u = here.domain_of(ck["mesh_p"], ck["mesh_t"]), np.asarray(ck["states"][-1])
     print(f"state at t = {float(ck['times'][-1]):g} on {domain.mesh.p.shape[1]} nodes")

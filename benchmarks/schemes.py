@@ -117,8 +117,7 @@ def cost(nodes: int, repeat: int, only=None, degrees=None) -> str:
     steppers = {}
     for name, kw in variants.items():
         scheme = fa.SchemeSettings(**kw)
-        S = fa.P1System.of(dom, params, scheme)
-        steppers[name] = fa.BDF2(S, base_stepper.time, base_stepper.solver, scheme=scheme)
+        steppers[name] = fa.BDF2(fa.P1System(dom, params, scheme), base_stepper.time, base_stepper.solver)
     for _ in range(repeat):
         for name, st in steppers.items():
             st.linear.reset()
@@ -209,8 +208,8 @@ def state_cost(run_dir: str, steps: int, repeat: int, only, renumber: bool = Fal
         scheme = fa.SchemeSettings(**kw)
         for label, (domain, state, fields, inflow) in cases.items():
             key = name + label
-            S = P1System.of(domain, sim.params, scheme, fields=fields)
-            steppers[key] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=inflow, scheme=scheme)
+            S = P1System(domain, sim.params, scheme, fields=fields)
+            steppers[key] = BDF2(S, cfg.time, cfg.solver, u_dirichlet=inflow)
             starts[key] = state
     best, counts = {}, {}
     for _ in range(repeat):

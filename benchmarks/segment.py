@@ -32,7 +32,7 @@ def main():
 
     import fem_avalanche
     from fem_avalanche.config import loader as config
-    from fem_avalanche.runner.output import load_checkpoint
+    from fem_avalanche.runner import checkpoint
     from fem_avalanche.runner.simulation import Simulation
 
     scratch = args.scratch or tempfile.mkdtemp(prefix="segment_")
@@ -40,7 +40,7 @@ def main():
     if os.path.exists(out):
         shutil.rmtree(out)
     shutil.copytree(args.run, out, ignore=shutil.ignore_patterns("*.vtu"))
-    ck = load_checkpoint(out)
+    ck = checkpoint.read(out)
     for name in ck["entry_file"]:  # the restart checks that the frames it lists exist
         open(os.path.join(out, str(name)), "w").close()
     t0 = float(ck["times"][-1])

@@ -19,8 +19,9 @@ from fem_avalanche.meshing import domain as M
 from fem_avalanche.meshing.adapt import Adapter, element_sizes
 from fem_avalanche.meshing.locate import locate
 from fem_avalanche.meshing.transfer import transfer
+from fem_avalanche.runner import checkpoint
 from fem_avalanche.runner.analysis import sampling_matrix
-from fem_avalanche.runner.output import load_checkpoint, read_diagnostics
+from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import RunError, Simulation
 from fem_avalanche.solver.assembly import P1System
 from fem_avalanche.viz import render
@@ -456,7 +457,7 @@ def test_an_adaptive_amg_run_stopped_between_outputs_restarts_bit_for_bit(tmp_pa
         Simulation(cfg).run(part)
     monkeypatch.setattr(BDF2, "step", step)
     monkeypatch.setattr(AdaptiveMesh, "due", due)
-    ck = load_checkpoint(part)
+    ck = checkpoint.read(part)
     assert "pc_A_data" in ck and 0 < int(ck["pc_age"])  # a kept hierarchy was saved, mid-life
     assert bool(ck["adapt_pending"]) == (when == "due")
     again = Simulation(cfg)
@@ -488,14 +489,14 @@ def test_an_adaptive_run_signalled_on_the_command_line_restarts_to_the_same_bits
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 1), err
-    stopped = float(load_checkpoint(out)["times"][-1])
+    stopped = float(checkpoint.read(out)["times"][-1])
     assert 0 < stopped < 10.0, err  # stopped before the end (112 steps; outputs at steps 46, 72, 93)
     again = subprocess.run(argv + ["--restart"], capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     a, b = read_diagnostics(diag), read_diagnostics(os.path.join(whole, "diagnostics.csv"))
     for key in ("t", "nodes", "newton_iterations", "krylov_iterations", "h_max"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key}, stopped at t = {stopped}")
-    np.testing.assert_array_equal(load_checkpoint(out)["states"], load_checkpoint(whole)["states"])
+    np.testing.assert_array_equal(checkpoint.read(out)["states"], checkpoint.read(whole)["states"])
 
 
 def test_each_adaptation_frees_the_old_meshs_linear_solver(tmp_path, monkeypatch):
@@ -509,3 +510,18 @@ def test_each_adaptation_frees_the_old_meshs_linear_solver(tmp_path, monkeypatch
     summary = Simulation(adaptive_config()).run(str(tmp_path / "run"))
     assert summary.adaptations > 2 and len(closed) == summary.adaptations
     assert len({id(s) for s in closed}) == len(closed)  # each mesh's own solver, once
+
+
+def test_dx_min_is_the_size_the_mesh_has_everywhere():
+    """On a base whose cells are not dx_max (57 x 12 in cells of 1.9), dx_min = 0.5 becomes
+    1.9 / 4 = 0.475: the front's cells have that size, the size field reaches it at the front, and
+    the scheme's coarse-mesh warning and the run's front size read it."""
+    cfg = adaptive_config(mesh=dict(Lx=57.0, Ly=11.4))
+    sim = Simulation(cfg)
+    a = sim.adapter
+    assert abs(a.base_size - 1.9) < 1e-12 and a.levels == 2
+    assert sim.front_dx == a.dx_fine == pytest.approx(0.475, rel=1e-12)
+    sizes = element_sizes(sim.domain.mesh.p, sim.domain.mesh.t)
+    assert sizes.min() == pytest.approx(a.dx_fine, rel=1e-9)
+    core = a.core[:, :5]
+    np.testing.assert_allclose(a.target(core, a._tree(core)), a.dx_fine, rtol=1e-12)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import fem_avalanche as fa
-from fem_avalanche.runner.output import load_checkpoint
+from fem_avalanche.runner import checkpoint
 
 from conftest import MESHES, small_config
 
@@ -56,7 +56,7 @@ def test_run_keeps_the_final_state(tmp_path):
                        output=dict(interval=1.0))
     sim = fa.Simulation(cfg)
     summary = sim.run(str(tmp_path))
-    ck = load_checkpoint(str(tmp_path))
+    ck = checkpoint.read(str(tmp_path))
     np.testing.assert_array_equal(sim.state.u, ck["states"][-1])
     np.testing.assert_array_equal(np.concatenate([sim.h, sim.A]), sim.state.u)
     assert summary.t == sim.state.t == 1.0

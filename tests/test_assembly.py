@@ -51,7 +51,8 @@ def test_fast_assembly_equals_skfem_forms(domain, rng, varying):
 def test_jacobian_matches_finite_differences(domain, rng, frame):
     """Central differences of F along random directions; error must shrink like eps^2. Also
     in a moving frame (F - V D_x u + eps K u, the soliton relaxation's operator)."""
-    S = assembly.P1System(domain, PARAMS, *frame[:2], fields=varying_inclination(domain) if frame[2] else None)
+    S = assembly.P1System(domain, PARAMS, frame_velocity=frame[0], frame_diffusion=frame[1],
+                          fields=varying_inclination(domain) if frame[2] else None)
     u = random_state(S.n, rng, A_shift=0.05)  # keep A away from the kink of max(A, 0)
     _, J = S.evaluate(u)
     d = rng.standard_normal(2 * S.n)
@@ -103,8 +104,8 @@ def test_fast_step_equals_the_plain_skfem_step(lumped):
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     u0 = np.concatenate([h, np.exp(-((x - 100.0) / 20.0) ** 2)])
     dt = 0.1
-    stepper = BDF2(P1System.of(dom, params, scheme), TimeOptions(dt_init=dt),
-                   SolverOptions(linear="amg", newton_tol=1e-8, direct_max_dofs=1), scheme=scheme)
+    stepper = BDF2(P1System(dom, params, scheme), TimeOptions(dt_init=dt),
+                   SolverOptions(linear="amg", newton_tol=1e-8, direct_max_dofs=1))
     fast, rep = stepper.solve_step(stepper.initial_state(u0), dt)
     assert rep.krylov > rep.newton  # GMRES really ran
 
@@ -115,8 +116,7 @@ def test_fast_step_equals_the_plain_skfem_step(lumped):
         M = sp.block_diag([dom.P.T @ Mc @ dom.P] * 2).tocsr()
     u = u0.copy()
     for _ in range(20):
-        F, B = reference_evaluate(dom, params, u, reaction=scheme.reaction, mobility=scheme.mobility,
-                                  gauss_degree=scheme.gauss_degree)
+        F, B = reference_evaluate(dom, params, u, scheme=scheme)
         R = M @ (u - u0) / dt + F
         du = spla.spsolve((B.full() + M / dt).tocsc(), -R)
         u += du

@@ -183,7 +183,7 @@ def test_the_state_benchmark_steps_a_renumbered_checkpoint_as_the_original(tmp_p
     assert not np.array_equal(domain.mesh.t, sim.domain.mesh.t)  # RCM starts anew: a new order
     after = []
     for dom, state, u_D in ((sim.domain, start, sim.inflow_values), (domain, moved, inflow)):
-        S = P1System(dom, sim.params, fields=fields, reaction="gauss", mobility="gauss")
+        S = P1System(dom, sim.params, sim.cfg.scheme, fields=fields)
         state, _ = BDF2(S, sim.cfg.time, sim.cfg.solver, u_dirichlet=u_D).step(copy.deepcopy(state), 0.05)
         n = dom.ndof
         key = np.lexsort(np.round(np.mod(dom.dof_coords, [[60.0], [12.0]]), 9))  # the dofs by their points

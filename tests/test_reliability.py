@@ -10,7 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from fem_avalanche.runner.output import LOCK, load_checkpoint, read_diagnostics
+from fem_avalanche.runner import checkpoint
+from fem_avalanche.runner.output import LOCK, read_diagnostics
 from fem_avalanche.runner.simulation import RunError, Simulation
 from fem_avalanche.solver.timestep import TimeStepError
 
@@ -232,7 +233,7 @@ def _before_each_step(sim, action):
                                    _signal_in_a_kernel()])
 def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault, tmp_path):
     Simulation(_cfg()).run(str(tmp_path / "full"))
-    full = load_checkpoint(str(tmp_path / "full"))
+    full = checkpoint.read(str(tmp_path / "full"))
     sim = Simulation(_cfg())
 
     def failing(attempt):
@@ -241,13 +242,13 @@ def test_a_stop_saves_the_last_accepted_step_and_a_restart_repeats_the_run(fault
     _before_each_step(sim, failing)
     with pytest.raises(RunError, match="continue with restart"):
         sim.run(str(tmp_path / "split"))
-    ck = load_checkpoint(str(tmp_path / "split"))
+    ck = checkpoint.read(str(tmp_path / "split"))
     d = read_diagnostics(str(tmp_path / "split" / "diagnostics.csv"))
     assert int(ck["steps"]) == 40 == len(d["t"])  # every accepted step is in the checkpoint
     assert ck["times"][-1] == d["t"][-1] and 0 < d["t"][-1] < 3.0
     assert os.path.exists(tmp_path / "split" / "stopped.vtu")
     Simulation(_cfg()).run(str(tmp_path / "split"), restart=True)
-    again = load_checkpoint(str(tmp_path / "split"))
+    again = checkpoint.read(str(tmp_path / "split"))
     assert again["times"][-1] == full["times"][-1] == 3.0
     assert int(again["steps"]) == int(full["steps"])
     np.testing.assert_allclose(again["states"][-1], full["states"][-1], rtol=0, atol=1e-12)
@@ -268,13 +269,13 @@ def test_a_signal_during_a_step_stops_after_it_and_a_second_one_at_once(signals,
     _before_each_step(sim, signalled)
     with pytest.raises(RunError, match="interrupted"):
         sim.run(str(tmp_path / "run"))
-    ck = load_checkpoint(str(tmp_path / "run"))
+    ck = checkpoint.read(str(tmp_path / "run"))
     d = read_diagnostics(str(tmp_path / "run" / "diagnostics.csv"))
     assert int(ck["steps"]) == len(d["t"]) == (41 if signals == 1 else 40)
     Simulation(_cfg()).run(str(tmp_path / "run"), restart=True)
     Simulation(_cfg()).run(str(tmp_path / "full"))
-    np.testing.assert_allclose(load_checkpoint(str(tmp_path / "run"))["states"][-1],
-                               load_checkpoint(str(tmp_path / "full"))["states"][-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(checkpoint.read(str(tmp_path / "run"))["states"][-1],
+                               checkpoint.read(str(tmp_path / "full"))["states"][-1], rtol=0, atol=1e-12)
 
 
 def test_a_stop_noted_after_the_last_step_stops_the_next_run(tmp_path):
@@ -284,7 +285,7 @@ def test_a_stop_noted_after_the_last_step_stops_the_next_run(tmp_path):
         errors.request_stop("SIGINT")  # too late for this region: it stays noted
     with pytest.raises(RunError, match="interrupted"):
         Simulation(_cfg()).run(str(tmp_path / "next"))
-    assert int(load_checkpoint(str(tmp_path / "next"))["steps"]) == 0
+    assert int(checkpoint.read(str(tmp_path / "next"))["steps"]) == 0
     errors.check_stop()  # nothing is left noted
 
 
@@ -307,7 +308,7 @@ def test_ctrl_c_on_the_command_line_exits_1_with_the_state_saved(tmp_path, sig):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     assert "interrupted" in err and "Traceback" not in err and "--restart" in err
-    ck = load_checkpoint(out)
+    ck = checkpoint.read(out)
     assert int(ck["steps"]) >= 20 and float(ck["times"][-1]) < 200.0
 
 

@@ -1,7 +1,8 @@
 """A run stopped at a checkpoint and restarted repeats the uninterrupted run to round-off."""
 import numpy as np
 
-from fem_avalanche.runner.output import load_checkpoint, load_front, read_diagnostics
+from fem_avalanche.runner import checkpoint
+from fem_avalanche.runner.output import load_front, read_diagnostics
 from fem_avalanche.runner.simulation import Simulation
 
 from conftest import small_config
@@ -16,7 +17,7 @@ def test_restart_reproduces_uninterrupted_run(tmp_path):
     Simulation(full.updated(time=dict(t_end=3.0))).run(str(tmp_path / "split"))
     Simulation(full).run(str(tmp_path / "split"), restart=True)
 
-    a, b = load_checkpoint(str(tmp_path / "full")), load_checkpoint(str(tmp_path / "split"))
+    a, b = checkpoint.read(str(tmp_path / "full")), checkpoint.read(str(tmp_path / "split"))
     assert a["states"][-1].shape == b["states"][-1].shape
     assert np.abs(a["states"][-1] - b["states"][-1]).max() <= 1e-12 * np.abs(a["states"][-1]).max()
     assert a["times"][-1] == b["times"][-1] == 6.0
@@ -43,7 +44,7 @@ def test_restart_with_amg_reproduces_uninterrupted_run(tmp_path):
     Simulation(cfg(3.0)).run(str(tmp_path / "full"))
     Simulation(cfg(1.5)).run(str(tmp_path / "split"))
     Simulation(cfg(3.0)).run(str(tmp_path / "split"), restart=True)
-    a, b = load_checkpoint(str(tmp_path / "full")), load_checkpoint(str(tmp_path / "split"))
+    a, b = checkpoint.read(str(tmp_path / "full")), checkpoint.read(str(tmp_path / "split"))
     assert np.abs(a["states"][-1] - b["states"][-1]).max() <= 1e-12 * np.abs(a["states"][-1]).max()
     d = read_diagnostics(str(tmp_path / "full" / "diagnostics.csv"))
     assert d["krylov_iterations"].sum() > d["newton_iterations"].sum()  # GMRES really ran

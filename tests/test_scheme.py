@@ -40,8 +40,8 @@ def test_the_step_jacobian_is_the_residual_s_derivative(scheme):
     """BDF2's residual with the consistent mass and its Jacobian, against central differences,
     on a chute (inflow rows held, outflow) in a direction that moves every unknown."""
     dom = fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))
-    S = fa.P1System(dom, fa.Parameters())
-    st = BDF2(S, fa.TimeOptions(), fa.SolverOptions(linear="direct"), u_dirichlet=(2.285, 0.0), scheme=scheme)
+    S = fa.P1System(dom, fa.Parameters(), scheme)
+    st = BDF2(S, fa.TimeOptions(), fa.SolverOptions(linear="direct"), u_dirichlet=(2.285, 0.0))
     rng = np.random.default_rng(1)
     u0 = np.concatenate([2.3 + 0.2 * rng.random(S.n), 0.2 + 0.5 * rng.random(S.n)])
     state = dataclasses.replace(st.initial_state(u0), times=[0.0, 0.1], states=[u0 * 0.99, u0])
@@ -115,12 +115,12 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(reaction, mobility, va
     fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
     if varying:
         fields["phi"] = 0.5 + 0.1 * np.sin(x / 7)
-    S = fa.P1System(dom, fa.Parameters(), fields=fields, reaction=reaction, mobility=mobility, gauss_degree=degree)
+    scheme = fa.SchemeSettings(reaction=reaction, mobility=mobility, gauss_degree=degree)
+    S = fa.P1System(dom, fa.Parameters(), scheme, fields=fields)
     rng = np.random.default_rng(0)
     u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + (0.05 if mobility == "gauss" else -0.1)])
     F, B = S.evaluate(u)
-    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, reaction=reaction, mobility=mobility,
-                                gauss_degree=degree)
+    Fr, Br = reference_evaluate(dom, fa.Parameters(), u, fields=fields, scheme=scheme)
     np.testing.assert_allclose(F, Fr, rtol=0, atol=1e-13 * np.abs(Fr).max())
     for k in ("hh", "hA", "Ah", "AA"):
         ref = getattr(Br, k).toarray()
@@ -130,8 +130,20 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(reaction, mobility, va
     assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
     for other in ({"reaction": "nodal", "mobility": "centroid"},
                   {"reaction": reaction, "mobility": mobility, "gauss_degree": 6 if degree == 4 else 4}):
-        F_other = fa.P1System(dom, fa.Parameters(), fields=fields, **other).evaluate(u)[0]
+        F_other = fa.P1System(dom, fa.Parameters(), fa.SchemeSettings(**other), fields=fields).evaluate(u)[0]
         assert np.abs(F_other - F).max() > 1e-6 * np.abs(F).max()  # another rule, another F
+
+
+@pytest.mark.parametrize("scheme", [LUMPED, CONSISTENT, dataclasses.replace(LUMPED, mass_A="consistent")])
+def test_one_scheme_sets_the_rules_and_the_masses(scheme):
+    """The system is built from one scheme and the stepper takes its masses from it: no stepper
+    can be given other masses than the system's rules were chosen with."""
+    S = fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), scheme)
+    st = BDF2(S)
+    assert S.scheme is scheme and (S.reaction, S.mobility) == (scheme.reaction, scheme.mobility)
+    assert (st.M_h is None, st.M_A is None) == (scheme.mass_h == "lumped", scheme.mass_A == "lumped")
+    with pytest.raises(TypeError, match="scheme"):
+        BDF2(S, scheme=scheme)
 
 
 def test_the_scheme_says_what_it_integrates_how():
@@ -151,9 +163,7 @@ def test_gauss_degree_is_checked_and_followed_by_the_line_tools():
     for bad in (3, 0, 2.0):
         with pytest.raises(fa.ConfigError, match="scheme.gauss_degree"):
             fa.SchemeSettings(gauss_degree=bad)
-    with pytest.raises(ValueError, match="gauss_degree"):
-        fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), gauss_degree=3)
-    S = fa.P1System.of(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), dataclasses.replace(LUMPED, gauss_degree=6))
+    S = fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), dataclasses.replace(LUMPED, gauss_degree=6))
     assert (S.reaction, S.mobility, S.gauss_w.size) == ("nodal", "centroid", 12)
     for degree, points in ((2, 2), (4, 3), (6, 4)):
         reaction, mob = line_rules(fa.SchemeSettings(gauss_degree=degree))
@@ -188,8 +198,8 @@ import numba, numpy as np
 import fem_avalanche as fa
 dom = fa.rectangle(48, 24, 0.2)
 x = dom.dof_coords[0]
-S = fa.P1System(dom, fa.Parameters(), fields=dict(delta0=1.16 - 0.05 * np.cos(x / 5)), reaction="gauss",
-                mobility="gauss")
+S = fa.P1System(dom, fa.Parameters(), fa.SchemeSettings(reaction="gauss", mobility="gauss"),
+                fields=dict(delta0=1.16 - 0.05 * np.cos(x / 5)))
 rng = np.random.default_rng(0)
 u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + 0.05])
 out = {}

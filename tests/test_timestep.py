@@ -36,8 +36,8 @@ def test_static_deposit_stays_exactly_still(dh, tmp_path):
     sim = Simulation(cfg)
     u0 = sim.initial(sim.domain)
     sim.run(str(tmp_path))
-    from fem_avalanche.runner.output import load_checkpoint
-    u = load_checkpoint(str(tmp_path))["states"][-1]
+    from fem_avalanche.runner import checkpoint
+    u = checkpoint.read(str(tmp_path))["states"][-1]
     assert np.array_equal(u, u0)
 
 
@@ -116,8 +116,8 @@ def test_open_chute_holds_the_inflow_state(tmp_path):
                        time=dict(t_end=8.0, rtol=1e-2, atol=1e-2), output=dict(interval=4.0))
     sim = Simulation(cfg)
     sim.run(str(tmp_path))
-    from fem_avalanche.runner.output import load_checkpoint
-    u = load_checkpoint(str(tmp_path))["states"][-1]
+    from fem_avalanche.runner import checkpoint
+    u = checkpoint.read(str(tmp_path))["states"][-1]
     S = sim.system
     assert len(S.dirichlet) > 0
     assert np.all(u[S.dirichlet] == 2.5) and np.all(u[S.n + S.dirichlet] == 0.0)

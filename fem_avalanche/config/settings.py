@@ -329,7 +329,8 @@ class AdaptSettings(_Section):
 
     section = "adapt"
     enabled: bool = doc(False, "follow the avalanche with an adaptive mesh")
-    dx_min: float = doc(0.5, "finest element size, at the front (rounded down to dx_max / 2^k)")
+    dx_min: float = doc(0.5, "finest element size, at the front (rounded down to a base cell / 2^k, the size the"
+                             " mesh has)")
     dx_max: float = doc(4.0, "coarsest size (static deposit, far behind); the base mesh of `rectangle` and"
                              " `unstructured` kinds (`mesh.dx` is then unused); a file's mesh is its own base")
     grad_h: float = doc(0.05, "refine where the slope of h (norm of grad h) exceeds this and A > 1e-3 (a static"

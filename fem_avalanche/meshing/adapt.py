@@ -7,10 +7,12 @@ bisects an element's longest edge): it stays conforming, and a right isosceles t
 ever has right isosceles children, so a structured base mesh stays non-obtuse. An element T of
 size h_T = sqrt(2 |T|) (the leg of a right isosceles triangle) is refined while
 
-    h_T > 1.05 s(x_T),   s(x) = min(dx_max, dx_min + grading * max(0, d(x) - buffer)),
+    h_T > 1.05 s(x_T),   s(x) = min(dx_max, dx_fine + grading * max(0, d(x) - buffer)),
 
-where d is the distance (periodic where the domain is) to the *marked* elements: fluidized ones
-(A > 1e-3 at a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above.
+where dx_fine = b / 2^k is adapt.dx_min rounded down to the sizes the base mesh's cells (b) reach
+in k levels of refinement (the size the mesh's front cells really have; ``Adapter.dx_fine``), d is
+the distance (periodic where the domain is) to the *marked* elements: fluidized ones (A > 1e-3 at
+a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above.
 The Lipschitz size field bounds the grading (neighbours differ by at most 2x). On a periodic
 side the refinement's closure passes across the seam (``MeshTri.refined_across``): a split seam
 facet splits its image, so the seam is refined like any interior line and both images carry the
@@ -198,10 +200,10 @@ class Adapter:
         if not pts.shape[1]:
             return out
         if core_tree is not None:
-            far = s.buffer + (coarse - s.dx_min) / s.grading
+            far = s.buffer + (coarse - self.dx_fine) / s.grading
             d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far, workers=workers())
             near = np.isfinite(d)
-            out[near] = np.minimum(out[near], s.dx_min + s.grading * np.maximum(0.0, d[near] - s.buffer))
+            out[near] = np.minimum(out[near], self.dx_fine + s.grading * np.maximum(0.0, d[near] - s.buffer))
         if self._keep_tree is not None:  # s <= size_k + grading d_k at the nearest kept point k
             reach = (coarse - self.keep[2].min()) / s.grading
             d, k = self._keep_tree.query(self._wrap(pts).T, distance_upper_bound=reach, workers=workers())
@@ -237,6 +239,16 @@ class Adapter:
             return self.domain_of(mesh.p, mesh.t)
         p, t, _ = renumbered(mesh)
         return self.domain_of(p, t)
+
+    def save(self) -> dict:
+        """The checkpoint's arrays of the adapter: the kept sizes, the marked centroids the
+        current mesh was made for, and the count of adaptations."""
+        return dict(adapt_keep=self.keep, adapt_count=self.adaptations,
+                    adapt_core=self.core if self.core is not None else np.zeros((2, 0)))
+
+    def restore(self, ck: dict) -> None:
+        """Take back what ``save`` wrote."""
+        self.core, self.keep, self.adaptations = ck["adapt_core"], ck["adapt_keep"], int(ck["adapt_count"])
 
     def domain_of(self, p: np.ndarray, t: np.ndarray) -> Domain:
         """The Domain of an adapted mesh (p, t): periodic map and the base's boundary tags."""

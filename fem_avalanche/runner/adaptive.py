@@ -1,7 +1,8 @@
 """The adaptive-mesh component of a run: adapt, transfer, rebuild.
 
-A ``Discretization`` is what a mesh carries: the domain, its ``P1System`` and its ``BDF2``
-stepper, made by a ``build(domain)`` function that the caller owns. ``AdaptiveMesh`` decides when
+A ``Discretization`` is what a mesh carries: the domain, its ``P1System``, its ``BDF2``
+stepper and the fields written with the state, made by a ``build(domain)`` function that the
+caller owns. ``AdaptiveMesh`` decides when
 the mesh is due (``Adapter.due``) and moves the state, all of its BDF2 history, to a mesh adapted
 to it: the transfer keeps the lumped mass sum_i m_i h_i exactly (``Transfer``), and the inflow
 values (h_in, A_in) are held again. Where the new mesh would change h or A at an old dof by more than
@@ -17,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import InputError
 from ..meshing.adapt import Adapter
 from ..meshing.domain import Domain
 from ..meshing.transfer import Transfer, dof_sizes, transfer_errors
@@ -29,10 +31,12 @@ ADAPT_COLUMNS = ["t", "step", "nodes_before", "nodes", "transfer_error", "second
 
 @dataclass
 class Discretization:
-    """A mesh and what is built on it."""
+    """A mesh and what is built on it; ``point_fields``: fields on the mesh's nodes that the
+    output writes beside h and A (a varying inclination's phi and delta0)."""
     domain: Domain
     system: P1System
     stepper: BDF2
+    point_fields: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -55,12 +59,13 @@ class AdaptiveMesh:
 
     ``since`` counts the steps since the last adaptation, and ``pending`` says that the last step
     found the mesh due and it has not followed yet (a checkpoint keeps both: a run stopped right
-    after such a step adapts first when it continues, as the run that was not stopped did)."""
+    after such a step adapts first when it continues, as the run that was not stopped did).
+    ``domain``: the current mesh (the last one ``adapt`` made, or the one it was built on)."""
 
     def __init__(self, adapter: Adapter, build: Callable[[Domain], Discretization], inflow: tuple[float, float],
                  transfer_tol: float = 0.0, atol: float = 1.0, rtol: float = 0.0, keep_passes: int | None = None,
-                 check: bool = True):
-        self.adapter, self.build, self.inflow = adapter, build, inflow
+                 check: bool = True, domain: Domain | None = None):
+        self.adapter, self.build, self.inflow, self.domain = adapter, build, inflow, domain
         self.transfer_tol, self.atol, self.rtol = transfer_tol, atol, rtol
         self.keep_passes = KEEP_PASSES if keep_passes is None else keep_passes
         self.check = check
@@ -94,7 +99,7 @@ class AdaptiveMesh:
         built = self.build(new)
         disc.stepper.linear.close()  # the old mesh's solver (PETSc's objects), freed now
         states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
-        self.since, self.pending = 0, False
+        self.since, self.pending, self.domain = 0, False, new
         done = Adaptation(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
                           transfer_error=float(err.max(initial=0.0)), seconds=time.perf_counter() - start)
         return built, dataclasses.replace(state, states=states), done
@@ -104,3 +109,20 @@ class AdaptiveMesh:
         n = len(u) // 2
         u[held], u[n + held] = self.inflow
         return u
+
+    def save(self) -> dict:
+        """The checkpoint's arrays of the adaptive mesh: the current mesh (nodes, cells), the
+        adapter's record and the counters."""
+        return dict(mesh_p=self.domain.mesh.p, mesh_t=self.domain.mesh.t, adapt_since=self.since,
+                    adapt_pending=self.pending, **self.adapter.save())
+
+    def restore(self, ck: dict) -> Domain:
+        """The mesh of a checkpoint (``save``'s arrays), made again on this adapter's base mesh; an
+        InputError if it is not one of them."""
+        try:
+            self.domain = self.adapter.domain_of(ck["mesh_p"], ck["mesh_t"])
+        except (InputError, IndexError, ValueError) as exc:
+            raise InputError(f"its adaptive mesh is not one of this base mesh ({exc})") from None
+        self.adapter.restore(ck)
+        self.since, self.pending = int(ck["adapt_since"]), bool(ck["adapt_pending"])
+        return self.domain

@@ -15,7 +15,8 @@ import xml.etree.ElementTree as ET
 from ..config import loader as config_mod
 from ..errors import AvalancheError, InputError
 from ..files import ADAPTATIONS, CHECKPOINT, CONFIG, DIAGNOSTICS, FRONT, LOCK, PVD, STOPPED
-from .output import count_rows, load_checkpoint
+from . import checkpoint
+from .output import count_rows
 from .simulation import Simulation
 
 FINISHED, CONTINUES, RUNNING, BROKEN = "finished", "can continue", "running", "cannot continue"
@@ -82,11 +83,11 @@ def check_run(out_dir: str) -> Checkup:
     if pid is not None:
         return Checkup(out_dir, holds, RUNNING, f"a run (pid {pid}) is writing to it now; check again when it ends")
     try:
-        ck = load_checkpoint(out_dir)
+        ck = checkpoint.read(out_dir)
     except InputError as exc:
         return Checkup(out_dir, holds, BROKEN, str(exc))
     t, steps = float(ck["times"][-1]), int(ck["steps"])
-    stop, fields = bool(ck.get("stopped", False)), os.path.isfile(os.path.join(out_dir, STOPPED))
+    stop, fields = bool(ck["stopped"]), os.path.isfile(os.path.join(out_dir, STOPPED))
     if stop or fields:
         where = f"fields in {STOPPED}" if fields else f"{STOPPED} was not written; the checkpoint holds the state"
         holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (saved when the run stopped; {where})")

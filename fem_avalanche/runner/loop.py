@@ -1,7 +1,9 @@
 """The time loop of a run: a stepper, an optional adaptive mesh, and observers.
 
 ``TimeLoop(disc, observers, mesh).run(state, times)`` advances the state to each output time
-(k, t_k) of ``times``. After every accepted step each observer's ``step`` is called; if the
+(k, t_k) of ``times``. First each observer's ``begin`` is called; after every accepted step each
+observer's ``step``, in the order given (an observer that reads another's record names its class
+in ``follows``, and the loop refuses an order that breaks that); if the
 mesh is then due, it follows the state before the next step (``AdaptiveMesh``) and each
 observer's ``remeshed`` is called; at every output time each observer's ``output``. A stop
 asked for by a signal lands after a step (``errors.check_stop``), never inside one; ``latest``
@@ -17,7 +19,13 @@ from .adaptive import Adaptation, AdaptiveMesh, Discretization
 
 
 class Observer:
-    """What watches a ``TimeLoop``; each hook may be left out."""
+    """What watches a ``TimeLoop``; each hook may be left out. ``follows``: the observer classes
+    whose records this one reads, which must stand before it where they are present."""
+
+    follows: tuple[type, ...] = ()
+
+    def begin(self, loop: "TimeLoop", state: State) -> None:
+        """Before the first step (the state a run starts or continues from)."""
 
     def step(self, loop: "TimeLoop", state: State, report: StepReport) -> None:
         """After an accepted step."""
@@ -44,9 +52,16 @@ class TimeLoop:
     def __init__(self, disc: Discretization, observers: Iterable[Observer] = (), mesh: AdaptiveMesh | None = None):
         self.disc, self.observers, self.mesh = disc, list(observers), mesh
         self.latest: State | None = None
+        for i, o in enumerate(self.observers):
+            late = [type(b).__name__ for b in self.observers[i + 1:] if isinstance(b, o.follows)]
+            if late:
+                raise ValueError(f"TimeLoop: {type(o).__name__} reads the record of {', '.join(late)}, which must"
+                                 " stand before it among the observers")
 
     def run(self, state: State, times: Iterable[tuple[int, float]]) -> State:
         self.latest = state
+        for o in self.observers:
+            o.begin(self, state)
         check_stop()  # one noted before this loop began (the previous run of a sweep)
         for k, t_out in times:
             while t_out > state.t + 1e-12 * max(1.0, t_out):

@@ -6,24 +6,34 @@
   front, the solver's iterations), a ``step`` progress event, and the run's summary numbers;
 * ``Series``: the VTU files and fields.pvd index at the output times;
 * ``Adaptations``: adaptations.csv and an ``adapt`` progress event per new mesh;
-* ``Checkpoints``: checkpoint.npz (and front.npz) at the output times, from every record's
-  ``arrays()``.
+* ``Checkpoints``: checkpoint.npz (and front.npz) at the output times, from every part's
+  ``save()``.
+
+Each is built with what it needs and calls nothing back; a record that reads another's (the
+diagnostics read the front's columns of the same step) says so in ``follows``, which ``TimeLoop``
+checks. A record that a checkpoint keeps has ``save()`` (its arrays) and ``restore(ck, state)``,
+which reads and checks what the run directory holds of it and writes nothing: writing starts at
+``begin``, once every part of the restart has been checked.
 """
 from __future__ import annotations
 
+import csv
 import os
 import time
-from typing import Callable
 
 import numpy as np
 
-from ..files import ADAPTATIONS, DIAGNOSTICS, write_csv
+from ..config.settings import AnalysisSettings
+from ..errors import InputError
+from ..files import ADAPTATIONS, DIAGNOSTICS, FRONT, write_csv
+from ..meshing.adapt import Adapter
 from ..progress import report
-from ..solver.timestep import bdf_coefficients
-from .adaptive import ADAPT_COLUMNS, AdaptiveMesh, Discretization
-from .analysis import FrontAnalysis, FrontTracker, fit_slope
+from ..solver.timestep import State, bdf_coefficients
+from . import checkpoint
+from .adaptive import ADAPT_COLUMNS, Discretization
+from .analysis import FrontTracker, fit_slope, front_analysis_of
 from .loop import Observer
-from .output import DiagnosticsLog, SeriesWriter, save_checkpoint, save_front
+from .output import DiagnosticsLog, SeriesWriter, count_rows, load_front, read_diagnostics, save_front
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
            "h_min", "h_max", "A_max", "A_min_raw",
@@ -44,28 +54,44 @@ def summary_numbers(d: dict) -> dict:
                 wall_seconds=float(d["wall_seconds"][-1]) if n else 0.0)
 
 
+def _require_file(out_dir: str, name: str) -> str:
+    path = os.path.join(out_dir, name)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: missing, but the checkpointed run wrote it; restore it or start a new run")
+    return path
+
+
 class FrontRecord(Observer):
-    """The front after every step; ``columns`` holds the last step's diagnostics of it."""
+    """The front after every step; ``columns`` holds the last step's diagnostics of it.
+    ``analysis``: the [analysis] section; ``adapter``: an adaptive run's, whose base mesh sets
+    the strips and lines on every mesh."""
 
-    def __init__(self, tracker: Callable[[Discretization], FrontTracker],
-                 edge: Callable[[Discretization], FrontAnalysis], disc: Discretization, h0: float):
-        self._tracker, self._edge, self.h0 = tracker, edge, h0
-        self.tracker, self.edge = tracker(disc), edge(disc)
-        self.t, self.x0, self.columns = [], [], {}
+    def __init__(self, out_dir: str, disc: Discretization, analysis: AnalysisSettings, h0: float,
+                 adapter: Adapter | None = None):
+        self.out_dir, self.analysis, self.h0, self.adapter = out_dir, analysis, h0, adapter
+        self._on(disc)
+        self.t, self.x0, self.columns, self.restored = [], [], {}, False
 
-    def begin(self, disc: Discretization, state) -> None:
-        """A new run: the initial state's front."""
-        S, dom = disc.system, disc.domain
+    def _on(self, disc: Discretization) -> None:
+        strips = FrontTracker.default_strips(self.adapter.base) if self.adapter is not None else None
+        self.tracker = FrontTracker(disc.domain, disc.system.mass, strips)
+        self.edge = front_analysis_of(disc.domain, self.analysis, self.h0, self.adapter)
+
+    def begin(self, loop, state) -> None:
+        if self.restored:
+            return
+        S, dom = loop.disc.system, loop.disc.domain
         self.tracker.summary(state.u[S.n:])
         self.t, self.x0 = [state.t], [self.edge.positions(state.u[: S.n][dom.dof], state.u[S.n:][dom.dof])]
 
-    def resume(self, ck: dict, front: dict | None, t: float) -> None:
-        """A restart: the trackers' last fronts from the checkpoint, the series up to its time t."""
+    def restore(self, ck: dict, state: State) -> None:
+        """The trackers' last fronts from the checkpoint, front.npz's series up to its time."""
+        _require_file(self.out_dir, FRONT)
+        front = load_front(self.out_dir)
         self.tracker.previous = ck["front"] if ck["front"].size else None
-        self.edge.previous = ck["edge"] if ck.get("edge", np.zeros(0)).size else None  # older checkpoints lack it
-        if front is not None:
-            keep = front["t"] <= t * (1 + 1e-12)
-            self.t, self.x0 = list(front["t"][keep]), list(front["x0"][keep])
+        self.edge.previous = ck["edge"] if ck["edge"].size else None
+        keep = front["t"] <= state.t * (1 + 1e-12)
+        self.t, self.x0, self.restored = list(front["t"][keep]), list(front["x0"][keep]), True
 
     def step(self, loop, state, rep):
         S, dom = loop.disc.system, loop.disc.domain
@@ -78,13 +104,12 @@ class FrontRecord(Observer):
 
     def remeshed(self, loop, adaptation):
         previous = self.tracker.previous, self.edge.previous
-        self.tracker, self.edge = self._tracker(loop.disc), self._edge(loop.disc)
+        self._on(loop.disc)
         self.tracker.previous, self.edge.previous = previous
 
-    def save(self, out_dir: str) -> None:
-        save_front(out_dir, self.t, self.edge.y, self.x0)
-
-    def arrays(self) -> dict:
+    def save(self) -> dict:
+        """front.npz, written now, and the checkpoint's arrays: the trackers' last fronts."""
+        save_front(self.out_dir, self.t, self.edge.y, self.x0)
         none = np.zeros(0)
         return dict(front=self.tracker.previous if self.tracker.previous is not None else none,
                     edge=self.edge.previous if self.edge.previous is not None else none)
@@ -93,15 +118,32 @@ class FrontRecord(Observer):
 class Diagnostics(Observer):
     """A diagnostics.csv row per step. The net discharge Q is integrated by the same BDF2 formula
     as the mass, so that mass - mass0 - Q is the accumulated Newton residual of the balance, not a
-    quadrature error. ``history``: the columns of the rows before a restart (``HISTORY``)."""
+    quadrature error. ``history``: the columns ``HISTORY`` of every row, a restart's earlier ones
+    included."""
+    follows = (FrontRecord,)
 
-    def __init__(self, out_dir: str, front: FrontRecord, mass0: float, t_end: float, wall_before: float = 0.0,
-                 discharge=(0.0, 0.0), keep_rows: int | None = None, history: dict | None = None):
-        self.front, self.mass0, self.t_end = front, mass0, t_end
-        self.discharge = list(discharge)
-        self.wall0, self.wall_before = time.perf_counter(), wall_before
-        self.log = DiagnosticsLog(os.path.join(out_dir, DIAGNOSTICS), COLUMNS, keep_rows=keep_rows)
-        self.history = {k: list(history[k]) if history else [] for k in HISTORY}
+    def __init__(self, out_dir: str, front: FrontRecord, t_end: float):
+        self.path, self.front, self.t_end = os.path.join(out_dir, DIAGNOSTICS), front, t_end
+        self.mass0, self.discharge, self.wall_before, self.keep_rows = None, [0.0, 0.0], 0.0, None
+        self.history = {k: [] for k in HISTORY}
+        self.log, self.wall0 = None, time.perf_counter()
+
+    def begin(self, loop, state) -> None:
+        if self.mass0 is None:  # a new run
+            self.mass0 = loop.disc.system.total_mass(state.u)
+        self.wall0 = time.perf_counter()
+        self.log = DiagnosticsLog(self.path, COLUMNS, keep_rows=self.keep_rows)
+
+    def restore(self, ck: dict, state: State) -> None:
+        """The balance's terms and the wall time from the checkpoint, the rows up to its step."""
+        rows = count_rows(self.path)
+        if rows < state.steps:
+            raise InputError(f"{self.path} has {rows} rows, the checkpoint {state.steps} steps: restore it or start"
+                             " a new run")
+        d = read_diagnostics(self.path)
+        self.history = {k: list(d[k][: state.steps]) for k in HISTORY}
+        self.mass0, self.discharge, self.wall_before = float(ck["mass0"]), list(ck["discharge"]), float(ck["wall"])
+        self.keep_rows = state.steps
 
     def wall(self) -> float:
         return self.wall_before + time.perf_counter() - self.wall0
@@ -127,31 +169,43 @@ class Diagnostics(Observer):
                row=row, t_end=self.t_end)
 
     def close(self) -> None:
-        self.log.close()
+        if self.log is not None:
+            self.log.close()
 
     def summary(self) -> dict:
         return summary_numbers({k: np.array(v, float) for k, v in self.history.items()})
 
-    def arrays(self) -> dict:
+    def save(self) -> dict:
+        """The checkpoint's arrays: the first mass, the discharge's last two sums, the wall time."""
         return dict(mass0=self.mass0, discharge=np.array(self.discharge), wall=self.wall())
 
 
 class Series(Observer):
-    """The VTU series: a frame at every output time not written yet."""
+    """The VTU series: a frame at every output time not written yet, with the mesh's
+    ``point_fields`` beside h and A."""
 
-    def __init__(self, out_dir: str, disc: Discretization, point_fields: Callable[[], dict], entries=None):
-        self.writer = SeriesWriter(out_dir, disc.domain, entries)
-        self.point_fields = point_fields
+    def __init__(self, out_dir: str, disc: Discretization):
+        self.out_dir, self.writer = out_dir, SeriesWriter(out_dir, disc.domain)
+
+    def restore(self, ck: dict, state: State) -> None:
+        """The frames written before the checkpoint (each must still be there)."""
+        entries = list(zip(ck["entry_t"].tolist(), ck["entry_file"].tolist()))
+        for _, name in entries:
+            if not os.path.isfile(os.path.join(self.out_dir, name)):
+                raise InputError(f"{os.path.join(self.out_dir, name)}: missing, but fields.pvd of the checkpointed run"
+                                 " lists it; restore it or start a new run")
+        self.writer.entries = entries
 
     def output(self, loop, k, state):
         entries = self.writer.entries
         if k == 0 or entries[-1][0] < state.t - 1e-12 * max(1.0, state.t):
-            self.writer.write(state.t, state.u, self.point_fields())
+            self.writer.write(state.t, state.u, loop.disc.point_fields)
 
     def remeshed(self, loop, adaptation):
         self.writer.use(loop.disc.domain)
 
-    def arrays(self) -> dict:
+    def save(self) -> dict:
+        """The checkpoint's arrays: the frames' times and files."""
         return dict(entry_t=np.array([e[0] for e in self.writer.entries]),
                     entry_file=np.array([e[1] for e in self.writer.entries]))
 
@@ -159,10 +213,17 @@ class Series(Observer):
 class Adaptations(Observer):
     """adaptations.csv: one row per new mesh (``rows``: every row of the run, restarts included)."""
 
-    def __init__(self, out_dir: str, rows: list[dict] | None = None):
-        self.path = os.path.join(out_dir, ADAPTATIONS)
-        self.rows = list(rows) if rows is not None else []
-        if rows is None:  # a new run: no rows from an earlier one
+    def __init__(self, out_dir: str):
+        self.path, self.rows, self.restored = os.path.join(out_dir, ADAPTATIONS), [], False
+
+    def restore(self, ck: dict, state: State) -> None:
+        """The rows of the adaptations up to the checkpoint's step."""
+        with open(_require_file(os.path.dirname(self.path), ADAPTATIONS)) as f:
+            self.rows = [r for r in csv.DictReader(f) if int(r["step"]) <= state.steps]
+        self.restored = True
+
+    def begin(self, loop, state) -> None:
+        if not self.restored:  # a new run: no rows from an earlier one
             write_csv(self.path, self.rows, ADAPT_COLUMNS)
 
     def remeshed(self, loop, adaptation):
@@ -177,11 +238,13 @@ class Adaptations(Observer):
 
 
 class Checkpoints(Observer):
-    """checkpoint.npz at every output time: the state and its BDF2 history, and ``parts``'
-    ``arrays()`` (the front, the diagnostics' balance, the series' index, the adaptive mesh)."""
+    """checkpoint.npz at every output time: the state (with its BDF2 history), the linear
+    solver's, and ``parts``' ``save()`` (the front, the diagnostics' balance, the series' index,
+    the adaptive mesh), in the format of ``checkpoint``."""
+    follows = (FrontRecord, Diagnostics, Series, Adaptations)
 
-    def __init__(self, out_dir: str, front: FrontRecord, parts: list, mesh: AdaptiveMesh | None = None):
-        self.out_dir, self.front, self.parts, self.mesh = out_dir, front, parts, mesh
+    def __init__(self, out_dir: str, parts: list):
+        self.out_dir, self.parts = out_dir, parts
 
     def output(self, loop, k, state):
         self.save(loop, state)
@@ -190,21 +253,7 @@ class Checkpoints(Observer):
         """``stop``: the run ends here (a signal, a failure), so the linear solver's kept
         preconditioners are saved with the state, not rebuilt: a restart then repeats the run that
         was not stopped, which kept them (at an output time both runs build them anew)."""
-        self.front.save(self.out_dir)
-        linear = loop.disc.stepper.linear
-        if stop:
-            arrays = linear.kept()
-        else:
-            linear.reset()
-            arrays = {}
+        arrays = dict(state.save(), **loop.disc.stepper.linear.save(stop))
         for part in self.parts:
-            arrays.update(part.arrays())
-        if self.mesh is not None:
-            a, dom = self.mesh.adapter, loop.disc.domain
-            arrays.update(mesh_p=dom.mesh.p, mesh_t=dom.mesh.t, adapt_keep=a.keep, adapt_count=a.adaptations,
-                          adapt_core=a.core if a.core is not None else np.zeros((2, 0)), adapt_since=self.mesh.since,
-                          adapt_pending=self.mesh.pending)
-        arrays["stopped"] = stop  # between output times: doctor says so even if stopped.vtu was lost
-        save_checkpoint(self.out_dir, times=np.array(state.times), states=np.array(state.states),
-                        dt_next=state.dt_next, steps=state.steps, rejected=state.rejected, error=state.error,
-                        newton_ratio=state.newton_ratio, ratio_age=state.ratio_age, **arrays)
+            arrays.update(part.save())
+        checkpoint.write(self.out_dir, arrays, stopped=stop)

@@ -1,4 +1,4 @@
-"""Run output: a ParaView time series (PVD index of VTU files), diagnostics.csv, checkpoints.
+"""Run output: a ParaView time series (PVD index of VTU files), diagnostics.csv, front.npz, the lock.
 
 Every file is written to a temporary name in the same directory and renamed into place, so a
 crash never leaves a half-written file, and the PVD index is rewritten after each VTU so that a
@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import ranks
 from ..errors import ArgumentError, InputError
-from ..files import CHECKPOINT, FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
+from ..files import FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
 from ..meshing.domain import Domain, read_quietly
 
 
@@ -102,35 +102,6 @@ def read_diagnostics(path: str) -> dict:
     """diagnostics.csv as a dict of float arrays."""
     data = np.genfromtxt(path, delimiter=",", names=True)
     return {k: np.atleast_1d(data[k]) for k in data.dtype.names}
-
-
-def save_checkpoint(out_dir: str, **arrays) -> None:
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-    atomic_write(os.path.join(out_dir, CHECKPOINT), write)
-
-
-CHECKPOINT_KEYS = ("times", "states", "dt_next", "steps", "rejected", "error", "front", "entry_t", "entry_file",
-                   "mass0", "wall")
-
-
-def load_checkpoint(out_dir: str) -> dict:
-    """The arrays of DIR/checkpoint.npz; an InputError naming the file if it is not a whole one."""
-    path = os.path.join(out_dir, CHECKPOINT)
-    if not os.path.isfile(path):
-        raise InputError(f"no checkpoint to restart from: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            ck = {k: z[k] for k in z.files}
-    except Exception as exc:  # truncated, empty, not a zip, or object arrays: all mean "not ours"
-        raise InputError(f"{path}: not a readable checkpoint of fem-avalanche ({type(exc).__name__})") from None
-    missing = [k for k in CHECKPOINT_KEYS if k not in ck]
-    if missing:
-        raise InputError(f"{path}: not a checkpoint of fem-avalanche (missing {', '.join(missing)})")
-    if ck["states"].ndim != 2 or len(ck["times"]) != len(ck["states"]) or not len(ck["times"]):
-        raise InputError(f"{path}: inconsistent checkpoint (times and states do not match)")
-    return ck
 
 
 def count_rows(path: str) -> int:

@@ -19,7 +19,7 @@ from skfem import CellBasis, ElementTriP1, FacetBasis, asm
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTri
 
-from ..config.settings import GAUSS_DEGREES, SchemeSettings
+from ..config.settings import SchemeSettings
 from ..meshing.domain import Domain
 from ..meshing.geometry import areas, jacobian
 from ..parallel import parallel_rows, threads_for
@@ -106,27 +106,22 @@ def triangle_rule(degree: int) -> tuple[np.ndarray, np.ndarray]:
 class P1System:
     """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
 
-    def __init__(self, domain: Domain, params: Parameters, frame_velocity: float = 0.0,
-                 frame_diffusion: float = 0.0, fields: dict | None = None, reaction: str | None = None,
-                 mobility: str | None = None, gauss_degree: int | None = None, partition=None):
-        """``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
-        ``reaction``: "nodal" (the vertex rule) or "gauss" for int f v;
-        ``mobility``: "centroid" or "gauss" for int h^3 A+ (...) in the flux of h (1/phi: the centroid's);
-        ``gauss_degree``: the degree of the "gauss" rules (``triangle_rule``);
-        None: the default scheme's (``SchemeSettings``); ``partition`` (petsc.Partition): assemble
-        only this MPI rank's elements, F completed by the other ranks' rows, J right on its own rows.
+    def __init__(self, domain: Domain, params: Parameters, scheme: SchemeSettings | None = None, *,
+                 fields: dict | None = None, partition=None, frame_velocity: float = 0.0,
+                 frame_diffusion: float = 0.0):
+        """``scheme``: the discretization's choices (``SchemeSettings``; None: the default
+        scheme), read here once: the reaction's rule ("nodal", the vertex rule, or "gauss" for
+        int f v), the mobility's ("centroid" or "gauss" for int h^3 A+ (...) in the flux of h;
+        1/phi: the centroid's), the degree of the "gauss" rules, and the masses, which the time
+        stepper takes from here (``BDF2``), so that one scheme holds for every term.
+        ``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py);
+        ``partition`` (petsc.Partition): assemble only this MPI rank's elements, F completed by
+        the other ranks' rows, J right on its own rows.
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
-        reaction = SchemeSettings().reaction if reaction is None else reaction
-        mobility = SchemeSettings().mobility if mobility is None else mobility
-        if reaction not in ("nodal", "gauss"):
-            raise ValueError(f"reaction must be 'nodal' or 'gauss', got {reaction!r}")
-        if mobility not in ("centroid", "gauss"):
-            raise ValueError(f"mobility must be 'centroid' or 'gauss', got {mobility!r}")
-        gauss_degree = SchemeSettings().gauss_degree if gauss_degree is None else gauss_degree
-        if gauss_degree not in GAUSS_DEGREES:
-            raise ValueError(f"gauss_degree must be one of {tuple(GAUSS_DEGREES)}, got {gauss_degree!r}")
+        self.scheme = scheme = SchemeSettings() if scheme is None else scheme
+        reaction, mobility, gauss_degree = scheme.reaction, scheme.mobility, scheme.gauss_degree
         self.reaction, self.mobility, self.gauss_degree = reaction, mobility, gauss_degree
         self.gauss_phi, self.gauss_w = triangle_rule(gauss_degree)
         self.gauss = "gauss" in (reaction, mobility)  # F's and J's element terms by gauss_assembly
@@ -225,12 +220,6 @@ class P1System:
         self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
 
     # -- helpers -------------------------------------------------------------------------------
-    @classmethod
-    def of(cls, domain: Domain, params: Parameters, scheme: SchemeSettings, **kw) -> "P1System":
-        """The system with ``scheme``'s quadrature rules (its masses are the time stepper's)."""
-        return cls(domain, params, reaction=scheme.reaction, mobility=scheme.mobility,
-                   gauss_degree=scheme.gauss_degree, **kw)
-
     def _scatter(self, local: np.ndarray) -> np.ndarray:
         """The sums of element-local entries (a, b, e) on the pattern (np.bincount's, faster)."""
         return scattered_sums(self.pos, np.ascontiguousarray(local).reshape(-1), self.nnz)
@@ -350,16 +339,14 @@ def _element_mass(area: np.ndarray) -> np.ndarray:
 
 
 def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
-                       fields: dict | None = None, reaction: str | None = None, mobility: str | None = None,
-                       gauss_degree: int | None = None):
+                       fields: dict | None = None, scheme: SchemeSettings | None = None):
     """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
     unfolded mesh, then restricted to periodic dofs, ``P^T K P``; the reaction by the vertex rule,
-    or (``reaction="gauss"``) by scikit-fem's rule of degree ``gauss_degree``, and the transport at
-    the centroid or (``mobility="gauss"``) by that rule (None: the default scheme's). Slow; for tests."""
-    d = SchemeSettings()
-    reaction = d.reaction if reaction is None else reaction
-    mobility = d.mobility if mobility is None else mobility
-    degree = d.gauss_degree if gauss_degree is None else gauss_degree
+    or (``scheme.reaction = "gauss"``) by scikit-fem's rule of degree ``scheme.gauss_degree``, and
+    the transport at the centroid or (``scheme.mobility = "gauss"``) by that rule (None: the
+    default scheme). Slow; for tests."""
+    scheme = SchemeSettings() if scheme is None else scheme
+    reaction, mobility, degree = scheme.reaction, scheme.mobility, scheme.gauss_degree
     forms = weak_forms(params)
     mesh, P, n = domain.mesh, domain.P, domain.ndof
     h, A = P @ u[:n], P @ u[n:]

@@ -16,7 +16,7 @@ consistent mass's positive couplings do not count, ``_coupling``) is
 kept for ``reuse_steps`` steps, or until dt has changed by more than a factor 2, a solve
 failed, or the run wrote an output checkpoint. A restarted run repeats the uninterrupted one: from
 an output checkpoint both start afresh; a stop's checkpoint holds the matrices the kept
-preconditioners were built from (``kept``), and the restart rebuilds them (``restore_kept``).
+preconditioners were built from (``save``), and the restart rebuilds them (``restore``).
 Convergence is judged on the true residual ||b - J x|| / ||b|| recomputed after GMRES, never
 on GMRES's own estimate.
 """
@@ -166,10 +166,15 @@ class LinearSolver:
     def close(self):
         """Nothing to free before the collector does (``PETScLinearSolver.close`` has)."""
 
-    def kept(self) -> dict:
-        """The kept preconditioners as arrays: the matrices they were built from, their age, dt and
-        first iteration count. A stop's checkpoint holds them, so that a restart rebuilds the very
-        same preconditioners (``restore_kept``) and repeats the uninterrupted run bit for bit."""
+    def save(self, stop: bool) -> dict:
+        """The checkpoint's arrays of the solver. At an output time (``stop`` False) none: the
+        hierarchies are forgotten, and the run and its restart both build them anew. A stop's
+        (``stop``): the kept preconditioners, as the matrices they were built from, their age, dt
+        and first iteration count, so that a restart rebuilds the very same ones (``restore``) and
+        repeats the run that was not stopped bit for bit."""
+        if not stop:
+            self.reset()
+            return {}
         out = dict(pc_age=self._age, pc_dt=np.nan if self._dt is None else self._dt,
                    pc_base_its=-1 if self._base_its is None else self._base_its)
         for name, K in (("A", self._source_A if self._amg_A is not None else None),
@@ -181,8 +186,8 @@ class LinearSolver:
             out["pc_h_rows"] = self._amg_h[0]
         return out
 
-    def restore_kept(self, arrays: dict, n: int):
-        """Rebuild what ``kept`` saved (for n nodes); without it (an output checkpoint's, or one of
+    def restore(self, arrays: dict, n: int):
+        """Rebuild what ``save`` saved (for n nodes); without it (an output checkpoint's, or one of
         another solver) the hierarchies are built at the first solve, as after ``reset``."""
         self.reset()
         if "pc_age" not in arrays:

@@ -187,10 +187,15 @@ class PETScLinearSolver:
         self._fresh, self._base_its, self._age, self._dt = True, None, 0, None
         self._pc_values = self._restored = None  # the values it was built from; a restart's to build it from
 
-    def kept(self) -> dict:
-        """Every rank's values of the matrix the kept preconditioner came from (collective), its
-        age, dt and first iterations: for a stop's checkpoint, so that a restart on as many ranks
-        rebuilds it (``restore_kept``); on another rank count hypre's AMG is another one."""
+    def save(self, stop: bool) -> dict:
+        """The checkpoint's arrays of the solver: at an output time none (the preconditioner is
+        built anew, ``reset``); a stop's (``stop``): every rank's values of the matrix the kept
+        preconditioner came from (collective), its age, dt and first iterations, so that a
+        restart on as many ranks rebuilds it (``restore``); on another rank count hypre's AMG is
+        another one."""
+        if not stop:
+            self.reset()
+            return {}
         if self._fresh or self._pc_values is None:
             return {}
         comm = self.comm.tompi4py()  # the parts and checksums on rank 0, which writes
@@ -202,8 +207,8 @@ class PETScLinearSolver:
                     pc_dt=np.nan if self._dt is None else self._dt,
                     pc_base_its=-1 if self._base_its is None else self._base_its)
 
-    def restore_kept(self, arrays: dict, n: int):
-        """Rebuild at the first solve what ``kept`` saved on as many ranks; else build anew."""
+    def restore(self, arrays: dict, n: int):
+        """Rebuild at the first solve what ``save`` saved on as many ranks; else build anew."""
         self.reset()
         counts = arrays.get("pc_petsc_counts")
         if counts is None or len(counts) != self.comm.getSize():

@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..config.settings import SchemeSettings, SolverOptions, TimeOptions
+from ..config.settings import SolverOptions, TimeOptions
 from ..errors import SolveError
 from .assembly import P1System
 from .backend import linear_solver
@@ -114,10 +114,24 @@ class State:
     def u(self) -> np.ndarray:
         return self.states[-1]
 
+    def save(self) -> dict:
+        """The checkpoint's arrays of the state: times (k,) and states (k, 2n), k <= 3, the next
+        step, the counters and Newton's contraction record."""
+        return dict(times=np.array(self.times), states=np.array(self.states), dt_next=self.dt_next, steps=self.steps,
+                    rejected=self.rejected, error=self.error, newton_ratio=self.newton_ratio, ratio_age=self.ratio_age)
+
+    @classmethod
+    def restore(cls, ck: dict) -> "State":
+        """The state ``save`` wrote."""
+        return cls(times=[float(t) for t in ck["times"]], states=list(ck["states"]), dt_next=float(ck["dt_next"]),
+                   steps=int(ck["steps"]), rejected=int(ck["rejected"]), error=float(ck["error"]),
+                   newton_ratio=float(ck["newton_ratio"]), ratio_age=int(ck["ratio_age"]))
+
 
 @dataclass
 class BDF2:
-    """The stepper. ``linear`` defaults to the LinearSolver that ``solver`` describes.
+    """The stepper. ``linear`` defaults to the LinearSolver that ``solver`` describes; the mass
+    matrices are those of the system's scheme (``system.scheme``).
 
     ``u_dirichlet``: the values held at the inflow nodes, as a full-length vector (only its
     Dirichlet entries are read) or a pair (h_in, A_in); a domain with an inflow needs it.
@@ -129,15 +143,14 @@ class BDF2:
     u_dirichlet: np.ndarray | tuple | None = None
     source: Callable[[float], np.ndarray] | None = None  # t -> load vector b(t), length 2n
     linear: LinearSolver | None = None
-    scheme: SchemeSettings = field(default_factory=SchemeSettings)
 
     def __post_init__(self):
         S = self.system
         self.M = np.concatenate([S.mass, S.mass])
         # the consistent mass matrix of an equation, or None: the lumped one (the vector M)
         # (on a rank's elements only, J's: consistent_mass; M x for the residual: the whole mesh's)
-        self.M_h = S.consistent_mass_all if self.scheme.mass_h == "consistent" else None
-        self.M_A = S.consistent_mass_all if self.scheme.mass_A == "consistent" else None
+        self.M_h = S.consistent_mass_all if S.scheme.mass_h == "consistent" else None
+        self.M_A = S.consistent_mass_all if S.scheme.mass_A == "consistent" else None
         d = S.dirichlet
         # the held inflow rows of a consistent h-mass: their M_h dh/dt is inflow (boundary_fluxes)
         self._M_h_inflow = self.M_h[d] if self.M_h is not None and len(d) else None

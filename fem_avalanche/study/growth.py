@@ -178,13 +178,13 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
     dom, nx, ny, dy = _strip(q, dx, dy, x_max - x_min, half, diagonals)
-    S = P1System.of(dom, sol.params, scheme)
+    S = P1System(dom, sol.params, scheme)
     n = S.n
     x, y = dom.dof_coords[0] + x_min, dom.dof_coords[1]
     u0 = _initial(sol, q, start, shift, x, y)
     u_D = np.concatenate([np.full(n, sol.h0), np.zeros(n)])
     stepper = BDF2(S, TimeOptions.fixed(dt, t_end), SolverOptions(linear=solver),
-                   u_dirichlet=u_D, scheme=scheme)
+                   u_dirichlet=u_D)
 
     window = MovingWindow(dom, dx, dy, u_D)
     rows = np.arange(ny // 2 + 1 if half else ny) * dy
@@ -264,16 +264,11 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
     the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
     the same points on every mesh); the rate is that of its cos(q y) coefficient. ``scheme``,
-    ``dt``: as in ``measure``, the step chosen for the front's cells of adapt.dx_min."""
+    ``dt``: as in ``measure``, the step chosen for the front's cells (``Adapter.dx_fine``)."""
     scheme = scheme or SchemeSettings()
-    scheme.warn_if_coarse(adapt.dx_min)
     for name, val in (("q", q), ("every", every), ("t_end", t_end)):
         if not val > 0:
             raise GrowthError(f"{name} must be > 0, got {val}")
-    dt = step_for(sol.V, adapt.dx_min, every) if dt is None else dt
-    if not dt > 0:
-        raise GrowthError(f"dt must be > 0, got {dt}")
-    _warn_if_long(sol.V, dt, adapt.dx_min)
     W = np.pi / q
     x_min = float(sol.x[0]) if x_min is None else x_min
     x_max = float(sol.x[-1]) if x_max is None else x_max
@@ -283,6 +278,11 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     base = rectangle(nxb * adapt.dx_max, W, adapt.dx_max, W / nyb, diagonals="checker", left="outflow",
                      right="inflow", bottom="wall", top="wall")
     adapter = Adapter(base, adapt)
+    scheme.warn_if_coarse(adapter.dx_fine)
+    dt = step_for(sol.V, adapter.dx_fine, every) if dt is None else dt
+    if not dt > 0:
+        raise GrowthError(f"dt must be > 0, got {dt}")
+    _warn_if_long(sol.V, dt, adapter.dx_fine)
     ny = nyb * 2**adapter.levels
     rows = np.arange(ny + 1) * (W / ny)
     wts = np.ones(ny + 1)
@@ -293,10 +293,10 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     grid = np.array([np.clip(X.ravel(), 1e-9, xs[-1]), np.clip(Y.ravel(), 1e-9, W - 1e-9)])
 
     def setup(dom):
-        S = P1System.of(dom, sol.params, scheme)
+        S = P1System(dom, sol.params, scheme)
         u_D = np.concatenate([np.full(S.n, sol.h0), np.zeros(S.n)])
         stepper = BDF2(S, TimeOptions.fixed(dt, t_end),
-                       SolverOptions(linear=solver), u_dirichlet=u_D, scheme=scheme)
+                       SolverOptions(linear=solver), u_dirichlet=u_D)
         return Discretization(dom, S, stepper)
 
     def u_on(dom):

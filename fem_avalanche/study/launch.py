@@ -21,7 +21,7 @@ import time
 
 from ..errors import AvalancheError, InputError, SolveError
 from ..files import CHECKPOINT, atomic_text
-from ..runner.output import load_checkpoint
+from ..runner import checkpoint
 
 MAX_RANKS = 4096
 LAUNCHER = "mpirun -n {ranks}"
@@ -112,7 +112,7 @@ def _wait(job, stop_file: str) -> None:
 
 def _saved(out: str) -> str:
     try:
-        return f"{float(load_checkpoint(out)['times'][-1]):.6g}"
+        return f"{float(checkpoint.read(out)['times'][-1]):.6g}"
     except InputError:
         return ""
 
@@ -126,4 +126,4 @@ def _last_error(log: str) -> str:
 
 def nodes(out: str) -> int:
     """Unknowns per field of the run's last mesh (as an in-process member reports them)."""
-    return int(load_checkpoint(out)["states"].shape[1] // 2)
+    return int(checkpoint.read(out)["states"].shape[1] // 2)

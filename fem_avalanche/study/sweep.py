@@ -43,8 +43,8 @@ from ..files import CHECKPOINT, write_json
 from ..meshing.domain import check_size, from_settings
 from ..onedim import tasks
 from ..onedim.stability import StabilityError
+from ..runner import checkpoint
 from ..runner.analysis import linear_growth_rate
-from ..runner.output import load_checkpoint
 from ..runner.simulation import Simulation
 from ..runner.tasks import load_run
 from ..viz import plots
@@ -279,7 +279,7 @@ def _run(member: dict, out: str) -> dict:
 
 
 def _ended(out: str, cfg) -> bool:
-    return float(load_checkpoint(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12)
+    return float(checkpoint.read(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12)
 
 
 def run_quantities(d: dict, front: dict) -> dict:

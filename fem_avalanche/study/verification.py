@@ -160,13 +160,12 @@ class FixedStepRun:
     seconds: float
 
 
-def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=None,
-                   scheme: SchemeSettings | None = None) -> FixedStepRun:
-    """BDF2 with ``steps`` equal steps from u0 at t = 0 to t = T (no adaptivity, direct or AMG)."""
+def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=None) -> FixedStepRun:
+    """BDF2 with ``steps`` equal steps from u0 at t = 0 to t = T (no adaptivity, direct or AMG),
+    with the masses of S's scheme."""
     dt = T / steps
     stepper = BDF2(S, TimeOptions.fixed(dt, T),
-                   SolverOptions(newton_tol=1e-9, newton_max_iter=20, clip_negative_A=source is None), source=source,
-                   scheme=scheme or SchemeSettings())
+                   SolverOptions(newton_tol=1e-9, newton_max_iter=20, clip_negative_A=source is None), source=source)
     state = stepper.initial_state(u0)
     stats = dict(newton=0, residual=0.0)
 
@@ -186,7 +185,7 @@ def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int,
     """The MMS from the exact initial state to t = T, with the load M s(t) (M: the scheme's mass
     matrix of each equation, lumped or consistent)."""
     scheme = scheme or SchemeSettings()
-    S = P1System.of(dom, ms.params, scheme)
+    S = P1System(dom, ms.params, scheme)
     xd, yd = dom.dof_coords
 
     def times_mass(kind, v):
@@ -194,7 +193,7 @@ def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int,
 
     load = lambda t: np.concatenate([times_mass(scheme.mass_h, ms.s_h(xd, yd, t)),
                                      times_mass(scheme.mass_A, ms.s_A(xd, yd, t))])
-    return fixed_step_run(S, np.concatenate([ms.h(xd, yd, 0.0), ms.A(xd, yd, 0.0)]), T, steps, load, scheme)
+    return fixed_step_run(S, np.concatenate([ms.h(xd, yd, 0.0), ms.A(xd, yd, 0.0)]), T, steps, load)
 
 
 def errors(dom: mesh_mod.Domain, u: np.ndarray, ms: Manufactured | None, t: float,

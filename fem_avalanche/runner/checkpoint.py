@@ -1,0 +1,117 @@
+"""The checkpoint format: what checkpoint.npz holds, its version, the upgrade of older ones.
+
+A checkpoint is one ``.npz`` archive of named arrays (no pickles), written atomically at every
+output time and when a run stops. Each part of a run that keeps state between steps writes its
+arrays with ``save()`` and takes them back with ``restore(...)``; ``write`` adds the format's own
+(``format_version``, ``stopped``), ``read`` checks the whole and takes an older checkpoint to the
+current version (``upgrade``). The arrays, by part, are listed in docs/architecture.md.
+
+Numbering: every array named in ``LAYOUT`` is indexed along one axis by a global number (of a
+dof, a mesh node or a cell, as the whole mesh numbers them); all other arrays are the same for the
+whole run. A run on a distributed mesh writes each rank's own entries at their global numbers and
+reads back those it owns.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import InputError
+from ..files import CHECKPOINT, atomic_write
+
+VERSION = 2  # version 1: the checkpoints written before the version was (no ``format_version``)
+
+# the arrays indexed by a global number: (axis, what numbers it); states' columns are h's dofs, then A's
+LAYOUT = {"states": (1, "dof2"), "mesh_p": (1, "node"), "mesh_t": (1, "cell")}
+
+# what every checkpoint of every version holds (a file without them is not a checkpoint of ours)
+REQUIRED = ("times", "states", "dt_next", "steps", "rejected", "error", "front", "entry_t", "entry_file",
+            "mass0", "wall")
+
+# version 1 -> 2: the arrays a version-1 checkpoint may lack (it was written before they were), and
+# the value each then had; those of the adaptive mesh only where the checkpoint has a mesh
+ADDED_IN_2 = dict(newton_ratio=np.inf, ratio_age=0, edge=np.zeros(0), discharge=np.zeros(2), stopped=False)
+ADDED_IN_2_ADAPTIVE = dict(adapt_keep=np.zeros((3, 0)), adapt_since=0, adapt_pending=False)
+
+
+def path_of(out_dir: str) -> str:
+    return os.path.join(out_dir, CHECKPOINT)
+
+
+def write(out_dir: str, arrays: dict, stopped: bool = False) -> None:
+    """DIR/checkpoint.npz of the parts' ``arrays``, at this version; ``stopped``: the run ends
+    between output times (a signal, a failure), so that ``doctor`` says so."""
+    full = dict(arrays, format_version=VERSION, stopped=stopped)
+
+    def save(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **full)
+    atomic_write(path_of(out_dir), save)
+
+
+def read(out_dir: str) -> dict:
+    """The arrays of DIR/checkpoint.npz, upgraded to this version and checked (``check``); an
+    InputError naming the file (and the array at fault) if it is not a whole, sound one."""
+    path = path_of(out_dir)
+    if not os.path.isfile(path):
+        raise InputError(f"no checkpoint to restart from: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            ck = {k: z[k] for k in z.files}
+    except Exception as exc:  # truncated, empty, not a zip, or object arrays: all mean "not ours"
+        raise InputError(f"{path}: not a readable checkpoint of fem-avalanche ({type(exc).__name__})") from None
+    missing = [k for k in REQUIRED if k not in ck]
+    if missing:
+        raise InputError(f"{path}: not a checkpoint of fem-avalanche (missing {', '.join(missing)})")
+    ck = upgrade(ck, path)
+    check(ck, path)
+    return ck
+
+
+def upgrade(ck: dict, path: str = CHECKPOINT) -> dict:
+    """The arrays of a checkpoint of any earlier version, as this version writes them (a newer
+    version than this code reads is refused)."""
+    version = int(ck.get("format_version", 1))
+    if version > VERSION:
+        raise InputError(f"{path}: written by a newer fem-avalanche (checkpoint format {version}; this one reads"
+                         f" up to {VERSION})")
+    out = dict(ck)
+    if version < 2:
+        added = dict(ADDED_IN_2, **(ADDED_IN_2_ADAPTIVE if "mesh_p" in ck else {}))
+        out.update({k: np.asarray(v) for k, v in added.items() if k not in ck})
+    out["format_version"] = np.asarray(VERSION)
+    return out
+
+
+def _require(ok: bool, path: str, name: str, what: str) -> None:
+    if not ok:
+        raise InputError(f"{path}: {name} {what}: not a sound checkpoint; continue from another or start a new run")
+
+
+def check(ck: dict, path: str = CHECKPOINT) -> None:
+    """The state's soundness: times and states agree, are finite and increase; h >= 0; the next
+    step and the counters are positive; an adaptive mesh's arrays are whole numbers in range."""
+    times, states = ck["times"], ck["states"]
+    _require(states.ndim == 2 and times.ndim == 1 and len(times) == len(states) and 1 <= len(times) <= 3
+             and states.shape[1] % 2 == 0, path, "times and states", "do not match")
+    _require(bool(np.all(np.isfinite(times))) and bool(np.all(np.diff(times) > 0)), path, "times",
+             "are not finite and increasing")
+    _require(bool(np.all(np.isfinite(states))), path, "states", "are not finite")
+    n = states.shape[1] // 2
+    _require(bool(np.all(states[:, :n] >= 0.0)), path, "states", "hold a negative h")
+    dt = float(ck["dt_next"])
+    _require(np.isfinite(dt) and dt > 0, path, "dt_next", f"= {dt:g} is not a positive step")
+    for name in ("steps", "rejected", "ratio_age"):
+        v = ck[name]
+        _require(v.shape == () and np.issubdtype(v.dtype, np.integer) and int(v) >= 0, path, name,
+                 "is not a count")
+    _require(int(ck["steps"]) >= len(times) - 1, path, "steps", f"= {int(ck['steps'])} is fewer than the"
+             f" {len(times) - 1} steps its times span")
+    if "mesh_p" in ck:
+        p, t = ck["mesh_p"], ck["mesh_t"]
+        _require(p.ndim == 2 and p.shape[0] == 2 and bool(np.all(np.isfinite(p))), path, "mesh_p",
+                 "is not a finite (2, nodes) array")
+        _require(t.ndim == 2 and t.shape[0] == 3 and np.issubdtype(t.dtype, np.integer)
+                 and (t.size == 0 or (t.min() >= 0 and t.max() < p.shape[1])), path, "mesh_t",
+                 "is not a (3, cells) array of its nodes")
