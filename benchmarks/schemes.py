@@ -117,7 +117,7 @@ def cost(nodes: int, repeat: int, only=None, degrees=None) -> str:
     steppers = {}
     for name, kw in variants.items():
         scheme = fa.SchemeSettings(**kw)
-        steppers[name] = fa.BDF2(fa.P1System(dom, params, scheme), base_stepper.time, base_stepper.solver)
+        steppers[name] = fa.solver.BDF2(fa.solver.P1System(dom, params, scheme), base_stepper.time, base_stepper.solver)
     for _ in range(repeat):
         for name, st in steppers.items():
             st.linear.reset()

@@ -26,7 +26,7 @@ import scipy.sparse.linalg as spla
 
 import fem_avalanche as fa
 from fem_avalanche.solver import backend as backends
-from fem_avalanche.solver.assembly import reference_evaluate
+from fem_avalanche.solver.reference import reference_evaluate
 
 
 def best_of(f, repeat=3):
@@ -53,15 +53,15 @@ def stripe(n):
 
 def fluidized(n, solver=None):
     cells = int(round(np.sqrt(n)))
-    dom = fa.rectangle(200.0, 200.0, 200.0 / cells)
+    dom = fa.meshing.rectangle(200.0, 200.0, 200.0 / cells)
     params = fa.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
     x, y = dom.dof_coords
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     A = np.exp(-((x - 100.0) / 20.0) ** 2)
     solver = solver or fa.SolverOptions(linear="amg", newton_tol=1e-6)  # reaches |R| / |R0| < 1e-8
     # under mpirun (benchmarks/scaling.py) each rank assembles its own elements
-    system = fa.P1System(dom, params, partition=backends.partition(solver, dom))
-    return dom, params, fa.BDF2(system, fa.TimeOptions(dt_init=0.1), solver), np.concatenate([h, A])
+    system = fa.solver.P1System(dom, params, partition=backends.partition(solver, dom))
+    return dom, params, fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), solver), np.concatenate([h, A])
 
 
 def plain_step(dom, params, stepper, u_old, dt, rtol):

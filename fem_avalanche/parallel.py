@@ -11,7 +11,7 @@ import numba
 
 # Below this many elements the kernels run on one thread: a threaded region then saves a fraction
 # of a millisecond and, on a machine whose other core is busy (an ensemble, a second run, a
-# parallel test suite), waits for it, 2-3x the serial time (docs/performance.md).
+# parallel test suite), waits for it, several times the serial time (docs/performance.md).
 SERIAL_BELOW = 20_000
 
 

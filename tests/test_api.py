@@ -9,26 +9,51 @@ from fem_avalanche.runner import checkpoint
 
 from conftest import MESHES, small_config
 
+SUBPACKAGES = ("config", "meshing", "solver", "onedim", "runner", "viz", "study")
+
 
 def test_public_names_exist():
     missing = [n for n in fa.__all__ if not hasattr(fa, n)]
     assert not missing
 
 
+def test_the_api_is_curated_and_each_subpackage_says_what_it_holds():
+    """The top level exports the calls, results, config and errors a user needs (no modules,
+    nothing twice); each subpackage's ``__init__`` has a docstring naming each of its modules and an
+    ``__all__`` whose names exist; no two modules of the package share a name."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    assert len(fa.__all__) == len(set(fa.__all__)) and len(fa.__all__) <= 60
+    assert not [n for n in fa.__all__ if inspect.ismodule(getattr(fa, n))]
+    names = {}
+    for pkg in SUBPACKAGES:
+        sub = importlib.import_module(f"fem_avalanche.{pkg}")
+        assert sub.__all__ and not [n for n in sub.__all__ if not hasattr(sub, n)], pkg
+        modules = [m.name for m in pkgutil.iter_modules(sub.__path__)]
+        assert not [m for m in modules if f"``{m}``" not in sub.__doc__], (pkg, sub.__doc__)
+        assert not [n for n in sub.__all__ if n in modules], pkg  # no name hides a module
+        for m in modules:
+            names.setdefault(m, []).append(pkg)
+    assert not {m: p for m, p in names.items() if len(p) > 1 and m != "__main__"}
+
+
 def test_stepper_on_an_inflow_domain_needs_the_inflow_values():
-    dom = fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))
-    system = fa.P1System(dom, fa.Parameters())
+    dom = fa.meshing.load_mesh(os.path.join(MESHES, "chute_small.msh"))
+    system = fa.solver.P1System(dom, fa.Parameters())
     assert len(system.dirichlet) > 0
     with pytest.raises(ValueError, match="u_dirichlet"):
-        fa.BDF2(system)
-    stepper = fa.BDF2(system, u_dirichlet=(2.0, 0.0))
+        fa.solver.BDF2(system)
+    stepper = fa.solver.BDF2(system, u_dirichlet=(2.0, 0.0))
     u = stepper.initial_state(np.concatenate([np.full(system.n, 3.0), np.ones(system.n)])).u
     assert np.all(u[system.dirichlet] == 2.0) and np.all(u[system.n + system.dirichlet] == 0.0)
 
 
 def test_advance_defaults_to_time_t_end():
-    dom = fa.rectangle(20.0, 1.0, 1.0)
-    stepper = fa.BDF2(fa.P1System(dom, fa.Parameters()), fa.TimeOptions(t_end=0.3), fa.SolverOptions(linear="direct"))
+    dom = fa.meshing.rectangle(20.0, 1.0, 1.0)
+    stepper = fa.solver.BDF2(fa.solver.P1System(dom, fa.Parameters()), fa.TimeOptions(t_end=0.3),
+                             fa.SolverOptions(linear="direct"))
     state = stepper.advance(stepper.initial_state(fa.Initial(x_center=5.0, width=5.0)(dom)))
     assert state.t == pytest.approx(0.3, rel=1e-12)
 

@@ -1,6 +1,7 @@
 """The package's layers: data flows one way (config -> mesh -> solver -> line problems -> run ->
 studies and pictures -> command line), and no module imports one of a later layer or sits in an
-import cycle. Every import counts, those inside functions too."""
+import cycle. Every import counts, those inside functions too. A module holds one concept: its
+docstring says which, and docs/architecture.md lists it with what it holds."""
 import ast
 import os
 
@@ -24,7 +25,7 @@ LAYERS = {
     "cli": 9,
     "": 10,  # fem_avalanche/__init__.py: the public API
 }
-MAX_LINES = 420
+ARCHITECTURE = os.path.join(os.path.dirname(__file__), "..", "docs", "architecture.md")
 
 
 def _modules():
@@ -128,6 +129,16 @@ def test_the_graph_is_read_correctly():
     assert "errors" in GRAPH["cli"]
 
 
-def test_modules_stay_small():
-    long = {n: sum(1 for _ in open(p)) for n, p in _modules().items()}
-    assert not {n: k for n, k in long.items() if k > MAX_LINES}
+def test_every_module_says_what_it_holds_and_the_architecture_page_lists_it():
+    with open(ARCHITECTURE) as f:
+        page = f.read()
+    missing, silent = [], []
+    for name, path in _modules().items():
+        if ast.get_docstring(ast.parse(open(path).read())) is None:
+            silent.append(name)
+        parts = name.split(".")
+        listed = f"`{parts[-1]}.py`" if len(parts) > 1 else f"`{parts[0] or '__init__'}.py`"
+        if name and not path.endswith("__init__.py") and listed not in page:
+            missing.append(name)
+    assert not silent, f"modules without a docstring: {silent}"
+    assert not missing, f"modules docs/architecture.md does not list: {missing}"

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fem_avalanche.meshing import domain as mesh
-from fem_avalanche.solver import assembly, model
+from fem_avalanche.solver import assembly, model, reference
 
 from conftest import MESHES, random_state
 
@@ -37,13 +37,13 @@ def test_fast_assembly_equals_skfem_forms(domain, rng, varying):
     S = assembly.P1System(domain, PARAMS, fields=f)
     u = random_state(S.n, rng)
     F, J = S.evaluate(u)
-    F_ref, J_ref = assembly.reference_evaluate(domain, PARAMS, u, fields=f)
+    F_ref, J_ref = reference.reference_evaluate(domain, PARAMS, u, fields=f)
     scale = np.abs(F_ref).max()
     assert np.abs(F - F_ref).max() <= 1e-12 * scale
     for name in ("hh", "hA", "Ah", "AA"):
         a, b = getattr(J, name), getattr(J_ref, name)
         assert abs(a - b).max() <= 1e-12 * max(abs(b).max(), 1e-300), name
-    np.testing.assert_allclose(S.mass, assembly.reference_mass(domain), rtol=1e-13)
+    np.testing.assert_allclose(S.mass, reference.reference_mass(domain), rtol=1e-13)
 
 
 @pytest.mark.parametrize("frame", [(0.0, 0.0, False), (1.7, 0.4, False), (0.0, 0.0, True)],
@@ -93,7 +93,8 @@ def test_fast_step_equals_the_plain_skfem_step(lumped):
     from skfem import BilinearForm, CellBasis, ElementTriP1, asm
 
     from fem_avalanche.config.settings import SchemeSettings, SolverOptions, TimeOptions
-    from fem_avalanche.solver.assembly import P1System, reference_evaluate, reference_mass
+    from fem_avalanche.solver.assembly import P1System
+    from fem_avalanche.solver.reference import reference_evaluate, reference_mass
     from fem_avalanche.solver.timestep import BDF2
 
     scheme = SchemeSettings.lumped() if lumped else SchemeSettings()

@@ -5,7 +5,7 @@ import os
 import pytest
 
 from fem_avalanche.config.settings import Parameters
-from fem_avalanche.onedim import branches, soliton, tasks
+from fem_avalanche.onedim import branches, line_tools, soliton
 
 PARAMS = Parameters()  # the Fig. 3 parameters: alpha 0.14, phi 0.5, delta0 1.16, beta -2
 H0 = 2.158  # far ahead of the Fig. 3 avalanche once it runs over its own wake
@@ -37,8 +37,8 @@ def test_the_large_member_agrees_with_the_soliton_of_its_mass_reached_another_wa
 
 
 def test_mass_mode_is_unstable_below_the_fold_and_stable_above(members):
-    assert tasks.member_of(members.small).lambda_mass_mode > 1e-3
-    assert tasks.member_of(members.large).lambda_mass_mode < -1e-4
+    assert line_tools.member_of(members.small).lambda_mass_mode > 1e-3
+    assert line_tools.member_of(members.large).lambda_mass_mode < -1e-4
 
 
 def _cli(argv, capsys):

@@ -6,7 +6,7 @@ import pytest
 
 from fem_avalanche.config.settings import SchemeSettings
 from fem_avalanche.onedim import soliton, stability, steady
-from fem_avalanche.onedim.tasks import soliton as soliton_task
+from fem_avalanche.onedim.line_tools import soliton as soliton_task
 from fem_avalanche.solver import model
 
 PARAMS = model.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0)

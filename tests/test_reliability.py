@@ -340,7 +340,7 @@ def test_force_never_writes_into_a_folder_of_other_files(tmp_path, capsys):
 def test_force_keeps_the_old_results_when_the_new_computation_fails(tmp_path, capsys, monkeypatch):
     """The line commands check the directory, compute, and only then write (atomically): a forced
     rerun that fails (exit 1) leaves the earlier soliton.json and profile.csv as they were."""
-    from fem_avalanche.onedim import tasks
+    from fem_avalanche.onedim import line_tools
     from fem_avalanche.onedim.steady import SolitonError
 
     out = tmp_path / "sol"
@@ -350,7 +350,7 @@ def test_force_keeps_the_old_results_when_the_new_computation_fails(tmp_path, ca
     def fails(*args, **kwargs):
         raise SolitonError("no soliton reached (injected)")
 
-    monkeypatch.setattr(tasks, "soliton", fails)
+    monkeypatch.setattr(line_tools, "soliton", fails)
     assert call(["soliton", "--m", "50", "--dx", "0.5", "--out", str(out), "--force"]) == 1
     assert "injected" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

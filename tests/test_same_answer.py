@@ -122,7 +122,7 @@ def test_convergence(tmp_path):
 def test_mesh(tmp_path):
     dom = fa.mesh("straight", str(tmp_path / "py.msh"), size=4.0)
     assert main(["mesh", "straight", "--size", "4", "--out", str(tmp_path / "sh.msh")]) == 0
-    again = fa.load_mesh(str(tmp_path / "sh.msh"))
+    again = fa.meshing.load_mesh(str(tmp_path / "sh.msh"))
     np.testing.assert_array_equal(dom.mesh.p, again.mesh.p)
     np.testing.assert_array_equal(dom.mesh.t, again.mesh.t)
     with pytest.raises(fa.ArgumentError, match="use overwrite"):

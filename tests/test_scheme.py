@@ -22,11 +22,11 @@ def mass(u, v, w):
     return u * v
 
 
-@pytest.mark.parametrize("make", [lambda: fa.rectangle(12.0, 6.0, 1.0),
-                                  lambda: fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))])
+@pytest.mark.parametrize("make", [lambda: fa.meshing.rectangle(12.0, 6.0, 1.0),
+                                  lambda: fa.meshing.load_mesh(os.path.join(MESHES, "chute_small.msh"))])
 def test_consistent_mass_is_skfem_s_on_the_stiffness_pattern(make):
     dom = make()
-    S = fa.P1System(dom, fa.Parameters())
+    S = fa.solver.P1System(dom, fa.Parameters())
     M = S.consistent_mass
     ref = (dom.P.T @ asm(mass, Basis(dom.mesh, ElementTriP1())) @ dom.P).toarray()  # exact for P1 x P1
     np.testing.assert_allclose(M.toarray(), ref, rtol=1e-13, atol=1e-15 * np.abs(ref).max())
@@ -39,8 +39,8 @@ def test_consistent_mass_is_skfem_s_on_the_stiffness_pattern(make):
 def test_the_step_jacobian_is_the_residual_s_derivative(scheme):
     """BDF2's residual with the consistent mass and its Jacobian, against central differences,
     on a chute (inflow rows held, outflow) in a direction that moves every unknown."""
-    dom = fa.load_mesh(os.path.join(MESHES, "chute_small.msh"))
-    S = fa.P1System(dom, fa.Parameters(), scheme)
+    dom = fa.meshing.load_mesh(os.path.join(MESHES, "chute_small.msh"))
+    S = fa.solver.P1System(dom, fa.Parameters(), scheme)
     st = BDF2(S, fa.TimeOptions(), fa.SolverOptions(linear="direct"), u_dirichlet=(2.285, 0.0))
     rng = np.random.default_rng(1)
     u0 = np.concatenate([2.3 + 0.2 * rng.random(S.n), 0.2 + 0.5 * rng.random(S.n)])
@@ -108,15 +108,15 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(reaction, mobility, va
     derivative, on walls, an inflow, an outflow and a varying inclination (the transport's 1/phi
     is the element centroid's with either mobility rule). A > 0 where the mobility is Gauss: A+
     has a kink at 0."""
-    from fem_avalanche.solver.assembly import reference_evaluate
+    from fem_avalanche.solver.reference import reference_evaluate
 
-    dom = fa.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
+    dom = fa.meshing.rectangle(12.0, 6.0, 1.0, left="outflow", right="inflow", bottom="wall", top="wall")
     x = dom.dof_coords[0]
     fields = dict(delta0=1.16 - 0.05 * np.cos(x / 5)) if varying else None
     if varying:
         fields["phi"] = 0.5 + 0.1 * np.sin(x / 7)
     scheme = fa.SchemeSettings(reaction=reaction, mobility=mobility, gauss_degree=degree)
-    S = fa.P1System(dom, fa.Parameters(), scheme, fields=fields)
+    S = fa.solver.P1System(dom, fa.Parameters(), scheme, fields=fields)
     rng = np.random.default_rng(0)
     u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + (0.05 if mobility == "gauss" else -0.1)])
     F, B = S.evaluate(u)
@@ -130,7 +130,7 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(reaction, mobility, va
     assert np.abs(B.matvec(v) - fd).max() <= 1e-8 * np.abs(fd).max()
     for other in ({"reaction": "nodal", "mobility": "centroid"},
                   {"reaction": reaction, "mobility": mobility, "gauss_degree": 6 if degree == 4 else 4}):
-        F_other = fa.P1System(dom, fa.Parameters(), fa.SchemeSettings(**other), fields=fields).evaluate(u)[0]
+        F_other = fa.solver.P1System(dom, fa.Parameters(), fa.SchemeSettings(**other), fields=fields).evaluate(u)[0]
         assert np.abs(F_other - F).max() > 1e-6 * np.abs(F).max()  # another rule, another F
 
 
@@ -138,7 +138,7 @@ def test_gauss_rules_are_skfem_s_and_their_jacobian_exact(reaction, mobility, va
 def test_one_scheme_sets_the_rules_and_the_masses(scheme):
     """The system is built from one scheme and the stepper takes its masses from it: no stepper
     can be given other masses than the system's rules were chosen with."""
-    S = fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), scheme)
+    S = fa.solver.P1System(fa.meshing.rectangle(4.0, 2.0, 1.0), fa.Parameters(), scheme)
     st = BDF2(S)
     assert S.scheme is scheme and (S.reaction, S.mobility) == (scheme.reaction, scheme.mobility)
     assert (st.M_h is None, st.M_A is None) == (scheme.mass_h == "lumped", scheme.mass_A == "lumped")
@@ -163,7 +163,8 @@ def test_gauss_degree_is_checked_and_followed_by_the_line_tools():
     for bad in (3, 0, 2.0):
         with pytest.raises(fa.ConfigError, match="scheme.gauss_degree"):
             fa.SchemeSettings(gauss_degree=bad)
-    S = fa.P1System(fa.rectangle(4.0, 2.0, 1.0), fa.Parameters(), dataclasses.replace(LUMPED, gauss_degree=6))
+    S = fa.solver.P1System(fa.meshing.rectangle(4.0, 2.0, 1.0), fa.Parameters(),
+                           dataclasses.replace(LUMPED, gauss_degree=6))
     assert (S.reaction, S.mobility, S.gauss_w.size) == ("nodal", "centroid", 12)
     for degree, points in ((2, 2), (4, 3), (6, 4)):
         reaction, mob = line_rules(fa.SchemeSettings(gauss_degree=degree))
@@ -196,9 +197,9 @@ def test_gauss_rules_give_the_same_bits_on_one_thread_and_on_two():
     code = """
 import numba, numpy as np
 import fem_avalanche as fa
-dom = fa.rectangle(48, 24, 0.2)
+dom = fa.meshing.rectangle(48, 24, 0.2)
 x = dom.dof_coords[0]
-S = fa.P1System(dom, fa.Parameters(), fa.SchemeSettings(reaction="gauss", mobility="gauss"),
+S = fa.solver.P1System(dom, fa.Parameters(), fa.SchemeSettings(reaction="gauss", mobility="gauss"),
                 fields=dict(delta0=1.16 - 0.05 * np.cos(x / 5)))
 rng = np.random.default_rng(0)
 u = np.concatenate([2.0 + rng.random(S.n), rng.random(S.n) + 0.05])

@@ -5,14 +5,14 @@ import os
 
 from ..errors import InputError
 from ..files import CONFIG
-from ..runner import doctor
+from ..runner import checkup
 from ..study import ensemble, sweep
 
 
 def cmd_doctor(args) -> int:
     if os.path.isdir(os.path.join(args.dir, ensemble.MEMBERS)) and not os.path.isfile(os.path.join(args.dir, CONFIG)):
         return _sweep(args.dir)
-    c = doctor.check_run(args.dir)
+    c = checkup.check_run(args.dir)
     print(f"{c.path}:\n" + "".join(f"  {line}\n" for line in c.holds) + (f"  {c.status}: {c.why}" if c.ok else ""))
     if not c.ok:
         raise InputError(f"{c.path} cannot continue: {c.why}")
@@ -31,8 +31,8 @@ def _sweep(out: str) -> int:
         if result is not None and result.get("status") in ("ok", "failed"):
             line = "finished" if result["status"] == "ok" else f"failed: {result.get('message', '')}"
         elif os.path.isfile(os.path.join(path, CONFIG)):
-            c = doctor.check_run(path)
-            line = c.status + ("" if c.status == doctor.FINISHED else f": {c.why}")
+            c = checkup.check_run(path)
+            line = c.status + ("" if c.status == checkup.FINISHED else f": {c.why}")
             broken += not c.ok
         else:
             line = "not run"

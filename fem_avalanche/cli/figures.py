@@ -1,7 +1,7 @@
 """``figure fig1|fig2|fig3``: the paper's figures, in its layout."""
 from __future__ import annotations
 
-from ..viz import figures
+from ..viz import paper
 from .common import UsageError
 
 
@@ -12,7 +12,7 @@ def cmd_figure(args) -> int:
             times = [float(t) for t in args.times.split(",")]
         except ValueError:
             raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
-    fig = figures.figure(args.name, args.out, run=args.run, times=times, quick=args.quick, overwrite=args.force)
+    fig = paper.figure(args.name, args.out, run=args.run, times=times, quick=args.quick, overwrite=args.force)
     for key, value in fig.numbers.items():
         print(f"  {key}: {value}")
     print(f"  written: {fig.path}")

@@ -17,7 +17,7 @@ from ..meshing import chutes
 from ..runner.analysis import LINEAR_RMS
 from ..runner.output import read_diagnostics
 from ..runner.simulation import Simulation
-from ..study import tasks as study_tasks
+from ..study import studies
 from ..viz import render
 from .common import UsageError, scheme_flags, scheme_of
 
@@ -108,9 +108,9 @@ def cmd_mesh(args) -> int:
 def cmd_convergence(args) -> int:
     levels = None
     if args.levels:
-        largest = study_tasks.LARGEST.get(args.study, 1)
+        largest = studies.LARGEST.get(args.study, 1)
         levels = parse_levels(args.levels, int, largest, "levels" if args.study != "time" else "steps")
-    st = study_tasks.convergence(args.study, args.out, mesh=args.mesh, levels=levels, overwrite=args.force,
+    st = studies.convergence(args.study, args.out, mesh=args.mesh, levels=levels, overwrite=args.force,
                                  scheme=scheme_of(args))
     print(st.table())
     print(f"  written: {os.path.join(args.out, 'convergence.csv')}, convergence.png")

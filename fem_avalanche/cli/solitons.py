@@ -7,7 +7,7 @@ from dataclasses import fields
 from ..config.ranges import parse_range
 from ..config.settings import Parameters
 from ..files import prepare_out
-from ..onedim import tasks
+from ..onedim import line_tools
 from ..onedim.stability import StabilityError
 from ..onedim.steady import LINE_SCHEME
 from ..viz import plots
@@ -19,24 +19,24 @@ def _parameters(args) -> Parameters:
 
 
 def _line(args) -> dict:
-    """The line's arguments of ``tasks.soliton`` from the flags."""
+    """The line's arguments of ``line_tools.soliton`` from the flags."""
     return dict(dx=args.dx, tol=args.tol, x_min=args.x_min, dx_front=args.dx_front, time_limit=args.time_limit)
 
 
-def _branch_line(rep: tasks.SolitonReport) -> str:
+def _branch_line(rep: line_tools.SolitonReport) -> str:
     if rep.members is not None:
         other = "small" if rep.branch == "large" else "large"
         chosen = "--branch" if rep.branch_chosen == "given" else rep.branch_chosen
         return (f"\n  {rep.branch}-m member ({chosen});"
-                f" the {other}-m one: {tasks.member_text(rep.members[other])}")
+                f" the {other}-m one: {line_tools.member_text(rep.members[other])}")
     return f"\n  on the {rep.branch}-m branch (dh0/dm = {rep.dh0_dm:.3g})"
 
 
 def cmd_soliton(args) -> int:
     params = _parameters(args)
-    tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
-    prepare_out(args.out, False, args.force, tasks.SOLITON_FILES, remove=False)
-    rep = tasks.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
+    line_tools.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
+    prepare_out(args.out, False, args.force, line_tools.SOLITON_FILES, remove=False)
+    rep = line_tools.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
                         **_line(args))
     rep.save(args.out)
     s = rep.soliton
@@ -49,10 +49,11 @@ def cmd_soliton(args) -> int:
 def cmd_soliton_family(args) -> int:
     params = _parameters(args)
     name, text = ("ms", args.m_range) if args.m_range else ("h0s", args.h0_range)
-    values = tasks.check_values(parse_range(text, name, tasks.MAX_FAMILY), name, tasks.MAX_FAMILY, strict=True)
-    tasks.check_line(dx=args.dx, time_limit=args.time_limit)
-    prepare_out(args.out, False, args.force, tasks.FAMILY_FILES, remove=False)
-    rep = tasks.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME),
+    most = line_tools.MAX_FAMILY
+    values = line_tools.check_values(parse_range(text, name, most), name, most, strict=True)
+    line_tools.check_line(dx=args.dx, time_limit=args.time_limit)
+    prepare_out(args.out, False, args.force, line_tools.FAMILY_FILES, remove=False)
+    rep = line_tools.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME),
                                time_limit=args.time_limit)
     rep.save(args.out)
     plots.family(rep.solitons, os.path.join(args.out, "family.png"))
@@ -67,11 +68,11 @@ def cmd_soliton_family(args) -> int:
 
 def cmd_stability(args) -> int:
     params = _parameters(args)
-    qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
-    tasks.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
-    prepare_out(args.out, False, args.force, tasks.STABILITY_FILES, remove=False)
-    rep = tasks.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
-                          **_line(args))
+    qs = line_tools.check_values(parse_range(args.q, "qs", line_tools.MAX_Q), "qs", line_tools.MAX_Q)
+    line_tools.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
+    prepare_out(args.out, False, args.force, line_tools.STABILITY_FILES, remove=False)
+    rep = line_tools.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch,
+                               scheme=scheme_of(args, LINE_SCHEME), **_line(args))
     rep.save(args.out)
     res, s = rep.result, rep.soliton.soliton
     plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
@@ -89,13 +90,13 @@ def cmd_stability(args) -> int:
 
 def cmd_stability_scan(args) -> int:
     params = _parameters(args)
-    alphas = parse_range(args.alpha_range, "alphas", tasks.MAX_FAMILY)
-    alphas = tasks.check_values(alphas, "alphas", tasks.MAX_FAMILY, strict=True)
-    qs = tasks.check_values(parse_range(args.q, "qs", tasks.MAX_Q), "qs", tasks.MAX_Q)
-    tasks.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min,
+    alphas = parse_range(args.alpha_range, "alphas", line_tools.MAX_FAMILY)
+    alphas = line_tools.check_values(alphas, "alphas", line_tools.MAX_FAMILY, strict=True)
+    qs = line_tools.check_values(parse_range(args.q, "qs", line_tools.MAX_Q), "qs", line_tools.MAX_Q)
+    line_tools.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min,
                      time_limit=args.time_limit)
-    prepare_out(args.out, False, args.force, tasks.SCAN_FILES, remove=False)
-    scan = tasks.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
+    prepare_out(args.out, False, args.force, line_tools.SCAN_FILES, remove=False)
+    scan = line_tools.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
                                 dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME),
                                 time_limit=args.time_limit)
     scan.save(args.out)
@@ -137,8 +138,8 @@ def _soliton_flags(parser, finite, which: bool = True, stability: bool = False):
         parser.add_argument("--branch", choices=("small", "large"), default=None,
                             help="with --h0: which of the two members on that deposit (default: large, the"
                                  " stable one a run selects; small is below the fold of h0(m))")
-    parser.add_argument("--time-limit", type=finite, default=tasks.TIME_LIMIT,
-                        help=f"seconds the soliton's search may take (default {tasks.TIME_LIMIT:g}): where none"
+    parser.add_argument("--time-limit", type=finite, default=line_tools.TIME_LIMIT,
+                        help=f"seconds the soliton's search may take (default {line_tools.TIME_LIMIT:g}): where none"
                              " exists the search ends with exit 1")
     scheme_flags(parser, equations=("h", "A") if stability else ("h",), defaults=LINE_SCHEME)
     parser.add_argument("--out", required=True)
@@ -156,8 +157,8 @@ def register(sub, finite) -> None:
     which.add_argument("--h0-range", metavar="A:B:N", help="deposits h0 (continued in h0)")
     which.add_argument("--m-range", metavar="A:B:N", help="trapped masses m (continued in m, h0 found)")
     fam.add_argument("--dx", type=finite, default=0.25)
-    fam.add_argument("--time-limit", type=finite, default=tasks.TIME_LIMIT,
-                     help=f"seconds the family may take (default {tasks.TIME_LIMIT:g}); then exit 1")
+    fam.add_argument("--time-limit", type=finite, default=line_tools.TIME_LIMIT,
+                     help=f"seconds the family may take (default {line_tools.TIME_LIMIT:g}); then exit 1")
     scheme_flags(fam, equations=("h",), defaults=LINE_SCHEME)
     fam.add_argument("--out", required=True)
     fam.add_argument("--force", action="store_true")

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import os
 
-from ..study import tasks as study_tasks
+from ..study import studies
 
 
 def cmd_sweep(args) -> int:
-    done = study_tasks.sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
+    done = studies.sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                              retries=args.retries)
     failed = done.failed
     print(f"sweep: {len(done.rows) - len(failed)} of {len(done.rows)} members succeeded\n"

@@ -3,8 +3,8 @@
 Their unknowns are (h, A) at the nodes of a line, plus a few scalars (V, h0). Ordered as
 h_0..h_{N-1}, A_0..A_{N-1} the matrices have a bandwidth of N; interleaved, (h_0, A_0, h_1,
 A_1, ...), they are banded (bandwidth 5 for P1), bordered by the scalars' dense rows and
-columns. SuperLU's column orderings do not find this: at 4800 nodes they fill L + U with 19 M
-entries (1.1 s a factorization). Here: LAPACK's band LU (gbtrf, gbtrs) when there is no
+columns. SuperLU's column orderings do not find this, and fill L + U far beyond the band.
+Here: LAPACK's band LU (gbtrf, gbtrs) when there is no
 border, and SuperLU in the interleaved order (no column permutation, threshold pivoting) with
 one step of iterative refinement when there is, checked against the true residual.
 """

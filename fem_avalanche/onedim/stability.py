@@ -53,7 +53,7 @@ from .soliton import continue_parameters, lengthened, reach
 from .steady import Soliton, SolitonError, problem_for, resolve
 from .steady import time_limit as steady_time_limit
 
-LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (8: 2.4x the Arnoldi work)
+LEADING_K = 4  # eigenvalues per shift-invert search for the leading one (more cost more Arnoldi work)
 
 
 class StabilityError(SolveError):
@@ -287,7 +287,7 @@ def reduced_theory(sol: Soliton, dm: float | None = None) -> ReducedTheory:
                          V_m=(hi.V - lo.V) / (2 * dm), h_m=(hi.h0 - lo.h0) / (2 * dm))
 
 
-SMALL_Q = 0.002  # lambda ~ c q^2 is measured here (the reduced theory agrees within 2% at dx <= 0.25)
+SMALL_Q = 0.002  # lambda ~ c q^2 is measured here (its agreement with the reduced theory: docs/stability.md)
 
 
 @dataclass

@@ -5,8 +5,8 @@ constant gradients with coefficients taken at the centroid or the vertices. Ever
 not depend on the state is built once: element gradients and areas, the sparsity pattern of the
 node graph (shared by all four Jacobian blocks), and the position in the CSR data array of every
 element-local entry. A Jacobian assembly is then a few compiled passes that sum the element
-entries onto that pattern (kernels.py), instead of scikit-fem's COO->CSR conversion. ``tests/test_assembly.py``
-checks this against ``skfem.asm`` of the forms themselves.
+entries onto that pattern (kernels.py), instead of scikit-fem's COO->CSR conversion. The tests
+check it against ``skfem.asm`` of the forms themselves (``reference``).
 """
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-from skfem import CellBasis, ElementTriP1, FacetBasis, asm
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTri
 
@@ -35,15 +34,7 @@ from .kernels import (
     slot_entries,
     transport_blocks,
 )
-from .model import (
-    CENTROID_RULE,
-    MIDPOINT_RULE,
-    VERTEX_RULE,
-    Parameters,
-    mobility,
-    reaction_split,
-    weak_forms,
-)
+from .model import Parameters, mobility, reaction_split
 
 
 @dataclass
@@ -336,54 +327,3 @@ class P1System:
 def _element_mass(area: np.ndarray) -> np.ndarray:
     """int_K phi_a phi_b = |K|/12 (1 + delta_ab): (3, 3, ne)."""
     return (area / 12.0)[None, None, :] * (1.0 + np.eye(3))[:, :, None]
-
-
-def reference_evaluate(domain: Domain, params: Parameters, u: np.ndarray, jacobian: bool = True,
-                       fields: dict | None = None, scheme: SchemeSettings | None = None):
-    """The same F and dF/du assembled the plain way: ``skfem.asm`` of ``model.weak_forms`` on the
-    unfolded mesh, then restricted to periodic dofs, ``P^T K P``; the reaction by the vertex rule,
-    or (``scheme.reaction = "gauss"``) by scikit-fem's rule of degree ``scheme.gauss_degree``, and
-    the transport at the centroid or (``scheme.mobility = "gauss"``) by that rule (None: the
-    default scheme). Slow; for tests."""
-    scheme = SchemeSettings() if scheme is None else scheme
-    reaction, mobility, degree = scheme.reaction, scheme.mobility, scheme.gauss_degree
-    forms = weak_forms(params)
-    mesh, P, n = domain.mesh, domain.P, domain.ndof
-    h, A = P @ u[:n], P @ u[n:]
-    bc = (CellBasis(mesh, ElementTriP1(), intorder=degree) if mobility == "gauss"
-          else CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE))
-    bv = (CellBasis(mesh, ElementTriP1(), intorder=degree) if reaction == "gauss"
-          else CellBasis(mesh, ElementTriP1(), quadrature=VERTEX_RULE))
-    wc = dict(h=bc.interpolate(h), A=bc.interpolate(A))
-    wv = dict(h=bv.interpolate(h), A=bv.interpolate(A))
-    for name, values in (fields or {}).items():  # P1 fields: at the quadrature points
-        wc[name], wv[name] = bc.interpolate(P @ values), bv.interpolate(P @ values)
-    if fields and "phi" in fields and mobility == "gauss":  # the transport's 1/phi: the centroid's
-        centroid = CellBasis(mesh, ElementTriP1(), quadrature=CENTROID_RULE).interpolate(P @ fields["phi"])
-        wc["phi"] = np.broadcast_to(np.asarray(centroid), np.asarray(wc["h"]).shape)
-    Fh = asm(forms.transport, bc, **wc)
-    FA = asm(forms.reaction_A, bv, **wv)
-    out = domain.boundaries.get("outflow", [])
-    if len(out):
-        bf = FacetBasis(mesh, ElementTriP1(), facets=out, quadrature=MIDPOINT_RULE)
-        wf = dict(h=bf.interpolate(h), A=bf.interpolate(A))
-        Fh = Fh + asm(forms.outflow, bf, **wf)
-    F = np.concatenate([P.T @ Fh, P.T @ FA])
-    if not jacobian:
-        return F, None
-    hh = asm(forms.transport_dh, bc, **wc)
-    hA = asm(forms.transport_dA, bc, **wc)
-    if len(out):
-        hh = hh + asm(forms.outflow_dh, bf, **wf)
-        hA = hA + asm(forms.outflow_dA, bf, **wf)
-    Ah = asm(forms.reaction_dh, bv, **wv)
-    AA = asm(forms.reaction_dA, bv, **wv)
-    r = lambda K: (P.T @ K @ P).tocsr()
-    return F, Blocks(r(hh), r(hA), r(Ah), r(AA))
-
-
-def reference_mass(domain: Domain) -> np.ndarray:
-    """Lumped mass: the vertex rule applied to int u v."""
-    bv = CellBasis(domain.mesh, ElementTriP1(), quadrature=VERTEX_RULE)
-    M = asm(weak_forms(Parameters()).mass, bv)
-    return np.asarray((domain.P.T @ M @ domain.P).sum(1)).ravel()

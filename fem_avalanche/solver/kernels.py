@@ -184,7 +184,8 @@ def gauss_assembly(h, A, t, G, area, alpha, inv_phi, d0, beta, rule_g, rule_f, p
 
     One serial pass, written out in scalars: it writes each element's entries near each other,
     where element blocks from a threaded kernel are written out and read back, and its bits are
-    the same on any number of threads. Helper functions for the two rules made it 2-3x slower."""
+    the same on any number of threads. Written out in scalars: with helper functions for the two rules it was slower
+    (docs/notes/2026-12-24-fig3-step-cost.md)."""
     ne, n, nnz = t.shape[1], h.shape[0], laplace.shape[0]
     m, mr = (nnz, nnz if reaction else 0) if jacobian else (0, 0)
     Fh, Fr = np.zeros(n), np.zeros(n if reaction else 0)

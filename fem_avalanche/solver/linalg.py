@@ -36,9 +36,8 @@ from .assembly import Blocks, csr_dot
 
 # J_AA's preconditioner is symmetric Gauss-Seidel when max_i sum_j!=i |a_ij| / a_ii is below
 # SGS_MAX_RHO: the AMG set-up it saves is worth more than the Krylov iterations it costs. Above
-# SGS_TWO_SWEEPS_RHO it takes two sweeps (measured on the fluidized benchmark,
-# docs/performance.md: rho = 0.67 at 200k nodes, where one sweep is best, and 0.89 at 800k, where
-# two sweeps save 3 of 13 Krylov iterations of a solve to 1e-9).
+# SGS_TWO_SWEEPS_RHO it takes two sweeps, which pay there and not below (the fluidized benchmark's
+# measurements: docs/performance.md).
 SGS_MAX_RHO = 0.9
 SGS_TWO_SWEEPS_RHO = 0.8
 
@@ -274,8 +273,8 @@ def _coupling(K) -> float:
 
 def _renumbering(J: Blocks) -> np.ndarray:
     """The direct solver's numbering of the 2n unknowns. SuperLU's minimum-degree ordering depends
-    on the numbering it starts from: on gmsh's it fills in 4x more (10x slower) than on a
-    bandwidth-reducing one. So: reverse Cuthill-McKee of the node graph (which all four blocks
+    on the numbering it starts from: on gmsh's it fills in far more than on a bandwidth-reducing
+    one. So: reverse Cuthill-McKee of the node graph (which all four blocks
     share), each node's h and A next to each other (2x2 blocks, which SuperLU's supernodes use)."""
     r = reverse_cuthill_mckee(J.hh.tocsr(), symmetric_mode=True)
     return np.column_stack([r, r + J.n]).ravel()

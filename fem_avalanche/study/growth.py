@@ -42,7 +42,7 @@ from ..runner.loop import Observer, TimeLoop, output_times
 from ..solver.assembly import P1System
 from ..solver.timestep import BDF2
 
-CELLS_PER_STEP = 0.25  # |V| dt / dx: the front's cells a step at which the rate's time error is 0.25%
+CELLS_PER_STEP = 0.25  # |V| dt / dx: the front's cells a step (the rate's time error it gives: docs/accuracy.md)
 
 
 class GrowthError(SolveError):

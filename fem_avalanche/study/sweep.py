@@ -14,7 +14,7 @@ A sweep file (TOML)::
 
 For ``soliton``, ``stability`` and ``stability-scan`` the keys are the command's arguments
 (``alpha``, ``m``, ``q``, ``dx``, ``alpha_range``, ...; ``q`` and ``alpha_range`` as ``"a:b:n"``),
-and a member calls ``onedim.tasks`` as the command does. Each member is an ordinary output
+and a member calls ``onedim.line_tools`` as the command does. Each member is an ordinary output
 directory ``DIR/members/NAME/`` with its own resolved input (``config.toml``, or ``member.json``
 with the call and its arguments), and its ``result.json`` (status, message, extracted
 quantities, wall time) once it has ended.
@@ -41,12 +41,12 @@ from ..constants import DEAD_A
 from ..errors import ArgumentError, AvalancheError, InputError, watch_stop_file
 from ..files import CHECKPOINT, write_json
 from ..meshing.domain import check_size, from_settings
-from ..onedim import tasks
+from ..onedim import line_tools
 from ..onedim.stability import StabilityError
 from ..runner import checkpoint
 from ..runner.analysis import linear_growth_rate
+from ..runner.runs import load_run
 from ..runner.simulation import Simulation
-from ..runner.tasks import load_run
 from ..viz import plots
 from . import launch
 
@@ -166,7 +166,7 @@ def _where(member: dict) -> str:
 
 def line_call(member: dict) -> tuple[Parameters, dict]:
     """A soliton, stability or stability-scan member's Parameters and the keyword arguments of its
-    ``onedim.tasks`` call, checked as the call itself checks them."""
+    ``onedim.line_tools`` call, checked as the call itself checks them."""
     args = dict(member["base"], **member["fixed"], **member["varied"])
     names = {f.name for f in dataclasses.fields(Parameters)}
     unknown = sorted(set(args) - names - set(LINE_ARGUMENTS[member["kind"]]))
@@ -176,7 +176,7 @@ def line_call(member: dict) -> tuple[Parameters, dict]:
     kwargs, values = {}, {}
     for k, v in args.items():
         if k in RANGES:
-            kwargs[RANGES[k]] = parse_range(str(v), RANGES[k], tasks.MAX_Q)
+            kwargs[RANGES[k]] = parse_range(str(v), RANGES[k], line_tools.MAX_Q)
         elif k == "branch":
             kwargs[k] = v
         else:
@@ -189,11 +189,11 @@ def line_call(member: dict) -> tuple[Parameters, dict]:
             (values if k in names else kwargs)[k] = number
     params = Parameters(**values)
     line = {k: kwargs[k] for k in ("h0", "m", "dx", "dx_front", "x_min", "branch") if k in kwargs}
-    tasks.check_line(tol=kwargs.get("tol", 1e-3), **line)
+    line_tools.check_line(tol=kwargs.get("tol", 1e-3), **line)
     if "qs" in kwargs:
-        tasks.check_values(kwargs["qs"], "qs", tasks.MAX_Q)
+        line_tools.check_values(kwargs["qs"], "qs", line_tools.MAX_Q)
     if "alphas" in kwargs:
-        tasks.check_values(kwargs["alphas"], "alphas", tasks.MAX_FAMILY, strict=True)
+        line_tools.check_values(kwargs["alphas"], "alphas", line_tools.MAX_FAMILY, strict=True)
     if member["kind"] == "stability-scan":
         kwargs.pop("tol", None)
         kwargs.pop("branch", None)
@@ -301,23 +301,23 @@ def run_quantities(d: dict, front: dict) -> dict:
 
 
 def _command(member: dict, out: str) -> dict:
-    """A line member: its ``onedim.tasks`` call, its files as the command writes them, its quantities."""
+    """A line member: its ``onedim.line_tools`` call, its files as the command writes them, its quantities."""
     params, kwargs = line_call(member)
     with open(os.path.join(out, "member.json"), "w") as f:
         arguments = dict(member["base"], **member["fixed"], **member["varied"])
         json.dump(dict(call=CALLS[member["kind"]], arguments=arguments, **member["varied"]), f, indent=2)
     kind = member["kind"]
     if kind == "soliton":
-        rep = tasks.soliton(params, **kwargs)
+        rep = line_tools.soliton(params, **kwargs)
         rep.save(out)
         info = rep.record()
     elif kind == "stability":
-        rep = tasks.stability(params, **kwargs)
+        rep = line_tools.stability(params, **kwargs)
         rep.save(out)
         plots.dispersion(rep.result, os.path.join(out, "dispersion.png"))
         info = rep.record()
     else:
-        scan = tasks.stability_scan(params, **kwargs)
+        scan = line_tools.stability_scan(params, **kwargs)
         scan.save(out)
         plots.alpha_scan(scan, os.path.join(out, "scan.png"))
         if scan.stopped and scan.alpha_c is None:  # the rows are written; the threshold is not found

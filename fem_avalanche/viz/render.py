@@ -23,9 +23,9 @@ from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import from_settings
 from ..runner.analysis import front_analysis_of, linear_growth_rate
 from ..runner.output import load_front, read_diagnostics, read_frame, read_series
-from ..runner.tasks import load_run
+from ..runner.runs import load_run
 from . import plots
-from .figures import draw_h
+from .paper import draw_h
 from .plots import _pyplot
 
 FRAME_COLUMNS = ["t", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean", "m_rms"]

@@ -1,7 +1,7 @@
 """The paper's figures in its layout, with matplotlib: ``fig1`` (V(m) and soliton profiles),
 ``fig2`` (lambda(q) for several alpha, and q*(alpha)), ``fig3`` (h at three times of a run).
 
-Each computes what it draws through the library's own calls (``onedim.tasks``; a run directory
+Each computes what it draws through the library's own calls (``onedim.line_tools``; a run directory
 for fig3) and writes one file, PNG, PDF or SVG by its extension. ``quick``: coarse lines and
 fewer points, under a minute (the test's mode); the default is the converged version.
 """
@@ -15,7 +15,7 @@ import numpy as np
 from ..config.settings import Parameters
 from ..errors import ArgumentError
 from ..files import atomic_write
-from ..onedim import tasks
+from ..onedim import line_tools
 from ..progress import report
 from ..runner.output import load_front, read_frame, read_series
 from .plots import _pyplot
@@ -115,7 +115,7 @@ def fig1(out: str, quick: bool = False, phi: float = 0.5, beta: float = -2.0) ->
         params = Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=beta)
         marked = [m for m, _ in points]
         masses = np.unique(np.r_[np.linspace(30.0, 1.15 * max(marked), n), marked])
-        fam = tasks.soliton_family(params, ms=masses, dx=dx).solitons  # what soliton-family --m-range gives
+        fam = line_tools.soliton_family(params, ms=masses, dx=dx).solitons  # what soliton-family --m-range gives
         label = f"delta0 = {delta0:g}, alpha = {alpha:g}"
         ax_v.plot([s.m for s in fam], [s.V for s in fam], "-", color=color, label=label)
         for (m_p, V_p), (h_style, a_style) in zip(points, (("-", ":"), ("--", "-."))):
@@ -149,7 +149,7 @@ def fig2(out: str, quick: bool = False, delta0: float = 1.15, m: float = 102.0, 
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     numbers = {}
     for alpha in alphas:
-        rep = tasks.stability(replace(base, alpha=float(alpha)), m=m, qs=qs, dx=dx, x_min=-200.0)
+        rep = line_tools.stability(replace(base, alpha=float(alpha)), m=m, qs=qs, dx=dx, x_min=-200.0)
         res = rep.result
         line, = ax.plot(res.qs, res.lam.real, "-", label=f"alpha = {alpha:g}")
         ax.plot(res.qs, res.reduced.growth_rate(res.qs), "--", color=line.get_color())
@@ -159,7 +159,7 @@ def fig2(out: str, quick: bool = False, delta0: float = 1.15, m: float = 102.0, 
     ax.set_ylabel("growth rate lambda (1 / time)")
     ax.legend(fontsize=8, title=f"m = {m:g}, delta0 = {delta0:g}; dashed: Eq. (l0)", title_fontsize=8,
               loc="lower left")
-    scan = tasks.stability_scan(base, alphas=np.linspace(0.01, 0.14, 4 if quick else 14), m=m,
+    scan = line_tools.stability_scan(base, alphas=np.linspace(0.01, 0.14, 4 if quick else 14), m=m,
                                 qs=np.linspace(0.0, 0.2, 9 if quick else 41), dx=dx, x_min=-200.0)
     rows = sorted(scan.rows, key=lambda r: r["alpha"])
     inset = ax.inset_axes([0.70, 0.62, 0.27, 0.33])
