@@ -31,7 +31,7 @@ class Named:
     def __init__(self, template: str, /, *names: str, **values):
         self.template, self.names, self.values = template, names, values
         self.argument = names[0] if names else ""
-        super().__init__(self.render(lambda name: name))
+        super().__init__(self.render(lambda name: name))  # type: ignore[call-arg]  # the Exception it is mixed into
 
     def render(self, name_of) -> str:
         return self.template.format(**{n: name_of(n) for n in self.names}, **self.values)
@@ -63,7 +63,7 @@ class SolveError(AvalancheError, RuntimeError):
     """A computation failed; nothing is returned silently wrong."""
 
 
-def interrupted(exc: BaseException) -> bool:
+def interrupted(exc: BaseException | None) -> bool:
     """Whether exc is a stop (Ctrl-C, SIGTERM: KeyboardInterrupt), also when the signal arrived
     inside a compiled kernel, whose dispatcher then raises a SystemError caused by it."""
     while exc is not None:

@@ -57,7 +57,20 @@ def duration(seconds: float) -> str:
 
 def show_progress(stream=None, events: tuple[str, ...] | None = None) -> logging.Handler:
     """Print every progress message (or only those of ``events``) on ``stream`` (stderr).
-    Returns the handler: ``logging.getLogger("fem_avalanche").removeHandler(h)`` stops it."""
+    Returns the handler: ``logging.getLogger("fem_avalanche").removeHandler(h)`` stops it.
+
+    Parameters
+    ----------
+    stream : file, optional
+        Where to print (default: sys.stderr).
+    events : tuple of str, optional
+        Only these events (``step``, ``adapt``, ``soliton``, ...; the table in ``progress``); default all.
+
+    Returns
+    -------
+    logging.Handler
+        The handler attached to the ``fem_avalanche`` logger.
+    """
     handler = logging.StreamHandler(stream or sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
     if events is not None:

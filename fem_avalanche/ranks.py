@@ -16,13 +16,14 @@ import os
 import pickle
 import sys
 import time
+from typing import Any
 
 # set by the MPI launchers (Open MPI, MPICH/Hydra, PMIx, Slurm's srun)
 _LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
 
 _comm = None
 _checked = False
-_leaving = None  # a communicator of its own for leave_together, whatever collective the others are in
+_leaving: Any = None  # a communicator of its own for leave_together, whatever collective the others are in
 
 
 def under_mpi() -> bool:
@@ -55,7 +56,8 @@ def _share_cores() -> None:
     local = int(os.environ.get("OMPI_COMM_WORLD_LOCAL_SIZE", os.environ.get("MPI_LOCALNRANKS", "1")))
     if local > 1 and "NUMBA_NUM_THREADS" not in os.environ:
         import numba
-        numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // local)))
+        most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set when numba.config is read
+        numba.set_num_threads(max(1, min(most, (os.cpu_count() or 1) // local)))
 
 
 def size() -> int:

@@ -1,5 +1,6 @@
 """The scripted route: the public API is complete, safe to misuse, and keeps the final state."""
 import os
+import re
 
 import numpy as np
 import pytest
@@ -37,6 +38,38 @@ def test_the_api_is_curated_and_each_subpackage_says_what_it_holds():
         for m in modules:
             names.setdefault(m, []).append(pkg)
     assert not {m: p for m, p in names.items() if len(p) > 1 and m != "__main__"}
+
+
+def test_every_public_class_and_function_has_its_numpydoc_sections():
+    """What fem_avalanche and its subpackages export: a function documents its ``Parameters``
+    (if it takes any) and its ``Returns`` (unless it returns None); a class its ``Parameters`` or
+    ``Attributes``; an exception class its docstring. Each section lists every argument by name."""
+    import importlib
+    import inspect
+
+    undocumented = []
+    for pkg in ("", *SUBPACKAGES):
+        mod = importlib.import_module("fem_avalanche" + (f".{pkg}" if pkg else ""))
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            doc = inspect.getdoc(obj) or ""
+            if isinstance(obj, type) and issubclass(obj, BaseException):
+                ok = bool(doc)
+            elif isinstance(obj, type):
+                ok = "Parameters\n----------" in doc or "Attributes\n----------" in doc
+            elif inspect.isfunction(obj):
+                sig = inspect.signature(obj)
+                args = [p for p in sig.parameters if p not in ("self", "cls")]
+                section = doc.split("Parameters\n----------", 1)[1] if "Parameters\n----------" in doc else ""
+                listed = set(re.findall(r"^\**(\w+)", section, re.M)) | {
+                    a for line in re.findall(r"^([\w, *]+)(?: :|$)", section, re.M) for a in re.findall(r"\w+", line)}
+                ok = (not args or not set(args) - listed) and (
+                    sig.return_annotation in (None, "None") or "Returns\n-------" in doc)
+            else:
+                continue
+            if not ok:
+                undocumented.append(f"{mod.__name__}.{name}")
+    assert not undocumented, undocumented
 
 
 def test_stepper_on_an_inflow_domain_needs_the_inflow_values():

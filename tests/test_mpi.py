@@ -174,9 +174,9 @@ LATE_RANK = """
 import contextlib, sys, time
 from fem_avalanche import ranks
 from fem_avalanche.cli import main
-from fem_avalanche.runner import simulation
+from fem_avalanche.runner import execution
 
-lock = simulation.run_lock
+lock = execution.run_lock
 
 @contextlib.contextmanager
 def late(out_dir):
@@ -185,7 +185,7 @@ def late(out_dir):
     with lock(out_dir):
         yield
 
-simulation.run_lock = late
+execution.run_lock = late
 sys.exit(main(sys.argv[1:]))
 """
 
@@ -207,13 +207,13 @@ import sys
 from fem_avalanche import ranks
 from fem_avalanche.cli import main
 from fem_avalanche.errors import InputError
-from fem_avalanche.runner import simulation
+from fem_avalanche.runner import execution
 
-def alone(self, out_dir, resumed):
+def alone(sim, out_dir, start):
     raise InputError("rank 1 stops alone")
 
 if ranks.rank() == 1:
-    simulation.Simulation._run = alone
+    execution._run = alone
 ranks.LEAVE_WAIT = 3.0
 sys.exit(main(sys.argv[1:]))
 """

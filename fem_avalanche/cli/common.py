@@ -61,7 +61,8 @@ class Progress(logging.Handler):
         self.tty = self.stream.isatty()
         self.interval = (0.2 if self.tty else 10.0) if interval is None else interval
         self.last = -math.inf
-        self.samples = deque()  # (wall seconds, t) of the rows seen, the oldest WINDOW or more ago
+        # (wall seconds, t) of the rows seen, the oldest WINDOW or more ago
+        self.samples: deque[tuple[float, float]] = deque()
         self.addFilter(lambda record: getattr(record, "event", None) == "step")
 
     def emit(self, record):

@@ -58,7 +58,7 @@ def compile_expression(text: str, key: str):
     if len(nodes) > MAX_NODES or _depth(tree) > MAX_DEPTH:
         raise FieldError(f"{key}: expression too large ({len(nodes)} parts, nesting {_depth(tree)};"
                          f" at most {MAX_NODES} and {MAX_DEPTH})")
-    constants = {}
+    constants: dict[str, np.float64] = {}
     for node in nodes:
         if isinstance(node, (ast.BoolOp, ast.And, ast.Or)):
             raise FieldError(f"{key}: 'and'/'or' are not allowed in {text!r}; use where(condition, a, b)")
@@ -74,7 +74,8 @@ def compile_expression(text: str, key: str):
                 raise FieldError(f"{key}: constant {node.value!r} is not a number in {text!r}")
             name = f"_c{len(constants)}"
             constants[name] = np.float64(float(node.value)) if abs(node.value) < 1e308 else np.float64(np.inf)
-            node.__class__, node.id, node.ctx = ast.Name, name, ast.Load()  # a name bound to a numpy float
+            node.__class__ = ast.Name  # type: ignore[assignment]  # the constant becomes a name bound to a numpy float
+            node.id, node.ctx = name, ast.Load()  # type: ignore[attr-defined]
     code = compile(tree, f"<{key}>", "eval")
     namespace = dict(FUNCTIONS, **CONSTANTS, **constants)
 

@@ -10,6 +10,7 @@ import dataclasses
 import os
 import tomllib
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 from ..errors import ConfigError
 from .settings import (
@@ -38,7 +39,14 @@ RESTART_MUTABLE = {"time": {"t_end", "dt_min", "dt_max", "rtol", "atol"}, "outpu
 
 @dataclass(frozen=True)
 class Config:
-    """A whole run's settings, one validated dataclass per section (``cfg.mesh.dx``)."""
+    """A whole run's settings, one validated dataclass per section (``cfg.mesh.dx``).
+
+    Parameters
+    ----------
+    mesh, parameters, fields, initial, boundary, time, solver, scheme, output, analysis, adapt
+        One dataclass per section (``MeshSettings``, ``Parameters``, ...; each defaults to its
+        section's defaults). ``updated(section=dict(key=value))`` gives a changed copy.
+    """
 
     mesh: MeshSettings = field(default_factory=MeshSettings)
     parameters: Parameters = field(default_factory=Parameters)
@@ -69,7 +77,8 @@ class Config:
             for key in entries:
                 if key not in SCHEMA[section]:
                     raise ConfigError(f"unknown config key {section}.{key}; expected one of {sorted(SCHEMA[section])}")
-        return cls(**{name: sec(**data.get(name, {})) for name, sec in SECTIONS.items()})
+        sections: dict[str, Any] = {name: sec(**data.get(name, {})) for name, sec in SECTIONS.items()}
+        return cls(**sections)
 
     def to_dict(self) -> dict:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
@@ -115,7 +124,19 @@ ADDED_KEYS = {"scheme": dict(mass_h="lumped", mass_A="lumped", reaction="nodal",
 
 def load_saved(path: str, overrides=()) -> Config:
     """A run's own config.toml, as ``load``, with each key of ``ADDED_KEYS`` that it lacks taking
-    the value the run had, not today's default (so a restart cannot change the scheme silently)."""
+    the value the run had, not today's default (so a restart cannot change the scheme silently).
+
+    Parameters
+    ----------
+    path : str
+        The run directory's config.toml.
+    overrides : sequence of str, or dict
+        As in ``load``.
+
+    Returns
+    -------
+    Config
+    """
     load(path)  # the file's own checks
     with open(path, "rb") as f:
         data = tomllib.load(f)
@@ -125,6 +146,13 @@ def load_saved(path: str, overrides=()) -> Config:
 
 
 def defaults() -> Config:
+    """The config of every default.
+
+    Returns
+    -------
+    Config
+        Every section at its defaults.
+    """
     return Config()
 
 
@@ -133,6 +161,17 @@ def load(path: str | None, overrides=()) -> Config:
 
     ``overrides``: ``"section.key=value"`` strings (values are TOML; a bare word is a string),
     or a dict ``{"section.key": value}``.
+
+    Parameters
+    ----------
+    path : str or None
+        The TOML file (None: the defaults).
+    overrides : sequence of str, or dict
+        Applied after the file, each checked like the file's keys.
+
+    Returns
+    -------
+    Config
     """
     data: dict = {}
     base = os.getcwd()

@@ -11,8 +11,8 @@ from ..errors import ArgumentError
 def parse_range(text: str, name: str, largest: int = 100_000) -> np.ndarray:
     """``a:b:n`` -> n values from a to b, finite with a < b and 2 <= n <= largest; ``name``: the argument's."""
     try:
-        a, b, n = str(text).split(":")
-        a, b, n = float(a), float(b), int(n)
+        sa, sb, sn = str(text).split(":")
+        a, b, n = float(sa), float(sb), int(sn)
     except ValueError:
         raise ArgumentError("{" + name + "}: a range must be a:b:n (e.g. 2.1:2.4:7), got {given!r}", name,
                             given=text) from None

@@ -416,6 +416,23 @@ class SchemeSettings(_Section):
 SECTIONS = {cls.section: cls for cls in (MeshSettings, Parameters, FieldSettings, Initial, BoundarySettings,
                                           TimeOptions, SolverOptions, SchemeSettings, OutputSettings,
                                           AnalysisSettings, AdaptSettings)}
+
+
+def _documented(cls) -> None:
+    """Give a section's dataclass its numpydoc: its own summary (or the section's name) and a
+    Parameters entry per field, from the field's line of the configuration reference."""
+    own = cls.__doc__ if cls.__doc__ and not cls.__doc__.startswith(f"{cls.__name__}(") else (
+        f"The ``[{cls.section}]`` section of a config, its values checked when it is made.")
+    indent = "    " if "\n" in own else ""
+    lines = [own.rstrip(), "", f"{indent}Parameters", f"{indent}----------"]
+    for f in fields(cls):
+        kind = f.type if isinstance(f.type, str) else f.type.__name__
+        lines += [f"{indent}{f.name} : {kind}, default {f.default!r}", f"{indent}    {f.metadata['doc']}"]
+    cls.__doc__ = "\n".join(lines) + "\n"
+
+
+for _cls in SECTIONS.values():
+    _documented(_cls)
 # the defaults, derived from the dataclasses
 SCHEMA = {name: {f.name: f.default for f in fields(cls)} for name, cls in SECTIONS.items()}
 assert all(f.default is not MISSING for cls in SECTIONS.values() for f in fields(cls))

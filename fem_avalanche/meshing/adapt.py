@@ -107,7 +107,26 @@ def base_domain(mesh_settings, adapt: AdaptSettings) -> Domain:
 
 
 class Adapter:
-    """Makes adapted meshes of one base domain (``adapted``) and says when one is due (``due``)."""
+    """Makes adapted meshes of one base domain (``adapted``) and says when one is due (``due``).
+
+    Parameters
+    ----------
+    base : Domain
+        The base mesh every adapted one refines.
+    settings : AdaptSettings
+        The ``[adapt]`` section.
+
+    Attributes
+    ----------
+    dx_fine : float
+        ``settings.dx_min`` rounded down to the base cell / 2^levels: the front cells' size.
+    levels : int
+        The refinement levels below the base.
+    adaptations : int
+        Meshes made so far.
+    """
+
+    _safe: tuple[Domain, np.ndarray] | None  # (domain, its elements farther than trigger x buffer from the core)
 
     def __init__(self, base: Domain, settings: AdaptSettings):
         self.base, self.s = base, settings
@@ -158,6 +177,7 @@ class Adapter:
         # next adaptation: found once, so that each step looks only at the elements outside.
         if self._safe is None or self._safe[0] is not domain:
             t = domain.mesh.t
+            assert self._core_tree is not None  # a core with elements has its tree
             d, _ = self._core_tree.query(self._wrap(domain.mesh.p[:, t].mean(1)).T,
                                          distance_upper_bound=self.s.trigger * self.s.buffer, workers=workers())
             self._safe = (domain, np.flatnonzero(~np.isfinite(d)))
@@ -175,7 +195,7 @@ class Adapter:
     def core(self, core: np.ndarray | None) -> None:
         self._core = core
         self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
-        self._safe = None  # (domain, its elements farther than trigger x buffer from the core), for ``due``
+        self._safe = None
 
     @property
     def keep(self) -> np.ndarray:

@@ -174,6 +174,7 @@ def mesh(name: str, out: str, size: float = 1.0, overwrite: bool = False, **dims
     name : one of ``CHUTES``: straight, converging, cylinder, wedge, curved.
     out : the .msh file; an existing one is replaced only with ``overwrite``, once the mesh is made.
     size : the element size (refined to size/3 near obstacles).
+    overwrite : replace an existing ``out``.
     dims : dimensions that differ from ``CHUTES[name]`` (e.g. L=200, r=8).
 
     Returns

@@ -55,7 +55,21 @@ def check_size(nodes: float, key: str) -> None:
 
 @dataclass
 class Domain:
-    """A triangulated chute: unfolded mesh, periodic DOF map and tagged boundary facets."""
+    """A triangulated chute: unfolded mesh, periodic DOF map and tagged boundary facets.
+
+    Attributes
+    ----------
+    mesh : skfem.MeshTri
+        The unfolded mesh: periodic images are separate nodes.
+    dof : ndarray of int
+        node -> dof: the periodic images of a node share its dof.
+    periodic : str
+        The periodic directions, a subset of "xy".
+    boundaries : dict of str to ndarray
+        tag (``wall``, ``inflow``, ``outflow``, ...) -> its facets.
+    source : str
+        Where the mesh came from (for messages and logs).
+    """
 
     mesh: MeshTri
     dof: np.ndarray  # node -> dof
@@ -97,13 +111,13 @@ class Domain:
     def quality(self) -> dict:
         """Element count, smallest and largest angle (degrees), number of obtuse triangles."""
         p, t = self.mesh.p, self.mesh.t
-        ang = []
+        angles = []
         for k in range(3):
             a, b, c = p[:, t[k]], p[:, t[(k + 1) % 3]], p[:, t[(k + 2) % 3]]
             u, v = b - a, c - a
             cos = (u * v).sum(0) / np.sqrt((u * u).sum(0) * (v * v).sum(0))
-            ang.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
-        ang = np.array(ang)
+            angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+        ang = np.array(angles)
         return dict(nodes=p.shape[1], dofs=self.ndof, elements=t.shape[1],
                     min_angle=float(ang.min()), max_angle=float(ang.max()),
                     obtuse=int((ang.max(0) > 90.0 + 1e-9).sum()))
@@ -133,6 +147,23 @@ def rectangle(Lx: float, Ly: float, dx: float, dy: float | None = None, diagonal
     checkerboard: the mesh is then symmetric under y -> -y for an even number of rows, which
     matters on very elongated cells, where parallel diagonals make transverse modes drift in y).
     ``sides``: left/right/bottom/top = "periodic" (default) | "wall" | "inflow" | "outflow".
+
+    Parameters
+    ----------
+    Lx, Ly : float
+        The sides.
+    dx : float
+        The cells' size along x.
+    dy : float, optional
+        Along y (default dx).
+    diagonals : str
+        "parallel" or "checker".
+    **sides : str
+        The kind of each side (default "periodic").
+
+    Returns
+    -------
+    Domain
     """
     dy_key = "dx" if dy is None else "dy"
     dy = dx if dy is None else dy
@@ -228,13 +259,23 @@ def refined(domain: Domain, times: int = 1) -> Domain:
 
     A refined family is nested and keeps the angles of the coarse mesh, which is what an
     observed order of convergence on an unstructured mesh needs.
+
+    Parameters
+    ----------
+    domain : Domain
+    times : int
+        How many times to refine.
+
+    Returns
+    -------
+    Domain
     """
     source = f"{domain.source}, refined {times}x"
     for _ in range(times):
         mesh = domain.mesh
         n = mesh.p.shape[1]
         fine = MeshTri(mesh.p, mesh.t).refined()  # nodes: the old ones, then one per facet midpoint
-        tagged = {}
+        tagged: dict[str, np.ndarray] = {}
         for tag, facets in domain.boundaries.items():
             if len(facets):
                 e, mid = mesh.facets[:, facets], n + np.asarray(facets)
@@ -247,6 +288,17 @@ def load(path: str, periodic: str = "") -> Domain:
     """Read a triangle mesh (any meshio format; gmsh physical names give the boundary tags).
 
     ``periodic``: directions ("x", "y", "xy") in which the bounding-box sides are identified.
+
+    Parameters
+    ----------
+    path : str
+        The mesh file.
+    periodic : str
+        The periodic directions.
+
+    Returns
+    -------
+    Domain
     """
 
     if not os.path.isfile(path):
@@ -271,7 +323,7 @@ def load(path: str, periodic: str = "") -> Domain:
     p = m.points[used, :2]
 
     names = {int(v[0]): k for k, v in m.field_data.items() if len(v) > 1 and int(v[1]) == 1}
-    tagged: dict[str, list] = {}
+    found: dict[str, list] = {}
     phys = m.cell_data.get("gmsh:physical")
     for i, c in enumerate(m.cells):
         if c.type != "line":
@@ -285,8 +337,8 @@ def load(path: str, periodic: str = "") -> Domain:
             edges = renum[c.data[phys[i] == tag_id]]
             if (edges < 0).any():
                 raise MeshError(f"{path}: boundary tag {name!r} has edges off the triangulation")
-            tagged.setdefault(name, []).append(edges)
-    tagged = {k: np.vstack(v) for k, v in tagged.items()}
+            found.setdefault(name, []).append(edges)
+    tagged = {k: np.vstack(v) for k, v in found.items()}
     mesh = _oriented_mesh(p, t, path)
     return _make_domain(mesh, tagged, periodic, source=os.path.basename(path))
 
@@ -294,7 +346,16 @@ def load(path: str, periodic: str = "") -> Domain:
 # --- internals --------------------------------------------------------------------------------
 
 def from_settings(m) -> Domain:
-    """The domain a ``[mesh]`` section (settings.MeshSettings) describes; errors name its keys."""
+    """The domain a ``[mesh]`` section (settings.MeshSettings) describes; errors name its keys.
+
+    Parameters
+    ----------
+    m : MeshSettings
+
+    Returns
+    -------
+    Domain
+    """
     sides = {s: getattr(m, s) for s in SIDES}
     try:
         if m.kind == "rectangle":
@@ -332,11 +393,11 @@ def _domain_from_sides(mesh: MeshTri, sides: dict, source: str) -> Domain:
     bf = mesh.boundary_facets()
     on = dict(left=np.abs(mid[0, bf] - x0) < tol, right=np.abs(mid[0, bf] - x1) < tol,
               bottom=np.abs(mid[1, bf] - y0) < tol, top=np.abs(mid[1, bf] - y1) < tol)
-    tagged = {}
+    found: dict[str, list] = {}
     for s in SIDES:
         if sides[s] != "periodic":
-            tagged.setdefault(sides[s], []).append(mesh.facets[:, bf[on[s]]].T)
-    tagged = {k: np.vstack(v) for k, v in tagged.items()}
+            found.setdefault(sides[s], []).append(mesh.facets[:, bf[on[s]]].T)
+    tagged = {k: np.vstack(v) for k, v in found.items()}
     return _make_domain(mesh, tagged, periodic, source)
 
 

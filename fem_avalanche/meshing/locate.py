@@ -42,7 +42,7 @@ def locate(mesh, pts: np.ndarray):
         if len(todo):
             from matplotlib.tri import Triangulation
 
-            e = Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0, todo], pts[1, todo])
+            e = np.asarray(Triangulation(p[0], p[1], t.T).get_trifinder()(pts[0, todo], pts[1, todo]))
             found = e >= 0
             elem[todo[found]] = e[found]
             w[:, todo[found]] = _barycentric(p, t, e[found], pts[:, todo[found]])

@@ -48,7 +48,7 @@ class MeshTri(skfem.MeshTri):
         a, b = pairs
         prev = -1
         while np.count_nonzero(facets) > prev:
-            prev = np.count_nonzero(facets)
+            prev = int(np.count_nonzero(facets))
             t2facets = facets[m.t2f]
             t2facets[2, t2facets[0] + t2facets[1] > 0] = 1  # row 2: the longest edge, after sorting
             facets[m.t2f[t2facets == 1]] = 1

@@ -46,12 +46,12 @@ def periodic_dof_map(p, periodic, bbox, tol, source) -> np.ndarray:
         pairs.append(np.stack([master[j], slave]))
     cls = np.arange(n)
     if pairs:
-        pairs = np.hstack(pairs)
+        both = np.hstack(pairs)
         while True:  # propagate the smallest index through the pairs (corners need two rounds)
-            m = np.minimum(cls[pairs[0]], cls[pairs[1]])
+            m = np.minimum(cls[both[0]], cls[both[1]])
             new = cls.copy()
-            np.minimum.at(new, pairs[0], m)
-            np.minimum.at(new, pairs[1], m)
+            np.minimum.at(new, both[0], m)
+            np.minimum.at(new, both[1], m)
             new = new[new]
             if np.array_equal(new, cls):
                 break

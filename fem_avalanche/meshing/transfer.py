@@ -23,7 +23,13 @@ from .locate import element_of_node, locate
 
 class Transfer:
     """The map of states from the dofs of ``old`` to those of ``new`` (module docstring): the points
-    are located once, then ``T(u, old_mass, new_mass, held)`` maps each state of the history."""
+    are located once, then ``T(u, old_mass, new_mass, held)`` maps each state of the history.
+
+    Parameters
+    ----------
+    old, new : Domain
+        The meshes a state moves between.
+    """
 
     def __init__(self, old: Domain, new: Domain):
         self.old, self.new = old, new

@@ -84,7 +84,7 @@ def solve(M, b: np.ndarray, pairs: int) -> np.ndarray:
     above RESIDUAL_TOL relative, SuperLU with its own ordering (slow, but the answer)."""
     try:
         x = LineLU(M, pairs).solve(b)
-        if np.linalg.norm(M @ x - b) <= RESIDUAL_TOL * max(np.linalg.norm(b), 1e-300):
+        if np.linalg.norm(M @ x - b) <= RESIDUAL_TOL * max(float(np.linalg.norm(b)), 1e-300):
             return x
     except SingularMatrix:
         pass

@@ -33,7 +33,16 @@ def slope(sol: Soliton) -> float:
 
 
 def branch_of(sol: Soliton) -> tuple[str, float]:
-    """("small" or "large", dh0/dm): the member's side of the fold of h0(m)."""
+    """("small" or "large", dh0/dm): the member's side of the fold of h0(m).
+
+    Parameters
+    ----------
+    sol : Soliton
+
+    Returns
+    -------
+    (str, float)
+    """
     s = slope(sol)
     return ("large" if s > 0 else "small"), s
 
@@ -82,7 +91,17 @@ def other_member(sol: Soliton, grow: bool = True) -> Soliton:
 @dataclass
 class Members:
     """The two solitons on one deposit: ``small`` and ``large`` (None where not found); ``first``:
-    the branch of the one the search started from; ``error``: why the other was not found."""
+    the branch of the one the search started from; ``error``: why the other was not found.
+
+    Attributes
+    ----------
+    small, large : Soliton or None
+        The members, None where not found.
+    first : str
+        The branch the search started from.
+    error : str or None
+        Why the other member was not found.
+    """
     small: Soliton | None
     large: Soliton | None
     first: str
@@ -93,7 +112,19 @@ class Members:
 
 
 def both_members(sol: Soliton, grow: bool = True) -> Members:
-    """``sol`` and, if it is found, the other member on the same deposit."""
+    """``sol`` and, if it is found, the other member on the same deposit.
+
+    Parameters
+    ----------
+    sol : Soliton
+        A soliton on its deposit.
+    grow : bool
+        Lengthen the line as the other member's tail needs.
+
+    Returns
+    -------
+    Members
+    """
     first, _ = branch_of(sol)
     out = Members(small=sol if first == "small" else None, large=sol if first == "large" else None, first=first)
     try:

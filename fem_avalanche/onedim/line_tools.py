@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,33 @@ class Member:
 class SolitonReport:
     """A soliton and how it was reached: ``resolution`` "automatic" (with the relative error
     estimate of V, m or h0, and h_max) or "as given" (``dx``, ``dx_front``); its ``branch`` of the
-    family and, on a deposit, both ``members`` (None where not found)."""
+    family and, on a deposit, both ``members`` (None where not found).
+
+    Attributes
+    ----------
+    soliton : Soliton
+        The soliton.
+    branch : str
+        ``"small"`` or ``"large"``: its side of the fold of h0(m).
+    resolution : str
+        ``"automatic"`` or ``"as given"``.
+    tolerance : float or None
+        The automatic resolution's tolerance.
+    levels : int or None
+        Lines the automatic resolution solved on.
+    error_estimate, change : dict or None
+        The automatic resolution's relative error estimate and last change of V, m (or h0), h_max.
+    dx, dx_front : float or None
+        The spacing given (``"as given"``).
+    dh0_dm : float or None
+        The family's slope at this soliton (given m).
+    members : dict of str to Member or None
+        On a deposit: both members (None where not found).
+    member_search : str or None
+        Why the other member was not found ("both found" if it was).
+    branch_chosen : str or None
+        Whether the branch was given or the default.
+    """
     soliton: Soliton
     branch: str
     resolution: str
@@ -166,6 +193,7 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     params : the model's parameters (default: the Fig. 3 ones).
     h0, m : exactly one: the deposit, or the trapped mass (h0 is then found).
     dx : line spacing; default: automatic, refined until V, m (or h0) and h_max change by < tol.
+    tol : the automatic resolution's relative tolerance.
     x_min : the line's rear end (front at 0); default: from -120, lengthened until the tail fits.
     dx_front : a finer spacing in the band around the front.
     branch : with h0: "small" or "large" (default), the member below or above the fold of h0(m).
@@ -186,16 +214,17 @@ def soliton(params: Parameters | None = None, *, h0: float | None = None, m: flo
     with limited(time_limit):
         s = soliton_mod.reach(params, h0=h0, m=m, dx=dx or 0.25, x_min=x_min, dx_front=dx_front, scheme=scheme)
         found = branches_mod.both_members(s, grow=x_min is None) if h0 is not None else None
-    extra = {}
-    if h0 is not None:
+    extra: dict[str, Any] = {}
+    if found is not None:
         members = {b: member_of(found.of(b)) for b in branches_mod.BRANCHES}
         for b in branches_mod.BRANCHES:
             report("soliton", f"{b}-m member: {member_text(members[b])}")
         choice = branch or "large"
-        if found.of(choice) is None:
+        chosen = found.of(choice)
+        if chosen is None:
             raise SolitonError(f"the {choice}-m member on h0 = {h0:g} was not found ({found.error}); the"
                                f" {found.first}-m member was (m = {s.m:.5g}): ask for branch = {found.first!r}")
-        s = found.of(choice)
+        s = chosen
         extra = dict(branch=choice, members=members, member_search=found.error or "both found",
                      branch_chosen="given" if branch else "default (large: the one a run selects)")
         report("soliton", f"taking the {choice}-m member, m = {s.m:.5g}")
@@ -219,7 +248,19 @@ def member_text(row: Member | None) -> str:
 @dataclass
 class StabilityReport:
     """lambda(q) of a soliton (``result``), the soliton's report, and the check of the translation
-    eigenvalue: ``translation_relative`` = |lambda(0)| / max |lambda|, and what the check found."""
+    eigenvalue: ``translation_relative`` = |lambda(0)| / max |lambda|, and what the check found.
+
+    Attributes
+    ----------
+    result : StabilityResult
+        lambda(q) and what is derived from it.
+    soliton : SolitonReport
+        The soliton's report.
+    translation_check : str
+        What the check of the translation eigenvalue found.
+    translation_relative : float
+        |lambda(0)| / max |lambda| (0 for the exact soliton).
+    """
     result: stability_mod.StabilityResult
     soliton: SolitonReport
     translation_check: str
@@ -250,6 +291,15 @@ def stability(params: Parameters | None = None, *, h0: float | None = None, m: f
     discretization's own error gauge. Under the automatic resolution (no ``dx``) the line is refined
     until it is below ``TRANSLATION_TOL``; with ``dx`` given, a larger one is reported (a warning).
     The arguments are ``soliton``'s; ``scheme`` also sets the A-equation's mass matrix of lambda B u = L u.
+
+    Parameters
+    ----------
+    params, h0, m, dx, tol, x_min, dx_front, branch, time_limit
+        As in ``soliton``: the soliton whose stability is computed.
+    qs : array_like
+        The wavenumbers q (at most ``MAX_Q``, each >= 0).
+    scheme : SchemeSettings, optional
+        The line's rules, for the soliton and for lambda B u = L u.
 
     Returns
     -------
@@ -293,7 +343,17 @@ def stability(params: Parameters | None = None, *, h0: float | None = None, m: f
 @dataclass
 class FamilyReport:
     """Solitons over a range of deposits h0, each with V_m = dV/dm along the family; ``missing``:
-    the h0 asked for where none was found."""
+    the h0 asked for where none was found.
+
+    Attributes
+    ----------
+    solitons : list of Soliton
+        The family, sorted by h0.
+    V_m : ndarray
+        dV/dm at each member.
+    missing : list of float
+        The h0 (or m) asked for where none was found.
+    """
     solitons: list[Soliton]
     V_m: np.ndarray
     missing: list[float] = field(default_factory=list)

@@ -47,7 +47,38 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     The phase condition is A(0) = max A / 2, or the guess's own A(0) with ``keep_phase``.
     ``at_h0`` False: the relaxed soliton is returned at its own deposit (h0 is then only where
     the relaxation starts: a start for continuation in m, which needs no particular h0).
-    ``scheme``: the discretization's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``)."""
+    ``scheme``: the discretization's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``).
+
+    Parameters
+    ----------
+    params : Parameters
+    h0 : float
+        The deposit (at ``at_h0``; else where the relaxation starts).
+    dx : float
+        The finest spacing of the line.
+    x_min, x_max : float
+        The line's ends in the co-moving frame (the front near 0).
+    guess : (x, h, A, V), optional
+        A start instead of the relaxation.
+    t_relax : float
+        How long the stripe relaxes.
+    mass : float, optional
+        Solve at this trapped mass, h0 free.
+    dx_front : float, optional
+        The spacing in the band around the front.
+    keep_phase : bool
+        Keep the guess's A(0) as the phase condition.
+    band : (float, float), optional
+        The front band (default ``FRONT_BAND``).
+    at_h0 : bool
+        Continue the relaxed soliton to h0 (False: at its own deposit).
+    scheme : SchemeSettings, optional
+        The line's rules.
+
+    Returns
+    -------
+    Soliton
+    """
     relaxed = guess is None
     if relaxed:
         guess = relax(params, h0, dx=0.5, x_min=x_min, x_max=x_max, t_relax=t_relax)
@@ -55,7 +86,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
     coarse = float(np.median(np.diff(guess[0])))
     while levels[0] < coarse - 1e-12:
         levels.insert(0, min(coarse, 2.0 * levels[0]))
-    fronts = [None] * len(levels)
+    fronts: list[float | None] = [None] * len(levels)
     if dx_front is not None and dx_front < dx:  # then refine the front band, halving its spacing
         f = dx
         while f > dx_front * (1 + 1e-12):
@@ -79,6 +110,7 @@ def find_soliton(params: Parameters, h0: float, dx: float = 0.25, x_min: float =
             sol = continue_h0(sol, h0) if at_h0 else sol
         else:
             sol = problem.solve(h, A, Vg, h0 if sol is None else sol.h0, mass=mass)
+    assert sol is not None  # levels holds dx at least
     return sol
 
 
@@ -140,7 +172,20 @@ def family(start: Soliton, h0_values, max_halvings: int = 6) -> list[Soliton]:
     """Natural-parameter continuation in h0 from ``start``, outward on each side: a secant
     predictor from the last two members, Newton, and the step halved when Newton fails. A side
     ends where no soliton is found any more (e.g. past a fold of h0(m)); the members found are
-    returned sorted by h0."""
+    returned sorted by h0.
+
+    Parameters
+    ----------
+    start : Soliton
+    h0_values : array_like
+        The deposits.
+    max_halvings : int
+        Failed steps in a row after which a side ends.
+
+    Returns
+    -------
+    list of Soliton
+    """
     found = [start]
     values = np.asarray(sorted(h0_values), float)
     for side in (values[values > start.h0], values[values < start.h0][::-1]):
@@ -225,7 +270,30 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = H0, dx: fl
     follow the family to m by pseudo-arclength continuation (``arclength.to_mass``): this passes
     the fold of h0(m), where continuation in h0 stops, and reports a turning point of m (raised
     with ``last``, the soliton before it). ``grow``: lengthen the line whenever the tail reaches
-    its rear end (``lengthened``). ``scheme``: as in ``find_soliton`` (a given ``start`` keeps its own)."""
+    its rear end (``lengthened``). ``scheme``: as in ``find_soliton`` (a given ``start`` keeps its own).
+
+    Parameters
+    ----------
+    params : Parameters
+    m : float
+        The trapped mass int (h - h0) dx.
+    h0_guess : float
+        The deposit the search starts on.
+    dx : float
+        The line's spacing.
+    x_min : float
+        The line's rear end.
+    start : Soliton, optional
+        A soliton to continue from instead.
+    grow : bool
+        Lengthen the line as the tail needs.
+    scheme : SchemeSettings, optional
+        The line's rules.
+
+    Returns
+    -------
+    Soliton
+    """
     if not m > 0:
         raise ValueError(f"the trapped mass m must be > 0, got {m}")
     sol = start if start is not None else find_soliton(params, h0_guess, dx=dx, x_min=x_min, at_h0=False,
@@ -240,7 +308,18 @@ def soliton_with_mass(params: Parameters, m: float, h0_guess: float = H0, dx: fl
 
 
 def velocity_slope(fam: list[Soliton]) -> np.ndarray:
-    """V_m = dV/dm along a family (second-order differences in m; the members sorted by m)."""
+    """V_m = dV/dm along a family (second-order differences in m; the members sorted by m).
+
+    Parameters
+    ----------
+    fam : list of Soliton
+        The family (with fewer than two members, nan).
+
+    Returns
+    -------
+    ndarray
+        V_m at each member, in the order given.
+    """
     m = np.array([s.m for s in fam])
     V = np.array([s.V for s in fam])
     if len(fam) < 2:
@@ -258,7 +337,19 @@ def continue_parameters(sol: Soliton, target: Parameters, max_halvings: int = 12
     """Homotopy in (alpha, phi, delta0, beta) from ``sol.params`` to ``target`` at the fixed
     trapped mass of ``sol`` (h0 free): the route to parameter sets where no first guess is at
     hand. The step grows by 1.5 after a success and halves after a failure; it stops (SolitonError)
-    after ``max_halvings`` failures in a row or where the step falls below ``MIN_PARAMETER_STEP``."""
+    after ``max_halvings`` failures in a row or where the step falls below ``MIN_PARAMETER_STEP``.
+
+    Parameters
+    ----------
+    sol : Soliton
+    target : Parameters
+    max_halvings : int
+
+    Returns
+    -------
+    Soliton
+        The soliton at ``target`` of ``sol``'s trapped mass.
+    """
     p0, m = sol.params, sol.m
     names = ("alpha", "phi", "delta0", "beta")
     s, ds = 0.0, 0.1
@@ -301,11 +392,30 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
 
     ``x_min`` None: the line starts at -120 and is lengthened whenever the soliton's tail reaches
     its rear end (``lengthened``). Each stage is reported (``progress.report``). ``scheme``: the
-    discretization's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``)."""
+    discretization's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``).
+
+    Parameters
+    ----------
+    params : Parameters
+    h0, m : float
+        Exactly one: the deposit, or the trapped mass.
+    dx : float
+        The line's spacing.
+    x_min : float or None
+        The line's rear end (None: lengthened as needed).
+    dx_front : float, optional
+        The spacing at the front.
+    scheme : SchemeSettings, optional
+        The line's rules.
+
+    Returns
+    -------
+    Soliton
+    """
     if (h0 is None) == (m is None):
         raise ValueError("give exactly one of h0 and m")
     grow = x_min is None
-    x_min = LINE_X_MIN if grow else x_min
+    x_min = LINE_X_MIN if x_min is None else x_min
 
     def fit(sol):
         return lengthened(sol) if grow else sol
@@ -326,8 +436,9 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
     try:
         report("soliton", "route 1: relaxing the stripe at these parameters"
                + (f", then continuing in m to {m:g}" if m else ""))
-        if m is None:
+        if h0 is not None:
             return fit(refined(fit(find_soliton(params, h0, dx=coarse, x_min=x_min, scheme=scheme)), None))
+        assert m is not None  # exactly one of h0 and m
         sol = fit(find_soliton(params, H0, dx=coarse, x_min=x_min, at_h0=False, scheme=scheme))
         return _to_mass(fit(refined(sol, sol.m)), m, grow)
     except SolitonError as exc:
@@ -338,8 +449,9 @@ def reach(params: Parameters, h0: float | None = None, m: float | None = None, d
         sol = fit(refined(continue_parameters(sol, params), ANCHOR_MASS))
         report("soliton", f"continuing in {'m to ' + format(m, 'g') if m is not None else 'h0 to ' + format(h0, 'g')}"
             " on this mesh")
-        if m is None:
+        if h0 is not None:
             return fit(continue_h0(sol, h0))
+        assert m is not None
         return _to_mass(sol, m, grow)
     except SolitonError as exc:
         errors.append(f"via the Fig. 3 parameters: {exc}")

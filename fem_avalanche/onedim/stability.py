@@ -83,7 +83,13 @@ class Mode:
 
 
 class TransverseStability:
-    """The linearized co-moving problem about ``sol``: lambda B u = L(q) u, u = (h_hat, A_hat)."""
+    """The linearized co-moving problem about ``sol``: lambda B u = L(q) u, u = (h_hat, A_hat).
+
+    Parameters
+    ----------
+    sol : Soliton
+        A P1 soliton.
+    """
 
     def __init__(self, sol: Soliton):
         if sol.weights is not None:
@@ -271,7 +277,18 @@ class ReducedTheory:
 def reduced_theory(sol: Soliton, dm: float | None = None) -> ReducedTheory:
     """zeta1 = (alpha/phi) int A h^3 h_x dx, zeta2 = (alpha/phi) int A h^3 dh/dm dx, V_m and
     dh^-/dm, from the neighbours at m -/+ dm (same mesh and phase: d/dm at the fixed phase
-    condition A(0) = a_phase; zeta2 depends on that choice, zeta1 does not)."""
+    condition A(0) = a_phase; zeta2 depends on that choice, zeta1 does not).
+
+    Parameters
+    ----------
+    sol : Soliton
+    dm : float, optional
+        The step in m of the differences (default: 1e-3 m).
+
+    Returns
+    -------
+    ReducedTheory
+    """
     p = sol.params
     dm = dm if dm is not None else 1e-3 * sol.m
     try:
@@ -292,6 +309,29 @@ SMALL_Q = 0.002  # lambda ~ c q^2 is measured here (its agreement with the reduc
 
 @dataclass
 class StabilityResult:
+    """lambda(q) of one soliton and what is read off it (``analyze``).
+
+    Attributes
+    ----------
+    sol : Soliton
+        The soliton.
+    qs : ndarray
+        The wavenumbers.
+    modes : list of Mode
+        The leading eigenpair at each q (``lam``: the eigenvalues).
+    q_star, lambda_star : float
+        The most unstable wavenumber and its growth rate.
+    goldstone : float
+        Re lambda at q = 0 (the translation mode; 0 in exact arithmetic on an exact soliton).
+    alignment : float
+        |cos| between that mode and (h_x, A_x).
+    small_q : float
+        The numerical c in lambda ~ c q^2, at q = ``SMALL_Q``.
+    reduced : ReducedTheory
+        The paper's reduced model (Eqs. 11-14) at this soliton.
+    mass_mode : float
+        Re lambda(0) of the mass mode (> 0: the unstable small-m branch).
+    """
     sol: Soliton
     qs: np.ndarray
     modes: list
@@ -325,7 +365,19 @@ class StabilityResult:
 
 def analyze(sol: Soliton, qs) -> StabilityResult:
     """lambda(q) on qs, q* and lambda*, the translation mode, the small-q coefficient, and the
-    reduced theory, for one soliton."""
+    reduced theory, for one soliton.
+
+    Parameters
+    ----------
+    sol : Soliton
+        A P1 soliton (``find_soliton``, ``reach``).
+    qs : array_like
+        The wavenumbers.
+
+    Returns
+    -------
+    StabilityResult
+    """
     T = TransverseStability(sol)
     qs = np.asarray(qs, float)
     modes = T.dispersion(qs)
@@ -350,7 +402,21 @@ def _zero_crossing(x, y):
 class AlphaScan:
     """q*(alpha) at fixed trapped mass m: a row per alpha; alpha_c where the small-q coefficient
     changes sign (numerical) and where 2 V_h zeta1 / V = 1 (reduced theory), None if not crossed;
-    ``stopped``: why the scan ended early (None: every alpha was reached)."""
+    ``stopped``: why the scan ended early (None: every alpha was reached).
+
+    Attributes
+    ----------
+    rows : list of dict
+        Per alpha: q*, lambda*, the small-q coefficient, the soliton's V and h0, the reduced theory's numbers.
+    m, delta0, beta, phi : float
+        The trapped mass and the parameters held fixed.
+    dx, dx_front : float, float or None
+        The line's spacing (and at the front).
+    alpha_c, alpha_c_reduced : float or None
+        Where q* vanishes: numerically, and by the reduced theory (None if not crossed).
+    stopped : str or None
+        Why the scan ended early.
+    """
     rows: list[dict]
     m: float
     delta0: float
@@ -380,7 +446,26 @@ def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | No
     lambda ~ c q^2 changes sign (numerical), and where 2 V_h zeta1 / V = 1 (reduced theory).
     If continuation fails below some alpha, the scan ends there and ``stopped`` says so.
     ``scheme``: the line's rules (``SchemeSettings``; default: the lumped scheme, ``steady.LINE_SCHEME``);
-    ``time_limit``: seconds the first soliton's search may take (``steady.time_limit``)."""
+    ``time_limit``: seconds the first soliton's search may take (``steady.time_limit``).
+
+    Parameters
+    ----------
+    params : Parameters
+        delta0, beta, phi (and the alpha to start from).
+    alphas : array_like
+    m : float
+        The trapped mass held fixed.
+    qs : array_like
+        The wavenumbers.
+    dx, x_min, dx_front : float
+        The line.
+    scheme : SchemeSettings, optional
+    time_limit : float, optional
+
+    Returns
+    -------
+    AlphaScan
+    """
 
 
     rows, sol, stopped = [], None, None

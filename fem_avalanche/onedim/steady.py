@@ -53,7 +53,8 @@ LINE_GAUSS5 = line_gauss(5)  # degree 9: P2's reaction (A^3 v is of degree 8)
 
 
 LINE_SCHEME = SchemeSettings.lumped()  # the line tools' default rules
-_LIMIT = contextvars.ContextVar("soliton_time_limit", default=None)  # (deadline, seconds) or None
+_LIMIT: contextvars.ContextVar[tuple[float, float] | None] = contextvars.ContextVar("soliton_time_limit", default=None)
+# (deadline, seconds) or None
 
 
 @contextlib.contextmanager
@@ -91,6 +92,27 @@ class TimeLimitError(SolveError):
 
 @dataclass
 class Soliton:
+    """A travelling soliton of Eqs. (7)-(8) on a line: h(x - V t), A(x - V t).
+
+    Attributes
+    ----------
+    x, h, A : ndarray
+        The line's nodes and the profile on them, in the co-moving frame (the front near x = 0).
+    V : float
+        The speed downhill.
+    h0 : float
+        The deposit ahead.
+    params : Parameters
+        The model's parameters.
+    residual : float
+        The steady residual's norm at the solution.
+    newton_residuals : list of float
+        Newton's residuals, one per iteration.
+    scheme : SchemeSettings
+        The line's rules (default the lumped scheme, ``LINE_SCHEME``).
+    weights : ndarray or None
+        P2 lines: int phi_i dx of each dof (None: P1, the trapezoid rule).
+    """
     x: np.ndarray
     h: np.ndarray
     A: np.ndarray

@@ -32,7 +32,15 @@ ADAPT_COLUMNS = ["t", "step", "nodes_before", "nodes", "transfer_error", "second
 @dataclass
 class Discretization:
     """A mesh and what is built on it; ``point_fields``: fields on the mesh's nodes that the
-    output writes beside h and A (a varying inclination's phi and delta0)."""
+    output writes beside h and A (a varying inclination's phi and delta0).
+
+    Attributes
+    ----------
+    domain : Domain
+    system : P1System
+    stepper : BDF2
+    point_fields : dict of str to ndarray
+    """
     domain: Domain
     system: P1System
     stepper: BDF2
@@ -60,7 +68,27 @@ class AdaptiveMesh:
     ``since`` counts the steps since the last adaptation, and ``pending`` says that the last step
     found the mesh due and it has not followed yet (a checkpoint keeps both: a run stopped right
     after such a step adapts first when it continues, as the run that was not stopped did).
-    ``domain``: the current mesh (the last one ``adapt`` made, or the one it was built on)."""
+    ``domain``: the current mesh (the last one ``adapt`` made, or the one it was built on).
+
+    Parameters
+    ----------
+    adapter : Adapter
+        Makes the meshes.
+    build : callable
+        domain -> Discretization, for each new mesh.
+    inflow : (float, float)
+        (h, A) held at inflow dofs.
+    transfer_tol : float
+        The largest change of a transfer at an old dof, in tolerances (0: unchecked).
+    atol, rtol : float
+        The error control's tolerances that measure it.
+    keep_passes : int, optional
+        Meshes made again with kept sizes, at most (default ``KEEP_PASSES``).
+    check : bool
+        Measure the transfer's change at all.
+    domain : Domain, optional
+        The mesh it starts on.
+    """
 
     def __init__(self, adapter: Adapter, build: Callable[[Domain], Discretization], inflow: tuple[float, float],
                  transfer_tol: float = 0.0, atol: float = 1.0, rtol: float = 0.0, keep_passes: int | None = None,
@@ -113,6 +141,7 @@ class AdaptiveMesh:
     def save(self) -> dict:
         """The checkpoint's arrays of the adaptive mesh: the current mesh (nodes, cells), the
         adapter's record and the counters."""
+        assert self.domain is not None, "an AdaptiveMesh is saved once it has a mesh (domain)"
         return dict(mesh_p=self.domain.mesh.p, mesh_t=self.domain.mesh.t, adapt_since=self.since,
                     adapt_pending=self.pending, **self.adapter.save())
 

@@ -23,7 +23,21 @@ from ..meshing.locate import locate
 def fit_slope(t, y, log: bool = False, t_from: float | None = None, t_to: float | None = None,
               min_points: int = 2) -> float:
     """Least-squares slope of y (of log y if ``log``) against t over [t_from, t_to] (default: the
-    second half of t); nan if fewer than ``min_points`` finite samples."""
+    second half of t); nan if fewer than ``min_points`` finite samples.
+
+    Parameters
+    ----------
+    t, y : array_like
+    log : bool
+        Fit log y.
+    t_from, t_to : float, optional
+        The window.
+    min_points : int
+
+    Returns
+    -------
+    float
+    """
     t, y = np.asarray(t, float), np.asarray(y, float)
     if len(t) == 0:
         return float("nan")
@@ -50,7 +64,16 @@ def linear_growth_rate(t, rms) -> float:
 
 
 class FrontTracker:
-    """The centroid of A+ per strip of y (the module's docstring)."""
+    """The centroid of A+ per strip of y (the module's docstring).
+
+    Parameters
+    ----------
+    domain : Domain
+    mass : ndarray
+        The lumped mass of each dof.
+    strips : int, optional
+        The strips in y (default: from the mesh).
+    """
 
 
     def __init__(self, domain: Domain, mass: np.ndarray, strips: int | None = None):
@@ -205,6 +228,20 @@ class FrontAnalysis:
     (exact for a field linear between samples) and searched cyclically when x is periodic. x0 is
     unwrapped across the periodic boundary: each line's value is taken within Lx/2 of the
     previous call's (or of the lines' circular mean).
+
+    Parameters
+    ----------
+    domain : Domain
+    threshold : float
+        The level that marks the front.
+    field : str
+        "A" or "h".
+    h0 : float, optional
+        The deposit (field "h").
+    lines : int, optional
+        The sampling lines (default: from the mesh).
+    spacing : float, optional
+        The samples' spacing along a line.
     """
 
     def __init__(self, domain: Domain, threshold: float = 0.1, field: str = "A", h0: float | None = None,

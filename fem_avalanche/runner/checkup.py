@@ -57,7 +57,7 @@ def _frames(out_dir: str) -> str:
     if not os.path.isfile(path):
         return f"{PVD}: none"
     try:
-        sets = [(float(d.get("timestep")), d.get("file", "")) for d in ET.parse(path).getroot().iter("DataSet")]
+        sets = [(float(d.get("timestep", "")), d.get("file", "")) for d in ET.parse(path).getroot().iter("DataSet")]
     except (ET.ParseError, TypeError, ValueError) as exc:
         return f"{PVD}: unreadable ({type(exc).__name__})"
     missing = sum(not os.path.isfile(os.path.join(out_dir, name)) for _, name in sets)
@@ -66,7 +66,17 @@ def _frames(out_dir: str) -> str:
 
 
 def check_run(out_dir: str) -> Checkup:
-    """The checkup of one run directory (an InputError if DIR is not one)."""
+    """The checkup of one run directory (an InputError if DIR is not one).
+
+    Parameters
+    ----------
+    out_dir : str
+
+    Returns
+    -------
+    Checkup
+        What it holds, its status and why.
+    """
     if not os.path.isdir(out_dir):
         raise InputError(f"{out_dir}: no such directory")
     saved = os.path.join(out_dir, CONFIG)

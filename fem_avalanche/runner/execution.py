@@ -28,7 +28,36 @@ class RunError(Named, SolveError):
 class RunSummary:
     """What a run did: the final time and state's extrema, the mass drift (closed domains: round-off),
     the front speed (slope of the mean A-centroid), the solver's work, and, on an adaptive mesh, the
-    adaptations and the largest transfer error (in tolerances)."""
+    adaptations and the largest transfer error (in tolerances).
+
+    Attributes
+    ----------
+    t : float
+        The time reached.
+    steps, rejected : int
+        Accepted steps, and step attempts rejected (error or Newton), over the whole run.
+    mass_drift : float
+        Total mass at t over the first, minus 1 (round-off on a closed domain; an open one's flux
+        balance is in diagnostics.csv).
+    h_min, h_max, A_max : float
+        Extrema of the final state.
+    A_min_raw : float
+        The smallest A of any step before clipping (how far below 0 Newton's A went).
+    front_speed : float
+        Slope of the mean A-centroid against t (nan with fewer than 3 steps).
+    newton_per_step, krylov_per_step : float
+        Mean iterations per accepted step.
+    wall_seconds : float
+        Wall time of the run, restarts added up.
+    mesh : str
+        The final mesh's description.
+    out_dir : str
+        The run directory.
+    adaptations : int or None
+        Mesh adaptations (None on a fixed mesh).
+    transfer_error_max : float or None
+        The largest change of a transfer, in tolerances of the error control (None on a fixed mesh).
+    """
     t: float
     steps: int
     rejected: int
@@ -95,6 +124,7 @@ def _run(sim, out_dir: str, start) -> RunSummary:
 def _save_stopped(sim, exc: BaseException, loop: TimeLoop, rec, out_dir: str):
     """Keep the steps after the last output (a restart continues from there), then raise RunError."""
     state = loop.latest
+    assert state is not None  # the loop began with one
     if loop.mesh is not None and state.u.shape != (2 * sim.system.n,):  # the new mesh was built
         raise RunError("{exc}: the adaptation failed, after the last checkpoint in {out_dir}; continue from it"
                        " with {restart}", "restart", exc=str(exc), out_dir=out_dir) from exc
@@ -122,7 +152,7 @@ def _summary(sim, out_dir: str, state: State, rec, loop: TimeLoop) -> RunSummary
     h, A = state.u[: S.n], state.u[S.n:]
     adapted = rec.adaptations.summary() if rec.adaptations is not None else {}
     tol = sim.cfg.adapt.transfer_tol
-    if adapted and tol and adapted["transfer_error_max"] > tol:
+    if loop.mesh is not None and adapted and tol and adapted["transfer_error_max"] > tol:
         warn("adapt", f"a new mesh changed the fields by {adapted['transfer_error_max']:.2g} tolerances, more"
                       f" than adapt.transfer_tol = {tol:g} allows, after {loop.mesh.keep_passes} remakes of the"
                       f" mesh (see {ADAPTATIONS}); lower adapt.dx_max")

@@ -20,7 +20,13 @@ from .adaptive import Adaptation, AdaptiveMesh, Discretization
 
 class Observer:
     """What watches a ``TimeLoop``; each hook may be left out. ``follows``: the observer classes
-    whose records this one reads, which must stand before it where they are present."""
+    whose records this one reads, which must stand before it where they are present.
+
+    Attributes
+    ----------
+    follows : tuple of type
+        The observer classes whose records this one reads.
+    """
 
     follows: tuple[type, ...] = ()
 
@@ -47,7 +53,17 @@ def output_times(interval: float, t_end: float, start: int = 0):
 
 
 class TimeLoop:
-    """BDF2 steps through output times, with observers and an optional adaptive mesh."""
+    """BDF2 steps through output times, with observers and an optional adaptive mesh.
+
+    Parameters
+    ----------
+    disc : Discretization
+        The mesh, its system and stepper (the loop's ``disc`` follows an adaptive mesh).
+    observers : iterable of Observer
+        In the order they are called, which their ``follows`` must allow (else ValueError).
+    mesh : AdaptiveMesh, optional
+        Adapt the mesh when it is due (None: a fixed mesh).
+    """
 
     def __init__(self, disc: Discretization, observers: Iterable[Observer] = (), mesh: AdaptiveMesh | None = None):
         self.disc, self.observers, self.mesh = disc, list(observers), mesh

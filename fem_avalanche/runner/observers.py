@@ -70,7 +70,10 @@ class FrontRecord(Observer):
                  adapter: Adapter | None = None):
         self.out_dir, self.analysis, self.h0, self.adapter = out_dir, analysis, h0, adapter
         self._on(disc)
-        self.t, self.x0, self.columns, self.restored = [], [], {}, False
+        self.t: list[float] = []
+        self.x0: list[np.ndarray] = []
+        self.columns: dict[str, float] = {}
+        self.restored = False
 
     def _on(self, disc: Discretization) -> None:
         strips = FrontTracker.default_strips(self.adapter.base) if self.adapter is not None else None
@@ -124,9 +127,11 @@ class Diagnostics(Observer):
 
     def __init__(self, out_dir: str, front: FrontRecord, t_end: float):
         self.path, self.front, self.t_end = os.path.join(out_dir, DIAGNOSTICS), front, t_end
-        self.mass0, self.discharge, self.wall_before, self.keep_rows = None, [0.0, 0.0], 0.0, None
-        self.history = {k: [] for k in HISTORY}
-        self.log, self.wall0 = None, time.perf_counter()
+        self.mass0: float | None = None  # set by begin (a new run) or restore
+        self.discharge, self.wall_before, self.wall0 = [0.0, 0.0], 0.0, time.perf_counter()
+        self.keep_rows: int | None = None
+        self.history: dict[str, list[float]] = {k: [] for k in HISTORY}
+        self.log: DiagnosticsLog | None = None
 
     def begin(self, loop, state) -> None:
         if self.mass0 is None:  # a new run
@@ -214,7 +219,8 @@ class Adaptations(Observer):
     """adaptations.csv: one row per new mesh (``rows``: every row of the run, restarts included)."""
 
     def __init__(self, out_dir: str):
-        self.path, self.rows, self.restored = os.path.join(out_dir, ADAPTATIONS), [], False
+        self.path, self.restored = os.path.join(out_dir, ADAPTATIONS), False
+        self.rows: list[dict] = []
 
     def restore(self, ck: dict, state: State) -> None:
         """The rows of the adaptations up to the checkpoint's step."""

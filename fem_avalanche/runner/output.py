@@ -101,7 +101,7 @@ def read_frame(path: str):
 def read_diagnostics(path: str) -> dict:
     """diagnostics.csv as a dict of float arrays."""
     data = np.genfromtxt(path, delimiter=",", names=True)
-    return {k: np.atleast_1d(data[k]) for k in data.dtype.names}
+    return {k: np.atleast_1d(data[k]) for k in data.dtype.names or ()}
 
 
 def count_rows(path: str) -> int:
@@ -182,7 +182,7 @@ def read_series(run_dir: str) -> list[tuple[float, str]]:
     if not os.path.exists(path):
         raise InputError(f"no {PVD} in {run_dir}: not a run directory")
     try:
-        entries = [(float(d.get("timestep")), os.path.join(run_dir, d.get("file")))
+        entries = [(float(d.get("timestep", "")), os.path.join(run_dir, d.get("file", "")))
                    for d in ET.parse(path).getroot().iter("DataSet")]
     except (ET.ParseError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: not a readable PVD index ({exc})") from None

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,23 @@ def run(config: Config | str, out_dir: str, overrides: dict | list | None = None
 class RunRecord:
     """A run directory's results. ``diagnostics``: column -> array, a row per accepted step;
     ``frames``: (t, path) of the VTU series; ``front``: t, y, x0 (x0[k, j]: the leading edge on line
-    y_j at t_k), or None; ``adaptations``: column -> array (empty on a fixed mesh)."""
+    y_j at t_k), or None; ``adaptations``: column -> array (empty on a fixed mesh).
+
+    Attributes
+    ----------
+    run_dir : str
+        The run directory.
+    config : Config
+        Its config.toml.
+    frames : list of (float, str)
+        (t, path) of each VTU frame that fields.pvd lists.
+    diagnostics : dict of str to ndarray
+        diagnostics.csv: a column per name, a row per accepted step.
+    front : dict or None
+        front.npz: ``t`` (nt,), ``y`` (lines,), ``x0`` (nt, lines); None if the run wrote none.
+    adaptations : dict of str to ndarray
+        adaptations.csv's columns (empty on a fixed mesh).
+    """
     run_dir: str
     config: Config
     frames: list[tuple[float, str]]
@@ -64,7 +81,7 @@ class RunRecord:
         if not len(d["t"]):
             raise InputError(f"{os.path.join(self.run_dir, DIAGNOSTICS)}: no steps yet")
         last = {k: v[-1] for k, v in d.items()}
-        extra = {}
+        extra: dict[str, Any] = {}
         if self.config.adapt.enabled:
             errors = self.adaptations.get("transfer_error", np.zeros(0))
             extra = dict(adaptations=len(errors), transfer_error_max=float(errors.max(initial=0.0)))

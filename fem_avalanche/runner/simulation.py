@@ -68,6 +68,20 @@ class Simulation:
     ``cfg``: a ``Config`` (or a path to a TOML file). ``h`` and ``A`` give the current fields on
     the dofs; ``domain.dof`` maps them to the mesh's nodes. ``front_dx``: the size of the cells
     at the front, as the mesh has them (an adaptive mesh's ``dx_min`` rounded to its levels).
+
+    Parameters
+    ----------
+    cfg : Config or str
+        The run's config, or the path of its TOML file.
+
+    Attributes
+    ----------
+    state : State or None
+        The final state of the last ``run`` (None before one).
+    domain, system, stepper, disc
+        The current mesh, its ``P1System``, its ``BDF2`` and the three together.
+    front_dx : float
+        The front cells' size.
     """
 
     def __init__(self, cfg: Config | str):
@@ -126,11 +140,16 @@ class Simulation:
 
     @property
     def h(self) -> np.ndarray:
-        return self.state.u[: self.system.n]
+        return self._u()[: self.system.n]
 
     @property
     def A(self) -> np.ndarray:
-        return self.state.u[self.system.n:]
+        return self._u()[self.system.n:]
+
+    def _u(self) -> np.ndarray:
+        if self.state is None:
+            raise ArgumentError("no state yet: {run} first", "run")
+        return self.state.u
 
     def records(self, out_dir: str, mesh: AdaptiveMesh | None) -> Records:
         """The observers of a run into out_dir, each built with what it needs."""

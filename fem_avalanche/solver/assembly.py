@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -45,7 +46,7 @@ class Blocks:
     hA: sp.csr_matrix
     Ah: sp.csr_matrix
     AA: sp.csr_matrix
-    owner: object | None = None  # a distributed assembly's petsc.Partition: which rank's rows are right
+    owner: Any = None  # a distributed assembly's petsc.Partition: which rank's rows are right
 
     @property
     def n(self) -> int:
@@ -95,7 +96,30 @@ def triangle_rule(degree: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class P1System:
-    """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain."""
+    """Residual F(u) and Jacobian dF/du of the spatial operator for u = (h, A) on a Domain.
+
+    Parameters
+    ----------
+    domain : Domain
+    params : Parameters
+    scheme : SchemeSettings, optional
+        The discretization's rules (default: the default scheme).
+    fields : dict, optional
+        dof values of ``phi`` and ``delta0`` (a varying inclination).
+    partition : petsc.Partition, optional
+        Assemble this MPI rank's elements only.
+    frame_velocity, frame_diffusion : float
+        V and eps of a co-moving frame (F - V D_x u + eps K u; the soliton's relaxation).
+
+    Attributes
+    ----------
+    n : int
+        The dofs (u has 2n entries: h's, then A's).
+    mass : ndarray
+        The lumped mass of each dof.
+    scheme : SchemeSettings
+        The rules it was built with (the stepper's masses follow them).
+    """
 
     def __init__(self, domain: Domain, params: Parameters, scheme: SchemeSettings | None = None, *,
                  fields: dict | None = None, partition=None, frame_velocity: float = 0.0,
@@ -285,7 +309,8 @@ class P1System:
         if V:  # Dx and K share the node-graph pattern
             d_hh += eps * self.laplace - V * self.Dx.data
             d_AA += eps * self.laplace - V * self.Dx.data
-        return F, Blocks(*(self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA)), owner=self.partition)
+        hh, hA, Ah, AA = (self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA))
+        return F, Blocks(hh, hA, Ah, AA, owner=self.partition)
 
     def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
         """Mass rates (inflow, outflow) at the state u, both >= 0 for material passing downhill.

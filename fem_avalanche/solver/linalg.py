@@ -54,7 +54,21 @@ class LinearReport:
 
 
 class LinearSolver:
-    """Chooses direct or AMG-GMRES from options (data), keeps the AMG hierarchy for a step."""
+    """Chooses direct or AMG-GMRES from options (data), keeps the AMG hierarchy for a step.
+
+    Parameters
+    ----------
+    method : str
+        "auto" (direct up to ``direct_max_dofs``), "direct" or "amg".
+    direct_max_dofs : int
+        The largest system "auto" solves directly.
+    rtol : float
+        GMRES's relative residual.
+    maxiter, restart : int
+        GMRES's iterations and restart length.
+    reuse_steps : int
+        Steps an AMG hierarchy is kept.
+    """
 
     def __init__(self, method: str = "auto", direct_max_dofs: int = 5000, rtol: float = 1e-9,
                  maxiter: int = 400, restart: int = 30, reuse_steps: int = 10):
@@ -62,7 +76,7 @@ class LinearSolver:
             raise ValueError(f"solver.linear must be 'auto', 'direct' or 'amg', got {method!r}")
         self.method, self.direct_max_dofs = method, direct_max_dofs
         self.rtol, self.maxiter, self.restart, self.reuse_steps = rtol, maxiter, restart, reuse_steps
-        self._order = None  # (pattern key, fill-reducing permutation) for the direct solver
+        self._order: tuple | None = None  # (pattern key, permutation, the CSC gather) of the direct solver
         self.reset()
 
     @classmethod
@@ -96,7 +110,7 @@ class LinearSolver:
         method = self.choose(2 * J.n)
         if method == "direct":
             x = self._direct(J, b)
-            r = np.linalg.norm(b - J.matvec(x)) / max(np.linalg.norm(b), 1e-300)
+            r = np.linalg.norm(b - J.matvec(x)) / max(float(np.linalg.norm(b)), 1e-300)
             if not np.all(np.isfinite(x)):
                 raise LinearSolveError("direct solve produced non-finite values (singular Jacobian?)")
             return x, LinearReport("direct", 1, float(r))

@@ -99,6 +99,14 @@ def weak_forms(p: Parameters) -> WeakForms:
     scheme (the lumped scheme: the centroid rule for ``transport*``, the vertex rule for
     ``reaction*`` and ``mass``; the default: a Gauss rule). Long on purpose:
     ten small forms that read like the equations, side by side.
+
+    Parameters
+    ----------
+    p : Parameters
+
+    Returns
+    -------
+    WeakForms
     """
     phi = lambda w: w["phi"] if "phi" in w else p.phi
     d0 = lambda w: w["delta0"] if "delta0" in w else None

@@ -172,7 +172,7 @@ class PETScLinearSolver:
         self.comm = self.PETSc.COMM_WORLD
         self.rtol, self.maxiter, self.reuse_steps = rtol, maxiter, reuse_steps
         self.options = {**DEFAULT_OPTIONS, **{k: str(v) for k, v in (options or {}).items()}}
-        self._key = None
+        self._key: tuple | None = None
         self.A_preconditioner = None
         self.reset()
 

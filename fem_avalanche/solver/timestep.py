@@ -30,7 +30,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from ..config.settings import SolverOptions, TimeOptions
 from ..errors import SolveError
 from .assembly import P1System
 from .backend import linear_solver
-from .linalg import LinearSolveError, LinearSolver
+from .linalg import LinearSolveError
 
 
 def bdf_coefficients(times) -> tuple[float, float, float]:
@@ -81,6 +81,27 @@ class NewtonSolve(NamedTuple):
 
 @dataclass
 class StepReport:
+    """What one accepted step did.
+
+    Attributes
+    ----------
+    t, dt : float
+        The time reached and the step taken.
+    newton_iterations, krylov_iterations : int
+        Newton's and the Krylov solver's iterations, over the accepted attempt.
+    residuals : list of float
+        Newton's residual norms (the first is the predictor's).
+    error : float
+        The step's error estimate (weighted max-norm; <= 1 accepted).
+    rejected : int
+        Attempts rejected before this one.
+    A_min_raw : float
+        The smallest A before clipping.
+    seconds : float
+        Wall time of the step.
+    solved : ndarray or None
+        Newton's u where clipping changed it.
+    """
     t: float
     dt: float
     newton_iterations: int
@@ -95,7 +116,23 @@ class StepReport:
 
 @dataclass
 class State:
-    """What a restart needs: the last three (t, u) and the proposed next step."""
+    """What a restart needs: the last three (t, u) and the proposed next step.
+
+    Attributes
+    ----------
+    times, states : list
+        The last (at most three) times and states u = (h, A), oldest first.
+    dt_next : float
+        The step proposed next.
+    steps, rejected : int
+        Accepted steps and rejected attempts so far.
+    error : float
+        The last accepted step's error estimate (for the PI controller).
+    newton_ratio : float
+        c = theta_2 / (|R_1| / |R_0|) of the last step that iterated twice.
+    ratio_age : int
+        Steps since it was measured.
+    """
 
     times: list
     states: list
@@ -135,6 +172,21 @@ class BDF2:
 
     ``u_dirichlet``: the values held at the inflow nodes, as a full-length vector (only its
     Dirichlet entries are read) or a pair (h_in, A_in); a domain with an inflow needs it.
+
+    Parameters
+    ----------
+    system : P1System
+        F(u), its Jacobian and the scheme's masses.
+    time : TimeOptions
+        The steps: t_end, the error control's tolerances, the step's bounds.
+    solver : SolverOptions
+        Newton's and the linear solver's settings.
+    u_dirichlet : ndarray or (float, float), optional
+        The values held at the inflow nodes.
+    source : callable, optional
+        t -> the load b(t), length 2n (manufactured solutions).
+    linear : LinearSolver, optional
+        The linear solver (default: the one ``solver`` describes).
     """
 
     system: P1System
@@ -142,7 +194,7 @@ class BDF2:
     solver: SolverOptions = field(default_factory=SolverOptions)
     u_dirichlet: np.ndarray | tuple | None = None
     source: Callable[[float], np.ndarray] | None = None  # t -> load vector b(t), length 2n
-    linear: LinearSolver | None = None
+    linear: Any = None  # a LinearSolver or PETScLinearSolver (backend.linear_solver); built from ``solver`` if None
 
     def __post_init__(self):
         S = self.system

@@ -67,6 +67,26 @@ def _warn_if_long(V: float, dt: float, dx: float) -> None:
 
 @dataclass
 class GrowthMeasurement:
+    """A growth rate measured with the 2D solver (``measure``, ``measure_adaptive``).
+
+    Attributes
+    ----------
+    q : float
+    rate : float
+        The fitted d log |x0_hat(q)| / dt.
+    rate_early, rate_late : float
+        The same fit on the first and the second half of the fit window.
+    times, amplitudes : ndarray
+        The samples of |x0_hat(q)|.
+    sin_ratio : float
+        Largest |sin(q y) part| / |cos(q y) part| (0 on the y-symmetric mesh).
+    V : float
+        The mean front speed.
+    nodes : int
+    dx, dy : float
+    steps, newton_iterations : int
+    seconds : float
+    """
     q: float
     rate: float  # fitted d log |x0_hat(q)| / dt
     rate_early: float  # the same fit on the first and second half of the fit window,
@@ -163,7 +183,35 @@ def measure(sol: Soliton, q: float, dx: float = 0.5, dy: float | None = None,
     (``mesh.rectangle``); the parallel mesh has no mirror lines, so not with ``half``.
     ``scheme``: the 2D scheme's rules (``SchemeSettings``; default: the default scheme).
     ``dt``: the fixed step; None takes ``step_for(sol.V, dx, every)`` (module docstring), and a
-    step on which the front crosses more than ``CELLS_PER_STEP`` cells is warned of."""
+    step on which the front crosses more than ``CELLS_PER_STEP`` cells is warned of.
+
+    Parameters
+    ----------
+    sol : Soliton
+        The soliton extruded along y.
+    q : float
+        The wavenumber.
+    dx, dy : float
+        The mesh (dy default dx).
+    x_min, x_max : float, optional
+        The strip in the co-moving frame (default the soliton's line).
+    shift : float
+        The initial perturbation's size.
+    start : str
+        "shift" or "mode".
+    t_end, fit_from, every : float
+        The run's end, where the fit starts (a fraction of t_end), the sampling interval.
+    dt : float, optional
+    half : bool
+    solver : str
+        The linear solver.
+    diagonals : str
+    scheme : SchemeSettings, optional
+
+    Returns
+    -------
+    GrowthMeasurement
+    """
     scheme = scheme or SchemeSettings()
     for name, val in (("q", q), ("dx", dx), ("every", every), ("t_end", t_end)):
         if not val > 0:
@@ -264,7 +312,19 @@ def measure_adaptive(sol: Soliton, q: float, adapt: AdaptSettings, x_min: float 
     the moving window: the strip reaches V t_end + 2 buffers ahead of x_max, and the mesh follows
     the front. x0(y_j) is the A-centroid along the lines y_j (sampled at dx_fine / 2 spacing,
     the same points on every mesh); the rate is that of its cos(q y) coefficient. ``scheme``,
-    ``dt``: as in ``measure``, the step chosen for the front's cells (``Adapter.dx_fine``)."""
+    ``dt``: as in ``measure``, the step chosen for the front's cells (``Adapter.dx_fine``).
+
+    Parameters
+    ----------
+    sol, q, x_min, x_max, shift, start, t_end, fit_from, every, dt, solver, scheme
+        As in ``measure``.
+    adapt : AdaptSettings
+        The adaptive mesh.
+
+    Returns
+    -------
+    GrowthMeasurement
+    """
     scheme = scheme or SchemeSettings()
     for name, val in (("q", q), ("every", every), ("t_end", t_end)):
         if not val > 0:

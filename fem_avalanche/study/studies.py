@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import re
 from dataclasses import dataclass
+from typing import Any
 
 from .. import ranks
 from ..config.settings import SchemeSettings
@@ -62,7 +63,8 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
     mesh : space and time: "structured" (periodic, default), "unstructured" (periodic gmsh,
         refined uniformly) or "walled" (four walls).
     levels : space: cells per side; time: steps to t = 1.
-    scheme : the mass matrices (``SchemeSettings``; default lumped) of a space or time study.
+    scheme : the rules (``SchemeSettings``; default: the default scheme) of a space or time study.
+    overwrite : replace the convergence.csv and convergence.png of an earlier study in ``out``.
 
     Returns
     -------
@@ -74,10 +76,11 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
     if out is not None:
         ranks.on_root(prepare_out, out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both rewritten whole
     kind = mesh or "structured"
+    given: dict[str, Any] = {"levels" if study == "space" else "steps": list(levels)} if levels else {}
     if study == "space":
-        st = verification.space_study(kind, **({"levels": list(levels)} if levels else {}), scheme=scheme)
+        st = verification.space_study(kind, scheme=scheme, **given)
     elif study == "time":
-        st = verification.time_study(**({"steps": list(levels)} if levels else {}), kind=kind, scheme=scheme)
+        st = verification.time_study(kind=kind, scheme=scheme, **given)
     else:
         st = verification.self_study()
     if out is not None:
@@ -90,7 +93,19 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
 @dataclass
 class SweepReport:
     """A sweep's members: ``rows`` of summary.csv (name, the varied values, status, the extracted
-    quantities, seconds, message); ``failed`` those whose status is not ok."""
+    quantities, seconds, message); ``failed`` those whose status is not ok.
+
+    Attributes
+    ----------
+    kind : str
+        The members' kind (``run``, ``soliton``, ``stability``, ``stability-scan``).
+    varied : list of str
+        The varied keys.
+    extract : list of str
+        The quantities extracted per member.
+    rows : list of dict
+        summary.csv's rows.
+    """
     kind: str
     varied: list[str]
     extract: list[str]

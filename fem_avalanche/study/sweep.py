@@ -29,6 +29,7 @@ import os
 import re
 import time
 import tomllib
+from typing import Any
 
 import numba
 import numpy as np
@@ -173,7 +174,8 @@ def line_call(member: dict) -> tuple[Parameters, dict]:
     if unknown:
         raise SweepError(f"{unknown[0]}: not an argument of a {member['kind']} member; known:"
                          f" {', '.join(sorted(names) + list(LINE_ARGUMENTS[member['kind']]))}")
-    kwargs, values = {}, {}
+    kwargs: dict[str, Any] = {}
+    values: dict[str, float] = {}
     for k, v in args.items():
         if k in RANGES:
             kwargs[RANGES[k]] = parse_range(str(v), RANGES[k], line_tools.MAX_Q)
@@ -282,7 +284,7 @@ def _ended(out: str, cfg) -> bool:
     return float(checkpoint.read(out)["times"][-1]) >= cfg.time.t_end * (1 - 1e-12)
 
 
-def run_quantities(d: dict, front: dict) -> dict:
+def run_quantities(d: dict, front: dict | None) -> dict:
     """Onset (first t with rms of x0 >= 1 grain), the growth rate of that rms fitted where it lies
     in [0.05, 2] (the linear stage), the dominant wavelength and the finger count at the end.
     If the avalanche stops (max A < DEAD_A), ``died_at`` is that time and the front's quantities
@@ -312,10 +314,10 @@ def _command(member: dict, out: str) -> dict:
         rep.save(out)
         info = rep.record()
     elif kind == "stability":
-        rep = line_tools.stability(params, **kwargs)
-        rep.save(out)
-        plots.dispersion(rep.result, os.path.join(out, "dispersion.png"))
-        info = rep.record()
+        srep = line_tools.stability(params, **kwargs)
+        srep.save(out)
+        plots.dispersion(srep.result, os.path.join(out, "dispersion.png"))
+        info = srep.record()
     else:
         scan = line_tools.stability_scan(params, **kwargs)
         scan.save(out)
@@ -349,13 +351,14 @@ def stale(member: dict, out: str, cfg=None) -> str | None:
         return None
     try:
         with open(line_file) as f:
-            saved = json.load(f)
+            read: Any = json.load(f)
     except (OSError, ValueError) as exc:
         return f"its member.json is not readable ({exc})"
-    now = dict(call=CALLS[member["kind"]], arguments=dict(member["base"], **member["fixed"], **member["varied"]))
-    if not isinstance(saved, dict) or saved.get("call") != now["call"]:
-        return f"it holds another call's results ({saved.get('call') if isinstance(saved, dict) else saved!r})"
-    old = saved.get("arguments", {})
+    now: dict[str, Any] = dict(call=CALLS[member["kind"]],
+                               arguments=dict(member["base"], **member["fixed"], **member["varied"]))
+    if not isinstance(read, dict) or read.get("call") != now["call"]:
+        return f"it holds another call's results ({read.get('call') if isinstance(read, dict) else read!r})"
+    old = read.get("arguments", {})
     changed = sorted(k for k in set(old) | set(now["arguments"]) if old.get(k) != now["arguments"].get(k))
     return f"it was computed with other arguments ({', '.join(changed)})" if changed else None
 

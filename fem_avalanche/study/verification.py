@@ -177,7 +177,7 @@ def fixed_step_run(S: P1System, u0: np.ndarray, T: float, steps: int, source=Non
     state = stepper.advance(state, T, on_step)
     if state.steps != steps:
         raise VerificationError(f"expected {steps} steps of {dt:g}, took {state.steps}")
-    return FixedStepRun(state.u, state.steps, stats["newton"], stats["residual"], time.perf_counter() - start)
+    return FixedStepRun(state.u, state.steps, int(stats["newton"]), stats["residual"], time.perf_counter() - start)
 
 
 def solve_mms(ms: Manufactured, dom: mesh_mod.Domain, T: float, steps: int,
@@ -226,7 +226,23 @@ def observed_orders(sizes, errs) -> list[float]:
 
 @dataclass
 class Study:
-    """A convergence table: rows of measured values, the theoretical orders, and a plot recipe."""
+    """A convergence table: rows of measured values, the theoretical orders, and a plot recipe.
+
+    Attributes
+    ----------
+    name : str
+        The study (its table's title).
+    columns : list of str
+        The table's columns.
+    rows : list of dict
+        A row per level: its size and the measured errors or values, with observed orders.
+    expected : dict
+        The theoretical order of each column that has one.
+    x : str
+        The column plotted along x.
+    notes : list of str
+        What the table's reader should know (a warning, a fit).
+    """
 
     name: str
     columns: list

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,15 @@ SECONDS = {"fig1": (15, 35), "fig2": (25, 60), "fig3": (5, 10)}  # (quick, defau
 
 @dataclass
 class Figure:
-    """A figure written: its file and the numbers it shows (per panel or curve)."""
+    """A figure written: its file and the numbers it shows (per panel or curve).
+
+    Attributes
+    ----------
+    path : str
+        The file written.
+    numbers : dict
+        The numbers it shows, by panel or curve.
+    """
     path: str
     numbers: dict
 
@@ -60,7 +69,7 @@ def fig3(run_dir: str, out: str, times=FIG3_TIMES) -> Figure:
     front = load_front(run_dir) if os.path.exists(os.path.join(run_dir, "front.npz")) else None
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(picked), figsize=(4.2 * len(picked), 3.6), sharey=True, squeeze=False)
-    numbers = {}
+    numbers: dict[str, Any] = {}
     for ax, (t, _), m in zip(axes[0], picked, meshes):
         art, x0 = draw_h(ax, m, lo, hi, front, t)
         if x0 is not None:
@@ -110,7 +119,7 @@ def fig1(out: str, quick: bool = False, phi: float = 0.5, beta: float = -2.0) ->
     n = 8 if quick else 25
     plt = _pyplot()
     fig, (ax_v, ax_p) = plt.subplots(2, 1, figsize=(6.4, 7.2))
-    numbers = {}
+    numbers: dict[str, Any] = {}
     for (delta0, alpha, points), color in zip(FIG1_CASES, ("#1f77b4", "#ff7f0e")):
         params = Parameters(alpha=alpha, phi=phi, delta0=delta0, beta=beta)
         marked = [m for m, _ in points]
@@ -147,7 +156,7 @@ def fig2(out: str, quick: bool = False, delta0: float = 1.15, m: float = 102.0, 
     base = Parameters(delta0=delta0)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    numbers = {}
+    numbers: dict[str, Any] = {}
     for alpha in alphas:
         rep = line_tools.stability(replace(base, alpha=float(alpha)), m=m, qs=qs, dx=dx, x_min=-200.0)
         res = rep.result
@@ -187,6 +196,7 @@ def figure(name: str, out: str, run: str | None = None, times=None, quick: bool 
     run : fig3: the run directory whose frames it draws (a run of examples/fig3_adaptive.toml).
     times : fig3: the times of its panels (default 170, 300, 500).
     quick : fig1, fig2: coarse lines and fewer points (under a minute); default: converged.
+    overwrite : replace an existing ``out``.
 
     Returns
     -------
@@ -206,8 +216,9 @@ def figure(name: str, out: str, run: str | None = None, times=None, quick: bool 
         raise ArgumentError("{out}: its directory {v} does not exist", "out", v=parent)
     times = FIG3_TIMES if times is None else times
     if name == "fig3":
+        assert run is not None  # checked above
         _frames_at(run, times)
     report("figure", f"{name}: about {expected_seconds(name, quick)} s here" + (" (quick: coarse)" if quick else ""))
-    if name == "fig3":
+    if run is not None and name == "fig3":
         return fig3(run, out, times)
     return (fig1 if name == "fig1" else fig2)(out, quick=quick)

@@ -36,7 +36,19 @@ FRAME_COLUMNS = ["t", "x0_mean", "x0_rms", "x0_q_dominant", "fingers", "m_mean",
 class FrontFrames:
     """The front analysis of every saved frame: ``rows`` (``FRAME_COLUMNS``) and x0[k, j], the
     leading edge on line y_j in frame k; ``growth_rate``: of the rms of x0, fitted over the second
-    half (nan without growth)."""
+    half (nan without growth).
+
+    Attributes
+    ----------
+    rows : list of dict
+        A row per frame (``FRAME_COLUMNS``).
+    y : ndarray
+        The lines' y, (lines,).
+    x0 : ndarray
+        The leading edge, (frames, lines).
+    growth_rate : float
+        Of the rms of x0.
+    """
     rows: list[dict]
     y: np.ndarray
     x0: np.ndarray
@@ -74,10 +86,12 @@ def analyze(run_dir: str, threshold: float | None = None, field: str | None = No
             previous = fa.previous if fa is not None else None
             fa = front_analysis_of(dom, cfg.analysis, cfg.initial.h0, adapter, threshold, field)
             fa.previous, nodes = previous, len(m.points)
+        assert fa is not None  # a fixed mesh's, or the first frame's mesh's
         row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], cfg.initial.h0)
         rows.append(dict(t=t, **row))
         x0s.append(x0)
     write_csv(os.path.join(run_dir, "front_frames.csv"), rows, FRAME_COLUMNS)
+    assert fa is not None  # a run lists at least one frame (read_series)
 
     def write(tmp):
         with open(tmp, "wb") as f:
@@ -172,7 +186,15 @@ def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> tu
 
 @dataclass
 class Rendering:
-    """The pictures ``render`` wrote, and the rms growth rate front.png shows."""
+    """The pictures ``render`` wrote, and the rms growth rate front.png shows.
+
+    Attributes
+    ----------
+    paths : list of str
+        The files written.
+    growth_rate : float
+        The rms growth rate of x0 that front.png shows.
+    """
     paths: list[str]
     growth_rate: float
 
