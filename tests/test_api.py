@@ -113,6 +113,8 @@ def test_run_keeps_the_final_state(tmp_path):
     cfg = small_config(mesh=dict(Lx=30.0, Ly=2.0, dx=1.0), initial=dict(x_center=8.0), time=dict(t_end=1.0),
                        output=dict(interval=1.0))
     sim = fa.Simulation(cfg)
+    ini = fa.Initial(x_center=8.0)(sim.domain)  # before the run h and A are the initial fields
+    np.testing.assert_array_equal(np.concatenate([sim.h, sim.A]), ini)
     summary = sim.run(str(tmp_path))
     ck = checkpoint.read(str(tmp_path))
     np.testing.assert_array_equal(sim.state.u, ck["states"][-1])

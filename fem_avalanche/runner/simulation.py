@@ -66,8 +66,9 @@ class Simulation:
     """A run: ``Simulation(cfg).run(out_dir)``; afterwards ``state`` holds the final state.
 
     ``cfg``: a ``Config`` (or a path to a TOML file). ``h`` and ``A`` give the current fields on
-    the dofs; ``domain.dof`` maps them to the mesh's nodes. ``front_dx``: the size of the cells
-    at the front, as the mesh has them (an adaptive mesh's ``dx_min`` rounded to its levels).
+    the dofs (before a run, the initial ones); ``domain.dof`` maps them to the mesh's nodes.
+    ``front_dx``: the size of the cells at the front, as the mesh has them (an adaptive mesh's
+    ``dx_min`` rounded to its levels).
 
     Parameters
     ----------
@@ -147,9 +148,7 @@ class Simulation:
         return self._u()[self.system.n:]
 
     def _u(self) -> np.ndarray:
-        if self.state is None:
-            raise ArgumentError("no state yet: {run} first", "run")
-        return self.state.u
+        return self.u0 if self.state is None else self.state.u  # before a run: the initial state
 
     def records(self, out_dir: str, mesh: AdaptiveMesh | None) -> Records:
         """The observers of a run into out_dir, each built with what it needs."""
