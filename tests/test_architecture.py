@@ -12,7 +12,7 @@ PACKAGE = os.path.join(os.path.dirname(__file__), "..", "fem_avalanche")
 # A module may import the modules of earlier layers and those of its own subpackage.
 LAYERS = {
     "ranks": 0,
-    "errors": 0.5, "parallel": 0.5, "constants": 0.5, "progress": 0.5,
+    "errors": 0.5, "parallel": 0.5, "constants": 0.5, "progress": 0.5, "arguments": 0.6,
     "extras": 1,
     "files": 1,
     "config": 2,

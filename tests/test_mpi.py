@@ -225,10 +225,9 @@ def test_a_rank_that_stops_alone_ends_the_job_and_says_why(runs, tmp_path):
     collective, the job ends (MPI_Abort) and that rank's message reaches the user."""
     script = tmp_path / "alone.py"
     script.write_text(ALONE_RANK)
-    start = time.time()
     done = mpirun(2, "run", runs["config"], "--out", str(tmp_path / "alone"), "--set", "time.t_end=1e6",
-                  "--set", "output.interval=5e5", script=script, timeout=120)
-    assert done.returncode != 0 and time.time() - start < 100
+                  "--set", "output.interval=5e5", script=script, timeout=120)  # a hang: the timeout
+    assert done.returncode != 0
     assert "error: rank 1 stops alone [MPI rank 1 stopped alone: ending the job]" in done.stderr, done.stderr
 
 

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+import fem_avalanche as fa
 from fem_avalanche.runner import checkpoint
 from fem_avalanche.runner.output import LOCK, read_diagnostics
 from fem_avalanche.runner.simulation import RunError, Simulation
@@ -64,11 +65,13 @@ BAD_RUN = [  # (extra arguments of `run q.toml --out R --force`, what the messag
 
 
 @pytest.mark.parametrize("extra, culprit", BAD_RUN, ids=[c + str(i) for i, (_, c) in enumerate(BAD_RUN)])
-def test_bad_run_input_exits_2_and_leaves_the_old_run_untouched(extra, culprit, run_copy, capsys):
+def test_bad_run_input_exits_2_and_leaves_the_old_run_untouched(extra, culprit, run_copy, capsys, monkeypatch):
+    """Refused before a single step (the work is bounded, not the seconds)."""
+    from fem_avalanche.solver.timestep import BDF2
+
+    monkeypatch.setattr(BDF2, "step", lambda *a, **k: pytest.fail("a step was taken"))
     before = snapshot(run_copy)
-    start = time.perf_counter()
     assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY + extra) == 2
-    assert time.perf_counter() - start < 20
     err = capsys.readouterr().err
     assert culprit in err and err.count("\n") == 1 and "Traceback" not in err, err
     assert snapshot(run_copy) == before
@@ -140,11 +143,15 @@ BAD_ARGS = [
 
 
 @pytest.mark.parametrize("argv, culprit", BAD_ARGS, ids=[" ".join(a) for a, _ in BAD_ARGS])
-def test_bad_arguments_exit_2_naming_the_argument(argv, culprit, tmp_path, capsys):
+def test_bad_arguments_exit_2_naming_the_argument(argv, culprit, tmp_path, capsys, monkeypatch):
+    """Refused before a single Newton solve or time step."""
+    from fem_avalanche.onedim import steady
+    from fem_avalanche.solver.timestep import BDF2
+
+    monkeypatch.setattr(BDF2, "step", lambda *a, **k: pytest.fail("a step was taken"))
+    monkeypatch.setattr(steady.SolitonProblem, "solve", lambda *a, **k: pytest.fail("a soliton was solved for"))
     out = str(tmp_path / ("x.msh" if argv[0] == "mesh" else "x"))
-    start = time.perf_counter()
     assert call(argv + ["--out", out]) == 2
-    assert time.perf_counter() - start < 10
     err = capsys.readouterr().err
     assert culprit in err and err.count("\n") == 1 and "Traceback" not in err, err
     assert not os.path.exists(out)
@@ -378,9 +385,7 @@ def test_render_refuses_a_time_the_run_does_not_have(finished_run, capsys, t):
 
 def test_a_soliton_search_where_none_exists_ends_at_its_time_limit(tmp_path, capsys):
     out = str(tmp_path / "s")
-    start = time.monotonic()
     assert call(["soliton", "--delta0", "0.3", "--h0", "2.285", "--time-limit", "3", "--out", out]) == 1
-    assert time.monotonic() - start < 60
     err = capsys.readouterr().err
     assert "time limit of 3 s" in err and "Traceback" not in err
     assert not os.path.exists(out)
@@ -393,26 +398,80 @@ def test_a_soliton_search_where_none_exists_ends_at_its_time_limit(tmp_path, cap
     (["soliton", "--m", "1e9", "--dx", "1"], "needs about"),  # the continuation in m: hours away
     (["soliton-family", "--m-range", "1e6:1e7:2"], "more than the 20000 a line may have"),
 ])
-def test_a_soliton_search_where_none_is_reachable_stops_in_seconds(tmp_path, capsys, argv, reason):
+def test_a_soliton_search_where_none_is_reachable_stops_in_seconds(tmp_path, capsys, monkeypatch, argv, reason):
     """Not the time limit (600 s by default) but the searches' own bounds end these: a homotopy
     whose step falls below 1e-4 of the way, a continuation in m whose target is more steps away,
     at its pace, than it has left, or needs a line longer than any allowed. Exit 1, one line,
-    nothing written."""
+    nothing written, after a bounded number of Newton solves (35-55 here; the work is bounded,
+    not the seconds, which a busy machine stretches)."""
+    from fem_avalanche.onedim import steady
+
+    solves, solve = [], steady.SolitonProblem.solve
+    monkeypatch.setattr(steady.SolitonProblem, "solve", lambda self, *a, **k: solves.append(1) or solve(self, *a, **k))
     out = str(tmp_path / "s")
-    start = time.monotonic()
     assert call([*argv, "--out", out]) == 1
-    assert time.monotonic() - start < 60
+    assert len(solves) <= 200
     err = capsys.readouterr().err
     assert reason in err and "time limit" not in err and "Traceback" not in err
     assert not os.path.exists(out)
 
 
 @pytest.mark.slow
-def test_a_tolerance_below_the_lines_floor_ends_at_the_floor_not_in_memory(tmp_path, capsys):
+def test_a_tolerance_below_the_lines_floor_ends_at_the_floor_not_in_memory(tmp_path, capsys, monkeypatch):
     """--tol 1e-8 (the lowest allowed) cannot be met at m = 102: the resolution stops with exit 1
-    where refining stops helping, in seconds, instead of refining until memory runs out."""
-    start = time.perf_counter()
+    where refining stops helping, after a bounded number of Newton solves (40 here), instead of
+    refining until memory runs out."""
+    from fem_avalanche.onedim import steady
+
+    solves, solve = [], steady.SolitonProblem.solve
+    monkeypatch.setattr(steady.SolitonProblem, "solve", lambda self, *a, **k: solves.append(1) or solve(self, *a, **k))
     assert call(["stability", "--m", "102", "--alpha", "0.14", "--tol", "1e-8", "--out", str(tmp_path / "s")]) == 1
-    assert time.perf_counter() - start < 120
+    assert len(solves) <= 200
     err = capsys.readouterr().err
     assert "did not reach the tolerance 1e-08" in err and not (tmp_path / "s").exists()
+
+
+# the public calls given an argument of the wrong type: (call on a scratch directory d, the argument)
+BAD_CALLS = [
+    (lambda d: fa.run(5, d), "config"),
+    (lambda d: fa.run(None, d), "config"),
+    (lambda d: fa.run(QUICK, 5), "out_dir"),
+    (lambda d: fa.run(QUICK, d, restart="no"), "restart"),
+    (lambda d: fa.run(QUICK, d, overwrite=1), "overwrite"),
+    (lambda d: fa.load_run(3), "run_dir"),
+    (lambda d: fa.render(5), "run_dir"),
+    (lambda d: fa.render(d, times="2,4"), "times"),
+    (lambda d: fa.analyze(None), "run_dir"),
+    (lambda d: fa.figure("fig1", 5), "out"),
+    (lambda d: fa.figure("fig3", os.path.join(d, "f.png"), run=d, times="2,4"), "times"),
+    (lambda d: fa.figure("fig1", os.path.join(d, "f.png"), quick="yes"), "quick"),
+    (lambda d: fa.soliton(h0="abc"), "h0"),
+    (lambda d: fa.stability(m=[102.0]), "m"),
+    (lambda d: fa.soliton_family(dx="fine", h0s=[2.3, 2.4]), "dx"),
+    (lambda d: fa.mesh("straight", os.path.join(d, "m.msh"), size="big"), "size"),
+    (lambda d: fa.convergence(1), "study"),
+    (lambda d: fa.sweep(3, d), "path"),
+    (lambda d: fa.sweep(QUICK, d, workers=1.5), "workers"),
+    (lambda d: fa.run(QUICK), "run"),  # a missing argument
+]
+
+
+@pytest.mark.parametrize("call_it, culprit", BAD_CALLS, ids=[c + str(i) for i, (_, c) in enumerate(BAD_CALLS)])
+def test_the_api_refuses_an_argument_of_the_wrong_type_naming_it(call_it, culprit, tmp_path):
+    """Each public call checks its arguments' types before anything else (an ArgumentError naming
+    the argument, exit 2's kind), instead of an AttributeError or TypeError from deep inside; the
+    directory it was given is left as it was."""
+    from fem_avalanche.errors import ArgumentError
+
+    d = str(tmp_path / "d")
+    os.makedirs(d)
+    with pytest.raises(ArgumentError) as info:
+        call_it(d)
+    assert culprit in str(info.value) and "\n" not in str(info.value)
+    assert os.listdir(d) == []
+
+
+def test_a_path_may_be_any_pathlike(tmp_path):
+    """A path annotated str may be given as a pathlib.Path."""
+    record = fa.run(QUICK, tmp_path / "r", TINY[1::2])  # TINY's "--set" values
+    assert record.t == 1.0 and fa.load_run(tmp_path / "r").diagnostics["t"][-1] == 1.0

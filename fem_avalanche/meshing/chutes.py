@@ -18,6 +18,7 @@ import math
 import os
 import tempfile
 
+from ..arguments import checked
 from ..errors import ArgumentError
 from ..files import atomic_write
 from . import domain as mesh_mod
@@ -166,6 +167,7 @@ def load(path: str, name: str | None = None) -> mesh_mod.Domain:
     return dom
 
 
+@checked
 def mesh(name: str, out: str, size: float = 1.0, overwrite: bool = False, **dims) -> mesh_mod.Domain:
     """Mesh a chute into a gmsh file.
 

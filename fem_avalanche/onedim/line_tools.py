@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arguments import checked
 from ..config.settings import MAX_THICKNESS, Parameters, SchemeSettings
 from ..constants import LINE_X_MIN
 from ..errors import ArgumentError
@@ -182,6 +183,7 @@ def member_of(s: Soliton | None) -> Member | None:
                   lambda_mass_mode=None if mass is None else float(mass.lam.real))
 
 
+@checked
 def soliton(params: Parameters | None = None, *, h0: float | None = None, m: float | None = None,
             dx: float | None = None, tol: float = 1e-3, x_min: float | None = None, dx_front: float | None = None,
             branch: str | None = None, scheme: SchemeSettings | None = None,
@@ -281,6 +283,7 @@ def _relative(res) -> float:
     return abs(res.goldstone) / max(float(np.abs(res.lam.real).max()), abs(res.goldstone), 1e-300)
 
 
+@checked
 def stability(params: Parameters | None = None, *, h0: float | None = None, m: float | None = None,
               qs=DEFAULT_QS, dx: float | None = None, tol: float = 1e-3, x_min: float | None = None,
               dx_front: float | None = None, branch: str | None = None,
@@ -368,6 +371,7 @@ class FamilyReport:
         write_csv(os.path.join(out, "family.csv"), self.rows())
 
 
+@checked
 def soliton_family(params: Parameters | None = None, *, h0s=None, ms=None, dx: float = 0.25,
                    scheme: SchemeSettings | None = None, time_limit: float | None = TIME_LIMIT) -> FamilyReport:
     """The soliton family on the deposits ``h0s`` (continued in h0 from the one found nearest their
@@ -434,6 +438,7 @@ def _mass_family(params: Parameters, ms: np.ndarray, dx: float, scheme) -> Famil
     return FamilyReport(fam, soliton_mod.velocity_slope(fam), missing)
 
 
+@checked
 def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0, qs=DEFAULT_SCAN_QS,
                    dx: float | None = None, x_min: float | None = None,
                    dx_front: float | None = None, scheme: SchemeSettings | None = None,

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arguments import checked
 from ..config import loader as config_mod
 from ..config.loader import Config
 from ..errors import InputError
@@ -23,6 +24,7 @@ from .output import load_front, read_diagnostics, read_series
 from .simulation import RunSummary, Simulation
 
 
+@checked
 def run(config: Config | str, out_dir: str, overrides: dict | list | None = None, restart: bool = False,
         overwrite: bool = False) -> RunSummary:
     """Run the simulation ``config`` describes into ``out_dir``.
@@ -91,6 +93,7 @@ class RunRecord:
                           mesh=f"{int(last['nodes'])} nodes", out_dir=self.run_dir, **summary_numbers(d), **extra)
 
 
+@checked
 def load_run(run_dir: str) -> RunRecord:
     """Read a run directory (finished, stopped or running).
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .. import ranks
+from ..arguments import checked
 from ..config.settings import SchemeSettings
 from ..errors import ArgumentError
 from ..files import prepare_out, write_csv
@@ -50,6 +51,7 @@ def check_convergence(study: str, mesh: str | None = None, levels=None) -> None:
                                 " (8, 16, 32, ...), got {v}", "levels", v=bad)
 
 
+@checked
 def convergence(study: str, out: str | None = None, mesh: str | None = None, levels=None,
                 overwrite: bool = False, scheme: SchemeSettings | None = None) -> Study:
     """A verification study and its observed orders of convergence.
@@ -116,6 +118,7 @@ class SweepReport:
         return [r for r in self.rows if r["status"] != "ok"]
 
 
+@checked
 def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, retries: int = 2) -> SweepReport:
     """Every member of a sweep file, on Dask.
 

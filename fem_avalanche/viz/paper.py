@@ -8,11 +8,13 @@ fewer points, under a minute (the test's mode); the default is the converged ver
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from ..arguments import checked
 from ..config.settings import Parameters
 from ..errors import ArgumentError
 from ..files import atomic_write
@@ -185,8 +187,9 @@ def expected_seconds(name: str, quick: bool) -> int:
     return SECONDS[name][0 if quick else 1]
 
 
-def figure(name: str, out: str, run: str | None = None, times=None, quick: bool = False,
-           overwrite: bool = False) -> Figure:
+@checked
+def figure(name: str, out: str, run: str | None = None, times: Sequence[float] | np.ndarray | None = None,
+           quick: bool = False, overwrite: bool = False) -> Figure:
     """The paper's figure ``name`` ("fig1", "fig2", "fig3") written to ``out`` (.png, .pdf, .svg).
 
     Parameters

@@ -12,10 +12,12 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..arguments import checked
 from ..errors import ArgumentError
 from ..extras import require
 from ..files import DIAGNOSTICS, FRONT, atomic_write, write_csv
@@ -55,6 +57,7 @@ class FrontFrames:
     growth_rate: float
 
 
+@checked
 def analyze(run_dir: str, threshold: float | None = None, field: str | None = None) -> FrontFrames:
     """Front analysis of each saved frame of a run (each on its own mesh if the run adapted it).
 
@@ -199,7 +202,9 @@ class Rendering:
     growth_rate: float
 
 
-def render(run_dir: str, times=None, gif: bool = False, dark: bool = False, pdf: bool = False) -> Rendering:
+@checked
+def render(run_dir: str, times: Sequence[float] | np.ndarray | None = None, gif: bool = False, dark: bool = False,
+           pdf: bool = False) -> Rendering:
     """Pictures of a run, written into its directory.
 
     Parameters
