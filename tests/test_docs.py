@@ -75,7 +75,8 @@ def test_python_in_the_docs_compiles_and_names_the_public_api():
 # names in backquotes that are a script's variables or another package's, not this code's
 OTHERS = {"fa", "np", "sp", "scipy", "numpy", "skfem", "pyamg", "gmsh", "meshio", "PETSc", "dolfinx", "ngsolve",
           "mpi4py", "dask", "pyvista", "petsc4py", "numba", "self", "cfg", "os", "matplotlib", "sys", "state", "args",
-          "ck", "S", "u", "rep", "st", "sol", "summary", "record", "sim", "system", "loop", "disc", "threadpoolctl"}
+          "ck", "S", "u", "rep", "st", "sol", "summary", "record", "sim", "system", "loop", "disc", "threadpoolctl",
+          "pathlib", "typeguard"}
 RUN_FILES = r"\.(npz|csv|vtu|pvd|png|gif|pdf|json|txt|log|lock|svg)$"
 
 
