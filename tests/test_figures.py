@@ -36,9 +36,13 @@ def test_fig3_draws_three_times_of_a_run(short_fig3, tmp_path, ext):
 
 def test_fig3_refuses_what_it_cannot_draw(short_fig3, tmp_path, capsys):
     out = str(tmp_path / "f.png")
-    for argv, culprit in ((["--run", short_fig3, "--times", "500"], "--times"), ([], "--run"),
-                          (["--run", short_fig3, "--out", str(tmp_path / "f.jpg")], "--out")):
-        args = ["figure", "fig3", "--out", out] + argv if "--out" not in argv else ["figure", "fig3"] + argv
+    many = ",".join(str(t) for t in range(1, 6002))
+    for name, argv, culprit in (("fig3", ["--run", short_fig3, "--times", "500"], "--times"), ("fig3", [], "--run"),
+                                ("fig3", ["--run", short_fig3, "--out", str(tmp_path / "f.jpg")], "--out"),
+                                ("fig3", ["--run", short_fig3, "--times", many], "--times"),  # 6001 panels
+                                ("fig3", ["--run", short_fig3, "--quick"], "--quick"),  # not ignored
+                                ("fig1", ["--times", "20"], "--times"), ("fig1", ["--run", short_fig3], "--run")):
+        args = ["figure", name, "--out", out] + argv if "--out" not in argv else ["figure", name] + argv
         assert main(args) == 2, argv
         err = capsys.readouterr().err
         assert culprit in err and err.count("\n") == 1, err

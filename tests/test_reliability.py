@@ -33,6 +33,7 @@ BAD_RUN = [  # (extra arguments of `run q.toml --out R --force`, what the messag
     (["--set", "initial.h0=1e300"], "initial.h0"),
     (["--set", "initial.dh=1e300"], "initial.dh"),
     (["--set", "parameters.alpha=1e300"], "parameters.alpha"),
+    (["--set", "time.t_end=1e300", "--set", "output.interval=1e299"], "time.t_end"),  # steps, not frames
     (["--set", "mesh.dx=-0.5"], "mesh.dx"),
     (["--set", "parameters.gamma=1.0"], "parameters.gamma"),
     (["--set", "parameters.alpha='x'"], "parameters.alpha"),
@@ -132,11 +133,13 @@ BAD_ARGS = [
     (["soliton", "--h0", "inf"], "--h0"), (["soliton", "--h0", "nan"], "--h0"), (["soliton", "--h0", "1e6"], "--h0"),
     (["soliton", "--h0", "2.285", "--x-min", "nan"], "--x-min"), (["soliton", "--h0", "2.285", "--dx", "nan"], "--dx"),
     (["soliton", "--h0", "2.285", "--dx", "1e-9"], "--dx"),
+    (["soliton", "--h0", "2.285", "--dx", "1000"], "--dx"), (["soliton", "--h0", "2.285", "--dx", "4"], "--dx"),
     (["soliton", "--h0", "2.285", "--dx", "1e-3"], "--dx"),  # 150 000 nodes: the line's memory, refused
     (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "0"], "--dx"),
     (["soliton-family", "--h0-range", "2.1:2.3:3", "--dx", "-1"], "--dx"),
     (["stability", "--m", "100", "--q", "0:inf:5"], "--q"),
     (["stability", "--m", "100", "--q", "0:0.3:1000000000"], "--q"),
+    (["stability", "--m", "100", "--q", "0:1e6:5"], "--q"),  # waves far shorter than a grain
     (["convergence", "--study", "space", "--levels", "100000,200000"], "--levels"),
     (["mesh", "straight", "--size", "1e-3"], "--size"),
 ]

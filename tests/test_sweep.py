@@ -308,13 +308,19 @@ def test_a_scheduler_that_accepts_and_stays_silent_does_not_hang_the_sweep(tmp_p
     server.close()
 
 
-@pytest.mark.parametrize("table, match", [('{start = "a", stop = 3, num = 2}', "numbers"),
-                                          ("{start = 0, stop = inf, num = 2}", "finite"),
-                                          ("{start = 0, stop = 1, num = 0}", "num")])
-def test_a_bad_range_in_a_sweep_file_names_its_key(tmp_path, table, match):
+@pytest.mark.parametrize("table, match, head, sets", [
+    ('{start = "a", stop = 3, num = 2}', "vary.initial.seed.*numbers", "", ""),
+    ("{start = 0, stop = inf, num = 2}", "vary.initial.seed.*finite", "", ""),
+    ("{start = 0, stop = 1, num = 0}", "vary.initial.seed.num", "", ""),
+    ("{start = 0, stop = 1, num = true}", "vary.initial.seed.num", "", ""),
+    (str(list(range(10_001))), "more than 10000 members", 'mode = "zip"\n', ""),
+    ("[1, 2]", "vary.initial.seed: also in \\[set\\]", "", '[set]\n"initial.seed" = 3\n')])
+def test_a_bad_range_in_a_sweep_file_names_its_key(tmp_path, table, match, head, sets):
+    """A bad range, a count that is a boolean, a zip of more members than a product may have,
+    and a key both set and varied are refused naming the key, before any member starts."""
     bad = tmp_path / "r.toml"
-    bad.write_text(f'[sweep]\nbase = "{QUICK}"\n[vary]\n"initial.seed" = {table}\n')
-    with pytest.raises(sweep.SweepError, match=f"vary.initial.seed.*{match}"):
+    bad.write_text(f'[sweep]\nbase = "{QUICK}"\n{head}{sets}[vary]\n"initial.seed" = {table}\n')
+    with pytest.raises(sweep.SweepError, match=match):
         sweep.load(str(bad))
 
 
@@ -346,3 +352,14 @@ def test_ctrl_c_stops_a_sweep_whose_members_save_their_state_and_resume(tmp_path
         assert 0 < float(ck["times"][-1]) < 60.0 and float(ck["times"][-1]) % 20.0 != 0.0  # saved at the stop
     assert cli.main(["sweep", path, "--out", out, "--workers", "2"]) == 0
     assert all(r["status"] == "ok" for r in summary(out).values())
+
+
+def test_a_sweep_that_varies_a_string_key_reports_every_member(tmp_path):
+    """A varied value that is not a number (here the h-equation's mass matrix) is drawn member by
+    member and listed as it is in summary.csv, instead of the summary crashing on a float cast."""
+    path = sweep_file(tmp_path / "s.toml", {"scheme.mass_h": ["lumped", "consistent"]})
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out, "--workers", "1"]) == 0
+    rows = summary(out)
+    assert sorted(r["scheme.mass_h"] for r in rows.values()) == ["consistent", "lumped"]
+    assert all(r["status"] == "ok" for r in rows.values()) and os.path.getsize(os.path.join(out, "summary.png")) > 1000

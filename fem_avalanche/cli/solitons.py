@@ -68,7 +68,7 @@ def cmd_soliton_family(args) -> int:
 
 def cmd_stability(args) -> int:
     params = _parameters(args)
-    qs = line_tools.check_values(parse_range(args.q, "qs", line_tools.MAX_Q), "qs", line_tools.MAX_Q)
+    qs = line_tools.check_wavenumbers(parse_range(args.q, "qs", line_tools.MAX_Q))
     line_tools.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
     prepare_out(args.out, False, args.force, line_tools.STABILITY_FILES, remove=False)
     rep = line_tools.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch,
@@ -92,7 +92,7 @@ def cmd_stability_scan(args) -> int:
     params = _parameters(args)
     alphas = parse_range(args.alpha_range, "alphas", line_tools.MAX_FAMILY)
     alphas = line_tools.check_values(alphas, "alphas", line_tools.MAX_FAMILY, strict=True)
-    qs = line_tools.check_values(parse_range(args.q, "qs", line_tools.MAX_Q), "qs", line_tools.MAX_Q)
+    qs = line_tools.check_wavenumbers(parse_range(args.q, "qs", line_tools.MAX_Q))
     line_tools.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min,
                      time_limit=args.time_limit)
     prepare_out(args.out, False, args.force, line_tools.SCAN_FILES, remove=False)

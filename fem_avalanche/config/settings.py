@@ -27,6 +27,7 @@ REACTION_RULES = ("nodal", "gauss")
 MOBILITY_RULES = ("centroid", "gauss")
 GAUSS_DEGREES = {2: 3, 4: 6, 6: 12}  # degree: points of scikit-fem's triangle rule (all weights positive)
 MAX_FRAMES = 100_000  # output frames of one run
+MAX_STEPS = 1e8  # steps of one run at the largest step dt_max: t_end is bounded by it
 MAX_LINES = 100_000  # sampling lines of the front analysis
 MAX_ADAPT_NODES = 20_000_000  # nodes of an adaptive mesh
 SIDE_VALUES = ("periodic", "wall", "inflow", "outflow")
@@ -262,6 +263,8 @@ class TimeOptions(_Section):
                  f"must lie in [dt_min, dt_max] = [{self.dt_min}, {self.dt_max}], got {self.dt_init}")
         _require(1.0 < self.max_growth < 1.0 + math.sqrt(2.0), "time.max_growth",
                  f"must be in (1, 1 + sqrt 2) for BDF2 stability, got {self.max_growth}")
+        _require(self.t_end / self.dt_max <= MAX_STEPS, "time.t_end", f"= {self.t_end:g} takes at least"
+                 f" {self.t_end / self.dt_max:.3g} steps of time.dt_max = {self.dt_max:g}; at most {MAX_STEPS:.0e}")
 
 
 @dataclass(frozen=True)

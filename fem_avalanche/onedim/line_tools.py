@@ -35,6 +35,8 @@ from .steady import time_limit as limited
 
 MAX_GIVEN_NODES = soliton_mod.MAX_REFINED_NODES  # the largest line an explicit dx may ask for
 MAX_Q, MAX_FAMILY = 10_001, 1000  # wavenumbers of a dispersion curve; members of a family or scan
+MAX_LINE_DX = 1.0  # the coarsest line spacing: the front is a few grains wide
+MAX_WAVENUMBER = 2 * np.pi  # q of a transverse wave one grain long: the continuum model ends there
 TRANSLATION_TOL = 1e-6  # |lambda(0)| / max |lambda| that an automatic resolution refines below
 MAX_TRANSLATION_REFINEMENTS = 3
 TIME_LIMIT = 600.0  # seconds a soliton search may take: a search where none exists ends
@@ -51,8 +53,9 @@ def check_line(h0=None, m=None, dx=None, dx_front=None, tol=1e-3, x_min=None, br
     """Every check of a soliton's arguments, before anything is computed."""
     if time_limit is not None and not 0 < time_limit < 1e7:
         raise ArgumentError("{time_limit} must be in (0, 1e7) seconds, got {v}", "time_limit", v=time_limit)
-    if dx is not None and not dx > 0:
-        raise ArgumentError("{dx} must be > 0, got {v}", "dx", v=dx)
+    if dx is not None and not 0 < dx <= MAX_LINE_DX:
+        raise ArgumentError("{dx} must be in (0, {k:g}] grains (a coarser line does not resolve the front), got {v}",
+                            "dx", k=MAX_LINE_DX, v=dx)
     if dx_front is not None and not 0 < dx_front <= (dx or 0.25):
         raise ArgumentError("{dx_front} must be in (0, {dx}], got {v}", "dx_front", "dx", v=dx_front)
     if not 1e-8 <= tol < 0.1:
@@ -89,6 +92,15 @@ def check_values(values, name: str, largest: int, low: float = 0.0, strict: bool
     if not np.all(np.isfinite(v)) or np.any(v < low) or (strict and np.any(v == low)):
         raise ArgumentError("{" + name + "} must be finite and " + (">" if strict else ">=") + " {low:g}", name,
                             low=low)
+    return v
+
+
+def check_wavenumbers(qs) -> np.ndarray:
+    """Transverse wavenumbers: as ``check_values``, and at most ``MAX_WAVENUMBER``."""
+    v = check_values(qs, "qs", MAX_Q)
+    if v.max() > MAX_WAVENUMBER:
+        raise ArgumentError("{qs}: q must be at most {k:.4g} (a wave one grain long), got {v:g}", "qs",
+                            k=MAX_WAVENUMBER, v=float(v.max()))
     return v
 
 
@@ -308,7 +320,7 @@ def stability(params: Parameters | None = None, *, h0: float | None = None, m: f
     -------
     StabilityReport
     """
-    qs = check_values(qs, "qs", MAX_Q)
+    qs = check_wavenumbers(qs)
     check_line(h0, m, dx, dx_front, tol, x_min, branch)
     sol = soliton(params, h0=h0, m=m, dx=dx, tol=tol, x_min=x_min, dx_front=dx_front, branch=branch, scheme=scheme,
                   time_limit=time_limit)
@@ -461,7 +473,7 @@ def stability_scan(params: Parameters | None = None, *, alphas, m: float = 102.0
     """
     params = params or Parameters()
     alphas = check_values(alphas, "alphas", MAX_FAMILY, strict=True)
-    qs = check_values(qs, "qs", MAX_Q)
+    qs = check_wavenumbers(qs)
     check_line(m=m, dx=dx, dx_front=dx_front, x_min=x_min, time_limit=time_limit)
     return stability_mod.scan_alpha(params, alphas, m, qs, dx=dx or 0.25, x_min=x_min, dx_front=dx_front,
                                     scheme=scheme, time_limit=time_limit)

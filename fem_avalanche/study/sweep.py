@@ -72,7 +72,7 @@ def _values(key: str, spec) -> list:
         return spec
     if isinstance(spec, dict) and set(spec) == {"start", "stop", "num"}:
         num = spec["num"]
-        if not isinstance(num, int) or not 1 <= num <= MAX_MEMBERS:
+        if not isinstance(num, int) or isinstance(num, bool) or not 1 <= num <= MAX_MEMBERS:
             raise SweepError(f"vary.{key}.num must be an integer in [1, {MAX_MEMBERS}], got {num!r}")
         if not all(isinstance(spec[k], (int, float)) and not isinstance(spec[k], bool) for k in ("start", "stop")):
             raise SweepError(f"vary.{key}: start and stop must be numbers, got {spec['start']!r}, {spec['stop']!r}")
@@ -124,11 +124,16 @@ def load(path: str) -> dict:
     vary = data.get("vary", {})
     if not vary:
         raise SweepError(f"{path}: [vary] names nothing to vary")
+    both = sorted(set(vary) & set(data.get("set", {})))
+    if both:
+        raise SweepError(f"vary.{both[0]}: also in [set]; a key is either set for every member or varied")
     lists = {k: _values(k, v) for k, v in vary.items()}
     if mode == "zip":
         lengths = {len(v) for v in lists.values()}
         if len(lengths) > 1:
             raise SweepError(f"sweep.mode = 'zip' needs lists of one length, got {sorted(lengths)}")
+        if max(lengths) > MAX_MEMBERS:
+            raise SweepError(f"[vary] gives more than {MAX_MEMBERS} members ({max(lengths)})")
         combos = list(zip(*lists.values()))
     else:
         if math.prod(len(v) for v in lists.values()) > MAX_MEMBERS:
@@ -193,7 +198,7 @@ def line_call(member: dict) -> tuple[Parameters, dict]:
     line = {k: kwargs[k] for k in ("h0", "m", "dx", "dx_front", "x_min", "branch") if k in kwargs}
     line_tools.check_line(tol=kwargs.get("tol", 1e-3), **line)
     if "qs" in kwargs:
-        line_tools.check_values(kwargs["qs"], "qs", line_tools.MAX_Q)
+        line_tools.check_wavenumbers(kwargs["qs"])
     if "alphas" in kwargs:
         line_tools.check_values(kwargs["alphas"], "alphas", line_tools.MAX_FAMILY, strict=True)
     if member["kind"] == "stability-scan":

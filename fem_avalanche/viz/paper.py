@@ -27,6 +27,7 @@ FORMATS = ("png", "pdf", "svg")
 # The paper's Fig. 1 (its beta = 2 is our beta = -2, docs/paper.md): (delta0, alpha, its (m, V) points)
 FIG1_CASES = ((1.0, 0.08, ((147.7, 2.72), (211.0, 3.12))), (1.15, 0.025, ((62.0, 0.86),)))
 FIG2_ALPHAS = (0.04, 0.08, 0.12)
+MAX_PANELS = 12  # fig3's panels: the paper has 3
 FIG3_TIMES = (170.0, 300.0, 500.0)
 SECONDS = {"fig1": (15, 35), "fig2": (25, 60), "fig3": (5, 10)}  # (quick, default), one core here
 
@@ -210,6 +211,13 @@ def figure(name: str, out: str, run: str | None = None, times: Sequence[float] |
     _format(out)
     if name == "fig3" and not run:
         raise ArgumentError("{run}: fig3 draws a run's frames: give its directory", "run")
+    for given, arg in ((run is not None, "run"), (times is not None, "times")):
+        if given and name != "fig3":  # a flag that would change nothing is refused, not ignored
+            raise ArgumentError("{" + arg + "} applies to fig3 (a run's frames), not {name}", arg, name=name)
+    if quick and name == "fig3":
+        raise ArgumentError("{quick} applies to fig1 and fig2; fig3 draws the frames of a run", "quick")
+    if times is not None and not 1 <= len(times) <= MAX_PANELS:
+        raise ArgumentError("{times}: from 1 to {k} panels, got {n}", "times", k=MAX_PANELS, n=len(times))
     if os.path.isdir(out):
         raise ArgumentError("{out} {v} is a directory, not a file", "out", v=out)
     if os.path.exists(out) and not overwrite:

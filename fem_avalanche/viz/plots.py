@@ -147,7 +147,9 @@ def front_history(front: dict | None, diag: dict, rate: float, path: str, curves
 def member_labels(rows: list[dict], varied: list[str]) -> list[str]:
     """Each member by the values in which it differs from the first ("base" for the first)."""
     first = rows[0]
-    return [", ".join(f"{k.split('.')[-1]} {r[k]:g}" for k in varied if r[k] != first[k]) or "base" for r in rows]
+    def shown(v):
+        return f"{v:g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+    return [", ".join(f"{k.split('.')[-1]} {shown(r[k])}" for k in varied if r[k] != first[k]) or "base" for r in rows]
 
 
 def _value(r: dict, q: str) -> float:
@@ -163,8 +165,8 @@ def with_data(rows: list[dict], quantities: list[str]) -> list[str]:
 def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], path: str) -> str:
     """Each extracted quantity (one panel each; failed members left out) against the first varied
     value, coloured by the second if the members form a grid of the two; otherwise (a zip of
-    several keys, or more than two) against the members, each labelled by how it differs from
-    the first."""
+    several keys, more than two, or a varied value that is not a number) against the members,
+    each labelled by how it differs from the first."""
     plt = _pyplot()
     ok = [r for r in rows if r["status"] == "ok"]
     value = _value
@@ -173,8 +175,10 @@ def sweep_summary(rows: list[dict], varied: list[str], quantities: list[str], pa
     quantities = drawn
     n = max(1, len(quantities))
     cols = min(4, n)
-    grid = len(varied) == 1 or (len(varied) == 2 and len(rows) == len({r[varied[0]] for r in rows})
-                                * len({r[varied[1]] for r in rows}))
+    # a grid of numbers: a varied string (a mesh file, an expression, a scheme) is drawn by member
+    numeric = all(isinstance(r[k], (int, float)) and not isinstance(r[k], bool) for r in rows for k in varied[:2])
+    grid = numeric and (len(varied) == 1 or (len(varied) == 2 and len(rows) == len({r[varied[0]] for r in rows})
+                                             * len({r[varied[1]] for r in rows})))
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3.6 * cols, (2.9 if grid else 3.4)
                                                                      * ((n + cols - 1) // cols)), squeeze=False)
     x = varied[0]
