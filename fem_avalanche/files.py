@@ -1,11 +1,13 @@
-"""Result files: their names, the output-directory rule, and atomic writes.
+"""Result files: their names, the output-directory rule and its lock, and atomic writes.
 
 Every file is written to a temporary name in the same directory and renamed into place, so a
 crash never leaves a half-written file. CSV cells keep integers exact and floats round-trip.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import os
@@ -131,3 +133,62 @@ def listed_frames(out: str) -> list[str]:
     except (OSError, ET.ParseError):
         return []
     return [os.path.basename(d.get("file", "")) for d in root.iter("DataSet") if d.get("file")]
+
+
+_HELD: set = set()
+
+
+@contextlib.contextmanager
+def run_lock(out_dir: str):
+    """Hold DIR/.fem-avalanche.lock (flock: released even if the process is killed); a second
+    command writing into the same directory is refused. Re-entrant within one process. Under MPI
+    rank 0 holds it, and a refusal is raised on every rank."""
+    key = os.path.realpath(out_dir)
+    if key in _HELD:
+        yield
+        return
+    fd = ranks.on_root(_lock, out_dir)
+    if not ranks.is_root():  # the other MPI ranks write nothing
+        yield
+        return
+    try:
+        _HELD.add(key)
+        try:
+            yield
+        finally:
+            _HELD.discard(key)
+            os.ftruncate(fd, 0)
+    finally:
+        os.close(fd)
+
+
+def _lock(out_dir: str) -> int:
+    fd = os.open(os.path.join(out_dir, LOCK), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise ArgumentError("{path} is in use by another command (pid {pid}); wait for it or choose another {out}",
+                            "out", path=out_dir, pid=other) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd
+
+
+@contextlib.contextmanager
+def writing(out: str):
+    """Hold ``out``'s lock (``run_lock``) while a command computes and writes its results there:
+    a second command into it is refused at once. ``out`` is made if it is missing, and removed
+    again if the command wrote nothing into it (a refusal, a failure)."""
+    made = not os.path.isdir(out)
+    if made:
+        ranks.on_root(os.makedirs, out, exist_ok=True)
+    try:
+        with run_lock(out):
+            yield
+    finally:
+        if made and ranks.is_root() and os.path.isdir(out) and set(os.listdir(out)) <= {LOCK}:
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(out, LOCK))
+                os.rmdir(out)

@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from fem_avalanche.runner.output import LOCK
+from fem_avalanche.files import LOCK
 from fem_avalanche.runner.simulation import RunError, Simulation
 
 from conftest import QUICK, TINY, call, snapshot

@@ -244,7 +244,7 @@ def test_a_directory_in_use_is_refused_on_every_rank(runs, tmp_path):
         os.close(fd)
     assert done.returncode == 2, done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1 and "in use by another run" in errors[0], done.stderr
+    assert len(errors) == 1 and "in use by another command" in errors[0], done.stderr
 
 
 @needs_mpi

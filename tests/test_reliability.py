@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import fem_avalanche as fa
+from fem_avalanche.files import LOCK
 from fem_avalanche.runner import checkpoint
-from fem_avalanche.runner.output import LOCK, read_diagnostics
+from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import RunError, Simulation
 from fem_avalanche.solver.timestep import TimeStepError
 
@@ -181,11 +182,54 @@ def test_a_second_run_into_a_locked_directory_is_refused(run_copy, capsys):
         before = snapshot(run_copy)
         assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY) == 2
         err = capsys.readouterr().err
-        assert "in use by another run (pid 4242)" in err
+        assert "in use by another command (pid 4242)" in err
         assert snapshot(run_copy) == before
     finally:
         os.close(fd)
     assert call(["run", QUICK, "--out", run_copy, "--force"] + TINY) == 0  # free again
+
+
+LINE_WRITERS = [["soliton", "--m", "60", "--dx", "0.5"], ["stability", "--m", "60", "--dx", "0.5", "--q", "0:0.1:3"],
+                ["soliton-family", "--h0-range", "2.2:2.3:2", "--dx", "0.5"],
+                ["stability-scan", "--alpha-range", "0.1:0.14:2", "--m", "60", "--dx", "0.5"],
+                ["convergence", "--study", "space", "--levels", "4,8"]]
+
+
+@pytest.mark.parametrize("argv", LINE_WRITERS, ids=[a[0] for a in LINE_WRITERS])
+def test_every_command_that_writes_a_folder_takes_its_lock(argv, tmp_path, capsys, monkeypatch):
+    """Two commands into one folder at once: the second is refused (exit 2, naming the holder's
+    pid) before it computes anything, and the folder is left as it was; one that writes nothing
+    into a new folder (a failure) leaves no folder."""
+    from fem_avalanche.onedim import steady
+
+    out = tmp_path / "o"
+    out.mkdir()
+    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.write(fd, b"4242")
+        monkeypatch.setattr(steady.SolitonProblem, "solve", lambda *a, **k: pytest.fail("computed"))
+        assert call(argv + ["--out", str(out)]) == 2
+        assert "in use by another command (pid 4242)" in capsys.readouterr().err
+        assert os.listdir(out) == [LOCK]
+    finally:
+        os.close(fd)
+    if argv[0] == "soliton":
+        def fails(*a, **k):
+            raise steady.SolitonError("no soliton (injected)")
+        monkeypatch.setattr(steady.SolitonProblem, "solve", fails)
+        assert call(argv + ["--out", str(tmp_path / "new")]) == 1
+        assert not (tmp_path / "new").exists()
+
+
+def test_a_sweep_into_a_run_s_folder_is_refused(finished_run, tmp_path, capsys):
+    """A sweep's members go into DIR/members: a folder that holds a run is not a sweep's."""
+    path = tmp_path / "s.toml"
+    path.write_text(f'[sweep]\nbase = "{QUICK}"\n[vary]\n"initial.seed" = [1, 2]\n')
+    before = snapshot(finished_run)
+    assert call(["sweep", str(path), "--out", finished_run]) == 2
+    assert "holds a run" in capsys.readouterr().err
+    assert snapshot(finished_run) == before
 
 
 def test_restart_checks_its_files_and_t_end(run_copy, capsys):

@@ -6,7 +6,7 @@ from dataclasses import fields
 
 from ..config.ranges import parse_range
 from ..config.settings import Parameters
-from ..files import prepare_out
+from ..files import prepare_out, writing
 from ..onedim import line_tools
 from ..onedim.stability import StabilityError
 from ..onedim.steady import LINE_SCHEME
@@ -36,9 +36,10 @@ def cmd_soliton(args) -> int:
     params = _parameters(args)
     line_tools.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
     prepare_out(args.out, False, args.force, line_tools.SOLITON_FILES, remove=False)
-    rep = line_tools.soliton(params, h0=args.h0, m=args.m, branch=args.branch, scheme=scheme_of(args, LINE_SCHEME),
-                        **_line(args))
-    rep.save(args.out)
+    with writing(args.out):
+        rep = line_tools.soliton(params, h0=args.h0, m=args.m, branch=args.branch,
+                                 scheme=scheme_of(args, LINE_SCHEME), **_line(args))
+        rep.save(args.out)
     s = rep.soliton
     print(f"soliton: V = {s.V:.6g}, m = {s.m:.6g}, h0 = {s.h0:.6g}, h_max = {s.h_max:.5g}"
           f" (Newton residual {s.residual:.1e}, {len(s.newton_residuals) - 1} iterations)" + _branch_line(rep) + "\n"
@@ -53,10 +54,11 @@ def cmd_soliton_family(args) -> int:
     values = line_tools.check_values(parse_range(text, name, most), name, most, strict=True)
     line_tools.check_line(dx=args.dx, time_limit=args.time_limit)
     prepare_out(args.out, False, args.force, line_tools.FAMILY_FILES, remove=False)
-    rep = line_tools.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME),
-                               time_limit=args.time_limit)
-    rep.save(args.out)
-    plots.family(rep.solitons, os.path.join(args.out, "family.png"))
+    with writing(args.out):
+        rep = line_tools.soliton_family(params, **{name: values}, dx=args.dx, scheme=scheme_of(args, LINE_SCHEME),
+                                        time_limit=args.time_limit)
+        rep.save(args.out)
+        plots.family(rep.solitons, os.path.join(args.out, "family.png"))
     fam = rep.solitons
     by = "m" if name == "ms" else "h0"
     print(f"family: {len(fam)} solitons, h0 in [{min(s.h0 for s in fam):.4g}, {max(s.h0 for s in fam):.4g}],"
@@ -71,11 +73,12 @@ def cmd_stability(args) -> int:
     qs = line_tools.check_wavenumbers(parse_range(args.q, "qs", line_tools.MAX_Q))
     line_tools.check_line(args.h0, args.m, args.dx, args.dx_front, args.tol, args.x_min, args.branch, args.time_limit)
     prepare_out(args.out, False, args.force, line_tools.STABILITY_FILES, remove=False)
-    rep = line_tools.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch,
-                               scheme=scheme_of(args, LINE_SCHEME), **_line(args))
-    rep.save(args.out)
-    res, s = rep.result, rep.soliton.soliton
-    plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
+    with writing(args.out):
+        rep = line_tools.stability(params, h0=args.h0, m=args.m, qs=qs, branch=args.branch,
+                                   scheme=scheme_of(args, LINE_SCHEME), **_line(args))
+        rep.save(args.out)
+        res, s = rep.result, rep.soliton.soliton
+        plots.dispersion(res, os.path.join(args.out, "dispersion.png"))
     r = res.reduced
     print(f"stability of the soliton m = {s.m:.5g}, h0 = {s.h0:.5g}, V = {s.V:.5g}:\n"
           f"  q* = {res.q_star:.5g}, lambda* = {res.lambda_star:.5g};"
@@ -96,11 +99,12 @@ def cmd_stability_scan(args) -> int:
     line_tools.check_line(m=args.m, dx=args.dx, dx_front=args.dx_front, tol=args.tol, x_min=args.x_min,
                      time_limit=args.time_limit)
     prepare_out(args.out, False, args.force, line_tools.SCAN_FILES, remove=False)
-    scan = line_tools.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
-                                dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME),
-                                time_limit=args.time_limit)
-    scan.save(args.out)
-    plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
+    with writing(args.out):
+        scan = line_tools.stability_scan(params, alphas=alphas, m=args.m, qs=qs, dx=args.dx, x_min=args.x_min,
+                                         dx_front=args.dx_front, scheme=scheme_of(args, LINE_SCHEME),
+                                         time_limit=args.time_limit)
+        scan.save(args.out)
+        plots.alpha_scan(scan, os.path.join(args.out, "scan.png"))
     found = lambda a: "not in the scanned range" if a is None else f"{a:.4g}"  # noqa: E731
     print(f"scan over alpha at m = {args.m:g}: alpha_c = {found(scan.alpha_c)}"
           " (numerical, where lambda ~ c q^2 changes sign),"

@@ -12,12 +12,11 @@ from dataclasses import dataclass
 
 from .. import ranks
 from ..errors import ArgumentError, Named, SolveError, cooperative_stop, interrupted
-from ..files import ADAPTATIONS, CHECKPOINT, CONFIG, RUN_FILES, STOPPED, atomic_text, prepare_out
+from ..files import ADAPTATIONS, CHECKPOINT, CONFIG, RUN_FILES, STOPPED, atomic_text, prepare_out, run_lock
 from ..meshing.adapt import AdaptError
 from ..progress import report, warn
 from ..solver.timestep import State, TimeStepError
 from .loop import TimeLoop, output_times
-from .output import run_lock
 
 
 class RunError(Named, SolveError):

@@ -1,4 +1,4 @@
-"""Run output: a ParaView time series (PVD index of VTU files), diagnostics.csv, front.npz, the lock.
+"""Run output: a ParaView time series (PVD index of VTU files), diagnostics.csv, front.npz.
 
 Every file is written to a temporary name in the same directory and renamed into place, so a
 crash never leaves a half-written file, and the PVD index is rewritten after each VTU so that a
@@ -7,9 +7,7 @@ periodic images carry the value of their dof.
 """
 from __future__ import annotations
 
-import contextlib
 import csv
-import fcntl
 import os
 import xml.etree.ElementTree as ET
 from xml.sax.saxutils import quoteattr
@@ -18,8 +16,8 @@ import meshio
 import numpy as np
 
 from .. import ranks
-from ..errors import ArgumentError, InputError
-from ..files import FRONT, LOCK, PVD, atomic_text, atomic_write, csv_cell
+from ..errors import InputError
+from ..files import FRONT, PVD, atomic_text, atomic_write, csv_cell
 from ..meshing.domain import Domain, read_quietly
 
 
@@ -110,47 +108,6 @@ def count_rows(path: str) -> int:
         return 0
     with open(path, "rb") as f:
         return max(0, sum(1 for line in f if line.strip()) - 1)
-
-
-_HELD: set = set()
-
-
-@contextlib.contextmanager
-def run_lock(out_dir: str):
-    """Hold DIR/.fem-avalanche.lock (flock: released even if the process is killed); a second run
-    into the same directory is refused. Re-entrant within one process. Under MPI rank 0 holds it,
-    and a refusal is raised on every rank."""
-    key = os.path.realpath(out_dir)
-    if key in _HELD:
-        yield
-        return
-    fd = ranks.on_root(_lock, out_dir)
-    if not ranks.is_root():  # the other MPI ranks write nothing
-        yield
-        return
-    try:
-        _HELD.add(key)
-        try:
-            yield
-        finally:
-            _HELD.discard(key)
-            os.ftruncate(fd, 0)
-    finally:
-        os.close(fd)
-
-
-def _lock(out_dir: str) -> int:
-    fd = os.open(os.path.join(out_dir, LOCK), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-        os.close(fd)
-        raise ArgumentError("{path} is in use by another run (pid {pid}); wait for it or choose another {out}",
-                            "out", path=out_dir, pid=other) from None
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, str(os.getpid()).encode(), 0)
-    return fd
 
 
 def save_front(out_dir: str, t, y, x0) -> None:

@@ -1,6 +1,7 @@
 """Studies in one call: ``convergence`` (observed orders) and ``sweep`` (a family on Dask)."""
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 from dataclasses import dataclass
@@ -10,7 +11,7 @@ from .. import ranks
 from ..arguments import checked
 from ..config.settings import SchemeSettings
 from ..errors import ArgumentError
-from ..files import prepare_out, write_csv
+from ..files import CHECKPOINT, CONFIG, PVD, prepare_out, write_csv, writing
 from ..progress import report
 from ..viz import plots
 from . import ensemble, verification
@@ -79,16 +80,16 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
         ranks.on_root(prepare_out, out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both rewritten whole
     kind = mesh or "structured"
     given: dict[str, Any] = {"levels" if study == "space" else "steps": list(levels)} if levels else {}
-    if study == "space":
-        st = verification.space_study(kind, scheme=scheme, **given)
-    elif study == "time":
-        st = verification.time_study(kind=kind, scheme=scheme, **given)
-    else:
-        st = verification.self_study()
-    if out is not None:
-        os.makedirs(out, exist_ok=True)
-        write_csv(os.path.join(out, "convergence.csv"), st.rows, st.columns)
-        plots.convergence(st, os.path.join(out, "convergence.png"))
+    with writing(out) if out is not None else contextlib.nullcontext():
+        if study == "space":
+            st = verification.space_study(kind, scheme=scheme, **given)
+        elif study == "time":
+            st = verification.time_study(kind=kind, scheme=scheme, **given)
+        else:
+            st = verification.self_study()
+        if out is not None:
+            write_csv(os.path.join(out, "convergence.csv"), st.rows, st.columns)
+            plots.convergence(st, os.path.join(out, "convergence.png"))
     return st
 
 
@@ -151,6 +152,10 @@ def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, r
     if scheduler is not None and not 0 < int(scheduler.rsplit(":", 1)[1]) < 65536:
         raise ArgumentError("{scheduler}: the port must be in [1, 65535], got {v!r}", "scheduler", v=scheduler)
     spec = sweep_mod.load(path)
+    ran = [n for n in (CONFIG, CHECKPOINT, PVD) if os.path.exists(os.path.join(out, n))]
+    if ran:  # a sweep's members go to out/members; a run's folder is no sweep's
+        raise ArgumentError("{out} {v} holds a run ({f}), not a sweep; give the sweep a directory of its own", "out",
+                            v=out, f=ran[0])
     for member in spec["members"]:  # every member checked before any work is spent
         checked = sweep_mod.validate(member)
         why = sweep_mod.stale(member, ensemble.member_dir(out, member), checked if member["kind"] == "run" else None)
@@ -164,10 +169,11 @@ def sweep(path: str, out: str, workers: int = 2, scheduler: str | None = None, r
         raise sweep_mod.SweepError(f"{folders} holds members that are not this sweep's ({', '.join(foreign[:3])}"
                                    f"{', ...' if len(foreign) > 3 else ''}): another sweep's, or this one's before its"
                                    " file changed; give another output directory")
-    os.makedirs(folders, exist_ok=True)
-    report("member", f"sweep: {len(spec['members'])} {spec['kind']} members varying {', '.join(spec['varied'])}"
-                     f" on {scheduler or f'a LocalCluster of {workers} processes'}",
-           done=0, running=0, failed=0, total=len(spec["members"]), eta=None)
-    rows = ensemble.run(spec, out, workers=workers, scheduler=scheduler, retries=retries)
-    plots.sweep_summary(rows, spec["varied"], spec["extract"], os.path.join(out, "summary.png"))
+    with writing(out):
+        os.makedirs(folders, exist_ok=True)
+        report("member", f"sweep: {len(spec['members'])} {spec['kind']} members varying {', '.join(spec['varied'])}"
+                         f" on {scheduler or f'a LocalCluster of {workers} processes'}",
+               done=0, running=0, failed=0, total=len(spec["members"]), eta=None)
+        rows = ensemble.run(spec, out, workers=workers, scheduler=scheduler, retries=retries)
+        plots.sweep_summary(rows, spec["varied"], spec["extract"], os.path.join(out, "summary.png"))
     return SweepReport(spec["kind"], spec["varied"], spec["extract"], rows)
