@@ -13,6 +13,7 @@ import json
 import os
 import re
 import tempfile
+import uuid
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -29,6 +30,8 @@ FRONT = "front.npz"
 ADAPTATIONS = "adaptations.csv"  # one row per mesh adaptation of an adaptive run
 STOPPED = "stopped.vtu"  # the state a stopped run saved (not part of the series)
 LOCK = ".fem-avalanche.lock"
+MANIFEST = ".fem-avalanche-run.json"  # the run's identity and every file it (or render) wrote
+FRAME = re.compile(r"fields_\d{6}\.vtu")
 FRONT_FRAMES = ("front_frames.csv", "front_frames.npz")  # analyze's record of the frames
 RUN_FILES = (PVD, DIAGNOSTICS, CONFIG, CHECKPOINT, FRONT, STOPPED, ADAPTATIONS,
              # what analyze/render derived from an old run would be stale
@@ -87,14 +90,17 @@ def write_json(path: str, data: dict) -> None:
     atomic_text(path, json.dumps(data, indent=2) + "\n")
 
 
-def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = False, remove: bool = True) -> None:
+def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = False, remove: bool = True,
+                recognised=None) -> None:
     """The output-directory rule: refuse a non-empty ``out`` unless ``restart`` (then it must hold a
-    checkpoint) or ``overwrite``, and that only where ``out`` holds results of the same kind (a run's
-    fields.pvd or checkpoint for a ``series``, else the first of ``names``): a folder of other files
-    is never written into. With ``remove``, overwrite then removes ``names`` and, for a run's
-    ``series``, the frames its fields.pvd lists and the pictures render made of them, and nothing
-    else; without it nothing is removed (results that are written whole, atomically, replace the
-    old ones only once they exist). Call it only once the new input is checked."""
+    checkpoint) or ``overwrite``, and that only where ``out`` holds results of the same kind, else
+    a folder of other files would be written into. For a run's ``series`` that is a run's manifest
+    (``MANIFEST``: the files the run wrote), or, for a run from before manifests, a checkpoint that
+    ``recognised(out)`` reads as one of ours; for the others the first of ``names``. With ``remove``,
+    overwrite then removes what the run there wrote (``names`` for the others), and nothing else; a
+    file that is not the old run's but that the new one would write is refused, named. Without
+    ``remove`` nothing is removed (results written whole, atomically, replace the old ones only once
+    they exist). Call it only once the new input is checked."""
     if not out:
         raise ArgumentError("{out} must name a directory", "out")
     if restart:
@@ -110,20 +116,68 @@ def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = 
         raise ArgumentError("output directory {path} is not empty; use {overwrite} to replace its results"
                             + (" or {restart} to continue the run" if series else ""),
                             "overwrite", *(("restart",) if series else ()), path=out)
-    # a run's frames or checkpoint, or its lock: a run killed before its first frame has only that
-    markers = (PVD, CHECKPOINT, LOCK) if series else tuple(names)[:1]
-    if not any(os.path.exists(os.path.join(out, m)) for m in markers):
-        raise ArgumentError("output directory {path} holds files but no earlier results of this kind ({m}):"
-                            " {overwrite} replaces results only; choose another directory", "overwrite", path=out,
-                            m=" or ".join(markers[:2]))
+    if series:
+        stale = _run_files(out, present, names, recognised)
+    else:
+        if not os.path.exists(os.path.join(out, tuple(names)[0])):
+            raise ArgumentError("output directory {path} holds files but no earlier results of this kind ({m}):"
+                                " {overwrite} replaces results only; choose another directory", "overwrite",
+                                path=out, m=tuple(names)[0])
+        stale = set(names)
     if not remove or not ranks.is_root():
         return
-    stale = set(names)
-    if series:
-        stale |= set(listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
     for name in present:  # only what the command wrote; anything else stays
         if name in stale:
             os.unlink(os.path.join(out, name))
+
+
+def _run_files(out: str, present: list, names, recognised) -> set:
+    """The files the run in ``out`` wrote (an ArgumentError if ``out`` holds no run of ours, or a
+    file of someone else's that a new run would write over)."""
+    record = read_manifest(out)
+    if record is not None:
+        ours = set(record["files"]) | {MANIFEST}
+    elif recognised is not None and os.path.exists(os.path.join(out, CHECKPOINT)) and recognised(out):
+        ours = set(names) | set(listed_frames(out)) | {n for n in present if re.fullmatch(r"h_t[-+.0-9e]+\.png", n)}
+    else:
+        raise ArgumentError("output directory {path} holds files but no run of fem-avalanche (no {m} and no"
+                            " checkpoint of one): {overwrite} replaces a run's results only; choose another"
+                            " directory", "overwrite", path=out, m=MANIFEST)
+    clash = sorted(n for n in present if n not in ours and (n in names or FRAME.fullmatch(n)))
+    if clash:
+        raise ArgumentError("{path}: {f} is not a file of the run there, and a new run would write it; move it or"
+                            " choose another directory", "overwrite", path=out, f=clash[0])
+    return ours
+
+
+def read_manifest(out: str) -> dict | None:
+    """DIR's run manifest, if it is a whole one of fem-avalanche's."""
+    try:
+        with open(os.path.join(out, MANIFEST)) as f:
+            record = json.load(f)
+    except (OSError, ValueError):
+        return None
+    ok = (isinstance(record, dict) and record.get("program") == "fem-avalanche" and isinstance(record.get("run"), str)
+          and isinstance(record.get("files"), list) and all(isinstance(n, str) for n in record["files"]))
+    return record if ok else None
+
+
+def start_manifest(out: str, files) -> None:
+    """A new run's manifest in DIR: its identity, and the files it will write (``record_files``
+    adds each further one before it is written); a restart's keeps its identity."""
+    old = read_manifest(out)
+    run = old["run"] if old is not None else uuid.uuid4().hex
+    write_json(os.path.join(out, MANIFEST), dict(program="fem-avalanche", run=run,
+                                                  files=sorted(set(files) | set(old["files"] if old else ()))))
+
+
+def record_files(out: str, names) -> None:
+    """Add ``names`` to DIR's run manifest (before they are written: a crash leaves none unlisted);
+    nothing where DIR has none (a run from before manifests)."""
+    record = read_manifest(out)
+    if record is not None and not set(names) <= set(record["files"]):
+        record["files"] = sorted(set(record["files"]) | set(names))
+        write_json(os.path.join(out, MANIFEST), record)
 
 
 def listed_frames(out: str) -> list[str]:

@@ -102,12 +102,12 @@ def test_bad_config_files(tmp_path, capsys):
 
 def test_never_overwrites_results_without_force(tmp_path, capsys):
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "fields.pvd").write_text("earlier results")
+    assert main(["run", QUICK, "--out", str(out)] + TINY) == 0
     (out / "notes.txt").write_text("mine")
+    earlier = (out / "fields.pvd").read_text()
     assert main(["run", QUICK, "--out", str(out)] + TINY) == 2
     assert "not empty" in capsys.readouterr().err
-    assert (out / "fields.pvd").read_text() == "earlier results"
+    assert (out / "fields.pvd").read_text() == earlier
     assert main(["run", QUICK, "--out", str(out), "--force"] + TINY) == 0
     assert (out / "notes.txt").read_text() == "mine"  # --force replaces only run outputs
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import fem_avalanche as fa
-from fem_avalanche.files import LOCK
+from fem_avalanche.files import LOCK, MANIFEST
 from fem_avalanche.runner import checkpoint
 from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import RunError, Simulation
@@ -382,7 +382,7 @@ def test_force_never_writes_into_a_folder_of_other_files(tmp_path, capsys):
     (folder / "diagnostics.csv").write_text("mine\n")
     before = {p.name: p.read_bytes() for p in folder.iterdir()}
     assert call(["run", QUICK, "--out", str(folder), "--force"] + TINY) == 2
-    assert "no earlier results of this kind" in capsys.readouterr().err
+    assert "no run of fem-avalanche" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
     assert call(["run", str(folder / "config.toml"), "--out", str(folder), "--force"] + TINY) == 2
     assert "copy it out of --out" in capsys.readouterr().err
@@ -411,10 +411,13 @@ def test_force_keeps_the_old_results_when_the_new_computation_fails(tmp_path, ca
 
 
 def test_force_replaces_a_run_killed_before_its_first_frame(tmp_path):
-    """A run killed right after it began holds its lock file, config.toml and the header of
-    diagnostics.csv, no frame yet: it is a run's directory, and --force replaces it."""
+    """A run killed right after it began holds its lock file, its manifest, config.toml and the
+    header of diagnostics.csv, no frame yet: it is a run's directory, and --force replaces it."""
+    from fem_avalanche.files import RUN_FILES, start_manifest
+
     out = tmp_path / "killed"
     out.mkdir()
+    start_manifest(str(out), RUN_FILES)  # what the run writes first, in its lock
     for name in (".fem-avalanche.lock", "config.toml", "diagnostics.csv"):
         (out / name).write_text("")
     assert call(["run", QUICK, "--out", str(out), "--force"] + TINY) == 0
@@ -522,3 +525,56 @@ def test_a_path_may_be_any_pathlike(tmp_path):
     """A path annotated str may be given as a pathlib.Path."""
     record = fa.run(QUICK, tmp_path / "r", TINY[1::2])  # TINY's "--set" values
     assert record.t == 1.0 and fa.load_run(tmp_path / "r").diagnostics["t"][-1] == 1.0
+
+
+# a folder of a user's files that looks like a run by its file names: (the files, what --force says)
+def _fake_pvd(folder):
+    (folder / "fields.pvd").write_text('<?xml version="1.0"?>\n<VTKFile type="Collection"><Collection>'
+                                       '<DataSet timestep="0" file="mine.vtu"/></Collection></VTKFile>\n')
+
+
+LOOKALIKES = [
+    ("a checkpoint.npz of someone else's", lambda f: (f / "checkpoint.npz").write_bytes(b"not ours"),
+     "no run of fem-avalanche"),
+    ("a hand-written fields.pvd listing mine.vtu", _fake_pvd, "no run of fem-avalanche"),
+    ("a manifest of another program", lambda f: (f / MANIFEST).write_text('{"program": "other"}'),
+     "no run of fem-avalanche"),
+]
+
+
+@pytest.mark.parametrize("what, plant, says", LOOKALIKES, ids=[w for w, _, _ in LOOKALIKES])
+def test_force_trusts_no_file_name(tmp_path, capsys, what, plant, says):
+    """A folder is a run only if it holds the manifest a run writes first (or, from before
+    manifests, a checkpoint that reads as one of ours): a user's config.toml, diagnostics.csv,
+    frames and pictures beside a file that only has a run's name are neither overwritten nor
+    deleted; the command is refused (exit 2) saying why."""
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    for name in ("config.toml", "diagnostics.csv", "fields_000000.vtu", "front.png", "h.gif", "h_t0.png", "mine.vtu"):
+        (folder / name).write_text(f"the user's {name}")
+    plant(folder)
+    before = snapshot(str(folder))
+    assert call(["run", QUICK, "--out", str(folder), "--force"] + TINY) == 2
+    err = capsys.readouterr().err
+    assert says in err and err.count("\n") == 1, err
+    assert snapshot(str(folder)) == before
+
+
+def test_force_removes_only_the_files_the_run_wrote_and_refuses_a_user_s_file_it_would_write(finished_run,
+                                                                                              tmp_path, capsys):
+    """In a real run's folder a user's own files stay; one with a name the new run writes (a
+    frame) that the old run did not write is refused, named, and nothing changes."""
+    import shutil
+
+    run = str(tmp_path / "R")
+    shutil.copytree(finished_run, run)
+    with open(os.path.join(run, "notes.txt"), "w") as f:
+        f.write("mine")
+    assert call(["run", QUICK, "--out", run, "--force"] + TINY) == 0
+    assert open(os.path.join(run, "notes.txt")).read() == "mine"
+    with open(os.path.join(run, "fields_000099.vtu"), "w") as f:
+        f.write("a user's frame")
+    before = snapshot(run)
+    assert call(["run", QUICK, "--out", run, "--force"] + TINY) == 2
+    assert "fields_000099.vtu is not a file of the run there" in capsys.readouterr().err
+    assert snapshot(run) == before

@@ -69,6 +69,15 @@ def read(out_dir: str) -> dict:
     return ck
 
 
+def recognised(out_dir: str) -> bool:
+    """Whether DIR/checkpoint.npz reads as a whole, sound checkpoint of fem-avalanche."""
+    try:
+        read(out_dir)
+    except InputError:
+        return False
+    return True
+
+
 def upgrade(ck: dict, path: str = CHECKPOINT) -> dict:
     """The arrays of a checkpoint of any earlier version, as this version writes them (a newer
     version than this code reads is refused)."""

@@ -12,10 +12,22 @@ from dataclasses import dataclass
 
 from .. import ranks
 from ..errors import ArgumentError, Named, SolveError, cooperative_stop, interrupted
-from ..files import ADAPTATIONS, CHECKPOINT, CONFIG, RUN_FILES, STOPPED, atomic_text, prepare_out, run_lock
+from ..files import (
+    ADAPTATIONS,
+    CHECKPOINT,
+    CONFIG,
+    RUN_FILES,
+    STOPPED,
+    atomic_text,
+    listed_frames,
+    prepare_out,
+    run_lock,
+    start_manifest,
+)
 from ..meshing.adapt import AdaptError
 from ..progress import report, warn
 from ..solver.timestep import State, TimeStepError
+from . import checkpoint
 from .loop import TimeLoop, output_times
 
 
@@ -87,13 +99,17 @@ def execute(sim, out_dir: str, restart: bool = False, overwrite: bool = False) -
         ranks.on_root(prepare_out, out_dir, True, False, RUN_FILES)
         start = sim.restore(out_dir)  # checked before anything is written
     else:  # refused before the lock file is made: a refused directory is left as it was
-        ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True, remove=False)
+        ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True, remove=False,
+                      recognised=checkpoint.recognised)
     ranks.barrier()  # every MPI rank has read its restart before rank 0 writes to out_dir
     ranks.on_root(os.makedirs, out_dir, exist_ok=True)
     with run_lock(out_dir):
         if not restart:
-            ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True)
+            ranks.on_root(prepare_out, out_dir, False, overwrite, RUN_FILES, series=True,
+                          recognised=checkpoint.recognised)
             start = sim.begin(out_dir)
+        # what this run writes, before it writes it (a restart of a run from before manifests: its frames too)
+        ranks.on_root(start_manifest, out_dir, [*RUN_FILES, *(listed_frames(out_dir) if restart else ())])
         report("run", f"mesh: {sim.domain.describe()}", out_dir=out_dir, restart=restart)
         report("run", f"scheme: {sim.cfg.scheme.describe()}")
         sim.cfg.scheme.warn_if_coarse(sim.front_dx)

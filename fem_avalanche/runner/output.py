@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import ranks
 from ..errors import InputError
-from ..files import FRONT, PVD, atomic_text, atomic_write, csv_cell
+from ..files import FRONT, PVD, atomic_text, atomic_write, csv_cell, record_files
 from ..meshing.domain import Domain, read_quietly
 
 
@@ -38,6 +38,7 @@ class SeriesWriter:
 
     def write(self, t: float, u: np.ndarray, extra: dict | None = None) -> str:
         name = f"fields_{len(self.entries):06d}.vtu"
+        record_files(self.out_dir, [name])  # listed before it exists: a run's --force removes it
         self.write_single(os.path.join(self.out_dir, name), u, extra, t)
         self.entries.append((float(t), name))
         self._write_index()

@@ -20,7 +20,7 @@ import numpy as np
 from ..arguments import checked
 from ..errors import ArgumentError
 from ..extras import require
-from ..files import DIAGNOSTICS, FRONT, atomic_write, write_csv
+from ..files import DIAGNOSTICS, FRONT, atomic_write, record_files, write_csv
 from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import from_settings
 from ..runner.analysis import front_analysis_of, linear_growth_rate
@@ -93,6 +93,7 @@ def analyze(run_dir: str, threshold: float | None = None, field: str | None = No
         row, x0 = fa.observe(m.point_data["h"], m.point_data["A"], cfg.initial.h0)
         rows.append(dict(t=t, **row))
         x0s.append(x0)
+    record_files(run_dir, ["front_frames.csv", "front_frames.npz"])  # the run's, for its --force
     write_csv(os.path.join(run_dir, "front_frames.csv"), rows, FRAME_COLUMNS)
     assert fa is not None  # a run lists at least one frame (read_series)
 
@@ -141,6 +142,7 @@ def frames(run_dir: str, times, out_dir: str | None = None, dark: bool = False, 
             ax.set_ylabel(ylabel)
             for ext in ("png", "pdf") if pdf else ("png",):
                 name = os.path.join(out_dir, f"h_t{tf:g}.{ext}")
+                record_files(out_dir, [os.path.basename(name)])
                 atomic_write(name, lambda tmp, e=ext: fig.savefig(tmp, dpi=150, format=e, bbox_inches="tight"))
                 written.append(name)
             plt.close(fig)
@@ -162,6 +164,7 @@ def animation(run_dir: str, path: str | None = None, size=(800, 600), fps: int =
         read_frame(f)  # every frame whole before the GIF is begun
     lo, hi = _h_range(entries)
     path = path or os.path.join(run_dir, "h.gif")
+    record_files(os.path.dirname(path), [os.path.basename(path)])
 
     def write(tmp):
         pl = pv.Plotter(off_screen=True, window_size=size)
@@ -184,6 +187,7 @@ def front_plots(run_dir: str, out_dir: str | None = None, curves: int = 6) -> tu
     fr = load_front(run_dir) if os.path.exists(os.path.join(run_dir, FRONT)) else None
     d = read_diagnostics(os.path.join(run_dir, DIAGNOSTICS))
     rate = linear_growth_rate(d["t"], d["x0_rms"])
+    record_files(out_dir or run_dir, ["front.png"])
     return plots.front_history(fr, d, rate, os.path.join(out_dir or run_dir, "front.png"), curves), rate
 
 
