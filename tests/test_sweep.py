@@ -363,3 +363,20 @@ def test_a_sweep_that_varies_a_string_key_reports_every_member(tmp_path):
     rows = summary(out)
     assert sorted(r["scheme.mass_h"] for r in rows.values()) == ["consistent", "lumped"]
     assert all(r["status"] == "ok" for r in rows.values()) and os.path.getsize(os.path.join(out, "summary.png")) > 1000
+
+
+def test_a_sweep_whose_t_end_grew_continues_its_members_to_it(tmp_path):
+    """[set] time.t_end raised after a sweep ended: resumed, each member continues from its
+    checkpoint to the new end (as docs/sweeps.md says), and the summary is the longer runs'."""
+    from fem_avalanche.runner import checkpoint
+
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0, 1]})
+    out = str(tmp_path / "out")
+    assert cli.main(["sweep", path, "--out", out, "--workers", "1"]) == 0
+    steps = {k: r["steps"] for k, r in summary(out).items()}
+    longer = sweep_file(tmp_path / "s.toml", {"initial.seed": [0, 1]}, {"time.t_end": 3.0})
+    assert cli.main(["sweep", longer, "--out", out, "--workers", "1"]) == 0
+    rows = summary(out)
+    for name, r in rows.items():
+        assert r["status"] == "ok" and r["steps"] > steps[name]
+        assert float(checkpoint.read(os.path.join(out, "members", name))["times"][-1]) == 3.0

@@ -70,7 +70,7 @@ def run(spec: dict, out: str, workers: int = 2, scheduler: str | None = None, re
     distributed = require("dask.distributed")
     Client, LocalCluster, as_completed = distributed.Client, distributed.LocalCluster, distributed.as_completed
 
-    todo = [m for m in spec["members"] if not sweep_mod.finished(member_dir(out, m))]
+    todo = [m for m in spec["members"] if not sweep_mod.finished(member_dir(out, m), m)]
     _progress(done=len(spec["members"]) - len(todo), running=0, failed=0, total=len(spec["members"]), eta=None)
     if todo:
         cluster = None

@@ -379,7 +379,11 @@ def read_result(path: str) -> dict | None:
     return result if isinstance(result, dict) else None
 
 
-def finished(out: str) -> bool:
-    """A member whose result says it succeeded is not run again."""
+def finished(out: str, member: dict) -> bool:
+    """A member whose result says it succeeded is not run again; a run member only if its run
+    also reached the sweep's time.t_end (a [set] time.t_end that grew continues it)."""
     result = read_result(os.path.join(out, RESULT))
-    return result is not None and result.get("status") == "ok"
+    if result is None or result.get("status") != "ok":
+        return False
+    return member["kind"] != "run" or (os.path.exists(os.path.join(out, CHECKPOINT))
+                                       and _ended(out, validate(member)))
