@@ -168,6 +168,19 @@ def test_a_bad_petsc_option_is_refused_before_the_run(runs, setting, key):
     assert not out.exists()
 
 
+@needs_mpi
+def test_more_ranks_than_a_mesh_can_share_is_bad_input(runs):
+    """2 ranks on a mesh of 8 nodes: refused before any step (exit 2, one line naming the ranks and
+    the nodes), not a linear solve that fails on every step (exit 1)."""
+    out = runs["root"] / "few"
+    done = mpirun(2, "run", runs["config"], "--out", str(out), "--set", "mesh.Lx=4.0", "--set", "mesh.Ly=2.0",
+                  "--set", "mesh.dx=1.0", "--set", "initial.x_center=2.0", "--set", "initial.width=2.0")
+    assert done.returncode == 2, done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "2 MPI ranks for a mesh of 8 nodes" in errors[0], done.stderr
+    assert not out.exists()
+
+
 # the command line with rank 1 late by SECONDS between reading its input and the run's lock, as a
 # loaded machine makes it: meanwhile rank 0 writes its first files into --out
 LATE_RANK = """

@@ -8,7 +8,10 @@ from ..progress import warn
 from .linalg import LinearSolver
 from .petsc import Partition, PETScLinearSolver
 
+MIN_NODES_PER_RANK = 16  # a partition of fewer may leave a rank none (PT-Scotch's parts)
+
 _warned: list = []  # once per process: an adaptive run builds a solver for every mesh
+
 
 def resolved(s) -> str:
     """``solver.backend`` with ``auto`` decided: petsc under an MPI launcher, else scipy."""
@@ -22,6 +25,10 @@ def partition(s, domain):
     MPI ranks with the petsc backend; None (every rank, or the one process, assembles all)."""
     if resolved(s) != "petsc" or ranks.size() == 1:
         return None
+    if domain.ndof < MIN_NODES_PER_RANK * ranks.size():  # bad input, known before any step
+        raise InputError(f"{ranks.size()} MPI ranks for a mesh of {domain.ndof} nodes: each rank needs"
+                         f" {MIN_NODES_PER_RANK} or more of its own; use at most {domain.ndof // MIN_NODES_PER_RANK}"
+                         " ranks, or a finer mesh")
     return Partition(domain.dof[domain.mesh.t], domain.ndof)
 
 
