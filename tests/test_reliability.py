@@ -578,3 +578,18 @@ def test_force_removes_only_the_files_the_run_wrote_and_refuses_a_user_s_file_it
     assert call(["run", QUICK, "--out", run, "--force"] + TINY) == 2
     assert "fields_000099.vtu is not a file of the run there" in capsys.readouterr().err
     assert snapshot(run) == before
+
+
+def test_a_mesh_larger_than_the_memory_this_process_may_use_is_refused_with_the_estimate(run_copy, capsys,
+                                                                                       monkeypatch):
+    """The quick start at mesh.dx = 0.01 (6 M nodes, about 17 GB at 3000 bytes a node) under a
+    4 GB limit: refused before the mesh is made (exit 2, naming mesh.dx and the estimate), not a
+    MemoryError half a minute later."""
+    from fem_avalanche.meshing import domain
+
+    monkeypatch.setattr(domain, "memory_limit", lambda: 4.0 * 2**30)
+    before = snapshot(run_copy)
+    assert call(["run", QUICK, "--out", run_copy, "--force", "--set", "mesh.dx=0.01"]) == 2
+    err = capsys.readouterr().err
+    assert "mesh.dx gives about 6" in err and "GB" in err and "may use 4 GB" in err, err
+    assert snapshot(run_copy) == before

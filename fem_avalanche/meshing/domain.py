@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import resource
 import signal
 import tempfile
 import threading
@@ -36,21 +37,40 @@ BYTES_PER_NODE = 3000  # a run's peak memory per node, measured (docs/performanc
 MAX_NODES = 50_000_000  # the largest mesh made (150 GB at BYTES_PER_NODE): the same bound on every machine
 
 
-def check_size(nodes: float, key: str) -> None:
-    """Refuse, before allocating, a mesh of more than MAX_NODES nodes (``key``: the argument or
-    config key that sets its size); warn where the run would not fit in this machine's memory."""
-    need = nodes * BYTES_PER_NODE
-    if not nodes <= MAX_NODES:
-        named = key.isidentifier()  # an argument (rendered by the caller), or already a config key
-        raise MeshArgumentError(("{" + key + "}" if named else key) + " gives about {n:.3g} nodes (about {gb:.3g} GB);"
-                                " at most {k:.3g}", *((key,) if named else ()), n=nodes, gb=need / 2**30, k=MAX_NODES)
+def memory_limit() -> float | None:
+    """The bytes this process may hold: the machine's memory, or less where a limit is set on the
+    process (RLIMIT_AS, RLIMIT_DATA: a batch system's); None if unknown."""
+    limits = []
     try:
-        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (ValueError, OSError, AttributeError):
+        pass
+    for which in ("RLIMIT_AS", "RLIMIT_DATA"):
+        soft = resource.getrlimit(getattr(resource, which))[0] if hasattr(resource, which) else -1
+        if soft not in (-1, resource.RLIM_INFINITY):
+            limits.append(soft)
+    return float(min(limits)) if limits else None
+
+
+def check_size(nodes: float, key: str) -> None:
+    """Refuse, before allocating, a mesh of more than MAX_NODES nodes, or one whose run would need
+    more memory than this process may hold (``memory_limit``, at BYTES_PER_NODE); ``key``: the
+    argument or config key that sets its size. Warn above 80% of that memory."""
+    need = nodes * BYTES_PER_NODE
+    named = key.isidentifier()  # an argument (rendered by the caller), or already a config key
+    what = ("{" + key + "}" if named else key) + " gives about {n:.3g} nodes (about {gb:.3g} GB);"
+    if not nodes <= MAX_NODES:
+        raise MeshArgumentError(what + " at most {k:.3g}", *((key,) if named else ()), n=nodes, gb=need / 2**30,
+                                k=MAX_NODES)
+    limit = memory_limit()
+    if limit is None:
         return
-    if need > 0.8 * total:
-        warn("mesh", f"about {nodes:.3g} nodes need about {need / 2**30:.3g} GB; this machine has"
-                     f" {total / 2**30:.3g} GB")
+    if need > limit:
+        raise MeshArgumentError(what + " this process may use {have:.3g} GB", *((key,) if named else ()), n=nodes,
+                                gb=need / 2**30, have=limit / 2**30)
+    if need > 0.8 * limit:
+        warn("mesh", f"about {nodes:.3g} nodes need about {need / 2**30:.3g} GB; this process may use"
+                     f" {limit / 2**30:.3g} GB")
 
 
 @dataclass
