@@ -40,28 +40,49 @@ RUN_FILES = (PVD, DIAGNOSTICS, CONFIG, CHECKPOINT, FRONT, STOPPED, ADAPTATIONS,
 
 def atomic_write(path: str, write) -> None:
     """Call write(tmp_path), then rename tmp_path to path (on MPI rank 0 only: ranks.py)."""
+    write_together({path: write})
+
+
+def write_together(writes: dict) -> None:
+    """Files as one unit, all or none: each ``write(tmp_path)`` of {path: write} into a temporary
+    file beside its path, and only once all are whole (a full disk fails one) each renamed into
+    place; on a failure the temporary files go and the old files stay. On MPI rank 0 only."""
     if not ranks.is_root():
         return
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
-    os.close(fd)
+    temps: dict[str, str] = {}
     try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; results are ordinary files
-        os.replace(tmp, path)
+        for path, write in writes.items():
+            fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-",
+                                       suffix=os.path.basename(path))
+            os.close(fd)
+            temps[path] = tmp
+            write(tmp)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; results are ordinary files
+        for path, tmp in temps.items():
+            os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for tmp in temps.values():
+            if os.path.exists(tmp):
+                os.unlink(tmp)
         raise
 
 
-def atomic_text(path: str, text: str) -> None:
+def _text_writer(text: str):
     def write(tmp):
         with open(tmp, "w") as f:
             f.write(text)
-    atomic_write(path, write)
+    return write
+
+
+def atomic_text(path: str, text: str) -> None:
+    atomic_write(path, _text_writer(text))
+
+
+def write_texts(texts: dict) -> None:
+    """{path: text} written as one unit (``write_together``)."""
+    write_together({path: _text_writer(text) for path, text in texts.items()})
 
 
 def csv_cell(v) -> str:
@@ -75,19 +96,28 @@ def csv_cell(v) -> str:
     return repr(float(v))
 
 
-def write_csv(path: str, rows, columns=None) -> None:
-    """Rows (dicts) as CSV, atomically; ``columns`` default to the first row's keys."""
+def csv_text(rows, columns=None) -> str:
+    """Rows (dicts) as CSV text; ``columns`` default to the first row's keys."""
     rows = list(rows)
     columns = list(columns or (rows[0] if rows else []))
     text = io.StringIO()
     w = csv.writer(text, lineterminator="\n")  # quotes a cell with a comma (a message)
     w.writerow(columns)
     w.writerows([csv_cell(r[c]) for c in columns] for r in rows)
-    atomic_text(path, text.getvalue())
+    return text.getvalue()
+
+
+def json_text(data: dict) -> str:
+    return json.dumps(data, indent=2) + "\n"
+
+
+def write_csv(path: str, rows, columns=None) -> None:
+    """Rows (dicts) as CSV, atomically (``csv_text``)."""
+    atomic_text(path, csv_text(rows, columns))
 
 
 def write_json(path: str, data: dict) -> None:
-    atomic_text(path, json.dumps(data, indent=2) + "\n")
+    atomic_text(path, json_text(data))
 
 
 def prepare_out(out: str, restart: bool, overwrite: bool, names, series: bool = False, remove: bool = True,

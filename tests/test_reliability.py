@@ -593,3 +593,29 @@ def test_a_mesh_larger_than_the_memory_this_process_may_use_is_refused_with_the_
     err = capsys.readouterr().err
     assert "mesh.dx gives about 6" in err and "GB" in err and "may use 4 GB" in err, err
     assert snapshot(run_copy) == before
+
+
+def test_a_result_s_files_are_written_as_one_unit(tmp_path, capsys, monkeypatch):
+    """soliton.json and profile.csv on a disk that fills up while the second is written: neither is
+    replaced (the earlier result stays whole), where one new file beside one old used to."""
+    import errno
+
+    from fem_avalanche import files
+
+    out = tmp_path / "sol"
+    assert call(["soliton", "--m", "60", "--dx", "0.5", "--out", str(out)]) == 0
+    before = snapshot(str(out))
+    writer = files._text_writer
+
+    def filling(text):
+        write = writer(text)
+
+        def full(tmp):
+            if tmp.endswith("profile.csv"):
+                raise OSError(errno.ENOSPC, "No space left on device")
+            write(tmp)
+        return full
+    monkeypatch.setattr(files, "_text_writer", filling)
+    assert call(["soliton", "--m", "50", "--dx", "0.5", "--out", str(out), "--force"]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert snapshot(str(out)) == before and not [n for n in os.listdir(out) if n.startswith(".tmp-")]

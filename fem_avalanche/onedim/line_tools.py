@@ -24,7 +24,7 @@ from ..arguments import checked
 from ..config.settings import MAX_THICKNESS, Parameters, SchemeSettings
 from ..constants import LINE_X_MIN
 from ..errors import ArgumentError
-from ..files import write_csv, write_json
+from ..files import csv_text, json_text, write_csv, write_texts
 from ..progress import report, warn
 from . import branches as branches_mod
 from . import resolution
@@ -177,8 +177,8 @@ class SolitonReport:
 
     def save(self, out: str) -> None:
         os.makedirs(out, exist_ok=True)
-        write_json(os.path.join(out, "soliton.json"), self.record())
-        write_csv(os.path.join(out, "profile.csv"), self.soliton.profile_rows(), ("x", "h", "A"))
+        write_texts({os.path.join(out, "soliton.json"): json_text(self.record()),  # both or neither
+                     os.path.join(out, "profile.csv"): csv_text(self.soliton.profile_rows(), ("x", "h", "A"))})
 
 
 def line_of(s: Soliton) -> dict:
@@ -287,8 +287,8 @@ class StabilityReport:
     def save(self, out: str) -> None:
         """stability.json and dispersion.csv (the picture: ``viz.plots.dispersion``)."""
         os.makedirs(out, exist_ok=True)
-        write_json(os.path.join(out, "stability.json"), self.record())
-        write_csv(os.path.join(out, "dispersion.csv"), self.result.rows())
+        write_texts({os.path.join(out, "stability.json"): json_text(self.record()),  # both or neither
+                     os.path.join(out, "dispersion.csv"): csv_text(self.result.rows())})
 
 
 def _relative(res) -> float:

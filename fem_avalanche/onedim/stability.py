@@ -45,7 +45,7 @@ from skfem import CellBasis, ElementLineP0, MeshLine, asm
 from skfem.element.discrete_field import DiscreteField
 
 from ..errors import SolveError
-from ..files import write_csv, write_json
+from ..files import csv_text, json_text, write_texts
 from ..progress import report, warn
 from ..solver.model import weak_forms
 from . import banded
@@ -435,8 +435,8 @@ class AlphaScan:
     def save(self, out: str) -> None:
         """scan.csv and scan.json (the picture: ``viz.plots.alpha_scan``)."""
         os.makedirs(out, exist_ok=True)
-        write_csv(os.path.join(out, "scan.csv"), [{k: float(v) for k, v in r.items()} for r in self.rows])
-        write_json(os.path.join(out, "scan.json"), self.record())
+        write_texts({os.path.join(out, "scan.csv"): csv_text([{k: float(v) for k, v in r.items()} for r in self.rows]),
+                     os.path.join(out, "scan.json"): json_text(self.record())})  # both or neither
 
 
 def scan_alpha(params, alphas, m: float, qs, dx: float = 0.25, x_min: float | None = -200.0,
