@@ -109,6 +109,27 @@ def test_config_round_trips_through_toml(tmp_path):
     assert fa.load_config(str(path)) == cfg
 
 
+def test_the_initial_fields_are_set_before_the_run_and_checked(tmp_path):
+    """sim.h and sim.A take the initial fields (checked: one finite value per dof, h > 0, A >= 0)
+    before the run, which starts from them; after it they are refused."""
+    cfg = small_config(mesh=dict(Lx=30.0, Ly=2.0, dx=1.0), initial=dict(x_center=8.0), time=dict(t_end=0.5),
+                       output=dict(interval=0.5))
+    sim = fa.Simulation(cfg)
+    h = sim.h + 0.1 * np.sin(sim.domain.dof_coords[0] / 3.0)
+    sim.h = h
+    for bad in (h[:-1], -h, np.full_like(h, np.nan), "abc"):
+        with pytest.raises(fa.ArgumentError, match="h must be"):
+            sim.h = bad
+    with pytest.raises(fa.ArgumentError, match="A must be"):
+        sim.A = -sim.A - 1.0
+    sim.run(str(tmp_path / "r"))
+    frame = fa.load_run(str(tmp_path / "r")).frames[0][1]  # t = 0: the fields given
+    import meshio
+    np.testing.assert_array_equal(meshio.read(frame).point_data["h"], h[sim.domain.dof])
+    with pytest.raises(fa.ArgumentError, match="before the run"):
+        sim.h = h
+
+
 def test_run_keeps_the_final_state(tmp_path):
     cfg = small_config(mesh=dict(Lx=30.0, Ly=2.0, dx=1.0), initial=dict(x_center=8.0), time=dict(t_end=1.0),
                        output=dict(interval=1.0))

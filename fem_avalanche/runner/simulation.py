@@ -62,6 +62,34 @@ class Start:
     checkpoint: dict | None = None
 
 
+def initial_fields(ini, dom: Domain) -> np.ndarray:
+    """u0 of [initial] (``ini``) on ``dom``, refused if the stripe lies off the mesh or is too
+    narrow for it."""
+    x0, x1, _, _ = dom.bbox
+    if not 0.0 <= ini.x_center <= x1 - x0:
+        raise InputError(f"initial.x_center = {ini.x_center:g} lies outside the mesh (0 to {x1 - x0:g}"
+                         " from its left end)")
+    u0 = ini(dom)
+    A_max = float(u0[dom.ndof:].max()) if dom.ndof else 0.0
+    if ini.A0 > 0 and A_max < 0.5 * ini.A0 * (1 - ini.noise):
+        raise InputError(f"the mesh ({dom.describe().split(':')[0]}) does not resolve the initial stripe"
+                         f" (initial.width = {ini.width:g}): its largest nodal A is {A_max:.3g} of A0 ="
+                         f" {ini.A0:g}; refine mesh.dx")
+    return u0
+
+
+def checked_field(values, n: int, name: str) -> np.ndarray:
+    """``values`` as n finite numbers, > 0 for h, >= 0 for A (an ArgumentError naming ``name``)."""
+    try:
+        v = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        v = np.full(0, np.nan)  # not numbers: refused below
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0 if name == "h" else v < 0):
+        raise ArgumentError("{" + name + "} must be {n} finite values " + ("> 0" if name == "h" else ">= 0")
+                            + ", one per dof, got shape {s}", name, n=n, s=v.shape)
+    return v
+
+
 class Simulation:
     """A run: ``Simulation(cfg).run(out_dir)``; afterwards ``state`` holds the final state.
 
@@ -96,7 +124,7 @@ class Simulation:
         else:
             domain = mesh_mod.from_settings(cfg.mesh)
         self._build(domain)
-        self.u0 = self._initial_state()
+        self.u0 = initial_fields(cfg.initial, self.domain)
         self.state: State | None = None
         self.front_dx = (self.adapter.dx_fine if self.adapter is not None
                          else float(np.median(np.sqrt(2.0 * self.system.area))))
@@ -124,31 +152,32 @@ class Simulation:
         """(h, A) held at inflow nodes: boundary.h_in (default: the layer's h0) and A = 0."""
         return self.cfg.boundary.h_in or self.initial.h0, 0.0
 
-    def _initial_state(self) -> np.ndarray:
-        """u0 of [initial], refused if the stripe lies off the mesh or is too narrow for it."""
-        ini, dom = self.initial, self.domain
-        x0, x1, _, _ = dom.bbox
-        if not 0.0 <= ini.x_center <= x1 - x0:
-            raise InputError(f"initial.x_center = {ini.x_center:g} lies outside the mesh (0 to {x1 - x0:g}"
-                             " from its left end)")
-        u0 = ini(dom)
-        A_max = float(u0[dom.ndof:].max()) if dom.ndof else 0.0
-        if ini.A0 > 0 and A_max < 0.5 * ini.A0 * (1 - ini.noise):
-            raise InputError(f"the mesh ({dom.describe().split(':')[0]}) does not resolve the initial stripe"
-                             f" (initial.width = {ini.width:g}): its largest nodal A is {A_max:.3g} of A0 ="
-                             f" {ini.A0:g}; refine mesh.dx")
-        return u0
-
     @property
     def h(self) -> np.ndarray:
         return self._u()[: self.system.n]
+
+    @h.setter
+    def h(self, values) -> None:
+        self._set_initial(0, values, "h")
 
     @property
     def A(self) -> np.ndarray:
         return self._u()[self.system.n:]
 
+    @A.setter
+    def A(self, values) -> None:
+        self._set_initial(1, values, "A")
+
     def _u(self) -> np.ndarray:
         return self.u0 if self.state is None else self.state.u  # before a run: the initial state
+
+    def _set_initial(self, half: int, values, name: str) -> None:
+        """The initial h or A on the dofs (``checked_field``), before the run (inflow values held)."""
+        if self.state is not None:
+            raise ArgumentError("{" + name + "}: the initial fields are set before the run, not after", name)
+        u0 = self.u0.copy()
+        u0[half * self.system.n:(half + 1) * self.system.n] = checked_field(values, self.system.n, name)
+        self.u0 = self.stepper.apply_dirichlet_values(u0)
 
     def records(self, out_dir: str, mesh: AdaptiveMesh | None) -> Records:
         """The observers of a run into out_dir, each built with what it needs."""
