@@ -338,7 +338,7 @@ def test_ctrl_c_stops_a_sweep_whose_members_save_their_state_and_resume(tmp_path
     out = str(tmp_path / "out")
     cmd = [sys.executable, "-m", "fem_avalanche.cli", "sweep", path, "--out", out, "--workers", "2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    diag = [os.path.join(out, "members", m, "diagnostics.csv") for m in ("m0000", "m0001")]
+    diag = [os.path.join(out, "members", m, "diagnostics.csv") for m in ("m0000_seed=0", "m0001_seed=1")]
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not all(os.path.exists(d) and len(open(d).readlines()) > 50 for d in diag):
         time.sleep(0.5)
@@ -352,6 +352,31 @@ def test_ctrl_c_stops_a_sweep_whose_members_save_their_state_and_resume(tmp_path
         assert 0 < float(ck["times"][-1]) < 60.0 and float(ck["times"][-1]) % 20.0 != 0.0  # saved at the stop
     assert cli.main(["sweep", path, "--out", out, "--workers", "2"]) == 0
     assert all(r["status"] == "ok" for r in summary(out).values())
+
+
+@pytest.mark.slow
+def test_a_stopped_sweep_begins_none_of_its_queued_members(tmp_path):
+    """SIGTERM while the first of four members runs on one worker: the other three are not begun
+    (no member builds its mesh only to stop), the running one saves its state, and the sweep ends."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = sweep_file(tmp_path / "s.toml", {"initial.seed": [0, 1, 2, 3]},
+                      {"time.t_end": 60.0, "output.interval": 20.0})
+    out = str(tmp_path / "out")
+    proc = subprocess.Popen([sys.executable, "-m", "fem_avalanche.cli", "sweep", path, "--out", out, "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first, deadline = os.path.join(out, "members", "m0000_seed=0", "diagnostics.csv"), time.monotonic() + 120
+    while time.monotonic() < deadline and not (os.path.exists(first) and len(open(first).readlines()) > 30):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)  # a hang: the timeout
+    assert proc.returncode == 1 and "the sweep stopped" in err, err
+    begun = [m for m in sorted(os.listdir(os.path.join(out, "members")))
+             if os.path.exists(os.path.join(out, "members", m, "checkpoint.npz"))]
+    assert begun == ["m0000_seed=0"], begun
 
 
 def test_a_sweep_that_varies_a_string_key_reports_every_member(tmp_path):

@@ -125,8 +125,9 @@ def _eta(durations: list[float], left: int, workers: int) -> float:
 
 def _submit(client, todo, spec, out, retries, as_completed):
     """Submit the members, and record each as it ends. A stop (KeyboardInterrupt: Ctrl-C, SIGTERM)
-    writes the STOP file, which the running members check after every step: they save their state
-    and end (within STOP_GRACE); then SweepStopped. A second stop ends at once."""
+    cancels the members not begun, and writes the STOP file, which the running members check after
+    every step: they save their state and end (within STOP_GRACE); then SweepStopped. A second
+    stop ends at once."""
     futures = {client.submit(sweep_mod.run_member, m, os.path.abspath(member_dir(out, m)), retries=retries,
                              pure=False, key=f"member-{m['name']}-{time.time_ns()}"): m for m in todo}
     stop = os.path.join(out, sweep_mod.STOP)
@@ -138,6 +139,10 @@ def _submit(client, todo, spec, out, retries, as_completed):
             f.write("stop\n")
         try:
             pending = {f: m for f, m in futures.items() if not f.done()}
+            # the members not begun yet are not begun at all: each would build its mesh only to stop
+            begun = {key for keys in client.processing().values() for key in keys}
+            client.cancel([f for f in pending if f.key not in begun])
+            pending = {f: m for f, m in pending.items() if f.key in begun}
             for future in as_completed(pending, timeout=STOP_GRACE):
                 _record(future, pending[future], out)
         except TimeoutError:

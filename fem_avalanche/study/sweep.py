@@ -247,12 +247,15 @@ def run_member(member: dict, out: str) -> dict:
     A failure of the computation is recorded in the result, not raised. A member runs on one
     thread: a worker is one core (more threads per member only contend with the other workers)."""
 
+    stop = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), STOP)
+    result = dict(name=member["name"], **member["varied"])
+    if os.path.exists(stop):  # the sweep is stopping: a member not begun is not begun now (nor recorded)
+        return dict(result, status="pending", message="the sweep stopped before it began")
     numba.set_num_threads(1)
     os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
-    result = dict(name=member["name"], **member["varied"])
     result.update(status="ok", message="")
-    watch_stop_file(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), STOP))
+    watch_stop_file(stop)
     try:
         if member["kind"] == "run":
             values = _run(member, out)
