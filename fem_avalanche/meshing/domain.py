@@ -145,8 +145,10 @@ class Domain:
     def describe(self) -> str:
         q = self.quality()
         tags = ", ".join(f"{k}: {len(v)} facets" for k, v in self.boundaries.items() if len(v))
-        return (f"{self.source}: {q['elements']} triangles, {q['dofs']} dofs"
-                f" (periodic: {self.periodic or 'none'}; {tags or 'no tagged boundary'});"
+        # nodes as the files and the progress line count them; the periodic images share a dof
+        shared = f"{q['dofs']} dofs, periodic images sharing one; " if q["dofs"] != q["nodes"] else ""
+        return (f"{self.source}: {q['elements']} triangles, {q['nodes']} nodes"
+                f" ({shared}periodic: {self.periodic or 'none'}; {tags or 'no tagged boundary'});"
                 f" angles {q['min_angle']:.1f}-{q['max_angle']:.1f} deg, {q['obtuse']} obtuse")
 
 
