@@ -1,6 +1,7 @@
 """The paper's figures (``fa.figure``, ``fem-avalanche figure``): files in each format, and the
 numbers they show hold the properties the paper's figures do."""
 import os
+import re
 
 import numpy as np
 import pytest
@@ -74,3 +75,17 @@ def test_the_gallery_script_draws_every_picture_and_its_numbers_hold(tmp_path):
     assert 0.04 < numbers["fig2"]["alpha=0.08"]["q_star"] < 0.08
     x0 = [numbers["fig3"][f"t={t:g}"]["x0_mean"] for t in (20, 40, 60)]
     assert x0[0] < x0[1] < x0[2]
+
+
+def test_a_figure_command_prints_its_numbers_for_a_reader(tmp_path, capsys):
+    """fig1's speeds with four digits and, beside each, the paper's value and the difference from it,
+    not a dict of 16-digit floats."""
+    from fem_avalanche.cli.figures import shown
+
+    assert shown({"V": 2.783206432949026, "V_paper": 2.72}) == "V = 2.783 (the paper: 2.72, +2.3%)"
+    assert shown({"q_star": 0.028607316113192355, "lambda_star": 0.0004105}) == ("q_star = 0.02861,"
+                                                                                " lambda_star = 0.0004105")
+    assert shown(0.011989187818612681) == "0.01199" and shown("not in the scanned range") == "not in the scanned range"
+    assert main(["figure", "fig1", "--quick", "--out", str(tmp_path / "f1.png")]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("(the paper: ") == 3 and "{" not in printed and not re.search(r"\d\.\d{8}", printed)

@@ -14,9 +14,25 @@ def cmd_figure(args) -> int:
             raise UsageError(f"--times must be comma-separated numbers, got {args.times!r}") from None
     fig = paper.figure(args.name, args.out, run=args.run, times=times, quick=args.quick, overwrite=args.force)
     for key, value in fig.numbers.items():
-        print(f"  {key}: {value}")
+        print(f"  {key}: {shown(value)}")
     print(f"  written: {fig.path}")
     return 0
+
+
+def shown(value) -> str:
+    """A figure's number for a reader: 4 digits; beside a value the paper gives (``NAME_paper``),
+    the paper's and the relative difference."""
+    if not isinstance(value, dict):
+        return f"{value:.4g}" if isinstance(value, float) else str(value)
+    parts = []
+    for k, v in value.items():
+        if k.endswith("_paper"):
+            continue
+        parts.append(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}")
+        paper = value.get(f"{k}_paper")
+        if isinstance(paper, (int, float)) and paper:
+            parts[-1] += f" (the paper: {paper:g}, {v / paper - 1:+.1%})"
+    return ", ".join(parts)
 
 
 def register(sub, finite) -> None:
