@@ -77,6 +77,22 @@ def test_chute_examples_short(name, tmp_path):
         assert os.path.exists(os.path.join(out, "deposit.csv"))
 
 
+def test_own_chute_example_meshes_runs_and_draws_a_chute_of_its_own(tmp_path):
+    """examples/own_chute.py (short): gmsh's API makes the funnel with its obstacle as a hole, the
+    boundary carries the three names the solver reads, and the run through it ends with its mass
+    balanced and its pictures drawn."""
+    out = tmp_path / "own"
+    shown = run_example("own_chute.py", "--short", "--out", str(out), cwd=tmp_path)
+    assert "wall:" in shown and "inflow:" in shown and "outflow:" in shown
+    dom = fa.meshing.load_mesh(str(out / "own_chute.msh"))
+    assert set(dom.boundaries) == {"wall", "inflow", "outflow"}
+    x = dom.mesh.p[0, dom.mesh.facets[:, dom.boundaries["inflow"]]]
+    assert np.all(x == 0.0)  # the inflow is the line at x = 0: downhill is +x
+    d = read_diagnostics(str(out / "run" / "diagnostics.csv"))
+    assert d["t"][-1] == 2.0 and np.abs(d["mass_balance"]).max() < 1e-10
+    assert (out / "run" / "h_t2.png").stat().st_size > 10_000
+
+
 # The TOML examples too small to need a script: each shortened (and shrunk where its mesh is
 # large), run through the library, with mass exact.
 SHRINK = {"fig3.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "mesh.dx": 1.0},
@@ -194,19 +210,43 @@ def test_the_state_benchmark_steps_a_renumbered_checkpoint_as_the_original(tmp_p
 PVPYTHON = __import__("shutil").which("pvpython")
 
 
+def _pvpython(script, *args):
+    """pvpython on an example; under load ParaView may fail to make its X window (SIGABRT): again."""
+    X = [] if os.environ.get("DISPLAY") else ["xvfb-run", "-a"]  # Debian's ParaView renders through X
+    for attempt in range(3):
+        done = subprocess.run([*X, PVPYTHON, os.path.join(EXAMPLES, script), *args], capture_output=True, text=True,
+                              timeout=300)
+        if done.returncode != 134 and "Signal: SIGABRT" not in done.stderr:  # xvfb-run may report it as 5
+            break
+        time.sleep(2.0 * (attempt + 1))
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done
+
+
+@pytest.mark.skipif(PVPYTHON is None, reason="no pvpython (ParaView)")
+def test_paraview_script_draws_any_run_on_its_domain_only(tmp_path):
+    """examples/paraview_run.py on a chute with an obstacle: the last frame, drawn; the background
+    (outside the chute and in the obstacle) is the script's neutral colour, which no h takes."""
+    import matplotlib.image
+
+    out = tmp_path / "own"
+    run_example("own_chute.py", "--short", "--out", str(out), cwd=tmp_path)
+    png = tmp_path / "run.png"
+    done = _pvpython("paraview_run.py", str(out / "run"), str(png))
+    assert "h at t = 2" in done.stdout
+    img = matplotlib.image.imread(png)[..., :3]
+    corner = img[5, 5]  # outside the funnel's banks
+    np.testing.assert_allclose(corner, [0.62, 0.70, 0.78], atol=0.02)
+    grey = np.abs(img[..., 0] - img[..., 1]) + np.abs(img[..., 1] - img[..., 2]) < 0.01
+    assert grey.mean() > 0.2  # the domain, in the grey map
+
+
 @pytest.mark.skipif(PVPYTHON is None, reason="no pvpython (ParaView)")
 def test_paraview_script_draws_three_panels_of_a_run(tmp_path):
     cfg = config.defaults().updated(mesh=dict(Lx=40.0, Ly=8.0, dx=1.0), initial=dict(x_center=10.0, width=8.0),
                                     time=dict(t_end=2.0), output=dict(interval=1.0))
     Simulation(cfg).run(str(tmp_path / "run"))
     out = tmp_path / "fig3.png"
-    X = [] if os.environ.get("DISPLAY") else ["xvfb-run", "-a"]  # Debian's ParaView renders through X
-    for attempt in range(3):  # under load ParaView may fail to make its X window (SIGABRT): try again
-        done = subprocess.run([*X, PVPYTHON, os.path.join(EXAMPLES, "paraview_fig3.py"), str(tmp_path / "run"),
-                               "--times", "0,1.2,2", "--out", str(out)], capture_output=True, text=True, timeout=300)
-        if done.returncode != 134 and "Signal: SIGABRT" not in done.stderr:  # xvfb-run may report it as 5
-            break
-        time.sleep(2.0 * (attempt + 1))
-    assert done.returncode == 0, done.stderr[-2000:]
+    done = _pvpython("paraview_fig3.py", str(tmp_path / "run"), "--times", "0,1.2,2", "--out", str(out))
     assert "h at t = 0, 1, 2" in done.stdout  # the saved frames nearest the times asked
     assert out.stat().st_size > 10_000
