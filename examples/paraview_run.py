@@ -58,8 +58,18 @@ def main():
     bar = pv.GetScalarBar(lut, view)
     bar.Title, bar.ComponentTitle = "h (grains)", ""
     bar.TitleColor = bar.LabelColor = [0.0, 0.0, 0.0]
+    bar.Orientation, bar.WindowLocation = "Horizontal", "Lower Center"  # below the domain, not on it
+    bar.RangeLabelFormat = bar.LabelFormat = "%.3g"
+    x0, x1, y0, y1, _, _ = reader.GetDataInformation().GetBounds()
+    width = 1400  # the picture shaped like the domain, with room above and below for the label and the bar
+    height = int(min(1400, max(500, 2.0 * width * (y1 - y0) / max(x1 - x0, 1e-12))))
     view.ResetCamera()
-    pv.SaveScreenshot(args.out, view, ImageResolution=[1400, 700])
+    view.CameraParallelProjection = 1
+    below = 0.3 * (y1 - y0)  # the domain in the upper part of the picture, the bar under it
+    view.CameraFocalPoint = [0.5 * (x0 + x1), 0.5 * (y0 + y1) - below, 0.0]
+    view.CameraPosition = [0.5 * (x0 + x1), 0.5 * (y0 + y1) - below, 1.0]
+    view.CameraParallelScale = 0.5 * max(2.0 * (y1 - y0), 1.04 * (x1 - x0) * height / width)
+    pv.SaveScreenshot(args.out, view, ImageResolution=[width, height])
     print(f"{args.out}: h at t = {t:g}" + ("" if args.time is None else f" (asked {args.time:g})"))
 
 
