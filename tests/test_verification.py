@@ -88,3 +88,21 @@ def test_self_convergence_of_a_short_2d_run():
     last = rows[-1]
     assert 1.6 < last["order"] < 2.4
     assert abs(last["richardson"] - last["value"]) < abs(last["diff"])
+
+
+def test_the_self_study_says_how_long_it_takes_before_it_starts(monkeypatch, caplog):
+    """Minutes of work are announced first: the estimate is reported before the study begins."""
+    import logging
+
+    import fem_avalanche as fa
+    from fem_avalanche.study import verification
+
+    said = []
+
+    def study():
+        said.extend(r.getMessage() for r in caplog.records)
+        raise verification.VerificationError("stopped here (the test's)")
+    monkeypatch.setattr(verification, "self_study", study)
+    with caplog.at_level(logging.INFO, logger="fem_avalanche"), pytest.raises(verification.VerificationError):
+        fa.convergence("self")
+    assert any("about 3 minutes here" in m for m in said), said

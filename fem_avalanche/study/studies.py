@@ -21,6 +21,7 @@ from .verification import Study
 STUDIES = ("space", "time", "self")
 MESHES = verification.MMS_MESHES
 LARGEST = {"space": 2048, "time": 100_000}  # cells per side (4 M nodes), or steps
+SELF_MINUTES = 3  # the self study's wall time on one core here (measured: docs/verification.md)
 CONVERGENCE_FILES = ("convergence.csv", "convergence.png")
 MAX_WORKERS = 256  # processes of a LocalCluster (a cluster's own workers: --scheduler)
 SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9._\-\[\]:]+:[0-9]{1,5}")
@@ -80,6 +81,9 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
         ranks.on_root(prepare_out, out, False, overwrite, CONVERGENCE_FILES, remove=False)  # both rewritten whole
     kind = mesh or "structured"
     given: dict[str, Any] = {"levels" if study == "space" else "steps": list(levels)} if levels else {}
+    if study == "self":  # minutes, not seconds: said before the work
+        report("level", f"self-convergence: the soliton's speed and a 2D run on three meshes each, about"
+                        f" {SELF_MINUTES:g} minutes here (docs/verification.md)")
     with writing(out) if out is not None else contextlib.nullcontext():
         if study == "space":
             st = verification.space_study(kind, scheme=scheme, **given)
