@@ -50,7 +50,7 @@ def main():
         view = pv.CreateView("RenderView")
         view.ViewTime = t
         view.OrientationAxesVisibility = 0
-        view.Background = [1.0, 1.0, 1.0]
+        view.Background = [0.62, 0.70, 0.78]  # a grey-blue the grey map never takes: what is not domain
         view.UseColorPaletteForBackground = 0
         view.InteractionMode = "2D"
         shown = pv.Show(reader, view)

@@ -73,6 +73,15 @@ def test_chute_examples_short(name, tmp_path):
     out = str(tmp_path / name)
     run_example("chutes.py", name, "--short", "--out", out, cwd=tmp_path)
     assert os.path.exists(os.path.join(out, "front.png")) and os.path.exists(os.path.join(out, "h_t2.png"))
+    if name == "obstacle":  # the hole is drawn in the colour of what is not domain, not white (thick)
+        import matplotlib.colors
+        import matplotlib.image
+
+        from fem_avalanche.viz.paper import NOT_DOMAIN
+
+        img = matplotlib.image.imread(os.path.join(out, "h_t2.png"))[..., :3]
+        hole = np.abs(img - np.array(matplotlib.colors.to_rgb(NOT_DOMAIN))).max(-1) < 0.02
+        assert hole.mean() > 0.005  # the cylinder: about 1% of the picture
     if name == "runout":
         assert os.path.exists(os.path.join(out, "deposit.csv"))
 

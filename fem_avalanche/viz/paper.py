@@ -83,10 +83,15 @@ def fig3(run_dir: str, out: str, times=FIG3_TIMES) -> Figure:
     return Figure(_save(fig, out, ext), numbers)
 
 
+NOT_DOMAIN = "#9eb3c8"  # a grey-blue the grey map never takes: outside a chute, in an obstacle
+
+
 def draw_h(ax, m, lo: float, hi: float, front: dict | None = None, t: float | None = None):
     """h of the frame ``m`` (meshio) on ``ax``: grey, white = thick, on [lo, hi], the true aspect,
-    axes in grains, and the leading edge x0(y) of ``front`` at t in red (its periodic image on the
-    domain). Returns the colour artist and that x0 (None without a front)."""
+    axes in grains, what is not domain in ``NOT_DOMAIN``, and the leading edge x0(y) of ``front``
+    at t in red (its periodic image on the domain). Returns the colour artist and that x0 (None
+    without a front)."""
+    ax.set_facecolor(NOT_DOMAIN)  # white there would read as the thickest layer
     p, tri = m.points[:, :2], m.cells_dict["triangle"]
     art = ax.tripcolor(p[:, 0], p[:, 1], tri, m.point_data["h"], cmap="gray", vmin=lo, vmax=hi,
                        shading="gouraud", rasterized=True)
