@@ -19,6 +19,13 @@ The pieces, in the order data flows, are their subpackages' (each ``__init__`` l
 (``P1System(domain, params, scheme)``, ``BDF2``) -> ``.onedim`` (the line problems) -> ``.runner``
 (``TimeLoop`` with ``Observer`` records, ``Simulation``) -> ``.viz`` -> ``.study``.
 """
+import os as _os
+
+# numba colours its messages with colorama, whose exit handler writes ESC[0m to a terminal's
+# stdout, and mpirun gives every rank a terminal: each MPI run ended with a stray "[0m". Set
+# before anything imports numba (every module of the package imports this file first).
+_os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
+
 from . import config, meshing, onedim, runner, solver, study, viz  # noqa: F401  (fa.meshing.rectangle, ...)
 from .config import settings
 from .config.loader import Config

@@ -169,6 +169,17 @@ def test_a_bad_petsc_option_is_refused_before_the_run(runs, setting, key):
 
 
 @needs_mpi
+def test_an_mpi_run_writes_no_terminal_codes(runs, monkeypatch):
+    """mpirun gives each rank a terminal, and numba's colorama reset used to end every MPI run's
+    output with a stray ESC[0m; the package now turns numba's highlighting off (the variable is
+    removed here, so that the run's own import sets it)."""
+    monkeypatch.delenv("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", raising=False)
+    done = mpirun(2, "run", runs["config"], "--out", str(runs["root"] / "plain"), "--set", "time.t_end=0.2")
+    assert done.returncode == 0, done.stderr
+    assert "\x1b" not in done.stdout and "\x1b" not in done.stderr, repr(done.stdout[-200:])
+
+
+@needs_mpi
 def test_more_ranks_than_a_mesh_can_share_is_bad_input(runs):
     """2 ranks on a mesh of 8 nodes: refused before any step (exit 2, one line naming the ranks and
     the nodes), not a linear solve that fails on every step (exit 1)."""
