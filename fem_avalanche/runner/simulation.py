@@ -53,13 +53,12 @@ class Records:
 
 @dataclass
 class Start:
-    """Where a run begins: the state, its records, the adaptive mesh (or None), the index of the
-    first output due, and a restart's checkpoint (None for a new run)."""
+    """Where a run begins: the state, its records, the adaptive mesh (or None), and the index of
+    the first output due."""
     state: State
     records: Records
     mesh: AdaptiveMesh | None
     first_output: int
-    checkpoint: dict | None = None
 
 
 def initial_fields(ini, dom: Domain) -> np.ndarray:
@@ -222,7 +221,7 @@ class Simulation:
         records = self.records(out_dir, mesh)
         records.restore(ck, state)
         self.stepper.linear.restore(ck, self.system.n)  # a stop's checkpoint: the kept preconditioners
-        return Start(state, records, mesh, self._next_output(state.t, records.series.writer.entries), ck)
+        return Start(state, records, mesh, self._next_output(state.t, records.series.writer.entries))
 
     def _next_output(self, t: float, entries: list) -> int:
         """The first output index due after a checkpoint at t (the interval may have changed)."""
