@@ -29,11 +29,14 @@ CHECKPOINT = "checkpoint.npz"
 FRONT = "front.npz"
 ADAPTATIONS = "adaptations.csv"  # one row per mesh adaptation of an adaptive run
 STOPPED = "stopped.vtu"  # the state a stopped run saved (not part of the series)
+STOPPED_PIECES = "stopped.pvtu"  # the same, of a distributed mesh (its pieces: stopped_pRRRR.vtu)
 LOCK = ".fem-avalanche.lock"
 MANIFEST = ".fem-avalanche-run.json"  # the run's identity and every file it (or render) wrote
-FRAME = re.compile(r"fields_\d{6}\.vtu")
+FRAME = re.compile(r"fields_\d{6}(\.vtu|\.pvtu|_p\d{4}\.vtu)")  # a frame, or a distributed one and its pieces
+CHECKPOINT_PIECE = re.compile(r"checkpoint_\d+_p\d{4}\.npz")  # a distributed mesh's rank pieces
 FRONT_FRAMES = ("front_frames.csv", "front_frames.npz")  # analyze's record of the frames
-RUN_FILES = (PVD, DIAGNOSTICS, CONFIG, CHECKPOINT, FRONT, STOPPED, ADAPTATIONS,
+RANKS = "ranks.csv"  # per MPI rank of a distributed mesh: its nodes, ghosts, exchange and peak memory
+RUN_FILES = (PVD, DIAGNOSTICS, CONFIG, CHECKPOINT, FRONT, STOPPED, STOPPED_PIECES, ADAPTATIONS, RANKS,
              # what analyze/render derived from an old run would be stale
              *FRONT_FRAMES, "front.png", "h.gif")
 
@@ -43,11 +46,18 @@ def atomic_write(path: str, write) -> None:
     write_together({path: write})
 
 
-def write_together(writes: dict) -> None:
+def atomic_piece(path: str, write) -> None:
+    """``atomic_write`` of a file that this MPI rank writes itself (its piece of a distributed mesh's
+    frame or checkpoint), on every rank."""
+    write_together({path: write}, every_rank=True)
+
+
+def write_together(writes: dict, every_rank: bool = False) -> None:
     """Files as one unit, all or none: each ``write(tmp_path)`` of {path: write} into a temporary
     file beside its path, and only once all are whole (a full disk fails one) each renamed into
-    place; on a failure the temporary files go and the old files stay. On MPI rank 0 only."""
-    if not ranks.is_root():
+    place; on a failure the temporary files go and the old files stay. On MPI rank 0 only, unless
+    ``every_rank`` (each rank its own files)."""
+    if not (every_rank or ranks.is_root()):
         return
     temps: dict[str, str] = {}
     try:

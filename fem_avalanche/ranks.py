@@ -108,6 +108,30 @@ def on_root(fn, *args, **kwargs):
     return result
 
 
+def root_only(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` on rank 0 alone: its result there (None on the others), the error
+    it raised on every rank alike. For what only rank 0 may hold (the whole mesh of a distributed
+    one, before it hands out the pieces)."""
+    c = comm()
+    if c is None or c.Get_size() == 1:
+        return fn(*args, **kwargs)
+    result = error = None
+    if c.Get_rank() == 0:
+        try:
+            result = fn(*args, **kwargs)
+        except BaseException as exc:
+            error = exc
+    sent = error
+    try:
+        pickle.dumps(error)
+    except Exception:
+        sent = RuntimeError(f"{type(error).__name__}: {error}")
+    received = c.bcast(sent, root=0)
+    if received is not None:
+        raise error if error is not None else received
+    return result
+
+
 LEAVE_WAIT = 60.0  # seconds a rank that stops with an error waits for the others to stop with it
 
 

@@ -19,6 +19,7 @@ import pytest
 
 from fem_avalanche.errors import InputError
 from fem_avalanche.files import LOCK
+from fem_avalanche.runner import checkpoint
 from fem_avalanche.runner.output import read_diagnostics
 from fem_avalanche.runner.simulation import Simulation
 from fem_avalanche.solver.petsc_options import parse_options
@@ -68,7 +69,7 @@ def config(case, **extra):
 
 def same_run(a, b, rtol=1e-10):
     """The checkpointed states, the step times and every diagnostic of runs a and b agree."""
-    ca, cb = np.load(os.path.join(a, "checkpoint.npz")), np.load(os.path.join(b, "checkpoint.npz"))
+    ca, cb = checkpoint.read(a), checkpoint.read(b)
     assert int(ca["steps"]) == int(cb["steps"])
     np.testing.assert_allclose(cb["times"], ca["times"], rtol=rtol, atol=0)
     for ua, ub in zip(ca["states"], cb["states"]):
@@ -125,7 +126,7 @@ def test_the_same_run_on_the_same_ranks_gives_the_same_bits(runs):
     done = mpirun(2, "run", runs["config"], "--out", first, "--set", "solver.newton_tol=0.1",
                   "--set", "solver.krylov_forcing=0.01", "--set", "solver.krylov_rtol=1e-9", "--set", "time.t_end=0.75")
     assert done.returncode == 0, done.stderr
-    a, b = np.load(os.path.join(again, "checkpoint.npz")), np.load(os.path.join(first, "checkpoint.npz"))
+    a, b = checkpoint.read(again), checkpoint.read(first)
     assert np.array_equal(a["states"], b["states"]) and np.array_equal(a["times"], b["times"])
 
 
@@ -223,7 +224,7 @@ def test_a_late_rank_takes_the_decisions_of_rank_0(runs, tmp_path):
     out = str(tmp_path / "late")
     done = mpirun(2, "run", runs["config"], "--out", out, "--set", "time.t_end=0.1", script=script, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == 0.1
+    assert float(checkpoint.read(out)["times"][-1]) == 0.1
 
 
 ALONE_RANK = """
@@ -285,11 +286,11 @@ def test_sigterm_to_the_job_stops_every_rank_with_the_state_saved(runs):
     _, err = job.communicate(timeout=120)
     assert job.returncode == 1, err
     assert "interrupted" in err and "continue with --restart" in err
-    ck = np.load(os.path.join(out, "checkpoint.npz"))
+    ck = checkpoint.read(out)
     steps = int(ck["steps"])
     assert steps > 20 and len(open(diag).readlines()) == steps + 1  # every accepted step, once
     # rank 0 wrote the stop's files before any rank left (mpirun ends the job at the first exit)
-    assert os.path.exists(os.path.join(out, "stopped.vtu")) and bool(ck["stopped"])
+    assert os.path.exists(os.path.join(out, "stopped.pvtu")) and bool(ck["stopped"])
     assert not [n for n in os.listdir(out) if n.startswith(".tmp-")]
     assert call(["doctor", out]) == 0  # a serial process, without PETSc, checks the directory
 
@@ -315,11 +316,12 @@ def test_a_restart_after_a_stop_on_as_many_ranks_repeats_the_run_bit_for_bit(run
     open(stop, "w").close()  # at once, on every rank: a signal to mpirun reaches them late
     _, err = job.communicate(timeout=120)
     assert job.returncode == 1, err
-    ck = np.load(os.path.join(out, "checkpoint.npz"))
-    assert 0 < float(ck["times"][-1]) < 12.0 and "pc_petsc_values" in ck.files
+    ck = checkpoint.read(out)
+    pieces = [np.load(os.path.join(out, checkpoint.piece_name(int(ck["steps"]), r))) for r in range(n)]
+    assert 0 < float(ck["times"][-1]) < 12.0 and all("pc_petsc_own" in p.files for p in pieces)
     done = mpirun(n, "run", runs["config"], "--out", out, "--restart", *default)
     assert done.returncode == 0, done.stderr
-    a, b = np.load(os.path.join(whole, "checkpoint.npz")), np.load(os.path.join(out, "checkpoint.npz"))
+    a, b = checkpoint.read(whole), checkpoint.read(out)
     assert np.array_equal(a["states"], b["states"]) and np.array_equal(a["times"], b["times"])
     da, db = read_diagnostics(os.path.join(whole, "diagnostics.csv")), read_diagnostics(diag)
     assert np.array_equal(da["krylov_iterations"], db["krylov_iterations"])
@@ -420,12 +422,12 @@ def test_an_mpi_member_stopped_by_its_sweep_saves_its_state_and_continues(tmp_pa
     threading.Thread(target=stop_after_some_steps, daemon=True).start()
     with pytest.raises(launch.MemberStopped, match="its state saved"):
         launch.run(job, "m", cfg, out, str(tmp_path), stop)
-    t = float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1])
+    t = float(checkpoint.read(out)["times"][-1])
     assert 0 < t < 100.0
     os.unlink(stop)
     shorter = loader.load(str(tmp_path / "base.toml"), {"time.t_end": t + 0.5, "output.interval": 500.0})
     launch.run(job, "m", shorter, out, str(tmp_path), stop)  # continued from the stop, to t_end
-    assert float(np.load(os.path.join(out, "checkpoint.npz"))["times"][-1]) == t + 0.5
+    assert float(checkpoint.read(out)["times"][-1]) == t + 0.5
     open(stop, "w").close()
     with pytest.raises(launch.MemberStopped, match="not started"):  # not a refused input
         launch.run(job, "m", shorter, str(tmp_path / "members" / "n"), str(tmp_path), stop)

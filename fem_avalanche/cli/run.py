@@ -12,7 +12,7 @@ from ..config.ranges import parse_levels
 from ..config.settings import SECTIONS
 from ..constants import DEAD_A
 from ..errors import watch_stop_file
-from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD
+from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD, RANKS
 from ..meshing import chutes
 from ..runner.analysis import LINEAR_RMS
 from ..runner.output import read_diagnostics
@@ -50,6 +50,12 @@ def cmd_run(args) -> int:
           f"  {motion}; Newton {s.newton_per_step:.2f}/step,"
           f" Krylov {s.krylov_per_step:.1f}/step\n"
           f"  output: {os.path.join(args.out, PVD)} (open in ParaView), {DIAGNOSTICS}")
+    if s.ranks is not None:
+        def span(key, fmt="d"):
+            values = [r[key] for r in s.ranks]
+            return f"{min(values):{fmt}}-{max(values):{fmt}}"
+        print(f"  {len(s.ranks)} ranks: owned nodes {span('owned_nodes')}, ghosts {span('ghost_nodes')},"
+              f" peak memory {span('peak_memory_mb', '.0f')} MB ({RANKS})")
     if s.adaptations is not None:
         print(f"  {s.adaptations} adaptations ({ADAPTATIONS}); largest transfer error"
               f" {s.transfer_error_max:.2g} of the step's tolerance")

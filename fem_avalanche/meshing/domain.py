@@ -101,6 +101,16 @@ class Domain:
     def ndof(self) -> int:
         return int(self.dof.max()) + 1
 
+    @property
+    def nodes(self) -> int:
+        """The whole mesh's nodes (periodic images counted apart)."""
+        return self.mesh.p.shape[1]
+
+    @property
+    def cells(self) -> int:
+        """The whole mesh's triangles."""
+        return self.mesh.t.shape[1]
+
     @cached_property
     def P(self) -> sp.csr_matrix:
         """Restriction matrix, nodes x dofs."""

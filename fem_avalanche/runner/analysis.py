@@ -18,6 +18,7 @@ from scipy.signal import find_peaks
 
 from ..meshing.domain import Domain
 from ..meshing.locate import locate
+from ..solver.owned import WHOLE
 
 
 def fit_slope(t, y, log: bool = False, t_from: float | None = None, t_to: float | None = None,
@@ -73,10 +74,12 @@ class FrontTracker:
         The lumped mass of each dof.
     strips : int, optional
         The strips in y (default: from the mesh).
+    space : owned.Whole, optional
+        A distributed mesh's ``Part``: ``mass`` is then zero on the ghosts, and the strips' sums
+        are the ranks' together.
     """
 
-
-    def __init__(self, domain: Domain, mass: np.ndarray, strips: int | None = None):
+    def __init__(self, domain: Domain, mass: np.ndarray, strips: int | None = None, space=WHOLE):
         x, y = domain.dof_coords
         x0, x1, y0, y1 = domain.bbox
         self.Lx = (x1 - x0) if "x" in domain.periodic else None
@@ -84,7 +87,7 @@ class FrontTracker:
         self.strips = strips = strips or self.default_strips(domain)
         # + 1e-9: a node on a strip boundary (y = j Ly/strips, up to round-off) belongs to strip j
         self.strip = np.minimum(np.floor((y - y0) / (y1 - y0) * strips + 1e-9).astype(int), strips - 1)
-        self.mass = mass
+        self.mass, self.space = mass, space
         if self.Lx is not None:  # the circular mean's weights: fixed for the mesh, used every step
             k = 2.0 * np.pi / self.Lx
             self._cos, self._sin = np.cos(k * self.x), np.sin(k * self.x)
@@ -94,20 +97,21 @@ class FrontTracker:
     def default_strips(domain: Domain) -> int:
         """Strips about two mean element sizes wide."""
         x0, x1, y0, y1 = domain.bbox
-        h = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        h = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.cells)
         return max(1, int((y1 - y0) / (2.0 * h)))
 
     def positions(self, A: np.ndarray) -> np.ndarray:
         """x0 per strip (nan where nothing is fluidized); updates the unwrapping state."""
         w = self.mass * np.maximum(A, 0.0)
-        total = np.bincount(self.strip, w, minlength=self.strips)
+        add = self.space.add
+        total = add(np.bincount(self.strip, w, minlength=self.strips))
         with np.errstate(invalid="ignore", divide="ignore"):
             if self.Lx is None:
-                x0 = np.bincount(self.strip, w * self.x, minlength=self.strips) / total
+                x0 = add(np.bincount(self.strip, w * self.x, minlength=self.strips)) / total
             else:
                 k = 2.0 * np.pi / self.Lx
-                z = (np.bincount(self.strip, w * self._cos, minlength=self.strips)
-                     + 1j * np.bincount(self.strip, w * self._sin, minlength=self.strips))
+                z = (add(np.bincount(self.strip, w * self._cos, minlength=self.strips))
+                     + 1j * add(np.bincount(self.strip, w * self._sin, minlength=self.strips)))
                 x0 = np.mod(np.angle(z) / k, self.Lx)
                 if self.previous is not None:
                     x0 = x0 + self.Lx * np.round((self.previous - x0) / self.Lx)
@@ -252,7 +256,7 @@ class FrontAnalysis:
             raise ValueError("a front in h needs the deposit depth h0")
         self.threshold, self.field, self.h0 = threshold, field, h0
         x0, x1, y0, y1 = domain.bbox
-        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.cells)
         self.lines = lines or self.default_lines(domain)
         self.Ly = y1 - y0
         # lines at y0 + j Ly/lines: the node rows of a structured mesh periodic in y
@@ -277,7 +281,7 @@ class FrontAnalysis:
     def default_lines(domain: Domain) -> int:
         """One line per mean element size across the slope (the node rows of a structured mesh)."""
         x0, x1, y0, y1 = domain.bbox
-        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.mesh.t.shape[1])
+        size = np.sqrt(2.0 * (x1 - x0) * (y1 - y0) / domain.cells)
         return max(1, int(round((y1 - y0) / size)))
 
     def _lines(self, nodal: np.ndarray) -> np.ndarray:

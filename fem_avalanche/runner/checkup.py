@@ -14,7 +14,7 @@ import xml.etree.ElementTree as ET
 
 from ..config import loader as config_mod
 from ..errors import AvalancheError, InputError
-from ..files import ADAPTATIONS, CHECKPOINT, CONFIG, DIAGNOSTICS, FRONT, LOCK, PVD, STOPPED
+from ..files import ADAPTATIONS, CHECKPOINT, CONFIG, DIAGNOSTICS, FRONT, LOCK, PVD, STOPPED, STOPPED_PIECES
 from . import checkpoint
 from .output import count_rows
 from .simulation import Simulation
@@ -97,9 +97,10 @@ def check_run(out_dir: str) -> Checkup:
     except InputError as exc:
         return Checkup(out_dir, holds, BROKEN, str(exc))
     t, steps = float(ck["times"][-1]), int(ck["steps"])
-    stop, fields = bool(ck["stopped"]), os.path.isfile(os.path.join(out_dir, STOPPED))
+    saved = STOPPED_PIECES if "pieces" in ck else STOPPED
+    stop, fields = bool(ck["stopped"]), os.path.isfile(os.path.join(out_dir, saved))
     if stop or fields:
-        where = f"fields in {STOPPED}" if fields else f"{STOPPED} was not written; the checkpoint holds the state"
+        where = f"fields in {saved}" if fields else f"{saved} was not written; the checkpoint holds the state"
         holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (saved when the run stopped; {where})")
     else:
         holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (at an output time)")

@@ -16,13 +16,16 @@ from ..files import (
     ADAPTATIONS,
     CHECKPOINT,
     CONFIG,
+    RANKS,
     RUN_FILES,
     STOPPED,
+    STOPPED_PIECES,
     atomic_text,
     listed_frames,
     prepare_out,
     run_lock,
     start_manifest,
+    write_csv,
 )
 from ..meshing.adapt import AdaptError
 from ..progress import report, warn
@@ -68,6 +71,9 @@ class RunSummary:
         Mesh adaptations (None on a fixed mesh).
     transfer_error_max : float or None
         The largest change of a transfer, in tolerances of the error control (None on a fixed mesh).
+    ranks : tuple of dict or None
+        A distributed mesh's ranks, as ranks.csv has them: each one's owned and ghost nodes, cells,
+        ghost exchanges and peak memory (None on one process or a replicated mesh).
     """
     t: float
     steps: int
@@ -85,6 +91,7 @@ class RunSummary:
     out_dir: str
     adaptations: int | None = None
     transfer_error_max: float | None = None
+    ranks: tuple | None = None
 
 
 def execute(sim, out_dir: str, restart: bool = False, overwrite: bool = False) -> RunSummary:
@@ -120,9 +127,10 @@ def _run(sim, out_dir: str, start) -> RunSummary:
     rec = start.records
     loop = TimeLoop(sim.disc, rec.observers(), start.mesh)
     atomic_text(os.path.join(out_dir, CONFIG), sim.cfg.to_toml())
-    stale = os.path.join(out_dir, STOPPED)
-    if os.path.exists(stale) and ranks.is_root():
-        os.unlink(stale)
+    for name in (STOPPED, STOPPED_PIECES):
+        stale = os.path.join(out_dir, name)
+        if os.path.exists(stale) and ranks.is_root():
+            os.unlink(stale)
     with cooperative_stop():  # a stop lands after a step (check_stop), not inside one
         try:
             state = loop.run(start.state, output_times(sim.cfg.output.interval, sim.cfg.time.t_end,
@@ -145,7 +153,7 @@ def _save_stopped(sim, exc: BaseException, loop: TimeLoop, rec, out_dir: str):
                        " with {restart}", "restart", exc=str(exc), out_dir=out_dir) from exc
     try:
         rec.checkpoints.save(loop, state, stop=True)
-        rec.series.writer.write_single(os.path.join(out_dir, STOPPED), state.u, loop.disc.point_fields)
+        rec.series.writer.write_single(os.path.join(out_dir, _stopped(sim)), state.u, loop.disc.point_fields)
     except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
         raise RunError("{exc}; saving the state failed too ({again}): the last complete checkpoint in"
                        " {out_dir} is kept; free space and continue with {restart}", "restart", exc=str(exc),
@@ -158,20 +166,36 @@ def _save_stopped(sim, exc: BaseException, loop: TimeLoop, rec, out_dir: str):
     err = RunError("{why}. The last accepted state (t = {t:.6g}, step {steps}) is saved in {out_dir}"
                    " ({checkpoint}; fields in {stopped}); continue with {restart}", "restart",
                    why=why + (f"; last Newton failure: {detail}" if detail else ""), t=state.t, steps=state.steps,
-                   out_dir=out_dir, checkpoint=CHECKPOINT, stopped=STOPPED)
+                   out_dir=out_dir, checkpoint=CHECKPOINT, stopped=_stopped(sim))
     raise err from exc
+
+
+def _ranks(sim, out_dir: str, loop: TimeLoop) -> tuple | None:
+    """Each rank's row of ranks.csv (written by rank 0; every rank gets them all), or None."""
+    space = loop.disc.system.space
+    if not space.distributed:
+        return None
+    rows = tuple(space.mpi.allgather(space.row(loop.disc.domain.mesh.t.shape[1])))
+    write_csv(os.path.join(out_dir, RANKS), list(rows))
+    return rows
+
+
+def _stopped(sim) -> str:
+    """The file of a stopped run's state: a PVTU and its pieces on a distributed mesh."""
+    return STOPPED_PIECES if sim.distributed else STOPPED
 
 
 def _summary(sim, out_dir: str, state: State, rec, loop: TimeLoop) -> RunSummary:
     S, diag = loop.disc.system, rec.diagnostics
-    h, A = state.u[: S.n], state.u[S.n:]
+    V = S.space
+    h, A = V.own(state.u[: S.n]), V.own(state.u[S.n:])
     adapted = rec.adaptations.summary() if rec.adaptations is not None else {}
     tol = sim.cfg.adapt.transfer_tol
     if loop.mesh is not None and adapted and tol and adapted["transfer_error_max"] > tol:
         warn("adapt", f"a new mesh changed the fields by {adapted['transfer_error_max']:.2g} tolerances, more"
                       f" than adapt.transfer_tol = {tol:g} allows, after {loop.mesh.keep_passes} remakes of the"
                       f" mesh (see {ADAPTATIONS}); lower adapt.dx_max")
-    return RunSummary(t=state.t, steps=state.steps, rejected=state.rejected,
-                      mass_drift=S.total_mass(state.u) / diag.mass0 - 1.0, h_min=float(h.min()),
-                      h_max=float(h.max()), A_max=float(A.max()), mesh=loop.disc.domain.describe(), out_dir=out_dir,
+    return RunSummary(t=state.t, steps=state.steps, rejected=state.rejected, ranks=_ranks(sim, out_dir, loop),
+                      mass_drift=S.total_mass(state.u) / diag.mass0 - 1.0, h_min=V.min(h),
+                      h_max=V.max(h), A_max=V.max(A), mesh=loop.disc.domain.describe(), out_dir=out_dir,
                       **diag.summary(), **adapted)

@@ -64,11 +64,12 @@ def _require_file(out_dir: str, name: str) -> str:
 class FrontRecord(Observer):
     """The front after every step; ``columns`` holds the last step's diagnostics of it.
     ``analysis``: the [analysis] section; ``adapter``: an adaptive run's, whose base mesh sets
-    the strips and lines on every mesh."""
+    the strips and lines on every mesh; ``front``: a distributed mesh's (strips, FrontAnalysis),
+    made on the whole mesh, its sampling by rows."""
 
     def __init__(self, out_dir: str, disc: Discretization, analysis: AnalysisSettings, h0: float,
-                 adapter: Adapter | None = None):
-        self.out_dir, self.analysis, self.h0, self.adapter = out_dir, analysis, h0, adapter
+                 adapter: Adapter | None = None, front: tuple | None = None):
+        self.out_dir, self.analysis, self.h0, self.adapter, self.front = out_dir, analysis, h0, adapter, front
         self._on(disc)
         self.t: list[float] = []
         self.x0: list[np.ndarray] = []
@@ -76,6 +77,13 @@ class FrontRecord(Observer):
         self.restored = False
 
     def _on(self, disc: Discretization) -> None:
+        if self.front is not None:
+            S = disc.system
+            mass = S.mass.copy()
+            mass[S.space.owned:] = 0.0  # each dof counted by its owner
+            self.tracker = FrontTracker(disc.domain, mass, self.front[0], S.space)
+            self.edge = self.front[1]
+            return
         strips = FrontTracker.default_strips(self.adapter.base) if self.adapter is not None else None
         self.tracker = FrontTracker(disc.domain, disc.system.mass, strips)
         self.edge = front_analysis_of(disc.domain, self.analysis, self.h0, self.adapter)
@@ -155,17 +163,17 @@ class Diagnostics(Observer):
 
     def step(self, loop, state, rep):
         S, dom = loop.disc.system, loop.disc.domain
-        h, A = state.u[: S.n], state.u[S.n:]
+        h, A, V = state.u[: S.n], state.u[S.n:], S.space
         mass, mass0, q = S.total_mass(state.u), self.mass0, self.discharge
         flux_in, flux_out = loop.disc.stepper.boundary_fluxes(state, rep)
         a0, a1, a2 = bdf_coefficients(state.times)
         q[:] = [q[1], (rep.dt * (flux_in - flux_out) - a1 * q[1] - a2 * q[0]) / a0]
         row = dict(**self.front.columns, step=state.steps, t=state.t, dt=rep.dt, mass=mass,
                    mass_drift=mass / mass0 - 1.0, flux_in=flux_in, flux_out=flux_out,
-                   mass_balance=(mass - mass0 - q[1]) / mass0, h_min=float(h.min()), h_max=float(h.max()),
-                   A_max=float(A.max()), A_min_raw=rep.A_min_raw, newton_iterations=rep.newton_iterations,
+                   mass_balance=(mass - mass0 - q[1]) / mass0, h_min=V.min(V.own(h)), h_max=V.max(V.own(h)),
+                   A_max=V.max(V.own(A)), A_min_raw=rep.A_min_raw, newton_iterations=rep.newton_iterations,
                    krylov_iterations=rep.krylov_iterations, residual=rep.residuals[-1], error_estimate=rep.error,
-                   rejected=rep.rejected, nodes=dom.mesh.p.shape[1], wall_seconds=self.wall())
+                   rejected=rep.rejected, nodes=dom.nodes, wall_seconds=self.wall())
         self.log.append(row)
         for k in HISTORY:
             self.history[k].append(row[k])
@@ -262,4 +270,5 @@ class Checkpoints(Observer):
         arrays = dict(state.save(), **loop.disc.stepper.linear.save(stop))
         for part in self.parts:
             arrays.update(part.save())
-        checkpoint.write(self.out_dir, arrays, stopped=stop)
+        space = loop.disc.system.space
+        checkpoint.write(self.out_dir, arrays, stopped=stop, part=space if space.distributed else None)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import os
 import xml.etree.ElementTree as ET
+from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import meshio
@@ -17,40 +18,82 @@ import numpy as np
 
 from .. import ranks
 from ..errors import InputError
-from ..files import FRONT, PVD, atomic_text, atomic_write, csv_cell, record_files
+from ..files import FRONT, PVD, atomic_piece, atomic_text, atomic_write, csv_cell, record_files
 from ..meshing.domain import Domain, read_quietly
 
 
 class SeriesWriter:
-    """fields_NNNNNN.vtu files with point data h and A, indexed by fields.pvd."""
+    """fields_NNNNNN.vtu files with point data h and A, indexed by fields.pvd. On a distributed
+    mesh each rank writes the piece of its own cells, fields_NNNNNN_pRRRR.vtu (point data
+    ``node`` and cell data ``cell``: the whole mesh's numbers), and fields_NNNNNN.pvtu, which
+    the index lists, names the pieces: ParaView opens the series as one, and ``read_frame``
+    merges the pieces into the whole mesh."""
 
     def __init__(self, out_dir: str, domain: Domain, entries: list | None = None):
         self.out_dir = out_dir
         self.entries = list(entries or [])  # (t, filename)
         self.use(domain)
 
-    def use(self, domain: Domain) -> None:
-        """Write the next frames on this mesh (an adaptive run's mesh changes; the PVD index does not mind)."""
+    def use(self, domain: Any) -> None:
+        """Write the next frames on this mesh (a ``Domain``, or a distributed mesh's ``LocalDomain``,
+        which numbers its nodes and cells in the whole mesh; an adaptive run's mesh changes, and the
+        PVD index does not mind)."""
 
-        self.domain, p = domain, domain.mesh.p
-        self._mesh = meshio.Mesh(np.vstack([p, np.zeros(p.shape[1])]).T,
-                                 [("triangle", domain.mesh.t.T.astype(np.int64))])
+        self.domain = domain
+        mesh = domain.mesh
+        self.part = part = getattr(domain, "part", None)
+        t, self._nodes = mesh.t, None
+        cell_data = {}
+        if part is not None:  # the owned cells, on their nodes
+            t = t[:, part.cells]
+            self._nodes = np.unique(t)
+            local = np.full(mesh.p.shape[1], -1, np.int64)
+            local[self._nodes] = np.arange(len(self._nodes))
+            t = local[t]
+            cell_data = {"cell": [domain.cell_natural[part.cells].astype(np.int64)]}
+        p = mesh.p if self._nodes is None else mesh.p[:, self._nodes]
+        self._mesh = meshio.Mesh(np.vstack([p, np.zeros(p.shape[1])]).T, [("triangle", t.T.astype(np.int64))],
+                                 cell_data=cell_data)
+        self.suffix = ".vtu" if part is None else ".pvtu"
 
     def write(self, t: float, u: np.ndarray, extra: dict | None = None) -> str:
-        name = f"fields_{len(self.entries):06d}.vtu"
-        record_files(self.out_dir, [name])  # listed before it exists: a run's --force removes it
+        name = f"fields_{len(self.entries):06d}{self.suffix}"
+        # listed before it exists: a run's --force removes it
+        record_files(self.out_dir, [name, *self._pieces(name)])
         self.write_single(os.path.join(self.out_dir, name), u, extra, t)
         self.entries.append((float(t), name))
         self._write_index()
         return name
 
+    def _pieces(self, name: str) -> list[str]:
+        if self.part is None:
+            return []
+        stem = name[: -len(self.suffix)]
+        return [f"{stem}_p{r:04d}.vtu" for r in range(self.part.comm.getSize())]
+
     def write_single(self, path: str, u: np.ndarray, extra: dict | None = None, t: float | None = None) -> None:
-        """One VTU of the state u, outside the series unless ``write`` indexes it."""
+        """One VTU of the state u, outside the series unless ``write`` indexes it (on a
+        distributed mesh: a PVTU at ``path`` and its pieces beside it)."""
 
         n, dof = self.domain.ndof, self.domain.dof
-        self._mesh.point_data = {"h": u[:n][dof], "A": u[n:][dof], **(extra or {})}
+        data = {"h": u[:n][dof], "A": u[n:][dof], **(extra or {})}
         self._mesh.field_data = {"TIME": np.array([np.nan if t is None else t])}
-        atomic_write(path, lambda tmp: meshio.write(tmp, self._mesh, file_format="vtu"))
+        if self.part is None:
+            self._mesh.point_data = data
+            atomic_write(path, lambda tmp: meshio.write(tmp, self._mesh, file_format="vtu"))
+            return
+        nodes = self._nodes
+        self._mesh.point_data = {**{k: np.asarray(v)[nodes] for k, v in data.items()},
+                                 "node": self.domain.node_natural[nodes].astype(np.int64)}
+        folder, name = os.path.split(path)
+        pieces = self._pieces(name)
+        record_files(folder, [name, *pieces])
+        self.part.mpi.Barrier()  # every piece listed before one is written
+        rank = self.part.comm.getRank()
+        atomic_piece(os.path.join(folder, pieces[rank]),
+                     lambda tmp: meshio.write(tmp, self._mesh, file_format="vtu"))
+        self.part.mpi.Barrier()  # every piece whole before the PVTU names it
+        atomic_text(path, _pvtu(pieces, self._mesh))
 
     def _write_index(self):
         rows = "\n".join(f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>'
@@ -58,6 +101,25 @@ class SeriesWriter:
         atomic_text(os.path.join(self.out_dir, PVD),
                     '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
                     f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+
+
+_VTK_TYPES = {"f8": "Float64", "f4": "Float32", "i8": "Int64", "i4": "Int32"}
+
+
+def _pvtu(pieces: list[str], mesh: meshio.Mesh) -> str:
+    """The PVTU that makes one data set of the pieces (their arrays as meshio writes them)."""
+    def arrays(data):
+        return "".join(f'      <PDataArray type="{_VTK_TYPES[np.asarray(v).dtype.str[1:]]}" Name={quoteattr(k)}'
+                       f' NumberOfComponents="{1 if np.ndim(v) == 1 else np.shape(v)[1]}"/>\n'
+                       for k, v in data.items())
+    cells = {k: v[0] for k, v in mesh.cell_data.items()}
+    source = "".join(f"    <Piece Source={quoteattr(p)}/>\n" for p in pieces)
+    return ('<?xml version="1.0"?>\n<VTKFile type="PUnstructuredGrid" version="0.1" byte_order="LittleEndian">\n'
+            '  <PUnstructuredGrid GhostLevel="0">\n'
+            f"    <PPointData>\n{arrays(mesh.point_data)}    </PPointData>\n"
+            f"    <PCellData>\n{arrays(cells)}    </PCellData>\n"
+            '    <PPoints>\n      <PDataArray type="Float64" NumberOfComponents="3"/>\n    </PPoints>\n'
+            f"{source}  </PUnstructuredGrid>\n</VTKFile>\n")
 
 
 class DiagnosticsLog:
@@ -83,11 +145,15 @@ class DiagnosticsLog:
 
 
 def read_frame(path: str):
-    """A VTU frame of a run (meshio.Mesh with point data h and A); an InputError naming the file
-    if it is missing or unreadable (meshio exits the interpreter on some corrupt files)."""
+    """A frame of a run (meshio.Mesh with point data h and A): a VTU file, or a PVTU whose pieces
+    are merged into the whole mesh (its nodes and cells in the whole mesh's order); an InputError
+    naming the file if it is missing or unreadable (meshio exits the interpreter on some corrupt
+    files)."""
 
     if not os.path.isfile(path):
         raise InputError(f"{path}: missing (listed in the run's fields.pvd)")
+    if path.endswith(".pvtu"):
+        return _merged(path)
     try:
         m = read_quietly(path)
     except (Exception, SystemExit) as exc:
@@ -95,6 +161,33 @@ def read_frame(path: str):
     if not {"h", "A"} <= set(m.point_data):
         raise InputError(f"{path}: no point data h and A (not a frame of fem-avalanche)")
     return m
+
+
+def _merged(path: str):
+    """The pieces of a distributed mesh's PVTU as one mesh, by their ``node`` and ``cell`` numbers."""
+    try:
+        sources = [d.get("Source", "") for d in ET.parse(path).getroot().iter("Piece")]
+    except ET.ParseError as exc:
+        raise InputError(f"{path}: not a readable PVTU file ({exc})") from None
+    if not sources:
+        raise InputError(f"{path}: names no pieces")
+    pieces = [read_frame(os.path.join(os.path.dirname(path), s)) for s in sources]
+    for s, m in zip(sources, pieces):
+        if "node" not in m.point_data or "cell" not in m.cell_data:
+            raise InputError(f"{os.path.join(os.path.dirname(path), s)}: no node and cell numbers (not a piece"
+                             " of a fem-avalanche frame)")
+    nodes = np.concatenate([np.asarray(m.point_data["node"], np.int64) for m in pieces])
+    cells = np.concatenate([np.asarray(m.cell_data["cell"][0], np.int64) for m in pieces])
+    n, ne = int(nodes.max()) + 1, int(cells.max()) + 1
+    points, t = np.zeros((n, 3)), np.zeros((ne, 3), np.int64)
+    data = {k: np.zeros(n) for k in pieces[0].point_data if k != "node"}
+    for m in pieces:
+        ids = np.asarray(m.point_data["node"], np.int64)
+        points[ids] = m.points
+        for k in data:
+            data[k][ids] = m.point_data[k]
+        t[np.asarray(m.cell_data["cell"][0], np.int64)] = ids[m.cells_dict["triangle"]]
+    return meshio.Mesh(points, [("triangle", t)], point_data=data, field_data=pieces[0].field_data)
 
 
 def read_diagnostics(path: str) -> dict:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import ranks
 from ..config import fields as fields_mod
 from ..config import loader as config_mod
 from ..config.loader import Config
@@ -23,11 +24,14 @@ from ..files import CONFIG
 from ..meshing import domain as mesh_mod
 from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import Domain
+from ..meshing.geometry import areas
 from ..solver import backend
 from ..solver.assembly import P1System
+from ..solver.distributed import distribute
 from ..solver.timestep import BDF2, State
 from . import checkpoint
 from .adaptive import AdaptiveMesh, Discretization
+from .analysis import FrontTracker, front_analysis_of
 from .execution import RunError, RunSummary, execute  # noqa: F401  (RunError: raised by run)
 from .observers import Adaptations, Checkpoints, Diagnostics, FrontRecord, Series
 
@@ -115,25 +119,59 @@ class Simulation:
     def __init__(self, cfg: Config | str):
         self.cfg = cfg = config_mod.load(cfg) if isinstance(cfg, str) else cfg
         self.params, self.initial, self.adapter = cfg.parameters, cfg.initial, None
-        if cfg.adapt.enabled:
-            self.adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
-            domain = self.adapter.base
-            for _ in range(3):  # the stripe, sampled on ever better meshes
-                domain = self.adapter.adapted(domain, cfg.initial(domain))
+        self.front = None  # a distributed mesh's front strips and sampling, built on the whole mesh
+        self.distributed = backend.distributed(cfg.solver, cfg.adapt.enabled)
+        if self.distributed:
+            domain, u0, self.front_dx = self._distributed()
+            self._build(domain)
+            self.u0 = self.stepper.apply_dirichlet_values(u0)
         else:
-            domain = mesh_mod.from_settings(cfg.mesh)
-        self._build(domain)
-        self.u0 = initial_fields(cfg.initial, self.domain)
+            if cfg.adapt.enabled:
+                self.adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
+                domain = self.adapter.base
+                for _ in range(3):  # the stripe, sampled on ever better meshes
+                    domain = self.adapter.adapted(domain, cfg.initial(domain))
+            else:
+                domain = mesh_mod.from_settings(cfg.mesh)
+            self._build(domain)
+            self.u0 = initial_fields(cfg.initial, self.domain)
+            self.front_dx = (self.adapter.dx_fine if self.adapter is not None
+                             else float(np.median(np.sqrt(2.0 * self.system.area))))
         self.state: State | None = None
-        self.front_dx = (self.adapter.dx_fine if self.adapter is not None
-                         else float(np.median(np.sqrt(2.0 * self.system.area))))
+
+    def _distributed(self):
+        """(this rank's piece of the mesh, its initial state, the front cells' size): rank 0 builds
+        the whole mesh, the initial state and the front's sampling on it and hands out the pieces
+        (``solver.distributed``); then no rank holds the whole."""
+        cfg = self.cfg
+
+        def whole():
+            d = mesh_mod.from_settings(cfg.mesh)
+            backend.check_ranks(d.ndof)
+            u0 = initial_fields(cfg.initial, d)
+            edge = front_analysis_of(d, cfg.analysis, self.initial.h0)
+            dx = float(np.median(np.sqrt(2.0 * areas(d.mesh.p, d.mesh.t))))
+            return d, u0, edge, FrontTracker.default_strips(d), dx
+        built = ranks.root_only(whole)
+        fields, samplers, shared = {}, {}, None
+        if built is not None:
+            d, u0, edge, strips, dx = built
+            fields, samplers = {"h": u0[:d.ndof], "A": u0[d.ndof:]}, {"front": edge.sample}
+            edge.sample = None  # handed out by rows
+            shared = (edge, strips, dx)
+        local, values, rows = distribute(built[0] if built is not None else None, fields=fields, samplers=samplers)
+        del built, fields, samplers
+        edge, strips, dx = local.part.mpi.bcast(shared, root=0)
+        edge.sample = rows["front"]
+        self.front = (strips, edge)
+        return local, np.concatenate([values["h"], values["A"]]), dx
 
     def _build(self, domain: Domain) -> Discretization:
         """Mesh-dependent parts: fields, system, stepper (and this Simulation's view of them)."""
         cfg, self.domain = self.cfg, domain
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
         self.system = S = P1System(domain, self.params, cfg.scheme, fields=self.fields,
-                                   partition=backend.partition(cfg.solver, domain))
+                                   partition=None if self.distributed else backend.partition(cfg.solver, domain))
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values)
         self.disc = Discretization(domain, S, self.stepper, {k: v[domain.dof] for k, v in self.fields.items()})
         return self.disc
@@ -181,7 +219,7 @@ class Simulation:
     def records(self, out_dir: str, mesh: AdaptiveMesh | None) -> Records:
         """The observers of a run into out_dir, each built with what it needs."""
         cfg = self.cfg
-        front = FrontRecord(out_dir, self.disc, cfg.analysis, self.initial.h0, self.adapter)
+        front = FrontRecord(out_dir, self.disc, cfg.analysis, self.initial.h0, self.adapter, self.front)
         diagnostics, series = Diagnostics(out_dir, front, cfg.time.t_end), Series(out_dir, self.disc)
         parts = [front, diagnostics, series] + ([mesh] if mesh is not None else [])
         return Records(front, diagnostics, series, Adaptations(out_dir) if mesh is not None else None,
@@ -201,7 +239,8 @@ class Simulation:
         diff = config_mod.load_saved(saved).restart_differences(self.cfg)
         if diff:
             raise InputError("the restart's config changes the run: " + "; ".join(diff))
-        ck, path = checkpoint.read(out_dir), checkpoint.path_of(out_dir)
+        part = self.system.space if self.distributed else None
+        ck, path = checkpoint.read(out_dir, part), checkpoint.path_of(out_dir)
         if (self.adapter is not None) != ("mesh_p" in ck):
             raise InputError(f"{path} was written {'without' if self.adapter else 'with'} an adaptive mesh,"
                              f" and adapt.enabled is {str(self.adapter is not None).lower()}: not this run's")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -36,6 +36,7 @@ from .kernels import (
     transport_blocks,
 )
 from .model import Parameters, mobility, reaction_split
+from .owned import WHOLE
 
 
 @dataclass
@@ -135,6 +136,8 @@ class P1System:
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
+        # a distributed mesh's Part (its rows of the owned dofs are complete), or the whole mesh
+        self.space: Any = cast(Any, getattr(domain, "part", None) or WHOLE)
         self.scheme = scheme = SchemeSettings() if scheme is None else scheme
         reaction, mobility, gauss_degree = scheme.reaction, scheme.mobility, scheme.gauss_degree
         self.reaction, self.mobility, self.gauss_degree = reaction, mobility, gauss_degree
@@ -230,9 +233,13 @@ class P1System:
                 mine = partition.mine[ed].any(0)
                 self.out.update(flux_e=ed, flux_w=self.out["w"], e=ed[:, mine], w=self.out["w"][mine],
                                 pos=self.out["pos"].reshape(-1, 4)[mine].ravel())
+            if self.space.distributed:  # the outflow: summed on the facets of owned cells, once
+                mine = self.space.cells[mesh.f2t[0, f]]
+                self.out.update(flux_e=ed[:, mine], flux_w=self.out["w"][mine])
 
         self.dirichlet = dn = domain.boundary_dofs("inflow").astype(np.int64)
-        self.closed = not (len(dn) or len(f))  # no flux in or out: total mass is conserved
+        # no flux in or out (on any rank): total mass is conserved
+        self.closed = self.space.all(not (len(dn) or len(f)))
 
     # -- helpers -------------------------------------------------------------------------------
     def _scatter(self, local: np.ndarray) -> np.ndarray:
@@ -310,7 +317,8 @@ class P1System:
             d_hh += eps * self.laplace - V * self.Dx.data
             d_AA += eps * self.laplace - V * self.Dx.data
         hh, hA, Ah, AA = (self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA))
-        return F, Blocks(hh, hA, Ah, AA, owner=self.partition)
+        owner = self.space.layout if self.space.distributed else self.partition
+        return F, Blocks(hh, hA, Ah, AA, owner=owner)
 
     def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
         """Mass rates (inflow, outflow) at the state u, both >= 0 for material passing downhill.
@@ -319,18 +327,20 @@ class P1System:
         values feed in; outflow = <alpha h^3 A+ n_x, 1>_outflow. Since the transport rows sum to
         zero, d/dt int h = inflow - outflow holds for the discrete system up to the Newton residual.
         """
-        inflow = 0.0
+        inflow, V = 0.0, self.space
         if len(self.dirichlet):  # one residual evaluation; skipped on walled and periodic domains
-            inflow = float(self.evaluate(u, jacobian=False)[0][self.dirichlet].sum())
+            held = self.dirichlet[self.dirichlet < len(V.own(u[:self.n]))]  # the owned ones
+            inflow = float(self.evaluate(u, jacobian=False)[0][held].sum())
         outflow = 0.0
         if self.out is not None:
             (h, A), e, w = self.split(u), self.out.get("flux_e", self.out["e"]), self.out.get("flux_w", self.out["w"])
             outflow = float(np.sum(2.0 * w * mobility(h[e].mean(0), A[e].mean(0))[0]))
-        return inflow, outflow
+        return V.sum(inflow), V.sum(outflow)
 
     def total_mass(self, u: np.ndarray) -> float:
         """int h dx (lumped and consistent mass agree on integrals of P1 functions)."""
-        return float(self.mass @ u[: self.n])
+        V = self.space
+        return V.sum(V.own(self.mass) @ V.own(u[: self.n]))
 
     @cached_property
     def consistent_mass(self) -> sp.csr_matrix:

@@ -20,15 +20,28 @@ def resolved(s) -> str:
     return "petsc" if ranks.under_mpi() else "scipy"
 
 
+def distributed(s, adaptive: bool) -> bool:
+    """Whether a run's mesh is distributed (``solver.distributed``): with the petsc backend on a
+    fixed mesh, on any number of ranks. An adaptive mesh is replicated (``partition``)."""
+    return resolved(s) == "petsc" and not adaptive
+
+
+def check_ranks(dofs: int) -> None:
+    """Refuse more ranks than a mesh of this many dofs gives a share each (bad input, known
+    before any step)."""
+    if ranks.size() > 1 and dofs < MIN_NODES_PER_RANK * ranks.size():
+        raise InputError(f"{ranks.size()} MPI ranks for a mesh of {dofs} nodes: each rank needs"
+                         f" {MIN_NODES_PER_RANK} or more of its own; use at most {dofs // MIN_NODES_PER_RANK}"
+                         " ranks, or a finer mesh")
+
+
 def partition(s, domain):
-    """The nodes and elements this rank assembles (petsc.Partition) when the run is on several
-    MPI ranks with the petsc backend; None (every rank, or the one process, assembles all)."""
+    """The nodes and elements this rank assembles (petsc.Partition) when a replicated mesh (an
+    adaptive run's) is on several MPI ranks with the petsc backend; None (every rank, or the one
+    process, assembles all)."""
     if resolved(s) != "petsc" or ranks.size() == 1:
         return None
-    if domain.ndof < MIN_NODES_PER_RANK * ranks.size():  # bad input, known before any step
-        raise InputError(f"{ranks.size()} MPI ranks for a mesh of {domain.ndof} nodes: each rank needs"
-                         f" {MIN_NODES_PER_RANK} or more of its own; use at most {domain.ndof // MIN_NODES_PER_RANK}"
-                         " ranks, or a finer mesh")
+    check_ranks(domain.ndof)
     return Partition(domain.dof[domain.mesh.t], domain.ndof)
 
 

@@ -63,7 +63,7 @@ class Layout:
         self.h = np.empty(n, np.int64)
         self.h[order] = np.repeat(2 * first, counts) + np.arange(n) - np.repeat(first, counts)
         self.A = self.h + counts[part]
-        self.part, self.comm, self.counts, self.n = part, comm, counts, n
+        self.part, self.comm, self.counts, self.n, self.total = part, comm, counts, n, n
         self.mine = part == rank
         self.own = np.flatnonzero(self.mine)  # ascending: PETSc's local order
         self.start = int(2 * first[rank])
@@ -139,14 +139,22 @@ def _fixed_scotch_seed() -> None:
 
 
 def _partition(indptr, indices, comm) -> np.ndarray:
-    """The owner of every node: PT-Scotch on the node graph, given to it in contiguous blocks."""
-    PETSc = petsc()
+    """The owner of every node, on every rank: PT-Scotch on the node graph (held by every rank),
+    given to it in contiguous blocks."""
     n, size, rank = len(indptr) - 1, comm.getSize(), comm.getRank()
     lo, hi = rank * n // size, (rank + 1) * n // size
-    ptr = (indptr[lo:hi + 1] - indptr[lo]).astype(PETSc.IntType)
-    cols = indices[indptr[lo]:indptr[hi]].astype(PETSc.IntType)
-    graph = PETSc.Mat().createAIJ(size=((hi - lo, n), (hi - lo, n)), csr=(ptr, cols, np.ones(len(cols))),
-                                  comm=comm).convert("mpiadj")
+    mine = _partition_rows(indptr[lo:hi + 1] - indptr[lo], indices[indptr[lo]:indptr[hi]], n, comm, gather=False)
+    return np.concatenate(comm.tompi4py().allgather(mine))
+
+
+def _partition_rows(ptr, cols, n, comm, gather: bool = True):
+    """PT-Scotch's owners of this rank's contiguous block of the graph's n rows (``ptr``, ``cols``:
+    the block's CSR, global columns). ``gather``: every node's owner, on rank 0 (None on the
+    others); else this block's."""
+    PETSc = petsc()
+    rows = len(ptr) - 1
+    graph = PETSc.Mat().createAIJ(size=((rows, n), (rows, n)), csr=(np.asarray(ptr, PETSc.IntType),
+                                  np.asarray(cols, PETSc.IntType), np.ones(len(cols))), comm=comm).convert("mpiadj")
     _fixed_scotch_seed()
     partitioner = PETSc.MatPartitioning().create(comm=comm)
     partitioner.setType("ptscotch")
@@ -155,7 +163,10 @@ def _partition(indptr, indices, comm) -> np.ndarray:
     partitioner.apply(owners)
     mine = np.asarray(owners.getIndices(), np.int64)
     partitioner.destroy(), graph.destroy(), owners.destroy()
-    return np.concatenate(comm.tompi4py().allgather(mine))
+    if not gather:
+        return mine
+    parts = comm.tompi4py().gather(mine, root=0)
+    return np.concatenate(parts) if parts is not None else None
 
 
 class PETScLinearSolver:
@@ -198,25 +209,30 @@ class PETScLinearSolver:
             return {}
         if self._fresh or self._pc_values is None:
             return {}
+        kept = dict(pc_age=self._age, pc_dt=np.nan if self._dt is None else self._dt,
+                    pc_base_its=-1 if self._base_its is None else self._base_its)
+        if getattr(self.layout, "distributed", False):  # each rank's values in its own piece
+            return dict(kept, pc_petsc_own=self._pc_values, pc_petsc_own_key=self._pattern_key())
         comm = self.comm.tompi4py()  # the parts and checksums on rank 0, which writes
         parts, keys = comm.gather(self._pc_values, root=0), comm.gather(self._pattern_key(), root=0)
         data = np.concatenate(parts) if parts is not None else np.zeros(0)
         counts = np.array([len(x) for x in parts]) if parts is not None else np.zeros(0, np.int64)
-        return dict(pc_petsc_values=data, pc_petsc_counts=counts, pc_petsc_keys=np.array(keys or [], np.int64),
-                    pc_age=self._age,
-                    pc_dt=np.nan if self._dt is None else self._dt,
-                    pc_base_its=-1 if self._base_its is None else self._base_its)
+        return dict(kept, pc_petsc_values=data, pc_petsc_counts=counts,
+                    pc_petsc_keys=np.array(keys or [], np.int64))
 
     def restore(self, arrays: dict, n: int):
         """Rebuild at the first solve what ``save`` saved on as many ranks; else build anew."""
         self.reset()
-        counts = arrays.get("pc_petsc_counts")
-        if counts is None or len(counts) != self.comm.getSize():
-            return
-        rank = self.comm.getRank()
-        start = int(np.sum(counts[:rank]))
-        self._restored = (np.asarray(arrays["pc_petsc_values"][start:start + int(counts[rank])], dtype=float),
-                          int(arrays["pc_petsc_keys"][rank]))
+        if "pc_petsc_own" in arrays:  # a distributed mesh's piece of this rank
+            self._restored = (np.asarray(arrays["pc_petsc_own"], dtype=float), int(arrays["pc_petsc_own_key"]))
+        else:
+            counts = arrays.get("pc_petsc_counts")
+            if counts is None or len(counts) != self.comm.getSize():
+                return
+            rank = self.comm.getRank()
+            start = int(np.sum(counts[:rank]))
+            self._restored = (np.asarray(arrays["pc_petsc_values"][start:start + int(counts[rank])], dtype=float),
+                              int(arrays["pc_petsc_keys"][rank]))
         self._age, dt, its = int(arrays["pc_age"]), float(arrays["pc_dt"]), int(arrays["pc_base_its"])
         self._dt, self._base_its = (None if np.isnan(dt) else dt), (None if its < 0 else its)
 
@@ -237,7 +253,7 @@ class PETScLinearSolver:
         self.pointer = self.pointer.astype(PETSc.IntType)
         self.cols = self.cols.astype(PETSc.IntType)
         self.data = np.zeros(len(self.cols))
-        N, k = 2 * J.n, 2 * len(L.own)
+        N, k = 2 * L.total, 2 * len(L.own)
         if self.comm.getSize() == 1:  # PETSc's matrix holds self.data itself: its values are set in place
             self.mat = PETSc.Mat().createAIJWithArrays((N, N), (self.pointer, self.cols, self.data), comm=self.comm)
         else:

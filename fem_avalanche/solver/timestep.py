@@ -277,7 +277,8 @@ class BDF2:
             factor = 0.9 * e ** (-0.7 / 3.0) * max(state.error, 1e-10) ** (0.4 / 3.0)
             dt_next = dt * min(opts.max_growth, max(0.2, factor))
         dt_next = min(dt_next, opts.dt_max, opts.max_growth * dt)
-        a_min = float(u[self.system.n:].min())
+        V = self.system.space
+        a_min = V.min(V.own(u)[len(V.own(u)) // 2:])
         solved = None
         if self.solver.clip_negative_A and a_min < 0.0:
             solved = u.copy()
@@ -319,7 +320,9 @@ class BDF2:
         return r / (1 + r) * self.weighted_norm(u - self._predictor(state, dt), u)
 
     def weighted_norm(self, du, u) -> float:
-        return float(np.max(np.abs(du) / (self.time.atol + self.time.rtol * np.abs(u))))
+        V = self.system.space
+        du, u = V.own(du), V.own(u)
+        return V.max(np.abs(du) / (self.time.atol + self.time.rtol * np.abs(u)))
 
     def history(self, state: State, dt: float):
         """What the residual of a step of size dt from this state needs: (a0, (u_n, back, load))."""
@@ -359,12 +362,16 @@ class BDF2:
         derivative): then d/dt int h = inflow - outflow holds to the Newton residual."""
         solved = rep.solved if rep is not None and rep.solved is not None else state.u
         inflow, outflow = self.system.boundary_fluxes(solved)
-        if self._M_h_inflow is not None and len(state.times) >= 2:
-            n = self.system.n
-            a0, _, a2 = bdf_coefficients(state.times)
-            hs = [u[:n] for u in state.states]
-            rate = a0 * (hs[-1] - hs[-2]) + (a2 * (hs[-3] - hs[-2]) if a2 else 0.0)  # as in the residual
-            inflow += float((self._M_h_inflow @ rate).sum()) / (state.times[-1] - state.times[-2])
+        V, S = self.system.space, self.system
+        if S.scheme.mass_h == "consistent" and V.sum(len(S.dirichlet)) and len(state.times) >= 2:
+            held = 0.0  # on a distributed mesh, some ranks hold none of the inflow
+            if self._M_h_inflow is not None:
+                a0, _, a2 = bdf_coefficients(state.times)
+                hs = [u[: S.n] for u in state.states]
+                rate = a0 * (hs[-1] - hs[-2]) + (a2 * (hs[-3] - hs[-2]) if a2 else 0.0)  # as in the residual
+                owned = (S.dirichlet < len(V.own(rate))).astype(float)  # the owned rows
+                held = float(((self._M_h_inflow @ rate) * owned).sum())
+            inflow += V.sum(held) / (state.times[-1] - state.times[-2])
         return inflow, outflow
 
     def _mass_times(self, x: np.ndarray) -> np.ndarray:
@@ -378,16 +385,16 @@ class BDF2:
 
     def solve_step(self, state: State, dt: float) -> NewtonSolve:
         """Newton for one step of size dt (no error control)."""
-        S, opts = self.system, self.solver
+        S, opts, V = self.system, self.solver, self.system.space
         a0, hist = self.history(state, dt)
         u = self._predictor(state, dt)
         u[S.n:] = np.maximum(u[S.n:], 0.0)
-        if u[: S.n].min() <= 0:
+        if V.min(V.own(u[: S.n])) <= 0:
             u = state.u.copy()
         u = self.apply_dirichlet_values(u)
         self.linear.new_step(dt)
         R, J = self.residual(u, hist, a0, dt, True)
-        residuals = [float(np.linalg.norm(R))]
+        residuals = [V.norm(V.own(R))]
         krylov, previous, eta, ratio = 0, None, opts.krylov_forcing, None
         for it in range(1, opts.newton_max_iter + 1):
             if it > 1:  # Eisenstat-Walker (choice 2): as tight as the residual's own decrease needs
@@ -398,11 +405,13 @@ class BDF2:
                 # Make the correction satisfy the linearized mass balance exactly
                 # (sum of h-rows is linear in h), so an inexact Krylov solve cannot leak mass.
                 c = a0 / dt
-                du[: S.n] -= (R[: S.n].sum() + c * (S.mass @ du[: S.n])) / (c * S.mass.sum())
+                mass, dh = V.own(S.mass), V.own(du[: S.n])
+                du[: S.n] -= (V.sum(V.own(R[: S.n])) + c * V.sum(mass @ dh)) / (c * V.sum(mass))
             s, rnorm = 1.0, residuals[-1]
             while True:
                 trial = u + s * du
-                ok = np.all(np.isfinite(trial)) and trial[: S.n].min() > 0
+                mine = V.own(trial)
+                ok = V.all(np.all(np.isfinite(mine)) and mine[: len(mine) // 2].min() > 0)
                 if ok:
                     w = self.weighted_norm(du, trial)
                     # Converged if this update is below the tolerance, or if the contraction theta
@@ -413,7 +422,7 @@ class BDF2:
                     predict = (it == 1 and s == 1.0 and not converged and S.closed
                                and state.ratio_age < RATIO_STEPS and math.isfinite(state.newton_ratio))
                     R_t, J_t = self.residual(trial, hist, a0, dt, not (converged or predict))
-                    r_t = float(np.linalg.norm(R_t))
+                    r_t = V.norm(V.own(R_t))
                     if predict:  # theta_1 from the residual's decrease, scaled as on the last step
                         converged = _bounded(state.newton_ratio * r_t / rnorm, w, opts.newton_tol)
                     if r_t < rnorm or converged or s < 1.0 / 8.0:
