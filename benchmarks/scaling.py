@@ -1,11 +1,17 @@
 """One run on 1 and 2 MPI ranks: time per part and per rank, and what the ranks exchange.
 
+    mpirun -n N python benchmarks/scaling.py distributed [--nodes 800000]
     mpirun -n N python benchmarks/scaling.py step [--nodes 800000] [--backend petsc|scipy]
     mpirun -n N python benchmarks/scaling.py segment --run DIR [--span 1]
 
-* ``step``: the fluidized periodic 200 x 200 square of benchmarks/step.py (and of the peers'
-  benchmarks, ../shared/peers): one backward-Euler step of dt = 0.1, Newton from the old state to
-  ||R|| < 1e-8 ||R_0||.
+* ``distributed``: the fluidized periodic 200 x 200 square of benchmarks/step.py (and of the
+  peers' benchmarks, ../shared/peers) on a distributed mesh: rank 0 builds the whole mesh and
+  hands out the pieces, then one backward-Euler step of dt = 0.1, Newton from the old state to
+  ||R|| < 1e-8 ||R_0||. Per rank: its nodes (owned, ghosts), its peak memory, the seconds of the
+  parts, and the values it receives per step (the ghost exchanges of the state and the Krylov
+  products with J).
+* ``step``: the same step on the replicated mesh (every rank holds the whole; each assembles its
+  own elements).
 * ``segment``: a stretch of a saved run (say Fig. 3 at dx_min = 0.5 or 0.25): DIR is linked
   (hard links, nothing is copied or changed) into a scratch directory and restarted there for
   ``span`` units of t.
@@ -64,6 +70,41 @@ def fluidized_step(nodes: int, backend: str) -> dict:
     return out
 
 
+def distributed_step(nodes: int) -> dict:
+    import resource
+
+    from fem_avalanche.solver.distributed import distribute
+
+    whole, fields, clock = None, {}, time.perf_counter()
+    if ranks.is_root():
+        whole, u0 = step.fluidized_square(nodes)
+        fields = {"h": u0[: whole.ndof], "A": u0[whole.ndof:]}
+    local, values, _ = distribute(whole, fields=fields)
+    del whole, fields
+    distributing = time.perf_counter() - clock
+    opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend="petsc")
+    system = P1System(local, step.PARAMS)
+    stepper = fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), opts)
+    u0 = np.concatenate([values["h"], values["A"]])
+    state = stepper.initial_state(u0)
+    a0, hist = stepper.history(state, 0.1)
+    V = system.space
+    r0 = V.norm(V.own(stepper.residual(u0, hist, a0, 0.1, jacobian=False)[0]))
+    ASSEMBLY[0] = 0.0
+    layout = local.part.layout
+    exchanges = layout.exchanges
+    t = time.perf_counter()
+    u, rep = stepper.solve_step(state, 0.1)
+    seconds = time.perf_counter() - t
+    r = V.norm(V.own(stepper.residual(u, hist, a0, 0.1, jacobian=False)[0]))
+    ghosts = stepper.linear.ghosts  # off-rank columns of this rank's rows of J
+    received = (layout.exchanges - exchanges) * layout.exchanged() + rep.krylov * ghosts
+    return dict(nodes=local.part.total, owned=local.part.owned, ghost_nodes=local.part.n - local.part.owned,
+                newton=rep.newton, krylov=rep.krylov, rel_residual=float(r / r0), total=seconds,
+                distribute=distributing, ghosts=ghosts, received_mb=received * 8 / 1e6,
+                peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+
+
 def segment(run: str, span: float) -> dict:
     from fem_avalanche.config import loader
 
@@ -104,7 +145,7 @@ def segment(run: str, span: float) -> dict:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("step", "segment"))
+    ap.add_argument("what", choices=("distributed", "step", "segment"))
     ap.add_argument("--nodes", type=int, default=800_000)
     ap.add_argument("--backend", default="auto", choices=("auto", "petsc", "scipy"))
     ap.add_argument("--run", help="segment: the run directory to continue (left unchanged)")
@@ -113,21 +154,26 @@ def main():
     args = ap.parse_args()
     if args.what == "segment" and not (args.run and os.path.isfile(os.path.join(args.run, "checkpoint.npz"))):
         sys.exit("error: segment needs --run DIR with a checkpoint.npz")
-    result = fluidized_step(args.nodes, args.backend) if args.what == "step" else segment(args.run, args.span)
+    if args.what == "distributed":
+        result = distributed_step(args.nodes)
+    else:
+        result = fluidized_step(args.nodes, args.backend) if args.what == "step" else segment(args.run, args.span)
+        result["allgather_mb_per_solve"] = 2 * result["nodes"] * 8 / 1e6  # every rank receives the whole solution
     result.update(ranks=ranks.size(), assembly=ASSEMBLY[0], **{k: v for k, v in petsc_mod.SECONDS.items()})
-    n = result["nodes"]
-    result["allgather_mb_per_solve"] = 2 * n * 8 / 1e6  # every rank receives the whole solution
     c = ranks.comm()
     every = c.gather(result) if c is not None else [result]
     if not ranks.is_root():
         return
     keys = ["total", "assembly", "copy", "pc_setup", "ksp_solve", "gather", "layout"] + \
-        (["adaptation"] if args.what == "segment" else [])
-    head = {k: v for k, v in result.items() if k not in keys and k != "ghosts"}
+        (["adaptation"] if args.what == "segment" else []) + \
+        (["distribute", "peak_mb", "received_mb"] if args.what == "distributed" else [])
+    per_rank = ("ghosts", "owned", "ghost_nodes")
+    head = {k: v for k, v in result.items() if k not in keys and k not in per_rank}
     print(f"{args.what}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in head.items()))
-    print("rank " + " ".join(f"{k:>10}" for k in keys) + f" {'ghosts':>8}")
+    print("rank " + " ".join(f"{k:>11}" for k in keys + list(per_rank)))
     for r, res in enumerate(every):
-        print(f"{r:>4} " + " ".join(f"{res.get(k, 0.0):>10.3f}" for k in keys) + f" {res.get('ghosts', 0):>8}")
+        print(f"{r:>4} " + " ".join(f"{res.get(k, 0.0):>11.3f}" for k in keys)
+              + " ".join(f"{res.get(k, 0):>11}" for k in per_rank))
     if args.json:
         with open(args.json, "a") as f:
             f.write(json.dumps(dict(what=args.what, per_rank=every)) + "\n")

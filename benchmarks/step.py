@@ -51,17 +51,26 @@ def stripe(n):
     return sim.domain, sim.params, sim.stepper, sim.u0
 
 
-def fluidized(n, solver=None):
+PARAMS = fa.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
+
+
+def fluidized_square(n):
+    """The periodic 200 x 200 square of about n nodes and the fluidized state on it (u = h, A)."""
     cells = int(round(np.sqrt(n)))
     dom = fa.meshing.rectangle(200.0, 200.0, 200.0 / cells)
-    params = fa.Parameters(alpha=0.14, phi=0.5, delta0=1.16, beta=2.0)
     x, y = dom.dof_coords
     h = 2.285 + 3.0 * np.exp(-((x - 100.0) / 15.0) ** 2) * (1.0 + 0.05 * np.cos(2 * np.pi * y / 200.0))
     A = np.exp(-((x - 100.0) / 20.0) ** 2)
+    return dom, np.concatenate([h, A])
+
+
+def fluidized(n, solver=None):
+    dom, u0 = fluidized_square(n)
+    params = PARAMS
     solver = solver or fa.SolverOptions(linear="amg", newton_tol=1e-6)  # reaches |R| / |R0| < 1e-8
     # under mpirun (benchmarks/scaling.py) each rank assembles its own elements
     system = fa.solver.P1System(dom, params, partition=backends.partition(solver, dom))
-    return dom, params, fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), solver), np.concatenate([h, A])
+    return dom, params, fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), solver), u0
 
 
 def plain_step(dom, params, stepper, u_old, dt, rtol):

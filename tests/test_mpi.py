@@ -142,8 +142,8 @@ def test_a_restart_on_another_rank_count_repeats_the_run(runs, first, then):
 
 
 @needs_mpi
-@pytest.mark.parametrize("case", ["chute", "adaptive"])
-def test_two_ranks_repeat_the_serial_run_on_a_chute_and_an_adaptive_mesh(tmp_path, case):
+@pytest.mark.parametrize("case", ["adaptive"])  # the chute's: test_distributed.py
+def test_two_ranks_repeat_the_serial_run_on_an_adaptive_mesh(tmp_path, case):
     cfg = config(case)
     path = tmp_path / "run.toml"
     path.write_text(cfg.to_toml())
