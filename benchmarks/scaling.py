@@ -64,7 +64,9 @@ def fluidized_step(nodes: int, backend: str) -> dict:
     u, rep = stepper.solve_step(state, 0.1)
     seconds = time.perf_counter() - t
     r = np.linalg.norm(stepper.residual(u, hist, a0, 0.1, jacobian=False)[0])
-    out = dict(nodes=dom.ndof, newton=rep.newton, krylov=rep.krylov, rel_residual=float(r / r0), total=seconds)
+    import resource
+    out = dict(nodes=dom.ndof, newton=rep.newton, krylov=rep.krylov, rel_residual=float(r / r0), total=seconds,
+               peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     if hasattr(stepper.linear, "ghosts"):
         out["ghosts"] = stepper.linear.ghosts
     return out
@@ -166,7 +168,8 @@ def main():
         return
     keys = ["total", "assembly", "copy", "pc_setup", "ksp_solve", "gather", "layout"] + \
         (["adaptation"] if args.what == "segment" else []) + \
-        (["distribute", "peak_mb", "received_mb"] if args.what == "distributed" else [])
+        (["distribute", "peak_mb", "received_mb"] if args.what == "distributed" else []) + \
+        (["peak_mb"] if args.what == "step" else [])
     per_rank = ("ghosts", "owned", "ghost_nodes")
     head = {k: v for k, v in result.items() if k not in keys and k not in per_rank}
     print(f"{args.what}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in head.items()))

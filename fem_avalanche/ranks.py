@@ -88,6 +88,17 @@ def on_root(fn, *args, **kwargs):
     rank, which return or raise it alike. For a decision that reads the file system: rank 0 may
     already be writing what another rank would read, and ranks that decided apart would each wait
     for the other in a different collective."""
+    return _at_root(fn, args, kwargs, share=True)
+
+
+def root_only(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` on rank 0 alone: its result there (None on the others), the error
+    it raised on every rank alike. For what only rank 0 may hold (the whole mesh of a distributed
+    one, before it hands out the pieces)."""
+    return _at_root(fn, args, kwargs, share=False)
+
+
+def _at_root(fn, args, kwargs, share: bool):
     c = comm()
     if c is None or c.Get_size() == 1:
         return fn(*args, **kwargs)
@@ -102,31 +113,10 @@ def on_root(fn, *args, **kwargs):
         pickle.dumps(error)
     except Exception:
         sent = RuntimeError(f"{type(error).__name__}: {error}")
-    result, received = c.bcast((result, sent), root=0)
-    if received is not None:
-        raise error if error is not None else received
-    return result
-
-
-def root_only(fn, *args, **kwargs):
-    """``fn(*args, **kwargs)`` on rank 0 alone: its result there (None on the others), the error
-    it raised on every rank alike. For what only rank 0 may hold (the whole mesh of a distributed
-    one, before it hands out the pieces)."""
-    c = comm()
-    if c is None or c.Get_size() == 1:
-        return fn(*args, **kwargs)
-    result = error = None
-    if c.Get_rank() == 0:
-        try:
-            result = fn(*args, **kwargs)
-        except BaseException as exc:
-            error = exc
-    sent = error
-    try:
-        pickle.dumps(error)
-    except Exception:
-        sent = RuntimeError(f"{type(error).__name__}: {error}")
-    received = c.bcast(sent, root=0)
+    if share:
+        result, received = c.bcast((result, sent), root=0)
+    else:
+        received = c.bcast(sent, root=0)
     if received is not None:
         raise error if error is not None else received
     return result

@@ -77,7 +77,7 @@ OTHERS = {"fa", "np", "sp", "scipy", "numpy", "skfem", "pyamg", "gmsh", "meshio"
           "mpi4py", "dask", "pyvista", "petsc4py", "numba", "self", "cfg", "os", "matplotlib", "sys", "state", "args",
           "ck", "S", "u", "rep", "st", "sol", "summary", "record", "sim", "system", "loop", "disc", "threadpoolctl",
           "pathlib", "typeguard"}
-RUN_FILES = r"\.(npz|csv|vtu|pvd|png|gif|pdf|json|txt|log|lock|svg)$"
+RUN_FILES = r"\.(npz|csv|vtu|pvtu|pvd|png|gif|pdf|json|txt|log|lock|svg)$"
 
 
 def _package_modules() -> dict:

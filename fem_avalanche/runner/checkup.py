@@ -97,10 +97,10 @@ def check_run(out_dir: str) -> Checkup:
     except InputError as exc:
         return Checkup(out_dir, holds, BROKEN, str(exc))
     t, steps = float(ck["times"][-1]), int(ck["steps"])
-    saved = STOPPED_PIECES if "pieces" in ck else STOPPED
-    stop, fields = bool(ck["stopped"]), os.path.isfile(os.path.join(out_dir, saved))
+    stopped = STOPPED_PIECES if "pieces" in ck else STOPPED
+    stop, fields = bool(ck["stopped"]), os.path.isfile(os.path.join(out_dir, stopped))
     if stop or fields:
-        where = f"fields in {saved}" if fields else f"{saved} was not written; the checkpoint holds the state"
+        where = f"fields in {stopped}" if fields else f"{stopped} was not written; the checkpoint holds the state"
         holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (saved when the run stopped; {where})")
     else:
         holds.append(f"{CHECKPOINT}: t = {t:.6g}, step {steps} (at an output time)")

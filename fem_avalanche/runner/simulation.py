@@ -97,7 +97,9 @@ class Simulation:
     """A run: ``Simulation(cfg).run(out_dir)``; afterwards ``state`` holds the final state.
 
     ``cfg``: a ``Config`` (or a path to a TOML file). ``h`` and ``A`` give the current fields on
-    the dofs (before a run, the initial ones); ``domain.dof`` maps them to the mesh's nodes.
+    the dofs (before a run, the initial ones); ``domain.dof`` maps them to the mesh's nodes. With
+    the petsc backend on a fixed mesh the mesh is distributed: ``domain`` is this rank's
+    ``LocalDomain``, and ``h``, ``A`` and ``state`` are its local dofs' (owned first).
     ``front_dx``: the size of the cells at the front, as the mesh has them (an adaptive mesh's
     ``dx_min`` rounded to its levels).
 
