@@ -78,12 +78,14 @@ def distributed_step(nodes: int) -> dict:
     from fem_avalanche.solver.distributed import distribute
 
     whole, fields, clock = None, {}, time.perf_counter()
+    peak_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # the interpreter and libraries
     if ranks.is_root():
         whole, u0 = step.fluidized_square(nodes)
         fields = {"h": u0[: whole.ndof], "A": u0[whole.ndof:]}
     local, values, _ = distribute(whole, fields=fields)
     del whole, fields
     distributing = time.perf_counter() - clock
+    peak_distributed = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend="petsc")
     system = P1System(local, step.PARAMS)
     stepper = fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), opts)
@@ -103,7 +105,8 @@ def distributed_step(nodes: int) -> dict:
     received = (layout.exchanges - exchanges) * layout.exchanged() + rep.krylov * ghosts
     return dict(nodes=local.part.total, owned=local.part.owned, ghost_nodes=local.part.n - local.part.owned,
                 newton=rep.newton, krylov=rep.krylov, rel_residual=float(r / r0), total=seconds,
-                distribute=distributing, ghosts=ghosts, received_mb=received * 8 / 1e6,
+                distribute=distributing, ghosts=ghosts, received_mb=received * 8 / 1e6, peak_start_mb=peak_start,
+                peak_distributed_mb=peak_distributed,
                 peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
 
 
@@ -168,7 +171,8 @@ def main():
         return
     keys = ["total", "assembly", "copy", "pc_setup", "ksp_solve", "gather", "layout"] + \
         (["adaptation"] if args.what == "segment" else []) + \
-        (["distribute", "peak_mb", "received_mb"] if args.what == "distributed" else []) + \
+        (["distribute", "peak_start_mb", "peak_distributed_mb", "peak_mb", "received_mb"]
+         if args.what == "distributed" else []) + \
         (["peak_mb"] if args.what == "step" else [])
     per_rank = ("ghosts", "owned", "ghost_nodes")
     head = {k: v for k, v in result.items() if k not in keys and k not in per_rank}
