@@ -124,11 +124,13 @@ def test_the_frames_merge_into_the_serial_mesh(runs, n):
         for k in ("h", "A"):
             assert np.abs(b.point_data[k] - a.point_data[k]).max() <= 1e-8 * np.abs(a.point_data[k]).max()
     assert len([f for f in os.listdir(runs.on(n)) if f.startswith("fields_000000_p")]) == n
+    from conftest import call
+    assert call(["analyze", runs.on(n)]) == 0  # the tools that read frames take the merged ones
 
 
 @needs_mpi
-@pytest.mark.parametrize("first,then", [(4, 2), pytest.param(1, 4, marks=pytest.mark.slow),
-                                        pytest.param(2, 1, marks=pytest.mark.slow)])
+@pytest.mark.slow  # 2 -> 1 and 1 -> 2 run by default in test_mpi.py
+@pytest.mark.parametrize("first,then", [(4, 2), (1, 4), (2, 1)])
 def test_a_restart_on_any_rank_count_repeats_the_run(periodic, first, then):
     out = str(periodic.root / f"restart{first}{then}")
     done = mpirun(first, "run", periodic.config, "--out", out, "--set", "time.t_end=0.75")

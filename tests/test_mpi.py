@@ -139,6 +139,9 @@ def test_a_restart_on_another_rank_count_repeats_the_run(runs, first, then):
     done = mpirun(then, "run", runs["config"], "--out", out, "--restart")
     assert done.returncode == 0, done.stderr
     same_run(runs["scipy"], out)
+    main = np.load(os.path.join(out, "checkpoint.npz"))  # the distributed mesh's pieces: the old ones went
+    left = sorted(f for f in os.listdir(out) if f.startswith("checkpoint_"))
+    assert left == [checkpoint.piece_name(int(main["steps"]), r) for r in range(then)]
 
 
 @needs_mpi

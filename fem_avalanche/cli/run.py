@@ -54,7 +54,8 @@ def cmd_run(args) -> int:
         def span(key, fmt="d"):
             values = [r[key] for r in s.ranks]
             return f"{min(values):{fmt}}-{max(values):{fmt}}"
-        print(f"  {len(s.ranks)} ranks: owned nodes {span('owned_nodes')}, ghosts {span('ghost_nodes')},"
+        count = f"{len(s.ranks)} rank{'s' if len(s.ranks) > 1 else ''}"
+        print(f"  {count}: owned nodes {span('owned_nodes')}, ghosts {span('ghost_nodes')},"
               f" peak memory {span('peak_memory_mb', '.0f')} MB ({RANKS})")
     if s.adaptations is not None:
         print(f"  {s.adaptations} adaptations ({ADAPTATIONS}); largest transfer error"
