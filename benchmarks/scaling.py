@@ -72,7 +72,7 @@ def fluidized_step(nodes: int, backend: str) -> dict:
     return out
 
 
-def distributed_step(nodes: int) -> dict:
+def distributed_step(nodes: int, petsc_options: str = "") -> dict:
     import resource
 
     from fem_avalanche.solver.distributed import distribute
@@ -86,7 +86,7 @@ def distributed_step(nodes: int) -> dict:
     del whole, fields
     distributing = time.perf_counter() - clock
     peak_distributed = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend="petsc")
+    opts = fa.SolverOptions(linear="amg", newton_tol=1e-6, backend="petsc", petsc_options=petsc_options)
     system = P1System(local, step.PARAMS)
     stepper = fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), opts)
     u0 = np.concatenate([values["h"], values["A"]])
@@ -155,12 +155,13 @@ def main():
     ap.add_argument("--backend", default="auto", choices=("auto", "petsc", "scipy"))
     ap.add_argument("--run", help="segment: the run directory to continue (left unchanged)")
     ap.add_argument("--span", type=float, default=1.0)
+    ap.add_argument("--petsc-options", default="", help="distributed: solver.petsc_options (PETSc's form)")
     ap.add_argument("--json", help="append the result (rank 0) to this JSON-lines file")
     args = ap.parse_args()
     if args.what == "segment" and not (args.run and os.path.isfile(os.path.join(args.run, "checkpoint.npz"))):
         sys.exit("error: segment needs --run DIR with a checkpoint.npz")
     if args.what == "distributed":
-        result = distributed_step(args.nodes)
+        result = distributed_step(args.nodes, args.petsc_options)
     else:
         result = fluidized_step(args.nodes, args.backend) if args.what == "step" else segment(args.run, args.span)
         result["allgather_mb_per_solve"] = 2 * result["nodes"] * 8 / 1e6  # every rank receives the whole solution
