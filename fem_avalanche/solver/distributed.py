@@ -29,6 +29,7 @@ import scipy.sparse as sp
 
 from ..meshing.domain import Domain
 from ..meshing.meshtri import MeshTri
+from .linalg import LinearSolveError
 from .owned import Whole
 from .petsc import Layout, _partition_rows, petsc
 
@@ -252,6 +253,9 @@ def distribute(domain: Domain | None, comm=None, fields: dict | None = None,
     ptr, cols = mpi.scatter(blocks, root=0)
     del blocks
     owner = _partition_rows(ptr, cols, n, comm) if size > 1 else np.zeros(n, np.int64)  # on rank 0, else None
+    fewest = mpi.bcast(int(np.bincount(owner, minlength=size).min()) if rank == 0 else None, root=0)
+    if fewest == 0:  # refused on every rank alike
+        raise LinearSolveError(f"the partition of the mesh's {n} dofs leaves a rank of {size} without any")
     if rank == 0:
         assert domain is not None  # checked above
         pieces = _Pieces(domain, owner, size, fields, samplers or {})
