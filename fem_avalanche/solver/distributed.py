@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import InputError
 from ..meshing.domain import Domain
 from ..meshing.meshtri import MeshTri
-from .linalg import LinearSolveError
 from .owned import Whole
 from .petsc import Layout, _partition_rows, petsc
 
@@ -255,7 +255,8 @@ def distribute(domain: Domain | None, comm=None, fields: dict | None = None,
     owner = _partition_rows(ptr, cols, n, comm) if size > 1 else np.zeros(n, np.int64)  # on rank 0, else None
     fewest = mpi.bcast(int(np.bincount(owner, minlength=size).min()) if rank == 0 else None, root=0)
     if fewest == 0:  # refused on every rank alike
-        raise LinearSolveError(f"the partition of the mesh's {n} dofs leaves a rank of {size} without any")
+        raise InputError(f"PT-Scotch's partition of the mesh's {n} dofs leaves one of the {size} ranks without any:"
+                         " use fewer ranks")
     if rank == 0:
         assert domain is not None  # checked above
         pieces = _Pieces(domain, owner, size, fields, samplers or {})
