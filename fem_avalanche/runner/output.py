@@ -58,8 +58,6 @@ class SeriesWriter:
 
     def write(self, t: float, u: np.ndarray, extra: dict | None = None) -> str:
         name = f"fields_{len(self.entries):06d}{self.suffix}"
-        # listed before it exists: a run's --force removes it
-        record_files(self.out_dir, [name, *self._pieces(name)])
         self.write_single(os.path.join(self.out_dir, name), u, extra, t)
         self.entries.append((float(t), name))
         self._write_index()
@@ -78,6 +76,9 @@ class SeriesWriter:
         n, dof = self.domain.ndof, self.domain.dof
         data = {"h": u[:n][dof], "A": u[n:][dof], **(extra or {})}
         self._mesh.field_data = {"TIME": np.array([np.nan if t is None else t])}
+        folder, name = os.path.split(path)
+        pieces = self._pieces(name)
+        record_files(folder, [name, *pieces])  # listed before they exist: a run's --force removes them
         if self.part is None:
             self._mesh.point_data = data
             atomic_write(path, lambda tmp: meshio.write(tmp, self._mesh, file_format="vtu"))
@@ -85,9 +86,6 @@ class SeriesWriter:
         nodes = self._nodes
         self._mesh.point_data = {**{k: np.asarray(v)[nodes] for k, v in data.items()},
                                  "node": self.domain.node_natural[nodes].astype(np.int64)}
-        folder, name = os.path.split(path)
-        pieces = self._pieces(name)
-        record_files(folder, [name, *pieces])
         self.part.mpi.Barrier()  # every piece listed before one is written
         rank = self.part.comm.getRank()
         atomic_piece(os.path.join(folder, pieces[rank]),

@@ -12,8 +12,8 @@ dof graph into one part per rank, and each rank receives only its piece (``distr
 The piece is a ``LocalDomain``: a ``Domain`` that ``P1System`` assembles like any other, with a
 ``Part`` that knows the rest of the world. After the distribution no rank holds the whole mesh or
 state. A vector is this rank's dofs (h's then A's); the owned entries are its own, the ghost
-entries copies that ``Part.refresh`` takes from their owners through a PETSc scatter (only ghost
-values travel). Reductions (sums, norms, extrema) run over the owned entries and are combined
+entries copies that ``GhostLayout.gather`` takes from their owners through a PETSc scatter after
+each solve (only ghost values travel). Reductions (sums, norms, extrema) run over the owned entries and are combined
 across the ranks; ``owned.WHOLE`` gives the same calls on one process holding everything.
 
 PETSc's unknowns: rank by rank, each rank's owned dofs' h, then their A, as ``petsc.Layout``
@@ -98,9 +98,6 @@ class Part(Whole):
         self.mpi.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out
 
-    def refresh(self, u: np.ndarray) -> np.ndarray:
-        """u (h then A on the local dofs) with its ghost entries replaced by their owners' values."""
-        return self.layout.gather(self.own(u))
 
     def row(self, cells: int) -> dict:
         """This rank's line of ranks.csv: its dofs (owned, ghosts), its cells (owned, held), the
@@ -147,7 +144,7 @@ class GhostLayout:
         return self._local.getArray(readonly=True).copy()
 
     def exchanged(self) -> int:
-        """Values this rank receives in a refresh: its ghosts' h and A."""
+        """Values this rank receives in a ``gather``: its ghosts' h and A."""
         return 2 * (self.n - len(self.own))
 
 
@@ -272,63 +269,75 @@ def distribute(domain: Domain | None, comm=None, fields: dict | None = None,
     return local, mine["fields"], rows
 
 
+def _grouped(keys: np.ndarray, values: np.ndarray, size: int) -> list[np.ndarray]:
+    """``values`` grouped by ``keys`` in 0 .. size-1, each group in its order in ``values``."""
+    order = np.argsort(keys, kind="stable")
+    bounds = np.searchsorted(keys[order], np.arange(size + 1))
+    return [values[order[bounds[q]:bounds[q + 1]]] for q in range(size)]
+
+
 class _Pieces:
-    """Rank 0's view of the whole mesh while it hands out the pieces."""
+    """Rank 0's view of the whole mesh while it hands out the pieces. Each rank's dofs, cells
+    and sampler rows are sorted out once, for all ranks, so that P pieces cost one pass over the
+    mesh, not P; the maps to a piece's numbers are reset after each piece, not made anew."""
 
     def __init__(self, domain: Domain, owner: np.ndarray, size: int, fields: dict, samplers: dict):
         self.domain, self.owner, self.size, self.fields = domain, owner, size, fields
         q = domain.quality()
         self.whole = dict(bbox=domain.bbox, describe=domain.describe(), nodes=q["nodes"], cells=q["elements"],
                           dofs=domain.ndof)
-        # each sampler row goes to the owner of its first node's dof
+        n = domain.ndof
+        self.t = domain.dof[domain.mesh.t]
+        ne = self.t.shape[1]
+        self.counts = np.bincount(owner, minlength=size)
+        self.first = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
+        self.owned = _grouped(owner, np.arange(n), size)  # ascending within each rank
+        self.position = np.empty(n, np.int64)  # a dof's place among its owner's dofs
+        for dofs in self.owned:
+            self.position[dofs] = np.arange(len(dofs))
+        # a cell goes to every rank that owns one of its vertices
+        pairs = np.unique(owner[self.t].astype(np.int64) * ne + np.arange(ne))
+        self.cells = _grouped(pairs // ne, pairs % ne, size)
+        self.cell_owner = owner[self.t.min(0)]
+        # each sampler row goes to the owner of its first node's dof (all its nodes are in one cell)
         self.samplers = {}
         for name, M in samplers.items():
             M = sp.csr_matrix(M)
-            first = M.indices[np.minimum(M.indptr[:-1], max(M.nnz - 1, 0))]
-            empty = np.diff(M.indptr) == 0
-            self.samplers[name] = (M, np.where(empty, -1, owner[domain.dof[first]] if M.nnz else -1))
-        n = domain.ndof
-        self.t = domain.dof[domain.mesh.t]
-        self.counts = np.bincount(owner, minlength=size)
-        self.first = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
-        order = np.argsort(owner, kind="stable")
-        self.position = np.empty(n, np.int64)  # a dof's place among its owner's dofs
-        self.position[order] = np.arange(n) - np.repeat(self.first, self.counts)
-        self.cell_owner = owner[self.t.min(0)]
+            rows = np.flatnonzero(np.diff(M.indptr) > 0)
+            to = owner[domain.dof[M.indices[M.indptr[rows]]]]
+            self.samplers[name] = (M, _grouped(to, rows, size))
         mesh = domain.mesh
         self.tagged = {tag: (mesh.facets[:, f], mesh.f2t[0, f]) for tag, f in domain.boundaries.items()}
+        self._local = np.full(n, -1, np.int64)
+        self._node_local = np.full(mesh.p.shape[1], -1, np.int64)
+        self._is_local = np.zeros(ne, bool)
 
     def piece(self, q: int) -> dict:
         d, owner, t = self.domain, self.owner, self.t
-        owned = np.flatnonzero(owner == q)
-        cells = np.flatnonzero((owner[t] == q).any(0))
+        owned, cells = self.owned[q], self.cells[q]
         dofs = np.unique(t[:, cells])
         ghosts = dofs[owner[dofs] != q]
         natural = np.concatenate([owned, ghosts])
-        local = np.full(d.ndof, -1, np.int64)
+        local, node_local, is_local = self._local, self._node_local, self._is_local
         local[natural] = np.arange(len(natural))
         mt = d.mesh.t[:, cells]
         nodes = np.unique(mt)
-        node_local = np.full(d.mesh.p.shape[1], -1, np.int64)
         node_local[nodes] = np.arange(len(nodes))
-        index_h = 2 * self.first[owner[natural]] + self.position[natural]
-        boundaries = {}
-        is_local = np.zeros(t.shape[1], bool)
         is_local[cells] = True
-        for tag, (ends, cell) in self.tagged.items():
-            keep = is_local[cell]
-            boundaries[tag] = node_local[ends[:, keep]]
+        index_h = 2 * self.first[owner[natural]] + self.position[natural]
+        boundaries = {tag: node_local[ends[:, is_local[cell]]] for tag, (ends, cell) in self.tagged.items()}
         samplers = {}
-        for name, (M, to) in self.samplers.items():
-            rows = np.flatnonzero(to == q)
-            S = M[rows]  # the entries in their order: each row's sum as on one process
-            samplers[name] = (rows, S.data, node_local[S.indices], S.indptr, M.shape)
-        return dict(p=d.mesh.p[:, nodes], t=node_local[mt], whole=self.whole, node_natural=nodes,
-                    cell_natural=cells, samplers=samplers, dof=local[d.dof[nodes]], owned=len(owned),
-                    natural=natural, index_h=index_h, index_A=index_h + self.counts[owner[natural]],
-                    start=int(2 * self.first[q]), counts=self.counts, cells=self.cell_owner[cells] == q,
-                    boundaries=boundaries, periodic=d.periodic, source=d.source,
-                    fields={k: np.asarray(v)[natural] for k, v in self.fields.items()})
+        for name, (M, rows) in self.samplers.items():
+            S = M[rows[q]]  # the entries in their order: each row's sum as on one process
+            samplers[name] = (rows[q], S.data, node_local[S.indices], S.indptr, M.shape)
+        out = dict(p=d.mesh.p[:, nodes], t=node_local[mt], whole=self.whole, node_natural=nodes,
+                   cell_natural=cells, samplers=samplers, dof=local[d.dof[nodes]], owned=len(owned),
+                   natural=natural, index_h=index_h, index_A=index_h + self.counts[owner[natural]],
+                   start=int(2 * self.first[q]), counts=self.counts, cells=self.cell_owner[cells] == q,
+                   boundaries=boundaries, periodic=d.periodic, source=d.source,
+                   fields={k: np.asarray(v)[natural] for k, v in self.fields.items()})
+        local[natural], node_local[nodes], is_local[cells] = -1, -1, False  # for the next piece
+        return out
 
 
 def _local_domain(piece: dict, comm) -> LocalDomain:

@@ -2,7 +2,7 @@
 
 The stepper and the assembly sum, compare and measure vectors only through these calls, so that
 the same code runs on a distributed mesh, where ``distributed.Part`` takes a rank's owned entries
-and combines the ranks' results (and refreshes the ghost entries from their owners).
+and combines the ranks' results.
 """
 from __future__ import annotations
 
@@ -37,9 +37,6 @@ class Whole:
     def all(self, flag) -> bool:
         return bool(flag)
 
-    def refresh(self, u: np.ndarray) -> np.ndarray:
-        """u with its ghost entries taken from their owners: nothing to do on one process."""
-        return u
 
 
 WHOLE = Whole()

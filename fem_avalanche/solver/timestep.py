@@ -207,6 +207,9 @@ class BDF2:
         # the held inflow rows of a consistent h-mass: their M_h dh/dt is inflow (boundary_fluxes)
         self._M_h_inflow = self.M_h[d] if self.M_h is not None and len(d) else None
         self.bc = np.concatenate([d, d + S.n])
+        V = S.space  # the mesh's constants that Newton and the inflow's balance take, summed over every rank
+        self._mass_total = V.sum(V.own(S.mass))
+        self._inflow_anywhere = S.scheme.mass_h == "consistent" and V.sum(len(d)) > 0
         self._bc_entries = np.isin(S.rows, d)  # CSR data entries in Dirichlet rows
         if self.linear is None:
             self.linear = linear_solver(self.solver)
@@ -278,7 +281,7 @@ class BDF2:
             dt_next = dt * min(opts.max_growth, max(0.2, factor))
         dt_next = min(dt_next, opts.dt_max, opts.max_growth * dt)
         V = self.system.space
-        a_min = V.min(V.own(u)[len(V.own(u)) // 2:])
+        a_min = V.min(V.own(u[self.system.n:]))
         solved = None
         if self.solver.clip_negative_A and a_min < 0.0:
             solved = u.copy()
@@ -363,7 +366,7 @@ class BDF2:
         solved = rep.solved if rep is not None and rep.solved is not None else state.u
         inflow, outflow = self.system.boundary_fluxes(solved)
         V, S = self.system.space, self.system
-        if S.scheme.mass_h == "consistent" and V.sum(len(S.dirichlet)) and len(state.times) >= 2:
+        if self._inflow_anywhere and len(state.times) >= 2:
             held = 0.0  # on a distributed mesh, some ranks hold none of the inflow
             if self._M_h_inflow is not None:
                 a0, _, a2 = bdf_coefficients(state.times)
@@ -405,13 +408,14 @@ class BDF2:
                 # Make the correction satisfy the linearized mass balance exactly
                 # (sum of h-rows is linear in h), so an inexact Krylov solve cannot leak mass.
                 c = a0 / dt
-                mass, dh = V.own(S.mass), V.own(du[: S.n])
-                du[: S.n] -= (V.sum(V.own(R[: S.n])) + c * V.sum(mass @ dh)) / (c * V.sum(mass))
+                # one reduction for both sums (R's h-rows, M du_h)
+                sums = V.add(np.array([np.sum(V.own(R[: S.n])), V.own(S.mass) @ V.own(du[: S.n])]))
+                du[: S.n] -= (sums[0] + c * sums[1]) / (c * self._mass_total)
             s, rnorm = 1.0, residuals[-1]
             while True:
                 trial = u + s * du
-                mine = V.own(trial)
-                ok = V.all(np.all(np.isfinite(mine)) and mine[: len(mine) // 2].min() > 0)
+                h_t, A_t = V.own(trial[: S.n]), V.own(trial[S.n:])
+                ok = V.all(np.all(np.isfinite(h_t)) and np.all(np.isfinite(A_t)) and h_t.min() > 0)
                 if ok:
                     w = self.weighted_norm(du, trial)
                     # Converged if this update is below the tolerance, or if the contraction theta
