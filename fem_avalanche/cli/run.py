@@ -17,7 +17,7 @@ from ..meshing import chutes
 from ..runner.analysis import LINEAR_RMS
 from ..runner.output import read_diagnostics
 from ..runner.simulation import Simulation
-from ..study import studies
+from ..study import refinement, studies
 from ..viz import render
 from .common import UsageError, scheme_flags, scheme_of
 
@@ -114,11 +114,15 @@ def cmd_mesh(args) -> int:
 
 def cmd_convergence(args) -> int:
     levels = None
+    if args.config is None and args.set:
+        raise UsageError("--set changes a config: give CONFIG (convergence CONFIG --study space|time)")
+    if args.config is not None and args.study == "self":
+        raise UsageError("--study self is the shipped self-convergence study; a CONFIG takes space or time")
     if args.levels:
-        largest = studies.LARGEST.get(args.study, 1)
+        largest = refinement.LARGEST if args.config else studies.LARGEST.get(args.study, 1)
         levels = parse_levels(args.levels, int, largest, "levels" if args.study != "time" else "steps")
     st = studies.convergence(args.study, args.out, mesh=args.mesh, levels=levels, overwrite=args.force,
-                                 scheme=scheme_of(args))
+                             scheme=scheme_of(args), config=args.config, overrides=args.set)
     print(st.table())
     print(f"  written: {os.path.join(args.out, 'convergence.csv')}, convergence.png")
     return 0
@@ -163,11 +167,17 @@ def register(sub, finite) -> None:
 
     cv = sub.add_parser("convergence", help="verification: observed orders of convergence (manufactured solution,"
                                            " or self-convergence)")
+    cv.add_argument("config", nargs="?", default=None,
+                    help="a run config: its own space or time convergence (the run at 1, 1/2, 1/4 of its mesh size"
+                         " or time step; docs/verification.md). Without it, the shipped studies")
     cv.add_argument("--study", choices=("space", "time", "self"), required=True)
     cv.add_argument("--mesh", choices=("structured", "unstructured", "walled"), default=None,
                     help="space/time: periodic structured (default), periodic gmsh (refined uniformly), four walls")
     cv.add_argument("--levels", default="", help="space: cells per side (default 8,16,32,64);"
-                                                 " time: steps to t = 1 (default 4,8,16,32)")
+                                                 " time: steps to t = 1 (default 4,8,16,32);"
+                                                 " with CONFIG: the factors its size is divided by (default 1,2,4)")
+    cv.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="with CONFIG: override one config entry (repeatable)")
     scheme_flags(cv)
     cv.add_argument("--out", required=True)
     cv.add_argument("--force", action="store_true")

@@ -61,6 +61,9 @@ class Config:
     adapt: AdaptSettings = field(default_factory=AdaptSettings)
 
     def __post_init__(self):
+        if self.mesh.refine and self.adapt.enabled:
+            raise ConfigError(f"mesh.refine = {self.mesh.refine}: an adaptive mesh is refined by adapt.dx_min,"
+                              " not uniformly; set one of them")
         frames = self.time.t_end / self.output.interval
         if not frames <= MAX_FRAMES:
             raise ConfigError(f"output.interval = {self.output.interval:g} with time.t_end = {self.time.t_end:g}"

@@ -72,6 +72,9 @@ class _Section:
         pass
 
 
+MAX_REFINE = 8  # each one quadruples the nodes; the mesh's size is checked before refining
+
+
 @dataclass(frozen=True)
 class MeshSettings(_Section):
     section = "mesh"
@@ -89,6 +92,8 @@ class MeshSettings(_Section):
                         " names `wall`, `inflow`, `outflow` tag the boundary")
     periodic: str = doc("", "`kind = \"file\"`: directions (`\"x\"`, `\"y\"`, `\"xy\"`) in which the"
                             " bounding-box sides are identified (nodes matched geometrically)")
+    refine: int = doc(0, "uniform refinements of the mesh made or read (each triangle into four): a nested"
+                         " family at h, h/2, h/4 for a space-convergence study; fixed meshes only")
 
     def check_file(self):
         """A mesh file that is named must exist (checked where a config is read, not when one is made)."""
@@ -97,6 +102,7 @@ class MeshSettings(_Section):
 
     def check(self):
         _require(self.kind in MESH_KINDS, "mesh.kind", f"must be one of {MESH_KINDS}, got {self.kind!r}")
+        _require(0 <= self.refine <= MAX_REFINE, "mesh.refine", f"must be in [0, {MAX_REFINE}], got {self.refine}")
         if self.kind == "file":
             _require(self.file, "mesh.file", "must name a mesh file when mesh.kind = 'file'")
             return

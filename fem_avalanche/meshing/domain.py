@@ -391,12 +391,20 @@ def from_settings(m) -> Domain:
     sides = {s: getattr(m, s) for s in SIDES}
     try:
         if m.kind == "rectangle":
-            return rectangle(m.Lx, m.Ly, m.dx, m.dy or None, **sides)
-        if m.kind == "unstructured":
-            return gmsh_rectangle(m.Lx, m.Ly, m.dx, **sides)
-        return load(m.file, periodic=m.periodic)
+            dom = rectangle(m.Lx, m.Ly, m.dx, m.dy or None, **sides)
+        elif m.kind == "unstructured":
+            dom = gmsh_rectangle(m.Lx, m.Ly, m.dx, **sides)
+        else:
+            dom = load(m.file, periodic=m.periodic)
     except MeshArgumentError as exc:
         raise MeshError(exc.render(lambda name: "mesh." + ("dx" if name == "size" else name))) from None
+    if m.refine:
+        try:
+            check_size(dom.nodes * 4.0**m.refine, "mesh.refine")
+        except MeshArgumentError as exc:
+            raise MeshError(exc.render(lambda name: name)) from None
+        dom = refined(dom, m.refine)
+    return dom
 
 
 def _sides(sides: dict) -> dict:

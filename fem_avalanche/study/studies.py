@@ -4,17 +4,20 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from .. import ranks
 from ..arguments import checked
+from ..config import loader as config_mod
+from ..config.loader import Config
 from ..config.settings import SchemeSettings
 from ..errors import ArgumentError
-from ..files import CHECKPOINT, CONFIG, PVD, prepare_out, write_csv, writing
+from ..files import CHECKPOINT, CONFIG, LOCK, PVD, prepare_out, write_csv, writing
 from ..progress import report
 from ..viz import plots
-from . import ensemble, verification
+from . import ensemble, refinement, verification
 from . import sweep as sweep_mod
 from .verification import Study
 
@@ -55,7 +58,8 @@ def check_convergence(study: str, mesh: str | None = None, levels=None) -> None:
 
 @checked
 def convergence(study: str, out: str | None = None, mesh: str | None = None, levels=None,
-                overwrite: bool = False, scheme: SchemeSettings | None = None) -> Study:
+                overwrite: bool = False, scheme: SchemeSettings | None = None,
+                config: str | Config | None = None, overrides: Sequence[str] = ()) -> Study:
     """A verification study and its observed orders of convergence.
 
     Parameters
@@ -63,17 +67,27 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
     study : "space" (the manufactured solution on meshes of 8, 16, 32, 64 cells per side),
         "time" (fixed steps 4, 8, 16, 32 to t = 1 on one mesh) or "self" (successive
         refinements of the soliton's speed and a 2D run's centroid, no exact solution).
-    out : a directory for convergence.csv and convergence.png (none: nothing is written).
+    out : a directory for convergence.csv and convergence.png (none: nothing is written; a
+        config's study needs one, for its levels' runs).
     mesh : space and time: "structured" (periodic, default), "unstructured" (periodic gmsh,
         refined uniformly) or "walled" (four walls).
-    levels : space: cells per side; time: steps to t = 1.
+    levels : space: cells per side; time: steps to t = 1; with ``config``: the factors its mesh
+        size or time step is divided by (default 1, 2, 4).
     scheme : the rules (``SchemeSettings``; default: the default scheme) of a space or time study.
-    overwrite : replace the convergence.csv and convergence.png of an earlier study in ``out``.
+    overwrite : replace the convergence.csv and convergence.png of an earlier study in ``out``
+        (with ``config``: and its levels' runs).
+    config : a run config (a TOML path, or a ``Config``): "space" or "time" convergence of that
+        run, by successive refinements (``study.refinement``).
+    overrides : with a config file: "section.key=value" entries, as ``run --set``.
 
     Returns
     -------
     Study : its ``rows``, ``finest_orders()`` and ``table()``.
     """
+    if config is not None:
+        return _config_convergence(study, config, overrides, out, mesh, levels, overwrite, scheme)
+    if overrides:
+        raise ArgumentError("{overrides} apply to a config's study: give {config}", "overrides", "config")
     check_convergence(study, mesh, levels)
     if study == "self" and scheme not in (None, SchemeSettings()):
         raise ArgumentError("{scheme} applies to a space or time study, not self", "scheme")
@@ -94,6 +108,33 @@ def convergence(study: str, out: str | None = None, mesh: str | None = None, lev
         if out is not None:
             write_csv(os.path.join(out, "convergence.csv"), st.rows, st.columns)
             plots.convergence(st, os.path.join(out, "convergence.png"))
+    return st
+
+
+def _config_convergence(study, config, overrides, out, mesh, levels, overwrite, scheme) -> Study:
+    for given, arg in ((mesh is not None, "mesh"), (scheme not in (None, SchemeSettings()), "scheme")):
+        if given:
+            raise ArgumentError("{" + arg + "} applies to the shipped studies; a config's mesh and scheme are its own"
+                                " (set them with overrides)", arg)
+    if not out:
+        raise ArgumentError("{out}: a config's study writes its levels' runs there: give a directory", "out")
+    if isinstance(config, Config):
+        if overrides:
+            raise ArgumentError("{overrides} apply to a config file; change a Config with its updated()", "overrides")
+        cfg, name = config, "the config"
+    else:
+        cfg, name = config_mod.load(config, overrides), os.path.basename(config)
+    levels = list(levels) if levels else list(refinement.LEVELS)
+    refinement.level_configs(cfg, study, levels)  # every level checked before a file is touched
+    present = set(os.listdir(out)) - {LOCK} if os.path.isdir(out) else set()
+    foreign = sorted(present - {refinement.LEVELS_DIR, *CONVERGENCE_FILES})
+    if foreign or (os.path.exists(out) and not os.path.isdir(out)):  # a study continues in its own folder only
+        raise ArgumentError("{out} {v} holds {f}, not a config's study; choose another directory", "out", v=out,
+                            f=foreign[0] if foreign else "a file")
+    with writing(out):
+        st = refinement.config_study(cfg, study, out, levels, overwrite=overwrite, name=name)
+        write_csv(os.path.join(out, "convergence.csv"), st.rows, st.columns)
+        plots.convergence(st, os.path.join(out, "convergence.png"))
     return st
 
 

@@ -242,6 +242,8 @@ class Study:
         The column plotted along x.
     notes : list of str
         What the table's reader should know (a warning, a fit).
+    size_label : str
+        What the sizes of a study without an exact solution are.
     """
 
     name: str
@@ -250,6 +252,7 @@ class Study:
     expected: dict = field(default_factory=dict)  # error column -> theoretical order
     x: str = "size"  # abscissa of the log-log plot
     notes: list = field(default_factory=list)
+    size_label: str = "mesh size"  # the plot's x axis where no exact solution gives errors
 
     def finest_orders(self) -> dict:
         return {c: self.rows[-1][f"p_{c}"] for c in self.expected}
@@ -340,6 +343,8 @@ def richardson(sizes, values) -> tuple[float, float]:
     if d1 == 0 or d2 == 0 or d1 * d2 < 0:
         return float("nan"), v3  # not monotone: no asymptotic order to extrapolate with
     p = math.log(d1 / d2) / math.log(r)
+    if p <= 0:
+        return p, float("nan")  # the differences grow: nothing to extrapolate to
     return p, v3 + d2 / (r**p - 1)
 
 

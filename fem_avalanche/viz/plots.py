@@ -102,8 +102,12 @@ def convergence(study, path: str) -> str:
         for q in dict.fromkeys(r["quantity"] for r in study.rows):
             rr = [r for r in study.rows if r["quantity"] == q and np.isfinite(r["diff"])]
             ax.loglog([r["size"] for r in rr], [abs(r["diff"]) for r in rr], "o-", label=f"|diff| {q}")
-        ax.set_xlabel("mesh size")
-        ax.set_ylabel("|value(h) - value(2h)|")
+        ax.set_xlabel(study.size_label)
+        ax.set_ylabel("|successive difference|")
+    sizes = sorted({float(r[study.x if study.expected else "size"]) for r in study.rows})
+    # a label at each size studied (a factor 2 apart), none at the minor decades: they overprinted
+    ax.set_xticks(sizes, [f"{v:.3g}" for v in sizes], fontsize=8)
+    ax.xaxis.set_minor_formatter(_pyplot().NullFormatter())
     ax.set_title(study.name.split("(")[0], fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
