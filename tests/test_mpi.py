@@ -107,12 +107,36 @@ def test_one_and_two_ranks_repeat_the_serial_run(runs):
     assert np.abs(d["mass_drift"]).max() < 1e-13  # periodic: the mass is exact on two ranks too
 
 
+WARNED = "warning: mpirun passes SIGTERM or Ctrl-C on to the ranks 1 s late"
+
+
 @needs_mpi
-def test_a_job_that_a_stop_could_kill_before_it_saves_is_warned(runs):
-    """Open MPI passes a stop sent to mpirun on to the ranks 1 s late, and SIGKILLs them 1 s later."""
+def test_a_long_job_that_a_stop_could_kill_before_it_saves_is_warned(runs, tmp_path):
+    """Open MPI passes a stop sent to mpirun on to the ranks 1 s late, and SIGKILLs them 1 s later:
+    a run estimated (from its steps) to take over a minute is warned, once; the short runs of
+    this module, which such a stop costs nothing, are not."""
     for n in (1, 2):
-        assert "warning: mpirun passes SIGTERM or Ctrl-C on to the ranks 1 s late" in runs[f"stderr{n}"]
-        assert "--stop-file" in runs[f"stderr{n}"] and "OMPI_MCA_odls_base_sigkill_timeout=30" in runs[f"stderr{n}"]
+        assert WARNED not in runs[f"stderr{n}"]
+    err = tmp_path / "err.txt"
+    with open(err, "w") as f:
+        env = {**os.environ, "PYTHONPATH": ROOT}
+        env.pop("OMPI_MCA_odls_base_sigkill_timeout", None)
+        job = subprocess.Popen([MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe",
+                                "-n", "2", MPI_PYTHON, "-m", "fem_avalanche.cli", "run", runs["config"], "--out",
+                                str(tmp_path / "long"), "--set", "time.t_end=1000", "--set", "time.dt_max=0.001",
+                                "--set", "time.dt_init=0.001", "--set", "output.interval=100"],
+                               env=env, stdout=subprocess.DEVNULL, stderr=f, start_new_session=True)
+        try:
+            deadline = time.time() + 120
+            while WARNED not in err.read_text() and job.poll() is None and time.time() < deadline:
+                time.sleep(0.5)
+        finally:
+            if job.poll() is None:
+                os.killpg(job.pid, signal.SIGKILL)
+            job.wait()
+    text = err.read_text()
+    assert text.count(WARNED) == 1, text[-2000:]
+    assert "--stop-file" in text and "OMPI_MCA_odls_base_sigkill_timeout=30" in text
 
 
 @needs_mpi

@@ -1,8 +1,10 @@
 """``run``, ``analyze``, ``render``, ``mesh`` and ``convergence``: thin commands over the library."""
 from __future__ import annotations
 
+import logging
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -14,12 +16,37 @@ from ..constants import DEAD_A
 from ..errors import watch_stop_file
 from ..files import ADAPTATIONS, CONFIG, DIAGNOSTICS, PVD, RANKS
 from ..meshing import chutes
+from ..progress import LOGGER
 from ..runner.analysis import LINEAR_RMS
 from ..runner.output import read_diagnostics
 from ..runner.simulation import Simulation
 from ..study import refinement, studies
 from ..viz import render
 from .common import UsageError, scheme_flags, scheme_of
+
+
+class LongRunWarning(logging.Handler):
+    """Shows ``warning`` (mpirun may kill the ranks before they save) once the run has taken, or
+    is estimated from its steps to take, more than LONG_RUN seconds: a short run loses little."""
+
+    def __init__(self, warning: str):
+        super().__init__(logging.INFO)
+        self.warning, self.start, self.t0, self.shown = warning, time.perf_counter(), None, False
+
+    def emit(self, record) -> None:
+        data = getattr(record, "data", None)
+        if self.shown or getattr(record, "event", None) != "step" or not data:
+            return
+        t, t_end = float(data["row"]["t"]), float(data["t_end"])
+        self.t0 = t if self.t0 is None else self.t0
+        spent = time.perf_counter() - self.start
+        left = spent * (t_end - t) / (t - self.t0) if t > self.t0 else 0.0
+        if spent >= LONG_RUN or (spent >= 2.0 and left > LONG_RUN):
+            self.shown = True
+            print(f"warning: {self.warning}", file=sys.stderr, flush=True)
+
+
+LONG_RUN = 60.0  # seconds of a run beyond which a stop that kills it before it saves costs work
 
 
 def cmd_run(args) -> int:
@@ -29,13 +56,17 @@ def cmd_run(args) -> int:
         ranks.on_root(_absent_stop_file, args.stop_file)
     cfg = config_mod.load(args.config, args.set)
     sim = Simulation(cfg)  # mesh, fields and initial state checked before anything is touched
-    if not args.stop_file and (warning := ranks.stop_warning()):
-        print(f"warning: {warning}", file=sys.stderr)
+    warning = None if args.stop_file else ranks.stop_warning()
+    watcher = LongRunWarning(warning) if warning else None
+    if watcher:
+        LOGGER.addHandler(watcher)
     watch_stop_file(os.path.abspath(args.stop_file) if args.stop_file else None)
     try:
         s = sim.run(args.out, restart=args.restart, overwrite=args.force)
     finally:
         watch_stop_file(None)
+        if watcher:
+            LOGGER.removeHandler(watcher)
     d = read_diagnostics(os.path.join(args.out, DIAGNOSTICS))
     if np.any(d["flux_in"] != 0) or np.any(d["flux_out"] != 0):  # an open domain: the balance is what counts
         mass = f"mass balance {d['mass_balance'][-1]:+.2e} (the mass itself changed by {s.mass_drift:+.2e})"
