@@ -53,6 +53,8 @@ CASES = {
                           FA + ["figure", "fig2", "--quick", "--out", "OUT/fig2.png"], [], False),
     "figure-fig2": ("fem-avalanche figure fig2 (converged)",
                     FA + ["figure", "fig2", "--out", "OUT/fig2.png"], ["--quick"], False),
+    "figure-fig3-quick": ("fem-avalanche figure fig3 --quick (its reduced case run: 300 x 225, dx = 2, t = 180)",
+                          FA + ["figure", "fig3", "--quick", "--out", "OUT/fig3.png"], [], False),
     "sweep-quickstart": ("examples/sweep_quickstart.toml on 2 workers",
                          FA + ["sweep", f"{EX}/sweep_quickstart.toml", "--workers", "2", "--out", "OUT"],
                          [], False),  # already short (about a minute)
