@@ -79,7 +79,11 @@ def main(argv=None) -> dict:
     if set(only) - set(NAMES):
         ap.error(f"--only: unknown picture {sorted(set(only) - set(NAMES))[0]!r}; known: {', '.join(NAMES)}")
     os.makedirs(args.out, exist_ok=True)
-    work = tempfile.mkdtemp(prefix="gallery-")
+    with tempfile.TemporaryDirectory(prefix="gallery-") as work:  # its runs: made, drawn, gone
+        return _draw(args, only, work)
+
+
+def _draw(args, only, work) -> dict:
     run = None
     if {"fig3", "adaptive_mesh"} & set(only):
         run = args.run or small_fig3(os.path.join(work, "fig3"))
