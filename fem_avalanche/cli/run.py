@@ -31,16 +31,17 @@ class LongRunWarning(logging.Handler):
 
     def __init__(self, warning: str):
         super().__init__(logging.INFO)
-        self.warning, self.start, self.t0, self.shown = warning, time.perf_counter(), None, False
+        self.warning, self.start, self.shown = warning, time.perf_counter(), False
+        self.t0: float | None = None  # the first step's time (a restart's is not 0)
 
     def emit(self, record) -> None:
         data = getattr(record, "data", None)
         if self.shown or getattr(record, "event", None) != "step" or not data:
             return
         t, t_end = float(data["row"]["t"]), float(data["t_end"])
-        self.t0 = t if self.t0 is None else self.t0
+        t0 = self.t0 = t if self.t0 is None else self.t0
         spent = time.perf_counter() - self.start
-        left = spent * (t_end - t) / (t - self.t0) if t > self.t0 else 0.0
+        left = spent * (t_end - t) / (t - t0) if t > t0 else 0.0
         if spent >= LONG_RUN or (spent >= 2.0 and left > LONG_RUN):
             self.shown = True
             print(f"warning: {self.warning}", file=sys.stderr, flush=True)
