@@ -152,6 +152,9 @@ BENCHMARK_RUNS = {  # script, arguments (DIR: the test's directory), rows printe
                 5),  # the machine, a blank line, the markdown header and rule, then a row per case
     "schemes": ("schemes.py", ["--dx-min", "2,1", "--t-end", "0.5", "--only", "lumped,gauss_all_consistent",
                                "--out", "DIR/sc"], 5),  # the markdown rule line, then two rows per variant
+    "time_to_answer": ("time_to_answer.py", ["run", "--out", "DIR/tta", "--t-end", "1", "--set", "mesh.Lx=60",
+                                             "--set", "mesh.Ly=30", "--set", "initial.x_center=15", "--window",
+                                             "0.5:1"], 5),  # limits, the parts' header, rule and row, planar
     "schemes-pattern": ("schemes.py", ["--pattern"], 3),  # the rule line, then P1's and P2's rows
     "schemes-cost": ("schemes.py", ["--cost", "2000", "--repeat", "1", "--only", "lumped,gauss_all_consistent",
                                     "--gauss-degrees", "4,2"], 5),  # the header and rule, then a row a rule
@@ -168,6 +171,14 @@ def test_benchmarks_run_small(tmp_path, name):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert len(proc.stdout.strip().splitlines()) == 1 + rows  # a header, then the rows
+    if name == "time_to_answer":  # every step in one class, the parts within the whole
+        with open(tmp_path / "tta" / "time_to_answer.json") as f:
+            row = json.load(f)
+        classes = ("limited_by_accuracy", "limited_by_dt_max", "limited_by_output", "after_rejection")
+        assert sum(row[k] for k in classes) == row["steps"] > 0
+        part = row["parts"]["per_rank"][0]
+        assert part["other"] >= 0 and part["assembly"] > 0 and part["krylov"] > 0
+        assert row["planar"]["dx_min"] == 0.5 and np.isfinite(row["planar"]["V"])
     if name != "fig3-adaptive":
         return
     proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, "fig3_observables.py"), str(tmp_path / "ad"),
