@@ -100,3 +100,19 @@ def test_a_config_study_refuses_bad_input_before_any_run(tmp_path, capsys):
     assert main(["convergence", QUICKSTART, "--study", "time", "--out", out]) == 2
     assert "notes.txt" in capsys.readouterr().err
     assert main(["convergence", "--study", "space", "--set", "time.t_end=1", "--out", out]) == 2
+
+
+def test_a_level_run_of_another_config_is_refused_not_continued(tmp_path, capsys):
+    """Changing the config between two calls into one directory (even a key a restart may change,
+    as time.rtol) refuses the stale level, naming it and --force, instead of mixing two runs."""
+    out = str(tmp_path / "s")
+    sets = SMALL + ["time.t_end=0.5"]
+    flags = [a for s in sets for a in ("--set", s)]
+    assert main(["convergence", QUICKSTART, "--study", "time", "--levels", "1,2,4", "--out", out] + flags) == 0
+    capsys.readouterr()
+    argv = ["convergence", QUICKSTART, "--study", "time", "--levels", "1,2,4", "--out", out, *flags,
+            "--set", "time.rtol=5e-3"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "time_1" in err and "time.rtol" in err and "--force" in err and err.count("\n") == 1, err
+    assert main(argv + ["--force"]) == 0

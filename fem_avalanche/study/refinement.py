@@ -75,13 +75,18 @@ def level_configs(cfg: Config, study: str, levels) -> list[Config]:
 
 
 def _observed(level_dir: str, cfg: Config) -> dict | None:
-    """A finished level's observables, if ``level_dir`` holds this level's run."""
+    """A finished level's observables, if ``level_dir`` holds this level's run finished; None if
+    it holds none or a stopped one. A run of another config there is refused, naming a key."""
+    if os.path.isfile(os.path.join(level_dir, CONFIG)):
+        old, new = config_mod.load_saved(os.path.join(level_dir, CONFIG)).to_dict(), cfg.to_dict()
+        changed = [f"{s}.{k}: {old[s][k]!r} -> {new[s][k]!r}" for s in new for k in new[s] if old[s][k] != new[s][k]]
+        if changed:  # even a key a restart may change: a level is one config's run, whole
+            raise ArgumentError("{out}: {d} holds this study's level run with another config ({c}); {overwrite} runs"
+                                " the levels anew, or give another directory", "out", "overwrite", d=level_dir,
+                                c=changed[0])
     path = os.path.join(level_dir, RESULT)
     if not os.path.isfile(path):
         return None
-    saved = config_mod.load_saved(os.path.join(level_dir, CONFIG))
-    if saved.to_dict() != cfg.to_dict():
-        return None  # continued if the change is one a restart may make (run --restart's rule), else refused
     with open(path) as f:
         return json.load(f)
 
@@ -112,14 +117,19 @@ def config_study(cfg: Config, study: str, out: str, levels=LEVELS, overwrite: bo
         raise ArgumentError("{config}: a config's convergence study runs its levels on one process; start it"
                             " without mpirun (each level's run may use mpirun on its own)", "config")
     configs = level_configs(cfg, study, levels)
-    factor = 2 ** 3 if study == "space" else 2  # the work of one halving: 4x nodes, 2x steps; or 2x steps
+    dirs = [os.path.join(out, LEVELS_DIR, f"{study}_{k}") for k in levels]
+    if not overwrite:  # a level left by another config is refused before any level runs
+        for d, c in zip(dirs, configs):
+            _observed(d, c)
+    # the work of one halving: 4x the nodes (2x on an adaptive mesh, fine at the front only) and
+    # 2x the steps; or 2x the steps
+    factor = (4 if cfg.adapt.enabled else 8) if study == "space" else 2
     r = levels[1] / levels[0]
     report("level", f"{study} convergence of {name}: {len(levels)} runs at 1/{', 1/'.join(map(str, levels))} of its"
                     f" {'mesh size' if study == 'space' else 'time step'}; each costs about"
                     f" {factor ** math.log2(r):.0f}x the one before (the estimate follows the first)")
     rows: list[dict] = []
-    for i, (k, c) in enumerate(zip(levels, configs)):
-        level_dir = os.path.join(out, LEVELS_DIR, f"{study}_{k}")
+    for i, (k, c, level_dir) in enumerate(zip(levels, configs, dirs)):
         rows.append(_run_level(c, level_dir, overwrite))
         # the growth per level: nominal after the first, measured after the second
         grow = (rows[-1]["seconds"] / max(rows[-2]["seconds"], 1e-3) if i else factor ** math.log2(r))
