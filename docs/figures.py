@@ -4,7 +4,7 @@
     python docs/figures.py --quick --out DIR                           # coarse, in about a minute (the test)
     python docs/figures.py --only fig1,fig2 [--out DIR]                # some of them
 
-FIG3_RUN_DIR is a run of examples/fig3_adaptive.toml to t = 500 (about an hour at dx_min = 0.5).
+FIG3_RUN_DIR is a run of examples/fig3_adaptive.toml to t = 500 (docs/timings.md: about half an hour on 2 MPI ranks).
 Without --run (and with --quick) the Fig. 3 pictures come from a small run made here. The chute
 picture is examples/runout.toml to t = 30, made here. ``main`` returns the figures' numbers.
 """
