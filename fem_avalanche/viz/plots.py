@@ -85,7 +85,8 @@ def alpha_scan(scan, path: str) -> str:
 
 
 def convergence(study, path: str) -> str:
-    """Log-log plot of a study's errors (or of |successive differences|) with reference slopes."""
+    """Log-log plot of a study's errors with reference slopes, or of its successive differences
+    relative to the values."""
     fig, ax = _pyplot().subplots(figsize=(5.5, 4.2))
     if study.expected:
         s = np.array([r[study.x] for r in study.rows])
@@ -101,9 +102,16 @@ def convergence(study, path: str) -> str:
     else:
         for q in dict.fromkeys(r["quantity"] for r in study.rows):
             rr = [r for r in study.rows if r["quantity"] == q and np.isfinite(r["diff"])]
-            ax.loglog([r["size"] for r in rr], [abs(r["diff"]) for r in rr], "o-", label=f"|diff| {q}")
+            # relative, so that quantities of any magnitude share the axis
+            ax.loglog([r["size"] for r in rr], [abs(r["diff"] / r["value"]) for r in rr], "o-", label=q)
+        finite = [r for r in study.rows if np.isfinite(r["diff"]) and r["diff"] != 0]
+        if finite:  # guides through the smallest difference: what orders 1 and 2 would give
+            s = np.array(sorted({r["size"] for r in finite}))
+            e0 = min(abs(r["diff"] / r["value"]) for r in finite)
+            for p, style in ((1, "k:"), (2, "k--")):
+                ax.loglog(s, e0 * (s / s[0]) ** p, style, lw=0.8, label=f"order {p}")
         ax.set_xlabel(study.size_label)
-        ax.set_ylabel("|successive difference|")
+        ax.set_ylabel("|successive difference| / |value|")
     sizes = sorted({float(r[study.x if study.expected else "size"]) for r in study.rows})
     # a label at each size studied (a factor 2 apart), none at the minor decades: they overprinted
     ax.set_xticks(sizes, [f"{v:.3g}" for v in sizes], fontsize=8)
