@@ -2,6 +2,7 @@
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -185,6 +186,12 @@ def test_benchmarks_run_small(tmp_path, name):
                            "--times", "0.1,7"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "onset" in proc.stdout and "not reached" in proc.stdout and "wall time" in proc.stdout
+    # adapt_halo.py: a block of base cells with one halo layer refines as the whole does there
+    proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, "adapt_halo.py"), str(tmp_path / "ad"),
+                           "--blocks", "2x2", "--halo", "0,1"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert re.search(r"^\| 1 \| 0 of 4 \|", proc.stdout, re.M), proc.stdout
     # segment.py continues a copy of the run: twice the same stretch, the same numbers
     rows = []
     for _ in range(2):

@@ -236,7 +236,18 @@ class Adapter:
         field. ``again``: remade for the same marked elements as the last one (after ``keep_sizes``)."""
         core = self.core if again and self.core is not None else self.marked(domain, u)
         core_tree = self._tree(core) if core.shape[1] else None  # once for all the passes
-        mesh = MeshTri(self.base.mesh.p, self.base.mesh.t)
+        mesh = self.refined_to(MeshTri(self.base.mesh.p, self.base.mesh.t), core_tree)
+        self.core = core
+        self.adaptations += 0 if again else 1
+        if mesh.t.shape[1] == self.base.mesh.t.shape[1]:  # not refined: the base mesh, in its own order
+            return self.domain_of(mesh.p, mesh.t)
+        p, t, _ = renumbered(mesh)
+        return self.domain_of(p, t)
+
+    def refined_to(self, mesh: MeshTri, core_tree: cKDTree | None, across: bool = True) -> MeshTri:
+        """``mesh`` (the base, or a part of it) refined until no element is coarser than the size
+        field of the marked centroids in ``core_tree``; ``across``: the closure passes across the
+        periodic seams (False: a part of the base, whose seams are not its own)."""
         limit = self.s.max_nodes
         for _ in range(MAX_LEVEL_PASSES):
             p, t = mesh.p, mesh.t
@@ -252,13 +263,8 @@ class Adapter:
                 raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes;"
                                  " raise it, or coarsen adapt.dx_min or the criteria")
             check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
-            mesh = self.refine(mesh, mark)
-        self.core = core
-        self.adaptations += 0 if again else 1
-        if mesh.t.shape[1] == self.base.mesh.t.shape[1]:  # not refined: the base mesh, in its own order
-            return self.domain_of(mesh.p, mesh.t)
-        p, t, _ = renumbered(mesh)
-        return self.domain_of(p, t)
+            mesh = self.refine(mesh, mark) if across else mesh.refined(np.flatnonzero(mark))
+        return mesh
 
     def save(self) -> dict:
         """The checkpoint's arrays of the adapter: the kept sizes, the marked centroids the
