@@ -66,6 +66,8 @@ def test_the_space_study_of_a_config_is_its_runs_on_nested_meshes(tmp_path, caps
             assert rows_of(st, q)[2]["order"] == pytest.approx(p)
             if p > 0:
                 assert rows_of(st, q)[2]["richardson"] == pytest.approx(v[2] + d2 / (2**p - 1))
+        else:  # not monotone: neither an order nor a limit is claimed
+            assert np.isnan(rows_of(st, q)[2]["order"]) and np.isnan(rows_of(st, q)[2]["richardson"])
     assert [r["nodes"] for r in rows_of(st, "h_max")] == [305, 1089, 4097]
     check_picture(os.path.join(out, "convergence.png"), panels=1)
 

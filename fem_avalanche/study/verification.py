@@ -341,7 +341,7 @@ def richardson(sizes, values) -> tuple[float, float]:
         raise VerificationError(f"Richardson needs a constant refinement ratio, got sizes {sizes[-3:]}")
     d1, d2 = v2 - v1, v3 - v2
     if d1 == 0 or d2 == 0 or d1 * d2 < 0:
-        return float("nan"), v3  # not monotone: no asymptotic order to extrapolate with
+        return float("nan"), float("nan")  # not monotone: no asymptotic order to extrapolate with
     p = math.log(d1 / d2) / math.log(r)
     if p <= 0:
         return p, float("nan")  # the differences grow: nothing to extrapolate to
