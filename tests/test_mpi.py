@@ -44,13 +44,14 @@ CASES = {
 }
 
 
-def mpirun(n, *args, timeout=600, wait=True, grace=None, script=None):
+def mpirun(n, *args, timeout=600, wait=True, grace=None, script=None, spin=True):
     """``mpirun -n n python -m fem_avalanche.cli ARGS`` in the MPI environment, on this checkout
     (``script``: a Python file run instead of the module, with ARGS); ``grace``: Open MPI's
-    odls_base_sigkill_timeout (None: its default, 1 s; a job with a dead rank takes twice that to end)."""
+    odls_base_sigkill_timeout (None: its default, 1 s; a job with a dead rank takes twice that to end);
+    ``spin``: idle ranks poll (False: they yield their core, which 4 ranks on 2 cores need)."""
     cmd = [MPIRUN, *(["--allow-run-as-root"] if os.geteuid() == 0 else []), "--oversubscribe", "-n", str(n),
            MPI_PYTHON, *([str(script)] if script else ["-m", "fem_avalanche.cli"]), *args]
-    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0"}
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMPI_MCA_mpi_yield_when_idle": "0" if spin else "1"}
     env.pop("OMPI_MCA_odls_base_sigkill_timeout", None)
     if grace is not None:
         env["OMPI_MCA_odls_base_sigkill_timeout"] = grace

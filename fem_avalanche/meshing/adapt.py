@@ -244,10 +244,12 @@ class Adapter:
         p, t, _ = renumbered(mesh)
         return self.domain_of(p, t)
 
-    def refined_to(self, mesh: MeshTri, core_tree: cKDTree | None, across: bool = True) -> MeshTri:
+    def refined_to(self, mesh: MeshTri, core_tree: cKDTree | None, across: bool = True,
+                   partial: bool = False) -> MeshTri:
         """``mesh`` (the base, or a part of it) refined until no element is coarser than the size
         field of the marked centroids in ``core_tree``; ``across``: the closure passes across the
-        periodic seams (False: a part of the base, whose seams are not its own)."""
+        periodic seams; ``partial``: ``mesh`` is a part of the base, and crosses the seam facets
+        whose both images it holds."""
         limit = self.s.max_nodes
         for _ in range(MAX_LEVEL_PASSES):
             p, t = mesh.p, mesh.t
@@ -263,7 +265,7 @@ class Adapter:
                 raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes;"
                                  " raise it, or coarsen adapt.dx_min or the criteria")
             check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
-            mesh = self.refine(mesh, mark) if across else mesh.refined(np.flatnonzero(mark))
+            mesh = self.refine(mesh, mark, partial) if across else mesh.refined(np.flatnonzero(mark))
         return mesh
 
     def save(self) -> dict:
@@ -292,16 +294,17 @@ class Adapter:
     def _tree(self, pts: np.ndarray) -> cKDTree:
         return cKDTree(self._wrap(pts).T, boxsize=self.box)
 
-    def refine(self, mesh: MeshTri, mark: np.ndarray) -> MeshTri:
+    def refine(self, mesh: MeshTri, mark: np.ndarray, partial: bool = False) -> MeshTri:
         """mesh.refined(marked), with the closure across the periodic seams
         (``MeshTri.refined_across``), so that both images of a seam carry the same nodes."""
         if not self.base.periodic:
             return mesh.refined(np.flatnonzero(mark))
-        return mesh.refined_across(np.flatnonzero(mark), self._seam_pairs(mesh))
+        return mesh.refined_across(np.flatnonzero(mark), self._seam_pairs(mesh, partial))
 
-    def _seam_pairs(self, mesh: MeshTri) -> np.ndarray:
+    def _seam_pairs(self, mesh: MeshTri, partial: bool = False) -> np.ndarray:
         """(2, k): the facets on the low and the high side of each periodic seam, pair by pair.
-        The sides match node for node (every Domain's do, and refining across keeps it)."""
+        The sides match node for node (every Domain's do, and refining across keeps it);
+        ``partial``: a part of the base, whose seam facets pair where both images are in it."""
         x0, x1, y0, y1 = self.base.bbox
         tol = 1e-8 * max(x1 - x0, y1 - y0)
         bf = mesh.boundary_facets()
@@ -317,6 +320,10 @@ class Adapter:
                 order = np.argsort(mid)
                 sides.append((bf[on[order]], mid[order]))
             (f_lo, c_lo), (f_hi, c_hi) = sides
+            if partial:  # the facets whose image is there too (the midpoints match exactly)
+                both = np.intersect1d(c_lo, c_hi)
+                f_lo, c_lo = f_lo[np.isin(c_lo, both)], both
+                f_hi, c_hi = f_hi[np.isin(c_hi, both)], both
             if len(c_lo) != len(c_hi) or np.abs(c_lo - c_hi).max(initial=0.0) > tol:
                 raise MeshError(f"the periodic sides in {'xy'[k]} do not match facet for facet")
             pairs.append(np.array([f_lo, f_hi]))

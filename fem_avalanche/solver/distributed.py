@@ -340,14 +340,20 @@ class _Pieces:
         return out
 
 
-def _local_domain(piece: dict, comm) -> LocalDomain:
-    mesh = MeshTri(np.ascontiguousarray(piece["p"]), np.ascontiguousarray(piece["t"]))
+def _boundary_facets(mesh: MeshTri, tagged: dict) -> dict:
+    """tag -> the facets of ``mesh`` between the node pairs ``tagged[tag]`` (2, k)."""
     nn = mesh.p.shape[1]
     keys = mesh.facets[0].astype(np.int64) * nn + mesh.facets[1]
     boundaries = {}
-    for tag, ends in piece["boundaries"].items():
+    for tag, ends in tagged.items():
         e = np.sort(ends, axis=0).astype(np.int64)
         boundaries[tag] = np.searchsorted(keys, e[0] * nn + e[1])
+    return boundaries
+
+
+def _local_domain(piece: dict, comm) -> LocalDomain:
+    mesh = MeshTri(np.ascontiguousarray(piece["p"]), np.ascontiguousarray(piece["t"]))
+    boundaries = _boundary_facets(mesh, piece["boundaries"])
     part = Part(comm, piece["owned"], piece["natural"], piece["index_h"], piece["index_A"], piece["start"],
                 piece["counts"], piece["cells"])
     return LocalDomain(mesh=mesh, dof=piece["dof"], periodic=piece["periodic"], boundaries=boundaries,

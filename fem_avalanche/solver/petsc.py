@@ -147,10 +147,40 @@ def _partition(indptr, indices, comm) -> np.ndarray:
     return np.concatenate(comm.tompi4py().allgather(mine))
 
 
-def _partition_rows(ptr, cols, n, comm, gather: bool = True):
+@functools.lru_cache(maxsize=1)
+def _petsc_library() -> str:
+    """The path of the PETSc library this process's petsc4py runs on (dlopen gives its handle)."""
+    petsc()
+    with open("/proc/self/maps") as maps:
+        for line in maps:
+            path = line.split()[-1]
+            if os.path.basename(path).startswith("libpetsc") and ".so" in path:
+                return path
+    raise RuntimeError("petsc4py's PETSc library is not among this process's mapped files")
+
+
+def _set_vertex_weights(partitioner, weights: np.ndarray) -> None:
+    """``MatPartitioningSetVertexWeights``, which petsc4py 3.18 does not wrap, called in PETSc's
+    library itself; PETSc takes the array (and frees it), so it is PETSc's own memory."""
+    lib = ctypes.CDLL(_petsc_library())
+    buf = ctypes.c_void_p()
+    nbytes = max(1, weights.nbytes)
+    lib.PetscMallocA.restype = lib.MatPartitioningSetVertexWeights.restype = ctypes.c_int
+    # PetscMallocA(n, clear, lineno, function, file, bytes, &ptr): PetscMalloc1's expansion
+    err = lib.PetscMallocA(ctypes.c_int(1), ctypes.c_int(0), ctypes.c_int(0), b"fem_avalanche", b"petsc.py",
+                           ctypes.c_size_t(nbytes), ctypes.byref(buf))
+    if err or not buf.value:
+        raise MemoryError(f"PETSc could not allocate {nbytes} bytes for the partition's weights")
+    ctypes.memmove(buf, weights.ctypes.data, weights.nbytes)
+    err = lib.MatPartitioningSetVertexWeights(ctypes.c_void_p(partitioner.handle), buf)
+    if err:
+        raise RuntimeError(f"MatPartitioningSetVertexWeights failed (PETSc error {err})")
+
+
+def _partition_rows(ptr, cols, n, comm, gather: bool = True, weights=None):
     """PT-Scotch's owners of this rank's contiguous block of the graph's n rows (``ptr``, ``cols``:
-    the block's CSR, global columns). ``gather``: every node's owner, on rank 0 (None on the
-    others); else this block's."""
+    the block's CSR, global columns; ``weights``: the block's rows' integer weights). ``gather``:
+    every node's owner, on rank 0 (None on the others); else this block's."""
     PETSc = petsc()
     rows = len(ptr) - 1
     graph = PETSc.Mat().createAIJ(size=((rows, n), (rows, n)), csr=(np.asarray(ptr, PETSc.IntType),
@@ -159,6 +189,8 @@ def _partition_rows(ptr, cols, n, comm, gather: bool = True):
     partitioner = PETSc.MatPartitioning().create(comm=comm)
     partitioner.setType("ptscotch")
     partitioner.setAdjacency(graph)
+    if weights is not None:
+        _set_vertex_weights(partitioner, np.asarray(weights, PETSc.IntType))
     owners = PETSc.IS().create(comm=comm)
     partitioner.apply(owners)
     mine = np.asarray(owners.getIndices(), np.int64)

@@ -1,0 +1,107 @@
+"""A distributed adapted mesh: this rank's ``LocalDomain`` of a ``Forest`` (meshing.forest).
+
+``adapted_piece`` refines this rank's base cells with a halo (``Forest.refined``), keeps the
+elements with a vertex it owns (a dof is owned by the owner of its home base cell) and numbers its
+dofs, nodes and cells as the whole mesh numbers them (``forest.Numbering``), asking each ghost's
+number of its owner. The piece is the fixed mesh's ``LocalDomain`` (distributed.py): owned dofs
+first, then the ghosts; PETSc's unknowns rank by rank, each rank's owned dofs' h, then their A.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..meshing.adapt import AdaptError
+from ..meshing.forest import HALO, MAX_HALO, Forest, Numbering, ask_owners, centroid_key, seam_key
+from ..meshing.meshtri import MeshTri
+from .distributed import LocalDomain, Part, _boundary_facets
+
+
+def _LOR():
+    from mpi4py import MPI
+    return MPI.LOR
+
+
+def adapted_piece(forest: Forest, owner: np.ndarray, core_tree, comm, halo: int = HALO) -> LocalDomain:
+    """This rank's piece of the base refined to the size field of ``core_tree``, its base cells
+    those ``owner`` gives it. Collective. Made again with a wider halo where two ranks' refinements
+    disagree; an AdaptError if they still do with ``MAX_HALO`` layers."""
+    for layers in range(halo, MAX_HALO + 1):
+        piece = _piece(forest, owner, core_tree, comm, layers)
+        if piece is not None:
+            return piece
+    raise AdaptError(f"the ranks' refinements of their base cells disagree even with {MAX_HALO} halo layers")
+
+
+def _piece(forest: Forest, owner: np.ndarray, core_tree, comm, layers: int) -> LocalDomain | None:
+    mpi, rank = comm.tompi4py(), comm.getRank()
+    base = forest.base
+    mine = owner == rank
+    mesh, parent = forest.refined(forest.around(mine, layers), core_tree)
+    p, t = mesh.p, mesh.t
+    # dofs: the nodes' periodic images as one
+    dkey_node = seam_key(p, base.bbox, base.periodic)
+    dkey, node_dof = np.unique(dkey_node, return_inverse=True)
+    dof_home = np.full(len(dkey), np.iinfo(np.int64).max, np.int64)
+    np.minimum.at(dof_home, node_dof, forest.homes(mesh, parent, "dof"))
+    dof_owner = owner[dof_home]
+    owned_dof = dof_owner == rank
+    # the elements this rank holds: those with a vertex it owns (its rows of F and J are then
+    # complete) and those in its own base cells (its share of sums over cells and of the output)
+    cells = owned_dof[node_dof[t]].any(0) | (owner[parent] == rank)
+    # the numbers, home by home, of what this rank owns
+    node_home = forest.homes(mesh, parent, "node")
+    nkey = p[0] + 1j * p[1]
+    ckey = centroid_key(p, t)
+    dofs = Numbering(dof_home, dkey, owned_dof, forest.ncells, mpi)
+    nodes = Numbering(node_home, nkey, owner[node_home] == rank, forest.ncells, mpi)
+    cellnum = Numbering(parent, ckey, owner[parent] == rank, forest.ncells, mpi)
+    # PETSc's unknowns: this rank's owned dofs in their natural order
+    counts = np.array(mpi.allgather(int(owned_dof.sum())), np.int64)
+    start = int(2 * counts[:rank].sum())
+    own = np.flatnonzero(owned_dof)
+    own = own[np.argsort(dofs.natural[own])]
+    index_h = np.full(len(dkey), -1, np.int64)
+    index_h[own] = start + np.arange(len(own))
+    held = np.unique(node_dof[t[:, cells]])
+    ghost = held[~owned_dof[held]]
+    ghost_nodes = np.unique(t[:, cells])
+    ghost_nodes = ghost_nodes[owner[node_home[ghost_nodes]] != rank]
+    ghost_cells = np.flatnonzero(cells & (owner[parent] != rank))
+    own_natural = dofs.natural[own]  # ascending
+
+    def answer_dofs(keys):  # (natural number, PETSc's index of h) of each owned dof asked for
+        nat = dofs.lookup(keys)
+        return np.stack([nat, np.where(nat >= 0, start + np.searchsorted(own_natural, nat), -1)], axis=1)
+
+    got = ask_owners(mpi, dof_owner[ghost], dkey[ghost], answer_dofs)
+    dofs.natural[ghost], index_h[ghost] = got[:, 0], got[:, 1]
+    nodes.natural[ghost_nodes] = ask_owners(mpi, owner[node_home[ghost_nodes]], nkey[ghost_nodes], nodes.lookup)
+    cellnum.natural[ghost_cells] = ask_owners(mpi, owner[parent[ghost_cells]], ckey[ghost_cells], cellnum.lookup)
+    lost = (got.size and got.min() < 0) or (nodes.natural[ghost_nodes] < 0).any() \
+        or (cellnum.natural[ghost_cells] < 0).any()
+    if mpi.allreduce(bool(lost), op=_LOR()):
+        return None
+    # the piece, in natural order: owned dofs, then ghosts; nodes and cells by their numbers
+    order = np.concatenate([own, ghost[np.argsort(dofs.natural[ghost])]])
+    local_dof = np.empty(len(dkey), np.int64)
+    local_dof[order] = np.arange(len(order))
+    ce = np.flatnonzero(cells)
+    ce = ce[np.argsort(cellnum.natural[ce])]
+    used = np.unique(t[:, ce])
+    used = used[np.argsort(nodes.natural[used])]
+    node_local = np.full(p.shape[1], -1, np.int64)
+    node_local[used] = np.arange(len(used))
+    local = MeshTri(np.ascontiguousarray(p[:, used]), np.ascontiguousarray(np.sort(node_local[t[:, ce]], axis=0)))
+    adapter = forest.adapter
+    tags = adapter._inherit_tags(local) if base.periodic != "xy" else {}
+    boundaries = _boundary_facets(local, {k: v.T for k, v in tags.items()})
+    index_h = index_h[order]
+    owner_of = dof_owner[order]
+    part = Part(comm, len(own), dofs.natural[order], index_h, index_h + counts[owner_of], start, counts,
+                owner[parent[ce]] == rank)
+    whole = dict(bbox=base.bbox, nodes=nodes.total, cells=cellnum.total, dofs=dofs.total,
+                 describe=f"{base.source}, adapted to dx {adapter.dx_fine:g}: {cellnum.total} triangles,"
+                          f" {nodes.total} nodes, distributed by base cells ({layers} halo layers)")
+    return LocalDomain(mesh=local, dof=local_dof[node_dof[used]], periodic=base.periodic, boundaries=boundaries,
+                       source=base.source, part=part, whole=whole, node_natural=nodes.natural[used],
+                       cell_natural=cellnum.natural[ce])
