@@ -16,7 +16,7 @@ import numpy as np
 from fem_avalanche import config as config_mod
 from fem_avalanche.meshing.adapt import Adapter, base_domain
 from fem_avalanche.meshing.forest import Forest, centroid_key, seam_key
-from fem_avalanche.solver.adapted import adapted_piece
+from fem_avalanche.solver.adapted import adapted_piece, partition
 from fem_avalanche.solver.assembly import P1System
 from fem_avalanche.solver.petsc import PETScLinearSolver, petsc
 from fem_avalanche.solver.timestep import BDF2
@@ -44,7 +44,7 @@ def main(path, out, steps):
         serial = adapter.adapted(serial, cfg.initial(serial))
     tree = adapter._tree(adapter.core)
     forest = Forest(adapter)
-    owner = forest.partition(forest.weights(tree), comm)
+    owner = partition(forest, forest.weights(tree), comm)
     piece = adapted_piece(forest, owner, tree, comm)
     part = piece.part
     k = part.owned

@@ -18,12 +18,14 @@ sys.path.insert(0, DATA)
 import make_v1_runs  # noqa: E402  (the sections the fixtures were made with)
 
 
-@pytest.mark.parametrize("name, sections, exact", [("fixed", make_v1_runs.FIXED, False),
+@pytest.mark.parametrize("name, sections, adaptive", [("fixed", make_v1_runs.FIXED, False),
                                                    ("adaptive", make_v1_runs.ADAPTIVE, True)])
-def test_a_run_written_by_older_code_continues_to_the_run_made_in_one_go(tmp_path, name, sections, exact):
+def test_a_run_written_by_older_code_continues_to_the_run_made_in_one_go(tmp_path, name, sections, adaptive):
     """The fixed run stopped at an output time (the restart repeats the rest to round-off); the
     adaptive AMG run stopped between outputs with its kept preconditioners and a mesh due (the
-    restart repeats it bit for bit: the same meshes, steps and fields)."""
+    restart repeats it: the same meshes, steps and solver counts, and the fields to 1e-4; not bit
+    for bit since the transfer's weights for the mass defect were made independent of the element
+    that locates a point on an old edge, which moved the older code's fields by about 1e-5)."""
     part = str(tmp_path / name)
     shutil.copytree(os.path.join(DATA, "v1_runs", name), part)
     cfg = loader.defaults().updated(**sections)
@@ -35,9 +37,10 @@ def test_a_run_written_by_older_code_continues_to_the_run_made_in_one_go(tmp_pat
     for key in ("step", "nodes", "newton_iterations", "krylov_iterations"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     ua, ub = checkpoint.read(part)["states"], checkpoint.read(whole)["states"]
-    if exact:
-        np.testing.assert_array_equal(ua, ub)
-        np.testing.assert_array_equal(a["h_max"], b["h_max"])
+    if adaptive:  # the meshes and counts exactly; the rest to the change of the transfer (docstring)
+        np.testing.assert_allclose(a["t"], b["t"], rtol=1e-6)
+        assert np.abs(ua - ub).max() <= 1e-4 * np.abs(ub).max()
+        np.testing.assert_allclose(a["h_max"], b["h_max"], rtol=1e-4)
     else:
         assert np.abs(ua - ub).max() <= 1e-12 * np.abs(ub).max()
         np.testing.assert_allclose(a["t"], b["t"], rtol=1e-13)

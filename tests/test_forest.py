@@ -107,3 +107,99 @@ def test_every_node_has_the_smallest_base_cell_that_contains_it_as_home(name):
     for k in np.unique(key)[:: max(1, len(np.unique(key)) // 300)]:
         images = np.flatnonzero(key == k)
         assert np.all(dof_home[images] == home[images].min())
+
+
+# -- runs on the distributed adapted mesh --------------------------------------------------------------
+
+RUN = dict(mesh=dict(Lx=60.0, Ly=12.0), initial=dict(x_center=15.0, width=10.0, noise=0.05, noise_length=3.0, seed=2),
+           time=dict(t_end=2.0, rtol=1e-2, atol=1e-2), output=dict(interval=1.0),
+           adapt=dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3), solver=TIGHT)
+
+
+def by_point(frame):
+    """The frame's points and fields in the order of their coordinates (x, then y)."""
+    p = frame.points[:, :2]
+    order = np.lexsort((p[:, 1], p[:, 0]))
+    return p[order], {k: frame.point_data[k][order] for k in ("h", "A")}
+
+
+def same_adaptive_run(a, b, rtol=1e-8):
+    """Runs a and b took the same steps, adapted alike, and end in the same fields (matched by their
+    nodes' coordinates: the serial mesh numbers them in its own order)."""
+    from test_distributed import SKIP
+
+    from fem_avalanche.runner import checkpoint
+    from fem_avalanche.runner.output import read_diagnostics, read_frame, read_series
+    ca, cb = checkpoint.read(a), checkpoint.read(b)
+    assert int(ca["steps"]) == int(cb["steps"])
+    np.testing.assert_allclose(cb["times"], ca["times"], rtol=rtol, atol=0)
+    da, db = read_diagnostics(os.path.join(a, "diagnostics.csv")), read_diagnostics(os.path.join(b, "diagnostics.csv"))
+    for k in da:
+        if k not in SKIP:
+            scale = max(np.abs(da[k]).max(), 1e-300)
+            assert np.abs(np.asarray(db[k]) - da[k]).max() <= max(rtol * scale, 1e-12), k
+    ra = np.genfromtxt(os.path.join(a, "adaptations.csv"), delimiter=",", names=True)
+    rb = np.genfromtxt(os.path.join(b, "adaptations.csv"), delimiter=",", names=True)
+    assert np.array_equal(ra["nodes"], rb["nodes"]) and np.array_equal(ra["step"], rb["step"])
+    (ta, fa), (tb, fb) = read_series(a)[-1], read_series(b)[-1]
+    assert ta == pytest.approx(tb, rel=1e-12)
+    pa, va = by_point(read_frame(fa))
+    pb, vb = by_point(read_frame(fb))
+    assert np.array_equal(pa, pb)
+    for k in ("h", "A"):
+        assert np.abs(vb[k] - va[k]).max() <= rtol * np.abs(va[k]).max(), k
+
+
+@pytest.fixture(scope="module")
+def adaptive(tmp_path_factory):
+    """An adaptive periodic run with lattice noise: serially (scipy), and a path to its config."""
+    from fem_avalanche.runner.simulation import Simulation
+    root = tmp_path_factory.mktemp("forest-runs")
+    cfg = small_config(**{k: dict(v) for k, v in RUN.items()})
+    (root / "run.toml").write_text(cfg.to_toml())
+    Simulation(cfg).run(str(root / "serial"))
+    return root
+
+
+def run_on(n, root, name, *extra):
+    out = str(root / name)
+    done = mpirun(n, "run", str(root / "run.toml"), "--out", out, *extra, spin=False)
+    assert done.returncode == 0, done.stderr
+    return out, done.stdout
+
+
+@needs_mpi
+@pytest.mark.parametrize("n", [2, pytest.param(1, marks=pytest.mark.slow), pytest.param(4, marks=pytest.mark.slow)])
+def test_an_adaptive_run_on_any_rank_count_is_the_serial_run(adaptive, n):
+    import csv
+    out, stdout = run_on(n, adaptive, f"ranks{n}")
+    same_adaptive_run(str(adaptive / "serial"), out)
+    from fem_avalanche.runner.output import read_diagnostics
+    assert np.abs(read_diagnostics(os.path.join(out, "diagnostics.csv"))["mass_drift"]).max() < 1e-13
+    with open(os.path.join(out, "ranks.csv")) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == n and "owned nodes" in stdout
+    cells = np.array([int(r["owned_cells"]) for r in rows])
+    assert cells.max() <= 1.25 * cells.mean()  # the base cells rebalanced as the mesh grew
+    for r in rows:  # its own cells and a ghost layer, not the whole mesh
+        assert int(r["owned_cells"]) <= int(r["cells"]) < cells.sum() or n == 1
+
+
+@needs_mpi
+@pytest.mark.parametrize("first,then", [(2, 1), (1, 2), pytest.param(4, 2, marks=pytest.mark.slow)])
+def test_an_adaptive_run_continues_on_another_rank_count(adaptive, first, then):
+    out, _ = run_on(first, adaptive, f"restart{first}{then}", "--set", "time.t_end=1.0")
+    run_on(then, adaptive, f"restart{first}{then}", "--restart")
+    same_adaptive_run(str(adaptive / "serial"), out)
+
+
+@needs_mpi
+def test_an_adaptive_checkpoint_of_one_process_is_refused_by_mpi_and_the_other_way(adaptive):
+    """Their meshes are numbered apart (the serial path's order against the base cells' homes)."""
+    from conftest import call
+    out = str(adaptive / "one")
+    assert call(["run", str(adaptive / "run.toml"), "--out", out, "--set", "time.t_end=1.0"]) == 0
+    done = mpirun(2, "run", str(adaptive / "run.toml"), "--out", out, "--restart", spin=False)
+    assert done.returncode == 2 and "written in one process" in done.stderr
+    mpi, _ = run_on(2, adaptive, "mpi", "--set", "time.t_end=1.0")
+    assert call(["run", str(adaptive / "run.toml"), "--out", mpi, "--restart"]) == 2

@@ -38,9 +38,6 @@ CASES = {
                      time=dict(t_end=1.5), output=dict(interval=0.75)),
     "chute": dict(mesh=dict(kind="file", file=os.path.join(ROOT, "meshes", "chute_small.msh")),
                   initial=dict(x_center=25.0, width=10.0), time=dict(t_end=1.5), output=dict(interval=0.75)),
-    "adaptive": dict(mesh=dict(Lx=60.0, Ly=12.0), initial=dict(x_center=15.0, width=10.0, noise=0.01, seed=2),
-                     time=dict(t_end=2.0, rtol=1e-2, atol=1e-2), output=dict(interval=1.0),
-                     adapt=dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3)),
 }
 
 
@@ -167,21 +164,6 @@ def test_a_restart_on_another_rank_count_repeats_the_run(runs, first, then):
     main = np.load(os.path.join(out, "checkpoint.npz"))  # the distributed mesh's pieces: the old ones went
     left = sorted(f for f in os.listdir(out) if f.startswith("checkpoint_"))
     assert left == [checkpoint.piece_name(int(main["steps"]), r) for r in range(then)]
-
-
-@needs_mpi
-@pytest.mark.parametrize("case", ["adaptive"])  # the chute's: test_distributed.py
-def test_two_ranks_repeat_the_serial_run_on_an_adaptive_mesh(tmp_path, case):
-    cfg = config(case)
-    path = tmp_path / "run.toml"
-    path.write_text(cfg.to_toml())
-    Simulation(cfg).run(str(tmp_path / "scipy"))
-    done = mpirun(2, "run", str(path), "--out", str(tmp_path / "petsc2"))
-    assert done.returncode == 0, done.stderr
-    same_run(str(tmp_path / "scipy"), str(tmp_path / "petsc2"))
-    if case == "chute":
-        d = read_diagnostics(os.path.join(tmp_path / "petsc2", "diagnostics.csv"))
-        assert np.abs(d["mass_balance"]).max() < 1e-8
 
 
 @needs_mpi

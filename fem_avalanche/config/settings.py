@@ -206,6 +206,8 @@ class Initial(_Section):
         rng = np.random.default_rng(self.seed)
         if self.noise_length > 0:
             xi = self._lattice_noise(domain, rng)
+        elif getattr(domain, "part", None) is not None:  # a distributed mesh: drawn in the whole's numbering
+            xi = rng.uniform(-1.0, 1.0, size=(2, domain.part.total))[:, domain.part.natural]
         else:
             xi = rng.uniform(-1.0, 1.0, size=(2, len(x)))
         h = (self.h0 + self.dh * s) * (1.0 + self.noise * xi[0])

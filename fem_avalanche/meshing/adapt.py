@@ -143,6 +143,7 @@ class Adapter:
         self.keep = np.zeros((3, 0))  # (x, y, size): where a coarsening would change the fields too much
         self.adaptations = 0
         self._tags = self._base_tag_segments()
+        self.pieces = None  # a distributed mesh's maker of this rank's piece (solver/adapted.py)
 
     # -- when -------------------------------------------------------------------------------
     def marks(self, domain: Domain, u: np.ndarray) -> np.ndarray:
@@ -162,9 +163,14 @@ class Adapter:
         return mark
 
     def marked(self, domain: Domain, u: np.ndarray) -> np.ndarray:
-        """Centroids (2, k) of the elements the criteria mark."""
+        """Centroids (2, k) of the elements the criteria mark (on a distributed mesh, every rank's:
+        each marks its own cells)."""
         p, t = domain.mesh.p, domain.mesh.t
-        return p[:, t[:, self.marks(domain, u)]].mean(1)
+        mark = self.marks(domain, u)
+        part = getattr(domain, "part", None)
+        if part is None:
+            return p[:, t[:, mark]].mean(1)
+        return np.concatenate(part.mpi.allgather(p[:, t[:, mark & part.cells]].mean(1)), axis=1)
 
     def due(self, domain: Domain, u: np.ndarray, steps_since: int) -> bool:
         """Whether to adapt now: every ``interval`` steps, or (automatic) when a marked element lies
@@ -182,7 +188,8 @@ class Adapter:
                                          distance_upper_bound=self.s.trigger * self.s.buffer, workers=workers())
             self._safe = (domain, np.flatnonzero(~np.isfinite(d)))
         s, n, outside = self.s, domain.ndof, self._safe[1]
-        if ranks.size() > 1:  # the mesh is every rank's: each looks at its share, and they agree
+        if ranks.size() > 1 and getattr(domain, "part", None) is None:
+            # a replicated mesh: each rank looks at its share, and they agree
             outside = np.array_split(outside, ranks.size())[ranks.rank()]
         return ranks.any_rank(bool(_any_marked(domain.mesh.p, domain.mesh.t, outside, u[:n][domain.dof],
                                                u[n:][domain.dof], float(s.A_above), float(s.grad_h), float(s.grad_A))))
@@ -196,6 +203,11 @@ class Adapter:
         self._core = core
         self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
         self._safe = None
+
+    @property
+    def core_tree(self) -> cKDTree | None:
+        """The k-d tree of ``core`` (None when nothing is marked)."""
+        return self._core_tree
 
     @property
     def keep(self) -> np.ndarray:
@@ -236,6 +248,10 @@ class Adapter:
         field. ``again``: remade for the same marked elements as the last one (after ``keep_sizes``)."""
         core = self.core if again and self.core is not None else self.marked(domain, u)
         core_tree = self._tree(core) if core.shape[1] else None  # once for all the passes
+        if self.pieces is not None:  # distributed: this rank's piece of that mesh
+            self.core = core
+            self.adaptations += 0 if again else 1
+            return self.pieces.make(core_tree)
         mesh = self.refined_to(MeshTri(self.base.mesh.p, self.base.mesh.t), core_tree)
         self.core = core
         self.adaptations += 0 if again else 1

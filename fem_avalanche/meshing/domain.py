@@ -29,7 +29,7 @@ from ..extras import require
 from ..progress import warn
 from .geometry import jacobian
 from .meshtri import MeshTri
-from .periodic import MeshArgumentError, MeshError, edge_keys, periodic_dof_map
+from .periodic import MeshArgumentError, MeshError, edge_keys, on_low_side, periodic_dof_map
 
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")
@@ -124,10 +124,11 @@ class Domain:
 
     @cached_property
     def dof_coords(self) -> np.ndarray:
-        """Coordinates of one representative node per dof (the first one)."""
+        """Coordinates of each dof: of its node, or of its periodic image on the low side of each
+        seam (x = x0, y = y0), whatever the numbering."""
         rep = np.full(self.ndof, -1)
         rep[self.dof[::-1]] = np.arange(len(self.dof))[::-1]
-        return self.mesh.p[:, rep]
+        return on_low_side(self.mesh.p[:, rep], self.bbox, self.periodic) if self.periodic else self.mesh.p[:, rep]
 
     def boundary_nodes(self, tag: str) -> np.ndarray:
         facets = self.boundaries.get(tag)

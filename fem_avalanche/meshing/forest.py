@@ -2,22 +2,21 @@
 
 Every adapted mesh is the base mesh refined to a size field (adapt.py), and each base cell is the
 root of its own refinement (a forest, as p4est's). The base mesh is small and every rank holds it;
-its cells are split among the ranks (``owner``, PT-Scotch on the cells' graph weighted by the
-elements each will hold). A rank refines the base cells it owns together with ``halo`` layers of
-the base cells around them, so that the red-green-blue closure reaches its cells as it reaches
-them in the whole mesh, and keeps its piece: the elements in its own base cells, those with a
-vertex it owns, and their nodes.
+its cells are split among the ranks (``owner``: solver/adapted.py, PT-Scotch on the cells' graph
+``adjacent`` weighted by the elements each will hold, ``weights``). A rank refines the base cells it
+owns together with ``halo`` layers of the base cells around them, so that the red-green-blue closure
+reaches its cells as it reaches them in the whole mesh, and keeps its piece: the elements in its own
+base cells, those with a vertex it owns, and their nodes.
 
-Numbers that do not depend on the ranks: a node's *home* is the smallest base cell that contains
-it (for a dof, the smallest that contains one of its periodic images), a cell's home the base
-cell it lies in. The whole mesh's dofs, nodes and cells are numbered home by home, and within one
-home by their coordinates (x, then y; for a dof, its image on the low side of a seam; for a cell,
-its centroid). A rank numbers the ones whose home it owns from the count per base cell (one sum
-over the ranks); the numbers of its ghosts it asks of their owners by their coordinates. An owner
-that does not hold a ghost a rank asks for means the two refinements differ there: the piece is
-made again with a wider halo (``MAX_HALO`` layers at most), so that a distributed mesh is always
-the conforming one the ranks agree on, or an error.
-"""
+Numbers that do not depend on the ranks: a node's *home* is the smallest base cell that contains it
+(for a dof, the smallest that contains one of its periodic images), a cell's home the base cell it
+lies in. The whole mesh's dofs, nodes and cells are numbered home by home, and within one home by
+their coordinates (x, then y; for a dof, its image on the low side of a seam; for a cell, its
+centroid). A rank numbers the ones whose home it owns from the count per base cell (one sum over the
+ranks); the numbers of its ghosts it asks of their owners by their coordinates. An owner that does
+not hold a ghost a rank asks for means the two refinements differ there: the piece is made again
+with a wider halo (``MAX_HALO`` layers at most), so that a distributed mesh is always the conforming
+one the ranks agree on, or an error."""
 from __future__ import annotations
 
 import numpy as np
@@ -27,6 +26,7 @@ from .adapt import Adapter, AdaptError, element_sizes
 from .geometry import barycentric
 from .locate import locate
 from .meshtri import MeshTri
+from .periodic import on_low_side
 
 HALO = 2  # base-cell layers refined around a rank's own: the ghost cells' are then the whole mesh's
 MAX_HALO = 4
@@ -78,21 +78,6 @@ class Forest:
         s = np.maximum(a.target(bp[:, bt].mean(1), core_tree), a.dx_fine)
         return np.maximum(1.0, (element_sizes(bp, bt) / s) ** 2)
 
-    def partition(self, weights: np.ndarray, comm) -> np.ndarray:
-        """The owner of each base cell (every rank gets all): PT-Scotch on the cells' graph, each
-        cell weighted by ``weights`` (its elements), so that the ranks' elements balance."""
-        size = comm.getSize()
-        if size == 1:
-            return np.zeros(self.ncells, np.int64)
-        from ..solver.petsc import _partition_rows
-        n, rank = self.ncells, comm.getRank()
-        lo, hi = rank * n // size, (rank + 1) * n // size
-        ptr = self.adjacent.indptr[lo:hi + 1]
-        cols = self.adjacent.indices[ptr[0]:ptr[-1]]
-        w = np.maximum(1, np.rint(weights[lo:hi])).astype(np.int64)
-        owner = _partition_rows(ptr - ptr[0], cols, n, comm, gather=False, weights=w)
-        return np.concatenate(comm.tompi4py().allgather(owner))
-
     # -- a rank's piece -----------------------------------------------------------------
     def around(self, mine: np.ndarray, layers: int) -> np.ndarray:
         """The base cells ``mine`` (a mask) with ``layers`` layers of their neighbours."""
@@ -136,16 +121,9 @@ class Forest:
 
 
 def seam_key(p: np.ndarray, bbox, periodic: str) -> np.ndarray:
-    """One complex number per point that its periodic images share: x + i y, a point on a high
-    side taken to the low side."""
-    x0, x1, y0, y1 = bbox
-    tol = 1e-8 * max(x1 - x0, y1 - y0)
-    x, y = p[0].copy(), p[1].copy()
-    if "x" in periodic:
-        x[np.abs(x - x1) < tol] = x0
-    if "y" in periodic:
-        y[np.abs(y - y1) < tol] = y0
-    return x + 1j * y
+    """One complex number per point that its periodic images share: x + i y on the low side."""
+    q = on_low_side(p, bbox, periodic)
+    return q[0] + 1j * q[1]
 
 
 def centroid_key(p: np.ndarray, t: np.ndarray) -> np.ndarray:

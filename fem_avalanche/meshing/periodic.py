@@ -22,6 +22,18 @@ def edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
     return e[:, 0] * n + e[:, 1]
 
 
+def on_low_side(p: np.ndarray, bbox, periodic: str) -> np.ndarray:
+    """The points p (2, n), each on the low side of each periodic seam it lies on (x = x1 taken to
+    x0, y = y1 to y0): the same point for all the periodic images of a node."""
+    x0, x1, y0, y1 = bbox
+    tol = 1e-8 * max(x1 - x0, y1 - y0)
+    out = np.array(p, dtype=float, copy=True)
+    for k, (lo, hi) in enumerate(((x0, x1), (y0, y1))):
+        if "xy"[k] in periodic:
+            out[k, np.abs(out[k] - hi) < tol] = lo
+    return out
+
+
 def periodic_dof_map(p, periodic, bbox, tol, source) -> np.ndarray:
     """Identify the nodes of opposite sides (matched geometrically), then number the classes."""
     x0, x1, y0, y1 = bbox

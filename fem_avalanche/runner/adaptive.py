@@ -109,8 +109,9 @@ class AdaptiveMesh:
         """The state on a mesh adapted to it, the new discretization, and what was done."""
         start = time.perf_counter()
         old, S_old = disc.domain, disc.system
+        space = S_old.space  # the reductions over a distributed mesh's ranks (or the whole, on one)
         new = self.adapter.adapted(old, state.u)
-        err = np.zeros(0)
+        worst = 0.0
         for attempt in range(self.keep_passes + 1):
             # a mesh on trial needs only its mass and inflow dofs: the system is built for the one kept
             mass, held = lumped_mass(new), new.boundary_dofs("inflow")
@@ -119,17 +120,24 @@ class AdaptiveMesh:
             if not self.check:
                 break
             err = transfer_errors(old, new, state.u, last, self.atol, self.rtol)
+            worst = space.max(err) if space.distributed else float(err.max(initial=0.0))
             bad = err > self.transfer_tol
-            if not self.transfer_tol or not bad.any() or attempt == self.keep_passes:
+            if not self.transfer_tol or space.all(not bad.any()) or attempt == self.keep_passes:
                 break
-            self.adapter.keep_sizes(old.dof_coords[:, bad], dof_sizes(old)[bad])
+            pts, sizes = old.dof_coords[:, :len(bad)][:, bad], dof_sizes(old)[:len(bad)][bad]
+            if space.distributed:  # every rank keeps every rank's sizes
+                pts = np.concatenate(space.mpi.allgather(pts), axis=1)
+                sizes = np.concatenate(space.mpi.allgather(sizes))
+            self.adapter.keep_sizes(pts, sizes)
             new = self.adapter.adapted(old, state.u, again=True)
+        states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
+        if self.adapter.pieces is not None:  # the same mesh on other ranks' shares, if out of balance
+            new, states = self.adapter.pieces.rebalanced_piece(new, self.adapter.core_tree, states)
         built = self.build(new)
         disc.stepper.linear.close()  # the old mesh's solver (PETSc's objects), freed now
-        states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
         self.since, self.pending, self.domain = 0, False, new
-        done = Adaptation(t=state.t, step=state.steps, nodes_before=old.mesh.p.shape[1], nodes=new.mesh.p.shape[1],
-                          transfer_error=float(err.max(initial=0.0)), seconds=time.perf_counter() - start)
+        done = Adaptation(t=state.t, step=state.steps, nodes_before=old.nodes, nodes=new.nodes,
+                          transfer_error=float(worst), seconds=time.perf_counter() - start)
         return built, dataclasses.replace(state, states=states), done
 
     def _hold(self, u: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -142,16 +150,37 @@ class AdaptiveMesh:
         """The checkpoint's arrays of the adaptive mesh: the current mesh (nodes, cells), the
         adapter's record and the counters."""
         assert self.domain is not None, "an AdaptiveMesh is saved once it has a mesh (domain)"
+        pieces = self.adapter.pieces
+        if pieces is not None:  # distributed: the mesh is made again from the adapter's record
+            return dict(mesh_p=np.zeros((2, 0)), mesh_t=np.zeros((3, 0), np.int64), adapt_owner=pieces.owner,
+                        adapt_since=self.since, adapt_pending=self.pending, **self.adapter.save())
         return dict(mesh_p=self.domain.mesh.p, mesh_t=self.domain.mesh.t, adapt_since=self.since,
                     adapt_pending=self.pending, **self.adapter.save())
 
     def restore(self, ck: dict) -> Domain:
         """The mesh of a checkpoint (``save``'s arrays), made again on this adapter's base mesh; an
-        InputError if it is not one of them."""
+        InputError if it is not one of them. A distributed mesh's is made again from the marked
+        elements and kept sizes it was made for, on the base cells' owners it had if the rank count
+        is the same (else shared anew)."""
+        pieces = self.adapter.pieces
+        if (pieces is not None) != (ck["mesh_p"].shape[1] == 0):
+            raise InputError("its adaptive mesh was written " + ("in one process (continue it without MPI or"
+                             " with solver.backend = scipy)" if pieces is not None else "by MPI ranks on the"
+                             " distributed mesh (continue it under mpirun, with the petsc backend)"))
+        self.adapter.restore(ck)
+        if pieces is not None:
+            owner, size = ck.get("adapt_owner"), pieces.comm.getSize()
+            if owner is not None and len(owner) == pieces.forest.ncells and len(np.unique(owner)) == size \
+                    and owner.max(initial=0) < size:
+                pieces.owner = np.asarray(owner, np.int64)
+            else:
+                pieces.balance(self.adapter.core_tree)
+            self.domain = pieces.make(self.adapter.core_tree)
+            self.since, self.pending = int(ck["adapt_since"]), bool(ck["adapt_pending"])
+            return self.domain
         try:
             self.domain = self.adapter.domain_of(ck["mesh_p"], ck["mesh_t"])
         except (InputError, IndexError, ValueError) as exc:
             raise InputError(f"its adaptive mesh is not one of this base mesh ({exc})") from None
-        self.adapter.restore(ck)
         self.since, self.pending = int(ck["adapt_since"]), bool(ck["adapt_pending"])
         return self.domain

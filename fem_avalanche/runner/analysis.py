@@ -246,10 +246,12 @@ class FrontAnalysis:
         The sampling lines (default: from the mesh).
     spacing : float, optional
         The samples' spacing along a line.
+    sampler : callable, optional
+        (domain, xs, y) -> (sampling, inside): a distributed mesh's sampling (``PieceSampler``).
     """
 
     def __init__(self, domain: Domain, threshold: float = 0.1, field: str = "A", h0: float | None = None,
-                 lines: int | None = None, spacing: float | None = None):
+                 lines: int | None = None, spacing: float | None = None, sampler=None):
         if field not in ("A", "h"):
             raise ValueError(f"front field must be 'A' or 'h', got {field!r}")
         if field == "h" and h0 is None:
@@ -266,7 +268,12 @@ class FrontAnalysis:
         self.Lx = x1 - x0
         nxs = int(round(self.Lx / spacing))
         self.xs = np.linspace(x0, x1, nxs + 1)[: nxs if self.periodic else None]
-        self.sample = row_sampling_matrix(domain.mesh, self.y, self.xs)
+        self.sample = row_sampling_matrix(domain.mesh, self.y, self.xs) if sampler is None else None
+        if sampler is not None:  # a distributed mesh's: each rank its points, ``inside`` the whole's
+            self.sample, self.inside = sampler(domain, self.xs, self.y)
+            self.inside = self.inside.reshape(self.lines, len(self.xs))
+            self.previous = None
+            return
         if self.sample is None:
             X, Y = np.meshgrid(self.xs, self.y)
             # keep the sample points strictly inside the mesh (probes need an element)
@@ -351,12 +358,38 @@ class FrontAnalysis:
 
 
 def front_analysis_of(domain: Domain, settings, h0: float, adapter=None, threshold: float | None = None,
-                      field: str | None = None) -> FrontAnalysis:
+                      field: str | None = None, sampler=None) -> FrontAnalysis:
     """A run's leading-edge analysis on ``domain``: ``settings`` its [analysis] section; on an adaptive
-    mesh (``adapter``) the lines and the spacing are the base mesh's, the same on every mesh."""
+    mesh (``adapter``) the lines and the spacing are the base mesh's, the same on every mesh;
+    ``sampler``: a distributed adapted mesh's (``PieceSampler``)."""
     lines, spacing = settings.lines or None, None
     if adapter is not None:
         lines = lines or FrontAnalysis.default_lines(adapter.base)
         spacing = 0.5 * adapter.dx_fine
     return FrontAnalysis(domain, threshold or settings.front_threshold, field or settings.front_field, h0, lines,
-                         spacing)
+                         spacing, sampler)
+
+
+class PieceSampler:
+    """The front's sampling lines on a distributed adapted mesh: each point is sampled by the rank
+    that owns its base cell (found once on the base mesh, which every mesh refines), on its piece;
+    the products with the sampling sum the ranks' rows (``distributed.Rows``)."""
+
+    def __init__(self, base: Domain):
+        self.base = base
+        self._key: tuple | None = None
+        self._cells = np.zeros(0, np.int64)
+
+    def __call__(self, domain, xs: np.ndarray, y: np.ndarray):
+        from ..solver.distributed import Rows
+        x0, x1, _, _ = domain.bbox
+        X, Y = np.meshgrid(xs, y)
+        pts = np.array([np.clip(X.ravel(), x0 + 1e-12 * (x1 - x0), x1 - 1e-12 * (x1 - x0)), Y.ravel()])
+        if self._key != (len(xs), len(y)):
+            self._cells, self._key = locate(self.base.mesh, pts)[0], (len(xs), len(y))
+        part = domain.part
+        rows = np.flatnonzero(np.isin(self._cells, domain.cell_home[part.cells]))
+        local = sampling_matrix(domain.mesh, pts[:, rows], outside="zero")
+        inside = np.zeros(pts.shape[1])
+        inside[rows] = np.asarray(abs(local).sum(1)).ravel()
+        return Rows(part, rows, local, (pts.shape[1], domain.nodes)), part.add(inside) > 0

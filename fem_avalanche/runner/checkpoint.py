@@ -130,6 +130,15 @@ def _gather_states(out_dir: str, ck: dict, part) -> dict:
     return ck
 
 
+def manifest(out_dir: str) -> dict:
+    """The arrays of DIR/checkpoint.npz as they are (a distributed mesh's states stay in their
+    pieces): what a distributed adaptive run needs to make its mesh again before ``read``."""
+    path = path_of(out_dir)
+    if not os.path.isfile(path):
+        raise InputError(f"no checkpoint to restart from: {path}")
+    return _load(path)
+
+
 def read(out_dir: str, part=None) -> dict:
     """The arrays of DIR/checkpoint.npz, upgraded to this version and checked (``check``); an
     InputError naming the file (and the array at fault) if it is not a whole, sound one. The

@@ -31,7 +31,7 @@ from ..progress import report
 from ..solver.timestep import State, bdf_coefficients
 from . import checkpoint
 from .adaptive import ADAPT_COLUMNS, Discretization
-from .analysis import FrontTracker, fit_slope, front_analysis_of
+from .analysis import FrontTracker, PieceSampler, fit_slope, front_analysis_of
 from .loop import Observer
 from .output import DiagnosticsLog, SeriesWriter, count_rows, load_front, read_diagnostics, save_front
 
@@ -70,6 +70,7 @@ class FrontRecord(Observer):
     def __init__(self, out_dir: str, disc: Discretization, analysis: AnalysisSettings, h0: float,
                  adapter: Adapter | None = None, front: tuple | None = None):
         self.out_dir, self.analysis, self.h0, self.adapter, self.front = out_dir, analysis, h0, adapter, front
+        self._sampler: PieceSampler | None = None
         self._on(disc)
         self.t: list[float] = []
         self.x0: list[np.ndarray] = []
@@ -85,7 +86,17 @@ class FrontRecord(Observer):
             self.edge = self.front[1]
             return
         strips = FrontTracker.default_strips(self.adapter.base) if self.adapter is not None else None
-        self.tracker = FrontTracker(disc.domain, disc.system.mass, strips)
+        S = disc.system
+        if S.space.distributed:  # a distributed adapted mesh: each dof counted by its owner
+            mass = S.mass.copy()
+            mass[S.space.owned:] = 0.0
+            assert self.adapter is not None  # a distributed mesh without a front given is adaptive
+            if self._sampler is None:
+                self._sampler = PieceSampler(self.adapter.base)
+            self.tracker = FrontTracker(disc.domain, mass, strips, S.space)
+            self.edge = front_analysis_of(disc.domain, self.analysis, self.h0, self.adapter, sampler=self._sampler)
+            return
+        self.tracker = FrontTracker(disc.domain, S.mass, strips)
         self.edge = front_analysis_of(disc.domain, self.analysis, self.h0, self.adapter)
 
     def begin(self, loop, state) -> None:

@@ -26,8 +26,10 @@ from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import Domain
 from ..meshing.geometry import areas
 from ..solver import backend
+from ..solver.adapted import BALANCE, Pieces
 from ..solver.assembly import P1System
 from ..solver.distributed import distribute
+from ..solver.petsc import petsc
 from ..solver.timestep import BDF2, State
 from . import checkpoint
 from .adaptive import AdaptiveMesh, Discretization
@@ -73,7 +75,8 @@ def initial_fields(ini, dom: Domain) -> np.ndarray:
         raise InputError(f"initial.x_center = {ini.x_center:g} lies outside the mesh (0 to {x1 - x0:g}"
                          " from its left end)")
     u0 = ini(dom)
-    A_max = float(u0[dom.ndof:].max()) if dom.ndof else 0.0
+    part = getattr(dom, "part", None)  # a distributed mesh's: the largest A over the ranks
+    A_max = part.max(u0[dom.ndof:]) if part is not None else float(u0[dom.ndof:].max()) if dom.ndof else 0.0
     if ini.A0 > 0 and A_max < 0.5 * ini.A0 * (1 - ini.noise):
         raise InputError(f"the mesh ({dom.describe().split(':')[0]}) does not resolve the initial stripe"
                          f" (initial.width = {ini.width:g}): its largest nodal A is {A_max:.3g} of A0 ="
@@ -122,8 +125,8 @@ class Simulation:
         self.cfg = cfg = config_mod.load(cfg) if isinstance(cfg, str) else cfg
         self.params, self.initial, self.adapter = cfg.parameters, cfg.initial, None
         self.front = None  # a distributed mesh's front strips and sampling, built on the whole mesh
-        self.distributed = backend.distributed(cfg.solver, cfg.adapt.enabled)
-        if self.distributed:
+        self.distributed = backend.distributed(cfg.solver)
+        if self.distributed and not cfg.adapt.enabled:
             domain, u0, self.front_dx = self._distributed()
             self._build(domain)
             self.u0 = self.stepper.apply_dirichlet_values(u0)
@@ -131,8 +134,13 @@ class Simulation:
             if cfg.adapt.enabled:
                 self.adapter = Adapter(base_domain(cfg.mesh, cfg.adapt), cfg.adapt)
                 domain = self.adapter.base
+                if self.distributed:  # each rank its base cells' piece (solver.adapted)
+                    backend.check_ranks(domain.ndof)
+                    domain = Pieces(self.adapter, petsc().COMM_WORLD).make(None)
                 for _ in range(3):  # the stripe, sampled on ever better meshes
                     domain = self.adapter.adapted(domain, cfg.initial(domain))
+                    if self.distributed:
+                        domain = self._balanced(domain)
             else:
                 domain = mesh_mod.from_settings(cfg.mesh)
             self._build(domain)
@@ -140,6 +148,15 @@ class Simulation:
             self.front_dx = (self.adapter.dx_fine if self.adapter is not None
                              else float(np.median(np.sqrt(2.0 * self.system.area))))
         self.state: State | None = None
+
+    def _balanced(self, piece):
+        """The initial mesh's piece, on base cells shared anew if it is out of balance (the state is
+        not made yet: nothing moves)."""
+        pieces = self.adapter.pieces
+        if pieces.comm.getSize() == 1 or pieces.imbalance(piece) <= BALANCE:
+            return piece
+        pieces.balance(self.adapter.core_tree)
+        return pieces.make(self.adapter.core_tree)
 
     def _distributed(self):
         """(this rank's piece of the mesh, its initial state, the front cells' size): rank 0 builds
@@ -241,13 +258,21 @@ class Simulation:
         diff = config_mod.load_saved(saved).restart_differences(self.cfg)
         if diff:
             raise InputError("the restart's config changes the run: " + "; ".join(diff))
+        path = checkpoint.path_of(out_dir)
+        mesh = self.adaptive_mesh()
+        if mesh is not None and self.distributed:  # the mesh first (from checkpoint.npz), then its dofs' states
+            manifest = checkpoint.manifest(out_dir)
+            if "mesh_p" in manifest:
+                try:
+                    self._build(mesh.restore(manifest))
+                except InputError as exc:
+                    raise InputError(f"{path}: {exc}") from None
         part = self.system.space if self.distributed else None
-        ck, path = checkpoint.read(out_dir, part), checkpoint.path_of(out_dir)
+        ck = checkpoint.read(out_dir, part)
         if (self.adapter is not None) != ("mesh_p" in ck):
             raise InputError(f"{path} was written {'without' if self.adapter else 'with'} an adaptive mesh,"
                              f" and adapt.enabled is {str(self.adapter is not None).lower()}: not this run's")
-        mesh = self.adaptive_mesh()
-        if mesh is not None:
+        if mesh is not None and not self.distributed:
             try:
                 domain = mesh.restore(ck)
             except InputError as exc:

@@ -2,7 +2,8 @@
 the scheme's rules (``assembly``: ``P1System``; ``kernels``) and the plain scikit-fem assembly
 it is tested against (``reference``), direct and AMG-preconditioned Krylov
 solves (``linalg``), the PETSc path (``petsc``, ``petsc_options``, ``backend``), the distributed
-mesh (``distributed``: ``distribute``, ``LocalDomain``) and the reductions over a vector's owned
+mesh (``distributed``: ``distribute``, ``LocalDomain``), its adaptive pieces (``adapted``:
+each rank's base cells refined) and the reductions over a vector's owned
 entries (``owned``), and variable-step BDF2 with Newton (``timestep``: ``BDF2``, ``State``)."""
 from .assembly import P1System
 from .distributed import LocalDomain, distribute

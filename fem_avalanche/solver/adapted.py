@@ -14,11 +14,29 @@ from ..meshing.adapt import AdaptError
 from ..meshing.forest import HALO, MAX_HALO, Forest, Numbering, ask_owners, centroid_key, seam_key
 from ..meshing.meshtri import MeshTri
 from .distributed import LocalDomain, Part, _boundary_facets
+from .petsc import _partition_rows
+
+BALANCE = 1.2  # the largest rank's elements over the mean that rebalances the base cells
 
 
 def _LOR():
     from mpi4py import MPI
     return MPI.LOR
+
+
+def partition(forest: Forest, weights: np.ndarray, comm) -> np.ndarray:
+    """The owner of each base cell (every rank gets all): PT-Scotch on the cells' graph, each
+    cell weighted by ``weights`` (its elements), so that the ranks' elements balance."""
+    size = comm.getSize()
+    if size == 1:
+        return np.zeros(forest.ncells, np.int64)
+    n, rank = forest.ncells, comm.getRank()
+    lo, hi = rank * n // size, (rank + 1) * n // size
+    ptr = forest.adjacent.indptr[lo:hi + 1]
+    cols = forest.adjacent.indices[ptr[0]:ptr[-1]]
+    w = np.maximum(1, np.rint(weights[lo:hi])).astype(np.int64)
+    owner = _partition_rows(ptr - ptr[0], cols, n, comm, gather=False, weights=w)
+    return np.concatenate(comm.tompi4py().allgather(owner))
 
 
 def adapted_piece(forest: Forest, owner: np.ndarray, core_tree, comm, halo: int = HALO) -> LocalDomain:
@@ -104,4 +122,73 @@ def _piece(forest: Forest, owner: np.ndarray, core_tree, comm, layers: int) -> L
                           f" {nodes.total} nodes, distributed by base cells ({layers} halo layers)")
     return LocalDomain(mesh=local, dof=local_dof[node_dof[used]], periodic=base.periodic, boundaries=boundaries,
                        source=base.source, part=part, whole=whole, node_natural=nodes.natural[used],
-                       cell_natural=cellnum.natural[ce])
+                       cell_natural=cellnum.natural[ce], dof_home=dof_home[order], cell_home=parent[ce])
+
+
+class Pieces:
+    """An adaptive run's maker of this rank's pieces (``Adapter.pieces``): the base cells' owners,
+    kept from one mesh to the next (so that a state moves between two pieces of one rank) and
+    rebalanced when the largest rank holds more than ``BALANCE`` times the mean of the elements.
+
+    Parameters
+    ----------
+    adapter : Adapter
+        The run's; its ``pieces`` is set to this.
+    comm : petsc4py Comm
+        The ranks.
+    """
+
+    def __init__(self, adapter, comm):
+        self.forest, self.comm, self.mpi = Forest(adapter), comm, comm.tompi4py()
+        self.owner = partition(self.forest, np.ones(self.forest.ncells), comm)
+        self.rebalanced = 0
+        adapter.pieces = self
+
+    def make(self, core_tree) -> LocalDomain:
+        """This rank's piece of the base refined to ``core_tree``'s size field, on the current owners."""
+        return adapted_piece(self.forest, self.owner, core_tree, self.comm)
+
+    def balance(self, core_tree) -> None:
+        """New owners for the size field of ``core_tree`` (its elements per base cell, estimated)."""
+        self.owner = partition(self.forest, self.forest.weights(core_tree), self.comm)
+
+    def imbalance(self, piece: LocalDomain) -> float:
+        """The largest rank's owned elements over the mean."""
+        cells = np.array(self.mpi.allgather(int(np.count_nonzero(piece.part.cells))), float)
+        return float(cells.max() / max(cells.mean(), 1.0))
+
+    def rebalanced_piece(self, piece: LocalDomain, core_tree, states: list) -> tuple[LocalDomain, list]:
+        """``piece`` and the states on it, or, when it is out of balance, the same mesh on new
+        owners (weighted by the elements each base cell holds now) and the states moved there."""
+        if self.comm.getSize() == 1 or self.imbalance(piece) <= BALANCE:
+            return piece, states
+        from mpi4py import MPI
+        weights = np.bincount(piece.cell_home[piece.part.cells], minlength=self.forest.ncells).astype(float)
+        self.mpi.Allreduce(MPI.IN_PLACE, weights, op=MPI.SUM)
+        self.owner = partition(self.forest, np.maximum(weights, 1.0), self.comm)
+        new = self.make(core_tree)
+        self.rebalanced += 1
+        return new, migrate(piece, new, self.owner, states)
+
+
+def migrate(old: LocalDomain, new: LocalDomain, owner: np.ndarray, states: list) -> list:
+    """The states (local vectors, h then A) of the piece ``old`` on the piece ``new`` of the same
+    mesh: each owned dof's values go to the rank that owns its home base cell now (one exchange),
+    then the ghosts are taken from their owners."""
+    mpi, k, n = old.part.mpi, old.part.owned, old.part.n
+    dest = owner[old.dof_home[:k]]
+    order = np.argsort(dest, kind="stable")
+    bounds = np.searchsorted(dest[order], np.arange(mpi.Get_size() + 1))
+    values = np.vstack([np.concatenate([u[:k], u[n:n + k]]) for u in states]) if states else np.zeros((0, 2 * k))
+    sent = [(old.part.natural[order[a:b]], values[:, order[a:b]], values[:, k + order[a:b]])
+            for a, b in zip(bounds[:-1], bounds[1:])]
+    got = mpi.alltoall(sent)
+    m = new.part.owned
+    mine = new.part.natural[:m]  # ascending
+    out = np.full((len(states), 2 * m), np.nan)
+    for natural, h, A in got:
+        at = np.searchsorted(mine, natural)
+        out[:, at], out[:, m + at] = h, A
+    if not new.part.all(bool(np.all(np.isfinite(out)))):
+        raise AdaptError("rebalancing the distributed mesh lost some dofs' values")
+    return [new.part.layout.gather(row) for row in out]

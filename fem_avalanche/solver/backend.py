@@ -20,10 +20,10 @@ def resolved(s) -> str:
     return "petsc" if ranks.under_mpi() else "scipy"
 
 
-def distributed(s, adaptive: bool) -> bool:
-    """Whether a run's mesh is distributed (``solver.distributed``): with the petsc backend on a
-    fixed mesh, on any number of ranks. An adaptive mesh is replicated (``partition``)."""
-    return resolved(s) == "petsc" and not adaptive
+def distributed(s) -> bool:
+    """Whether a run's mesh is distributed: with the petsc backend, on any number of ranks (a fixed
+    mesh by ``solver.distributed``, an adaptive one by ``solver.adapted``)."""
+    return resolved(s) == "petsc"
 
 
 def check_ranks(dofs: int) -> None:

@@ -162,12 +162,16 @@ class LocalDomain(Domain):
         The whole mesh's bbox, description and counts (nodes, cells, dofs).
     node_natural, cell_natural : ndarray
         Each local node's and cell's number in the whole mesh.
+    dof_home, cell_home : ndarray
+        A distributed adapted mesh's: each local dof's and cell's home base cell (meshing.forest).
     """
 
     part: Any = field(default=None)
     whole: dict = field(default_factory=dict)
     node_natural: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     cell_natural: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    dof_home: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    cell_home: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def bbox(self):  # type: ignore[override]  # the whole mesh's, not this piece's
