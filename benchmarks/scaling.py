@@ -14,7 +14,8 @@
   own elements).
 * ``segment``: a stretch of a saved run (say Fig. 3 at dx_min = 0.5 or 0.25): DIR is linked
   (hard links, nothing is copied or changed) into a scratch directory and restarted there for
-  ``span`` units of t.
+  ``span`` units of t; an adaptive run's mesh is distributed by base cells (each rank its pieces),
+  and per rank its owned and ghost nodes and peak memory are printed too.
 
 Rank 0 prints, for every rank, the wall seconds of the parts: the residual and Jacobian assembly
 (every rank assembles the whole, replicated mesh), copying its rows into PETSc, the
@@ -137,8 +138,13 @@ def segment(run: str, span: float) -> dict:
             import csv
             with open(os.path.join(scratch, "adaptations.csv")) as f:
                 adapt = sum(float(r["seconds"]) for r in csv.DictReader(f) if float(r["t"]) > t0)
+        import resource
         out = dict(t0=t0, span=span, steps=summary.steps - int(np.load(os.path.join(run, "checkpoint.npz"))["steps"]),
-                   nodes=sim.domain.mesh.p.shape[1], total=seconds, adaptation=adapt)
+                   nodes=sim.domain.nodes, total=seconds, adaptation=adapt,
+                   peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+        part = getattr(sim.domain, "part", None)
+        if part is not None:  # a distributed mesh: this rank's share of it
+            out.update(owned=part.owned, ghost_nodes=part.n - part.owned)
         if hasattr(sim.stepper.linear, "ghosts"):
             out["ghosts"] = sim.stepper.linear.ghosts
         return out
@@ -164,14 +170,15 @@ def main():
         result = distributed_step(args.nodes, args.petsc_options)
     else:
         result = fluidized_step(args.nodes, args.backend) if args.what == "step" else segment(args.run, args.span)
-        result["allgather_mb_per_solve"] = 2 * result["nodes"] * 8 / 1e6  # every rank receives the whole solution
+        if args.what == "step":  # the replicated mesh: every rank receives the whole solution
+            result["allgather_mb_per_solve"] = 2 * result["nodes"] * 8 / 1e6
     result.update(ranks=ranks.size(), assembly=ASSEMBLY[0], **{k: v for k, v in petsc_mod.SECONDS.items()})
     c = ranks.comm()
     every = c.gather(result) if c is not None else [result]
     if not ranks.is_root():
         return
     keys = ["total", "assembly", "copy", "pc_setup", "ksp_solve", "gather", "layout"] + \
-        (["adaptation"] if args.what == "segment" else []) + \
+        (["adaptation", "peak_mb"] if args.what == "segment" else []) + \
         (["distribute", "peak_start_mb", "peak_distributed_mb", "peak_mb", "received_mb"]
          if args.what == "distributed" else []) + \
         (["peak_mb"] if args.what == "step" else [])

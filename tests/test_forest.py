@@ -203,3 +203,42 @@ def test_an_adaptive_checkpoint_of_one_process_is_refused_by_mpi_and_the_other_w
     assert done.returncode == 2 and "written in one process" in done.stderr
     mpi, _ = run_on(2, adaptive, "mpi", "--set", "time.t_end=1.0")
     assert call(["run", str(adaptive / "run.toml"), "--out", mpi, "--restart"]) == 2
+
+
+@needs_mpi
+def test_an_adaptive_run_stopped_and_continued_on_as_many_ranks_repeats_it_bit_for_bit(adaptive):
+    """The stop's checkpoint keeps the base cells' owners and the kept preconditioners: on as many
+    ranks the mesh, its pieces and PETSc's solver are made again, and the run ends in the bits of
+    the one that was not stopped (so the same run twice gives the same bits, too)."""
+    import subprocess
+    import time
+
+    from fem_avalanche.runner import checkpoint
+    from fem_avalanche.runner.output import read_diagnostics
+    loose = ["--set", "solver.newton_tol=0.1", "--set", "solver.krylov_forcing=0.01", "--set",
+             "solver.krylov_rtol=1e-9", "--set", "time.t_end=4.0", "--set", "output.interval=4.0"]
+    whole, _ = run_on(2, adaptive, "whole", *loose)
+    total = len(open(os.path.join(whole, "diagnostics.csv")).readlines()) - 1
+    out, stop = str(adaptive / "cut"), str(adaptive / "STOP")
+    job = mpirun(2, "run", str(adaptive / "run.toml"), "--out", out, *loose, "--stop-file", stop, wait=False,
+                 spin=False)
+    diag, deadline = os.path.join(out, "diagnostics.csv"), time.time() + 300
+    while time.time() < deadline and not (os.path.exists(diag) and len(open(diag).readlines()) > total // 3):
+        time.sleep(0.02)
+    open(stop, "w").close()
+    try:
+        _, err = job.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        job.kill()
+        raise
+    assert job.returncode == 1, err
+    assert 0 < float(checkpoint.read(out)["times"][-1]) < 4.0
+    run_on(2, adaptive, "cut", "--restart", *loose)
+    a, b = checkpoint.manifest(whole), checkpoint.manifest(out)
+    assert np.array_equal(a["times"], b["times"]) and np.array_equal(a["adapt_owner"], b["adapt_owner"])
+    for r in range(2):
+        pa = np.load(os.path.join(whole, checkpoint.piece_name(int(a["steps"]), r)))
+        pb = np.load(os.path.join(out, checkpoint.piece_name(int(b["steps"]), r)))
+        assert np.array_equal(pa["natural"], pb["natural"]) and np.array_equal(pa["states"], pb["states"])
+    da, db = read_diagnostics(os.path.join(whole, "diagnostics.csv")), read_diagnostics(diag)
+    assert np.array_equal(da["krylov_iterations"], db["krylov_iterations"])

@@ -175,7 +175,8 @@ class AdaptiveMesh:
                 pieces.owner = np.asarray(owner, np.int64)
             else:
                 pieces.balance(self.adapter.core_tree)
-            self.domain = pieces.make(self.adapter.core_tree)
+            # as the run kept it: in balance (no state is on the mesh yet, so nothing moves)
+            self.domain = pieces.balanced(pieces.make(self.adapter.core_tree), self.adapter.core_tree)
             self.since, self.pending = int(ck["adapt_since"]), bool(ck["adapt_pending"])
             return self.domain
         try:

@@ -26,7 +26,7 @@ from ..meshing.adapt import Adapter, base_domain
 from ..meshing.domain import Domain
 from ..meshing.geometry import areas
 from ..solver import backend
-from ..solver.adapted import BALANCE, Pieces
+from ..solver.adapted import Pieces
 from ..solver.assembly import P1System
 from ..solver.distributed import distribute
 from ..solver.petsc import petsc
@@ -152,11 +152,7 @@ class Simulation:
     def _balanced(self, piece):
         """The initial mesh's piece, on base cells shared anew if it is out of balance (the state is
         not made yet: nothing moves)."""
-        pieces = self.adapter.pieces
-        if pieces.comm.getSize() == 1 or pieces.imbalance(piece) <= BALANCE:
-            return piece
-        pieces.balance(self.adapter.core_tree)
-        return pieces.make(self.adapter.core_tree)
+        return self.adapter.pieces.balanced(piece, self.adapter.core_tree)
 
     def _distributed(self):
         """(this rank's piece of the mesh, its initial state, the front cells' size): rank 0 builds

@@ -16,7 +16,7 @@ from ..meshing.meshtri import MeshTri
 from .distributed import LocalDomain, Part, _boundary_facets
 from .petsc import _partition_rows
 
-BALANCE = 1.2  # the largest rank's elements over the mean that rebalances the base cells
+BALANCE = 1.05  # the largest rank's elements over the mean that rebalances the base cells
 
 
 def _LOR():
@@ -145,8 +145,14 @@ class Pieces:
         adapter.pieces = self
 
     def make(self, core_tree) -> LocalDomain:
-        """This rank's piece of the base refined to ``core_tree``'s size field, on the current owners."""
-        return adapted_piece(self.forest, self.owner, core_tree, self.comm)
+        """This rank's piece of the base refined to ``core_tree``'s size field, on the current owners;
+        an AdaptError (on every rank) if the whole mesh has more than adapt.max_nodes nodes."""
+        piece = adapted_piece(self.forest, self.owner, core_tree, self.comm)
+        limit = self.forest.adapter.s.max_nodes
+        if piece.nodes > limit:
+            raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes"
+                             f" ({piece.nodes}); raise it, or coarsen adapt.dx_min or the criteria")
+        return piece
 
     def balance(self, core_tree) -> None:
         """New owners for the size field of ``core_tree`` (its elements per base cell, estimated)."""
@@ -157,18 +163,23 @@ class Pieces:
         cells = np.array(self.mpi.allgather(int(np.count_nonzero(piece.part.cells))), float)
         return float(cells.max() / max(cells.mean(), 1.0))
 
-    def rebalanced_piece(self, piece: LocalDomain, core_tree, states: list) -> tuple[LocalDomain, list]:
-        """``piece`` and the states on it, or, when it is out of balance, the same mesh on new
-        owners (weighted by the elements each base cell holds now) and the states moved there."""
+    def balanced(self, piece: LocalDomain, core_tree) -> LocalDomain:
+        """``piece``, or, when it is out of balance, the same mesh on new owners (weighted by the
+        elements each base cell holds now)."""
         if self.comm.getSize() == 1 or self.imbalance(piece) <= BALANCE:
-            return piece, states
+            return piece
         from mpi4py import MPI
         weights = np.bincount(piece.cell_home[piece.part.cells], minlength=self.forest.ncells).astype(float)
         self.mpi.Allreduce(MPI.IN_PLACE, weights, op=MPI.SUM)
         self.owner = partition(self.forest, np.maximum(weights, 1.0), self.comm)
-        new = self.make(core_tree)
         self.rebalanced += 1
-        return new, migrate(piece, new, self.owner, states)
+        return self.make(core_tree)
+
+    def rebalanced_piece(self, piece: LocalDomain, core_tree, states: list) -> tuple[LocalDomain, list]:
+        """``piece`` and the states on it, or, out of balance, the ``balanced`` one and the states
+        moved there."""
+        new = self.balanced(piece, core_tree)
+        return (piece, states) if new is piece else (new, migrate(piece, new, self.owner, states))
 
 
 def migrate(old: LocalDomain, new: LocalDomain, owner: np.ndarray, states: list) -> list:
