@@ -108,7 +108,8 @@ def test_own_chute_example_meshes_runs_and_draws_a_chute_of_its_own(tmp_path):
 SHRINK = {"fig3.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "mesh.dx": 1.0},
           "fig3_adaptive.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "adapt.dx_min": 1.0, "adapt.dx_max": 2.0,
                                  "initial.x_center": 20.0},
-          "beta_sign.toml": {"mesh.Ly": 6.0}}
+          "beta_sign.toml": {"mesh.Ly": 6.0},
+          "lab_chute.toml": {"mesh.Lx": 200.0, "mesh.Ly": 40.0, "adapt.dx_min": 1.0, "adapt.dx_max": 4.0}}
 
 
 TOMLS = sorted(f for f in os.listdir(EXAMPLES) if f.endswith(".toml"))

@@ -242,3 +242,22 @@ def test_an_adaptive_run_stopped_and_continued_on_as_many_ranks_repeats_it_bit_f
         assert np.array_equal(pa["natural"], pb["natural"]) and np.array_equal(pa["states"], pb["states"])
     da, db = read_diagnostics(os.path.join(whole, "diagnostics.csv")), read_diagnostics(diag)
     assert np.array_equal(da["krylov_iterations"], db["krylov_iterations"])
+
+
+@needs_mpi
+def test_the_lab_chute_shrunk_runs_on_two_ranks_with_its_discharge_balanced(tmp_path):
+    """examples/lab_chute.toml (walls, an outflow; 8000 x 1600 at dx_min = 0.25, docs/parallel.md)
+    on a 200 x 40 patch at dx_min = 1: it starts, adapts and steps on the distributed mesh."""
+    import csv
+
+    from fem_avalanche.runner.output import read_diagnostics
+    out = str(tmp_path / "lab")
+    done = mpirun(2, "run", os.path.join(ROOT, "examples", "lab_chute.toml"), "--out", out, "--set", "mesh.Lx=200",
+                  "--set", "mesh.Ly=40", "--set", "adapt.dx_min=1.0", "--set", "adapt.dx_max=4.0", "--set",
+                  "time.t_end=1.0", "--set", "output.interval=0.5",
+                  *[a for k, v in TIGHT.items() for a in ("--set", f"solver.{k}={v}")], spin=False)
+    assert done.returncode == 0, done.stderr
+    d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
+    assert d["t"][-1] == 1.0 and np.abs(d["mass_balance"]).max() < 1e-8  # to the solver's tolerances
+    with open(os.path.join(out, "ranks.csv")) as f:
+        assert len(list(csv.DictReader(f))) == 2

@@ -141,11 +141,15 @@ def sampling_matrix(mesh, pts: np.ndarray, outside: str = "error"):
                          shape=(len(inside), mesh.p.shape[1]))
 
 
-def row_sampling_matrix(mesh, y: np.ndarray, xs: np.ndarray):
+def row_sampling_matrix(mesh, y: np.ndarray, xs: np.ndarray, partial: bool = False):
     """``sampling_matrix`` of the points (xs, y_j), when each line y = y_j is a chain of mesh edges
     across the whole mesh (the node rows of a structured rectangle and of its refinements): a P1
     field is linear along an edge, so sampling is interpolation between the line's consecutive
-    nodes, and no point is located. None where some line is not such a chain."""
+    nodes, and no point is located. None where some line is not such a chain. ``partial``: a
+    piece of a mesh, whose lines are chains of edges where it has them; a point between two line
+    nodes that are not an edge of it gets a zero row (with ``covered``, the rows it has)."""
+    if partial:
+        return _partial_rows(mesh, y, xs)
 
     p, t = mesh.p, mesh.t
     x0, x1 = p[0].min(), p[0].max()
@@ -370,6 +374,43 @@ def front_analysis_of(domain: Domain, settings, h0: float, adapter=None, thresho
                          spacing, sampler)
 
 
+def _partial_rows(mesh, y: np.ndarray, xs: np.ndarray):
+    """(sampling, covered): ``row_sampling_matrix`` on a piece of a mesh (``partial``)."""
+    p, t = mesh.p, mesh.t
+    n, m = p.shape[1], len(y) * len(xs)
+    tol = 1e-9 * max(float(np.ptp(xs)), float(np.ptp(y)), 1.0)
+    dy = (y[-1] - y[0]) / (len(y) - 1) if len(y) > 1 else 1.0
+    r = (p[1] - y[0]) / dy
+    row = np.rint(r).astype(np.int64)
+    row[(np.abs(r - row) * dy > tol) | (row < 0) | (row >= len(y))] = -1
+    on = np.flatnonzero(row >= 0)
+    if len(on) < 2:
+        return sp.csr_matrix((m, n)), np.zeros(m, bool)
+    order = on[np.lexsort((p[0, on], row[on]))].astype(np.int64)
+    r_on, xn = row[order], p[0, order]
+    a, b = t.ravel().astype(np.int64), t[[1, 2, 0]].ravel().astype(np.int64)
+    same = (row[a] >= 0) & (row[a] == row[b])
+    edges = np.unique(np.minimum(a[same], b[same]) * n + np.maximum(a[same], b[same]))
+    j = np.repeat(np.arange(len(y)), len(xs))
+    X = np.tile(xs, len(y))
+    span = 2.0 * (float(np.ptp(xs)) + float(np.ptp(p[0]))) + 1.0
+    key, at = r_on * span + (xn - xs[0]), j * span + (X - xs[0])
+    def pair(k):  # the line nodes k, k + 1 about each point, and whether they are an edge of the piece
+        k = np.clip(k, 0, len(order) - 2)
+        lo, hi = order[k], order[k + 1]
+        return k, lo, hi, (r_on[k] == j) & (r_on[k + 1] == j) & (xn[k] <= X + tol) & (X - tol <= xn[k + 1]) & \
+            np.isin(np.minimum(lo, hi) * n + np.maximum(lo, hi), edges)
+    # the edge that begins at or before the point, else (a point on a line's last node) the one ending there
+    k, lo, hi, covered = pair(np.searchsorted(key, at + tol, side="right") - 1)
+    k2, lo2, hi2, covered2 = pair(np.searchsorted(key, at - tol, side="left") - 1)
+    use = ~covered & covered2
+    k, lo, hi, covered = np.where(use, k2, k), np.where(use, lo2, lo), np.where(use, hi2, hi), covered | covered2
+    s_ = np.clip((X - xn[k]) / np.where(covered, xn[k + 1] - xn[k], 1.0), 0.0, 1.0)
+    rows = np.flatnonzero(covered)
+    return sp.csr_matrix((np.concatenate([1.0 - s_[rows], s_[rows]]), (np.concatenate([rows, rows]),
+                          np.concatenate([lo[rows], hi[rows]]))), shape=(m, n)), covered
+
+
 class PieceSampler:
     """The front's sampling lines on a distributed adapted mesh: each point is sampled by the rank
     that owns its base cell (found once on the base mesh, which every mesh refines), on its piece;
@@ -389,7 +430,12 @@ class PieceSampler:
             self._cells, self._key = locate(self.base.mesh, pts)[0], (len(xs), len(y))
         part = domain.part
         rows = np.flatnonzero(np.isin(self._cells, domain.cell_home[part.cells]))
-        local = sampling_matrix(domain.mesh, pts[:, rows], outside="zero")
+        # along node rows of the mesh by its edges (an adapted rectangle's), else located
+        by_rows, covered = row_sampling_matrix(domain.mesh, y, xs, partial=True)
+        if covered[rows].all():
+            local = sp.csr_matrix(by_rows[rows])
+        else:
+            local = sampling_matrix(domain.mesh, pts[:, rows], outside="zero")
         inside = np.zeros(pts.shape[1])
         inside[rows] = np.asarray(abs(local).sum(1)).ravel()
         return Rows(part, rows, local, (pts.shape[1], domain.nodes)), part.add(inside) > 0

@@ -154,6 +154,7 @@ def _save_stopped(sim, exc: BaseException, loop: TimeLoop, rec, out_dir: str):
     try:
         rec.checkpoints.save(loop, state, stop=True)
         rec.series.writer.write_single(os.path.join(out_dir, _stopped(sim)), state.u, loop.disc.point_fields)
+        _ranks(sim, out_dir, loop)  # what each rank held, up to the stop
     except OSError as again:  # a full disk: the last checkpoint written stays whole (atomic writes)
         raise RunError("{exc}; saving the state failed too ({again}): the last complete checkpoint in"
                        " {out_dir} is kept; free space and continue with {restart}", "restart", exc=str(exc),
