@@ -266,7 +266,13 @@ class Adapter:
         field of the marked centroids in ``core_tree``; ``across``: the closure passes across the
         periodic seams; ``partial``: ``mesh`` is a part of the base, and crosses the seam facets
         whose both images it holds."""
+        return self.refined_from(mesh, core_tree, across, partial)[0]
+
+    def refined_from(self, mesh: MeshTri, core_tree: cKDTree | None, across: bool = True,
+                     partial: bool = False) -> tuple[MeshTri, np.ndarray]:
+        """``refined_to``, and the element of ``mesh`` each element of the refined mesh lies in."""
         limit = self.s.max_nodes
+        parent = np.arange(mesh.t.shape[1])
         for _ in range(MAX_LEVEL_PASSES):
             p, t = mesh.p, mesh.t
             hT = element_sizes(p, t)
@@ -281,8 +287,10 @@ class Adapter:
                 raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes;"
                                  " raise it, or coarsen adapt.dx_min or the criteria")
             check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
-            mesh = self.refine(mesh, mark, partial) if across else mesh.refined(np.flatnonzero(mark))
-        return mesh
+            pairs = self._seam_pairs(mesh, partial) if across and self.base.periodic else None
+            mesh, came = mesh.refined_tracked(np.flatnonzero(mark), pairs)
+            parent = parent[came]
+        return mesh, parent
 
     def save(self) -> dict:
         """The checkpoint's arrays of the adapter: the kept sizes, the marked centroids the

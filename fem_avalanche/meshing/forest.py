@@ -22,9 +22,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .adapt import Adapter, AdaptError, element_sizes
+from .adapt import Adapter, element_sizes
 from .geometry import barycentric
-from .locate import locate
 from .meshtri import MeshTri
 from .periodic import on_low_side
 
@@ -92,11 +91,8 @@ class Forest:
         ids = np.flatnonzero(cells)
         used, t = np.unique(bt[:, ids], return_inverse=True)
         sub = MeshTri(np.ascontiguousarray(bp[:, used]), np.ascontiguousarray(t.reshape(3, -1)))
-        mesh = self.adapter.refined_to(sub, core_tree, partial=True)
-        elem, _ = locate(sub, mesh.p[:, mesh.t].mean(1))  # a centroid lies inside its base cell
-        if (elem < 0).any():
-            raise AdaptError("an adapted element lies outside the base cells it was refined from")
-        return mesh, ids[elem]
+        mesh, parent = self.adapter.refined_from(sub, core_tree, partial=True)
+        return mesh, ids[parent]
 
     def homes(self, mesh: MeshTri, parent: np.ndarray, kind: str) -> np.ndarray:
         """The home (smallest base cell containing it) of each node of ``mesh``, as a node

@@ -40,21 +40,47 @@ class MeshTri(skfem.MeshTri):
         """``refined(marked)`` where facet pairs[0, i] and pairs[1, i] are one facet (a periodic
         seam's two images): skfem's closure (split an element's longest edge when any of its
         edges is split), with a split image splitting its partner."""
+        return self.refined_tracked(marked, pairs)[0]
+
+    def refined_tracked(self, marked: np.ndarray, pairs: np.ndarray | None = None) -> tuple["MeshTri", np.ndarray]:
+        """``refined(marked)`` (``refined_across(marked, pairs)`` with ``pairs``), and the element of
+        this mesh that each new element lies in."""
         m = dataclasses.replace(self, t=self._adaptive_sort_mesh(self.p, self.t), sort_t=False)
-        if not np.array_equal(m.facets, self.facets):  # the pairs are numbered on self
-            raise ValueError("sorting the elements renumbered the facets")
-        facets = np.zeros(m.facets.shape[1], dtype=np.int32)
-        facets[m.t2f[:, marked].flatten("F")] = 1
-        a, b = pairs
-        prev = -1
-        while np.count_nonzero(facets) > prev:
-            prev = int(np.count_nonzero(facets))
-            t2facets = facets[m.t2f]
-            t2facets[2, t2facets[0] + t2facets[1] > 0] = 1  # row 2: the longest edge, after sorting
-            facets[m.t2f[t2facets == 1]] = 1
-            facets[a] = facets[b] = facets[a] | facets[b]
+        if pairs is None:
+            facets = self._adaptive_find_facets(m, marked)
+        else:
+            if not np.array_equal(m.facets, self.facets):  # the pairs are numbered on self
+                raise ValueError("sorting the elements renumbered the facets")
+            facets = np.zeros(m.facets.shape[1], dtype=np.int32)
+            facets[m.t2f[:, marked].flatten("F")] = 1
+            a, b = pairs
+            prev = -1
+            while np.count_nonzero(facets) > prev:
+                prev = int(np.count_nonzero(facets))
+                t2facets = facets[m.t2f]
+                t2facets[2, t2facets[0] + t2facets[1] > 0] = 1  # row 2: the longest edge, after sorting
+                facets[m.t2f[t2facets == 1]] = 1
+                facets[a] = facets[b] = facets[a] | facets[b]
         doflocs, t, subdomains = self._adaptive_split_elements(m, facets, self._subdomains)
-        return dataclasses.replace(self, doflocs=doflocs, t=t, _boundaries=None, _subdomains=subdomains)
+        return (dataclasses.replace(self, doflocs=doflocs, t=t, _boundaries=None, _subdomains=subdomains),
+                children(m, facets))
+
+
+def children(m, facets: np.ndarray) -> np.ndarray:
+    """The element of ``m`` (the longest-edge-sorted mesh that skfem's ``_adaptive_split_elements``
+    splits) that each new element comes from, in the order that function makes them: the elements
+    left whole, then the red, blue and green ones' children, group by group."""
+    ix = np.full(m.facets.shape[1], -1, dtype=np.int64)
+    ix[facets == 1] = 0
+    ix = ix[m.t2f]
+    split = ix >= 0
+    red = split.all(0)
+    blue1 = ~split[0] & split[1] & split[2]
+    blue2 = split[0] & ~split[1] & split[2]
+    green = ~split[0] & ~split[1] & split[2]
+    rest = ~split.any(0)
+    return np.concatenate([np.flatnonzero(rest), np.tile(np.flatnonzero(red), 4), np.tile(np.flatnonzero(blue1), 3),
+                           np.tile(np.flatnonzero(blue2), 3), np.tile(np.flatnonzero(green), 2)])
 
 
 def renumbered(mesh: MeshTri) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
