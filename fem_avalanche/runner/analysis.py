@@ -10,6 +10,8 @@ straight front has rms 0, a bulging one a growing rms. ``FrontAnalysis`` locates
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
@@ -272,7 +274,7 @@ class FrontAnalysis:
         self.Lx = x1 - x0
         nxs = int(round(self.Lx / spacing))
         self.xs = np.linspace(x0, x1, nxs + 1)[: nxs if self.periodic else None]
-        self.sample = row_sampling_matrix(domain.mesh, self.y, self.xs) if sampler is None else None
+        self.sample: Any = row_sampling_matrix(domain.mesh, self.y, self.xs) if sampler is None else None
         if sampler is not None:  # a distributed mesh's: each rank its points, ``inside`` the whole's
             self.sample, self.inside = sampler(domain, self.xs, self.y)
             self.inside = self.inside.reshape(self.lines, len(self.xs))
@@ -301,7 +303,11 @@ class FrontAnalysis:
     def positions(self, h_nodes: np.ndarray, A_nodes: np.ndarray) -> np.ndarray:
         """x0 on each line (nan where nothing exceeds the threshold), from nodal values on the
         unfolded mesh (``u[dof]``, or a VTU file's point data)."""
-        f = self._lines(A_nodes if self.field == "A" else h_nodes - self.h0) - self.threshold
+        nodal = A_nodes if self.field == "A" else h_nodes - self.h0
+        if getattr(self.sample, "distributed", False):  # only the samples the search reads travel
+            f = self.sample.crossing_samples(nodal, self.threshold, len(self.xs), self.periodic)
+        else:
+            f = self._lines(nodal) - self.threshold
         return self._unwrap(_crossings(f, self.xs, self.inside, self.periodic, self.Lx))
 
     def _unwrap(self, x0):
@@ -344,6 +350,16 @@ class FrontAnalysis:
 
     def mass_per_width(self, h_nodes: np.ndarray, h0: float) -> np.ndarray:
         """m(y) = int (h - h0) dx along each line (trapezoid over the samples)."""
+        if getattr(self.sample, "distributed", False):  # the same sums, each rank its samples
+            n = len(self.xs)
+            if self.periodic:
+                w = np.full(n, self.Lx / n)
+            else:  # the trapezoid's weights
+                w = np.zeros(n)
+                d = np.diff(self.xs) / 2.0
+                w[:-1] += d
+                w[1:] += d
+            return self.sample.line_sums(h_nodes, h0, w, self.inside.ravel())
         f = np.where(self.inside, self._lines(h_nodes) - h0, 0.0)
         if self.periodic:
             return f.sum(1) * (self.Lx / len(self.xs))

@@ -194,6 +194,8 @@ class Rows:
     rank's rows (``rows``; those whose first node it owns, all of whose nodes it holds) on its local
     nodes. ``M @ nodal`` gives every rank the whole product (each row computed once, summed)."""
 
+    distributed = True
+
     def __init__(self, part: Part, rows: np.ndarray, local: sp.csr_matrix, shape: tuple):
         self.part, self.rows, self.local, self.shape = part, rows, local, shape
 
@@ -203,6 +205,34 @@ class Rows:
         out[self.rows] = self.local @ nodal
         self.part.mpi.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out
+
+    def crossing_samples(self, nodal: np.ndarray, shift: float, n: int, periodic: bool) -> np.ndarray:
+        """f = (M @ nodal) - shift, rows as lines of n samples, with the true value only where a
+        search for the first f <= 0 after a line's maximum reads it (every f > 0, and the sample after
+        each one), -1 elsewhere: each rank sends only those of its rows (the avalanche's, and the ends
+        of its runs of rows), not the whole lines."""
+        r = self.rows  # ascending
+        v = self.local @ nodal - shift
+        col = r % n
+        prev = np.where(col > 0, r - 1, r + n - 1 if periodic else -1)
+        send = v > 0
+        if len(r):
+            at = np.minimum(np.searchsorted(r, prev), len(r) - 1)
+            own_prev = r[at] == prev  # the sample before is this rank's too
+            send |= ~own_prev | (own_prev & (v[at] > 0))
+        parts = self.part.mpi.allgather((r[send], v[send]))
+        out = np.full(self.shape[0], -1.0)
+        for rows, values in parts:
+            out[rows] = values
+        return out.reshape(-1, n)
+
+    def line_sums(self, nodal: np.ndarray, shift: float, weights: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """Per line (rows as lines of len(weights) samples): sum_i weights_i (M @ nodal - shift)_i over
+        the samples ``inside`` (a flat mask of the rows), summed over the ranks."""
+        n = len(weights)
+        r = self.rows
+        v = np.where(inside[r], self.local @ nodal - shift, 0.0) * weights[r % n]
+        return self.part.add(np.bincount(r // n, v, minlength=self.shape[0] // n))
 
 
 def _dof_graph(domain: Domain) -> sp.csr_matrix:
