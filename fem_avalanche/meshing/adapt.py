@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -143,7 +144,7 @@ class Adapter:
         self.keep = np.zeros((3, 0))  # (x, y, size): where a coarsening would change the fields too much
         self.adaptations = 0
         self._tags = self._base_tag_segments()
-        self.pieces = None  # a distributed mesh's maker of this rank's piece (solver/adapted.py)
+        self.pieces: Any = None  # a distributed mesh's maker of this rank's piece (solver/adapted.py)
 
     # -- when -------------------------------------------------------------------------------
     def marks(self, domain: Domain, u: np.ndarray) -> np.ndarray:

@@ -138,7 +138,11 @@ class Simulation:
                     backend.check_ranks(domain.ndof)
                     domain = Pieces(self.adapter, petsc().COMM_WORLD).make(None)
                 for _ in range(3):  # the stripe, sampled on ever better meshes
-                    domain = self.adapter.adapted(domain, cfg.initial(domain))
+                    u = cfg.initial(domain)
+                    if self.distributed:  # owners for the mesh to come (no rank refines more than its share)
+                        core = self.adapter.marked(domain, u)
+                        self.adapter.pieces.balance(self.adapter._tree(core) if core.shape[1] else None)
+                    domain = self.adapter.adapted(domain, u)
                     if self.distributed:
                         domain = self._balanced(domain)
             else:
