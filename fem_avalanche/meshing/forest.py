@@ -162,11 +162,8 @@ def ask_owners(mpi, owner: np.ndarray, keys: np.ndarray, answer) -> np.ndarray:
     order = np.argsort(owner, kind="stable")
     bounds = np.searchsorted(owner[order], np.arange(size + 1))
     asked = mpi.alltoall([keys[order[bounds[q]:bounds[q + 1]]] for q in range(size)])
-    answers = mpi.alltoall([answer(k) for k in asked])
-    out = np.empty(len(keys), np.int64) if not answers or answers[0].ndim == 1 else None
-    parts = [np.asarray(a) for a in answers]
-    if out is None:
-        out = np.empty((len(keys),) + parts[0].shape[1:], np.int64)
+    answers = [np.asarray(a) for a in mpi.alltoall([answer(k) for k in asked])]
+    out = np.empty((len(keys),) + answers[0].shape[1:], np.int64)  # one number per key, or a row
     for q in range(size):
-        out[order[bounds[q]:bounds[q + 1]]] = parts[q]
+        out[order[bounds[q]:bounds[q + 1]]] = answers[q]
     return out
