@@ -133,8 +133,10 @@ class AdaptiveMesh:
         states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
         if self.adapter.pieces is not None:  # the same mesh on other ranks' shares, if out of balance
             new, states = self.adapter.pieces.rebalanced_piece(new, self.adapter.core_tree, states)
+        # the old mesh's solver (PETSc's matrix and hypre's hierarchies) is not needed any more:
+        # freed before the new one is built, so that an adaptation does not hold both
+        disc.stepper.linear.close()
         built = self.build(new)
-        disc.stepper.linear.close()  # the old mesh's solver (PETSc's objects), freed now
         self.since, self.pending, self.domain = 0, False, new
         done = Adaptation(t=state.t, step=state.steps, nodes_before=old.nodes, nodes=new.nodes,
                           transfer_error=float(worst), seconds=time.perf_counter() - start)
