@@ -289,7 +289,7 @@ class Adapter:
                                  " raise it, or coarsen adapt.dx_min or the criteria")
             check_size(p.shape[1] + 1.5 * mark.sum(), "adapt.dx_min")
             pairs = self._seam_pairs(mesh, partial) if across and self.base.periodic else None
-            mesh, came = mesh.refined_tracked(np.flatnonzero(mark), pairs)
+            mesh, came = mesh.refined_tracked(np.flatnonzero(mark), pairs)  # ``refine``, with the parents
             parent = parent[came]
         return mesh, parent
 
@@ -322,9 +322,8 @@ class Adapter:
     def refine(self, mesh: MeshTri, mark: np.ndarray, partial: bool = False) -> MeshTri:
         """mesh.refined(marked), with the closure across the periodic seams
         (``MeshTri.refined_across``), so that both images of a seam carry the same nodes."""
-        if not self.base.periodic:
-            return mesh.refined(np.flatnonzero(mark))
-        return mesh.refined_across(np.flatnonzero(mark), self._seam_pairs(mesh, partial))
+        pairs = self._seam_pairs(mesh, partial) if self.base.periodic else None
+        return mesh.refined_tracked(np.flatnonzero(mark), pairs)[0]
 
     def _seam_pairs(self, mesh: MeshTri, partial: bool = False) -> np.ndarray:
         """(2, k): the facets on the low and the high side of each periodic seam, pair by pair.

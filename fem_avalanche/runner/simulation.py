@@ -144,7 +144,7 @@ class Simulation:
                         self.adapter.pieces.balance(self.adapter._tree(core) if core.shape[1] else None)
                     domain = self.adapter.adapted(domain, u)
                     if self.distributed:
-                        domain = self._balanced(domain)
+                        domain = self.adapter.pieces.balanced(domain, self.adapter.core_tree)
             else:
                 domain = mesh_mod.from_settings(cfg.mesh)
             self._build(domain)
@@ -152,11 +152,6 @@ class Simulation:
             self.front_dx = (self.adapter.dx_fine if self.adapter is not None
                              else float(np.median(np.sqrt(2.0 * self.system.area))))
         self.state: State | None = None
-
-    def _balanced(self, piece):
-        """The initial mesh's piece, on base cells shared anew if it is out of balance (the state is
-        not made yet: nothing moves)."""
-        return self.adapter.pieces.balanced(piece, self.adapter.core_tree)
 
     def _distributed(self):
         """(this rank's piece of the mesh, its initial state, the front cells' size): rank 0 builds

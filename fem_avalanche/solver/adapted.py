@@ -141,7 +141,6 @@ class Pieces:
     def __init__(self, adapter, comm):
         self.forest, self.comm, self.mpi = Forest(adapter), comm, comm.tompi4py()
         self.owner = partition(self.forest, np.ones(self.forest.ncells), comm)
-        self.rebalanced = 0
         adapter.pieces = self
 
     def make(self, core_tree) -> LocalDomain:
@@ -172,7 +171,6 @@ class Pieces:
         weights = np.bincount(piece.cell_home[piece.part.cells], minlength=self.forest.ncells).astype(float)
         self.mpi.Allreduce(MPI.IN_PLACE, weights, op=MPI.SUM)
         self.owner = partition(self.forest, np.maximum(weights, 1.0), self.comm)
-        self.rebalanced += 1
         return self.make(core_tree)
 
     def rebalanced_piece(self, piece: LocalDomain, core_tree, states: list) -> tuple[LocalDomain, list]:
