@@ -58,8 +58,8 @@ def main(argv=None):
     frame = read_frame(path)
     base = base_domain(cfg.mesh, cfg.adapt)
     adapter = Adapter(base, cfg.adapt)
-    core = marked_centroids(frame, cfg.adapt)
-    tree = adapter._tree(core) if core.shape[1] else None
+    core = marked_centroids(frame, cfg.adapt)  # the finest zone's (a body zone is not drawn here)
+    tree = adapter.zones_of(np.vstack([core, np.full(core.shape[1], adapter.dx_fine)]))
     bp, bt = base.mesh.p, base.mesh.t
     whole = adapter.refined_to(MeshTri(bp, bt), tree, across=False)
     nx, ny = (int(v) for v in args.blocks.split("x"))

@@ -42,7 +42,7 @@ def main(path, out, steps):
     serial = adapter.base
     for _ in range(3):
         serial = adapter.adapted(serial, cfg.initial(serial))
-    tree = adapter._tree(adapter.core)
+    tree = adapter.zones_of(adapter.core)
     forest = Forest(adapter)
     owner = partition(forest, forest.weights(tree), comm)
     piece = adapted_piece(forest, owner, tree, comm)

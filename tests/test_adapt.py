@@ -2,6 +2,7 @@
 keeps mass and A >= 0 and leaves a flat deposit alone; adaptive runs conserve mass with both
 solvers and restart exactly."""
 import csv
+import dataclasses
 import glob
 import os
 import signal
@@ -140,6 +141,60 @@ def test_an_adapted_mesh_is_the_refined_one_in_an_order_with_locality(monkeypatc
 
 
 @pytest.mark.parametrize("criteria", [dict(grad_h=0.05, grad_A=0.02), dict(grad_h=0.1, grad_A=0.0, A_above=0.3)])
+def body_and_tip(dom, x_tip):
+    """h: a gentle slope (0.1) over the fluidized layer x in [8, 52], and a steep step (slope up
+    to 1) at x_tip; A = 1 on the layer, 0 outside."""
+    x = dom.dof_coords[0]
+    h = 2.0 + 0.1 * np.clip(x - 8.0, 0.0, 44.0) + (np.tanh(x_tip - x) + 1.0)
+    return np.concatenate([h, np.where((x > 8.0) & (x < 52.0), 1.0, 0.0)])
+
+
+def test_a_body_zone_takes_its_own_size_and_the_tip_the_finest():
+    """adapt.body_dx: where only the body's criteria mark (the gentle slope), the cells are
+    body_dx, not dx_min; within the buffer of what the finest zone's criteria mark (the step),
+    dx_min. Distances are taken here by brute force, not by the adapter's size field. The tip
+    moving on inside the body's zone is due for an adaptation."""
+    base = M.rectangle(80.0, 8.0, 2.0)
+    s = AdaptSettings(enabled=True, dx_min=0.25, dx_max=2.0, buffer=3.0, grad_h=0.5, grad_A=0.0,
+                      body_dx=0.5, body_grad_h=0.05, body_grad_A=0.0)
+    ad = Adapter(base, s)
+    assert (ad.dx_fine, ad.dx_body) == (0.25, 0.5)
+    dom = base
+    for _ in range(3):
+        dom = ad.adapted(dom, body_and_tip(dom, 20.0))
+    core = ad.marked(dom, body_and_tip(dom, 20.0))
+    fine_x, body_x = core[0, core[2] == 0.25], core[0, core[2] == 0.5]
+    assert len(fine_x) and len(body_x) and set(np.unique(core[2])) == {0.25, 0.5}
+    assert np.abs(fine_x - 20.0).max() < 1.5 and body_x.min() < 10.0 and body_x.max() > 50.0
+    p, t = dom.mesh.p, dom.mesh.t
+    hT, cx = element_sizes(p, t), p[0, t].mean(0)
+    d_fine = np.abs(cx[:, None] - fine_x[None, :]).min(1)
+    d_body = np.abs(cx[:, None] - body_x[None, :]).min(1)
+    assert hT[d_fine < s.buffer - 0.5].max() <= 0.25 * 1.05
+    body = (d_fine > s.buffer + (0.5 - 0.25) / s.grading + 1.0) & (d_body < s.buffer - 0.5)
+    assert body.sum() > 100
+    np.testing.assert_allclose(hT[body], 0.5, rtol=1e-9)
+    assert hT[cx > 70.0].min() >= 2.0 * 0.95  # coarse on the static deposit
+    # one zone at dx_min for both criteria: the body's cells are the finest too, at more nodes
+    one = Adapter(base, dataclasses.replace(s, grad_h=0.05, body_dx=0.0))
+    d1 = base
+    for _ in range(3):
+        d1 = one.adapted(d1, body_and_tip(d1, 20.0))
+    c1 = d1.mesh.p[0, d1.mesh.t].mean(0)
+    assert element_sizes(d1.mesh.p, d1.mesh.t)[(c1 > 30.0) & (c1 < 45.0)].max() <= 0.25 * 1.05
+    assert d1.ndof > 1.5 * dom.ndof
+    # the mesh was made for the tip at 20: the tip at 40, still inside the body's zone, is due
+    assert not ad.due(dom, body_and_tip(dom, 20.0), 1)
+    assert ad.due(dom, body_and_tip(dom, 40.0), 1)
+    saved = ad.save()
+    again = Adapter(base, s)
+    again.restore(saved)
+    np.testing.assert_array_equal(again.core, ad.core)
+    old = dict(saved, adapt_core=saved["adapt_core"][:2, saved["adapt_core"][2] == 0.25])  # a one-zone checkpoint
+    again.restore(old)
+    assert again.core.shape[0] == 3 and (again.core[2] == 0.25).all()
+
+
 def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
     """``Adapter.due`` asks a compiled one-pass kernel whether any element outside the safe zone
     is marked: it must answer as ``marks`` does, on random states and element sets, and at
@@ -524,4 +579,4 @@ def test_dx_min_is_the_size_the_mesh_has_everywhere():
     sizes = element_sizes(sim.domain.mesh.p, sim.domain.mesh.t)
     assert sizes.min() == pytest.approx(a.dx_fine, rel=1e-9)
     core = a.core[:, :5]
-    np.testing.assert_allclose(a.target(core, a._tree(core)), a.dx_fine, rtol=1e-12)
+    np.testing.assert_allclose(a.target(core[:2], a.zones_of(core)), a.dx_fine, rtol=1e-12)

@@ -20,10 +20,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "tests", "adapted_piece.py")
 TIGHT = dict(krylov_rtol=1e-13, krylov_forcing=1e-13, newton_tol=1e-5)
 CASES = {
-    # Fig. 3's patch with lattice noise (periodic in x and y)
+    # Fig. 3's patch with lattice noise (periodic in x and y), a fine zone at the tip and one in the body
     "periodic": dict(mesh=dict(Lx=120.0, Ly=64.0), parameters=dict(alpha=0.14, phi=0.5, delta0=1.16, beta=-2.0),
                      initial=dict(h0=2.285, dh=2.0, width=20.0, x_center=50.0, noise=0.2, noise_length=8.0),
-                     adapt=dict(enabled=True, dx_min=0.5, dx_max=4.0)),
+                     adapt=dict(enabled=True, dx_min=0.5, dx_max=4.0, grad_h=0.2, grad_A=0.05, body_dx=1.0)),
     # a gmsh chute with walls, an inflow, an outflow and a cylinder
     "chute": dict(mesh=dict(kind="file", file=os.path.join(ROOT, "meshes", "chute_cylinder.msh")),
                   initial=dict(x_center=30.0, width=10.0, noise=0.2, noise_length=6.0),
@@ -93,7 +93,7 @@ def test_every_node_has_the_smallest_base_cell_that_contains_it_as_home(name):
     for _ in range(2):
         d = adapter.adapted(d, cfg.initial(d))
     forest = Forest(adapter)
-    mesh, parent = forest.refined(np.ones(forest.ncells, bool), adapter._tree(adapter.core))
+    mesh, parent = forest.refined(np.ones(forest.ncells, bool), adapter.zones_of(adapter.core))
     home = forest.homes(mesh, parent, "node")
     dof_home = forest.homes(mesh, parent, "dof")
     bp, bt = adapter.base.mesh.p, adapter.base.mesh.t
@@ -113,7 +113,8 @@ def test_every_node_has_the_smallest_base_cell_that_contains_it_as_home(name):
 
 RUN = dict(mesh=dict(Lx=60.0, Ly=12.0), initial=dict(x_center=15.0, width=10.0, noise=0.05, noise_length=3.0, seed=2),
            time=dict(t_end=2.0, rtol=1e-2, atol=1e-2), output=dict(interval=1.0),
-           adapt=dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3), solver=TIGHT)
+           adapt=dict(enabled=True, dx_min=0.5, dx_max=2.0, buffer=3.0, interval=3, grad_h=0.2, grad_A=0.05,
+                      body_dx=1.0), solver=TIGHT)  # two fine zones: the tip's and the body's
 
 
 def by_point(frame):

@@ -348,6 +348,11 @@ class AdaptSettings(_Section):
                               " deposit is never marked; 0: off)")
     grad_A: float = doc(0.02, "refine where the norm of grad A exceeds this and A > 1e-3 (0: off)")
     A_above: float = doc(0.0, "refine where A > this (0: off)")
+    body_dx: float = doc(0.0, "a second, coarser fine zone: cells of this size (rounded down as dx_min) where"
+                              " the body criteria mark, the fine zone of dx_min kept for what grad_h, grad_A"
+                              " and A_above mark (0: off, one zone)")
+    body_grad_h: float = doc(0.05, "the body zone's criterion on the slope of h, as grad_h (0: off)")
+    body_grad_A: float = doc(0.02, "the body zone's criterion on grad A, as grad_A (0: off)")
     buffer: float = doc(8.0, "the fine zone reaches this far (grains) beyond the marked elements")
     grading: float = doc(0.5, "beyond the buffer the size grows by this per unit distance (bounded grading)")
     interval: int = doc(0, "steps between adaptations; 0: automatic, when the marked region has moved"
@@ -365,8 +370,13 @@ class AdaptSettings(_Section):
                  f" {self.dx_min}")
         _require(self.dx_max / self.dx_min <= 2.0**12, "adapt.dx_min", f"gives more than 12 levels below dx_max"
                  f" = {self.dx_max}, got {self.dx_min}")
-        for k in ("grad_h", "grad_A", "A_above", "transfer_tol"):
+        for k in ("grad_h", "grad_A", "A_above", "transfer_tol", "body_dx", "body_grad_h", "body_grad_A"):
             _require(getattr(self, k) >= 0, f"adapt.{k}", f"must be >= 0 (0: off), got {getattr(self, k)}")
+        if self.body_dx:
+            _require(self.dx_min < self.body_dx <= self.dx_max, "adapt.body_dx",
+                     f"must be in (adapt.dx_min, adapt.dx_max] = ({self.dx_min}, {self.dx_max}], got {self.body_dx}")
+            _require(self.body_grad_h > 0 or self.body_grad_A > 0, "adapt.body_grad_h",
+                     "with body_grad_A both 0 the body zone marks nothing: set one, or adapt.body_dx = 0")
         if self.enabled:
             _require(self.grad_h > 0 or self.grad_A > 0 or self.A_above > 0, "adapt.grad_h",
                      "with grad_A and A_above all 0 marks nothing: set at least one criterion")

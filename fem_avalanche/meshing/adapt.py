@@ -7,12 +7,15 @@ bisects an element's longest edge): it stays conforming, and a right isosceles t
 ever has right isosceles children, so a structured base mesh stays non-obtuse. An element T of
 size h_T = sqrt(2 |T|) (the leg of a right isosceles triangle) is refined while
 
-    h_T > 1.05 s(x_T),   s(x) = min(dx_max, dx_fine + grading * max(0, d(x) - buffer)),
+    h_T > 1.05 s(x_T),   s(x) = min(dx_max, min_z [dx_z + grading * max(0, d_z(x) - buffer)]),
 
-where dx_fine = b / 2^k is adapt.dx_min rounded down to the sizes the base mesh's cells (b) reach
-in k levels of refinement (the size the mesh's front cells really have; ``Adapter.dx_fine``), d is
-the distance (periodic where the domain is) to the *marked* elements: fluidized ones (A > 1e-3 at
-a vertex) with |grad h| > grad_h or |grad A| > grad_A, and those with A > A_above.
+over the fine zones z: the finest, of dx_fine = b / 2^k, adapt.dx_min rounded down to the sizes
+the base mesh's cells (b) reach in k levels of refinement (the size the mesh's front cells really
+have; ``Adapter.dx_fine``), and, where adapt.body_dx is set, the body's, of body_dx rounded down
+likewise (``Adapter.dx_body``). d_z is the distance (periodic where the domain is) to the elements
+zone z's criteria *mark*: fluidized ones (A > 1e-3 at a vertex) with |grad h| > grad_h or
+|grad A| > grad_A, and those with A > A_above, for the finest; body_grad_h and body_grad_A for the
+body (the fluidized layer behind the front's tip, which can take coarser cells than the tip).
 The Lipschitz size field bounds the grading (neighbours differ by at most 2x). On a periodic
 side the refinement's closure passes across the seam (``MeshTri.refined_across``): a split seam
 facet splits its image, so the seam is refined like any interior line and both images carry the
@@ -121,13 +124,16 @@ class Adapter:
     ----------
     dx_fine : float
         ``settings.dx_min`` rounded down to the base cell / 2^levels: the front cells' size.
+    dx_body : float or None
+        ``settings.body_dx`` rounded down likewise: the body zone's cells (None: one zone).
     levels : int
         The refinement levels below the base.
     adaptations : int
         Meshes made so far.
     """
 
-    _safe: tuple[Domain, np.ndarray] | None  # (domain, its elements farther than trigger x buffer from the core)
+    # (domain, its elements farther than trigger x buffer from the finest zone, and from any)
+    _safe: tuple[Domain, np.ndarray, np.ndarray] | None
 
     def __init__(self, base: Domain, settings: AdaptSettings):
         self.base, self.s = base, settings
@@ -137,9 +143,9 @@ class Adapter:
         # cKDTree's toroidal box: the period in a periodic direction, room enough in the others
         self.box = np.array([ext[k] if d in base.periodic else 4.0 * ext[k] + 1.0 for k, d in enumerate("xy")])
         self.base_size = float(np.median(element_sizes(base.mesh.p, base.mesh.t)))
-        # a base a few per cent off dx_max (a rectangle's rounding) does not cost a level
-        self.levels = max(0, int(np.ceil(np.log2(self.base_size / settings.dx_min) - 0.05)))
+        self.levels = self._levels(settings.dx_min)
         self.dx_fine = self.base_size / 2**self.levels  # what dx_min becomes on this base
+        self.dx_body = self._rounded(settings.body_dx) if settings.body_dx else None
         self.core = None  # marked-element centroids the current mesh was made for
         self.keep = np.zeros((3, 0))  # (x, y, size): where a coarsening would change the fields too much
         self.adaptations = 0
@@ -147,31 +153,37 @@ class Adapter:
         self.pieces: Any = None  # a distributed mesh's maker of this rank's piece (solver/adapted.py)
 
     # -- when -------------------------------------------------------------------------------
-    def marks(self, domain: Domain, u: np.ndarray) -> np.ndarray:
-        """The elements the criteria mark (a mask)."""
+    def marks(self, domain: Domain, u: np.ndarray, body: bool = False) -> np.ndarray:
+        """The elements the finest zone's criteria mark (a mask); ``body``: the body zone's."""
         s, mesh, n = self.s, domain.mesh, domain.ndof
         h, A = u[:n][domain.dof], u[n:][domain.dof]
         p, t = mesh.p, mesh.t
         A_el = A[t].max(0)
+        A_above, grad_h, grad_A = (0.0, s.body_grad_h, s.body_grad_A) if body else (s.A_above, s.grad_h, s.grad_A)
         # Gradients count where the layer is fluidized: a static deposit does not move, whatever
         # its roughness (initial noise would otherwise mark it at every level of refinement).
         fluid = A_el > FLUIDIZED
-        mark = A_el > s.A_above if s.A_above > 0 else np.zeros(t.shape[1], bool)
+        mark = A_el > A_above if A_above > 0 else np.zeros(t.shape[1], bool)
         e = np.flatnonzero(fluid)  # the gradients only where they can mark
-        for limit, f in ((s.grad_h, h), (s.grad_A, A)):
+        for limit, f in ((grad_h, h), (grad_A, A)):
             if limit > 0 and len(e):
                 mark[e[element_gradients(p, t[:, e], f) > limit]] = True
         return mark
 
     def marked(self, domain: Domain, u: np.ndarray) -> np.ndarray:
-        """Centroids (2, k) of the elements the criteria mark (on a distributed mesh, every rank's:
-        each marks its own cells)."""
+        """(3, k): centroid x, y and the zone's size (dx_fine or dx_body) of the elements the
+        criteria mark (on a distributed mesh, every rank's: each marks its own cells)."""
         p, t = domain.mesh.p, domain.mesh.t
-        mark = self.marks(domain, u)
+        fine = self.marks(domain, u)
+        size = np.where(fine, self.dx_fine, np.inf)
+        if self.dx_body is not None:
+            size[~fine & self.marks(domain, u, body=True)] = self.dx_body
+        mark = np.isfinite(size)
         part = getattr(domain, "part", None)
-        if part is None:
-            return p[:, t[:, mark]].mean(1)
-        return np.concatenate(part.mpi.allgather(p[:, t[:, mark & part.cells]].mean(1)), axis=1)
+        if part is not None:
+            mark &= part.cells
+        core = np.vstack([p[:, t[:, mark]].mean(1), size[mark]])
+        return core if part is None else np.concatenate(part.mpi.allgather(core), axis=1)
 
     def due(self, domain: Domain, u: np.ndarray, steps_since: int) -> bool:
         """Whether to adapt now: every ``interval`` steps, or (automatic) when a marked element lies
@@ -182,18 +194,27 @@ class Adapter:
             return self.marked(domain, u).shape[1] > 0
         # Which elements of this mesh lie within trigger x buffer of the core is fixed until the
         # next adaptation: found once, so that each step looks only at the elements outside.
+        # The finest zone's criteria are checked against its own points, the body's against any.
         if self._safe is None or self._safe[0] is not domain:
-            t = domain.mesh.t
-            assert self._core_tree is not None  # a core with elements has its tree
-            d, _ = self._core_tree.query(self._wrap(domain.mesh.p[:, t].mean(1)).T,
-                                         distance_upper_bound=self.s.trigger * self.s.buffer, workers=workers())
-            self._safe = (domain, np.flatnonzero(~np.isfinite(d)))
-        s, n, outside = self.s, domain.ndof, self._safe[1]
-        if ranks.size() > 1 and getattr(domain, "part", None) is None:
-            # a replicated mesh: each rank looks at its share, and they agree
-            outside = np.array_split(outside, ranks.size())[ranks.rank()]
-        return ranks.any_rank(bool(_any_marked(domain.mesh.p, domain.mesh.t, outside, u[:n][domain.dof],
-                                               u[n:][domain.dof], float(s.A_above), float(s.grad_h), float(s.grad_A))))
+            x = self._wrap(domain.mesh.p[:, domain.mesh.t].mean(1)).T
+            near = {size: np.isfinite(tree.query(x, distance_upper_bound=self.s.trigger * self.s.buffer,
+                                                  workers=workers())[0]) for tree, size in self._zones}
+            fine = near.get(self.dx_fine, np.zeros(len(x), bool))
+            anywhere = np.logical_or.reduce(list(near.values()))
+            self._safe = (domain, np.flatnonzero(~fine), np.flatnonzero(~anywhere))
+        s, n = self.s, domain.ndof
+        h, A = u[:n][domain.dof], u[n:][domain.dof]
+        checks = [(self._safe[1], s.A_above, s.grad_h, s.grad_A)]
+        if self.dx_body is not None:
+            checks.append((self._safe[2], 0.0, s.body_grad_h, s.body_grad_A))
+        found = False
+        for outside, A_above, grad_h, grad_A in checks:
+            if ranks.size() > 1 and getattr(domain, "part", None) is None:
+                # a replicated mesh: each rank looks at its share, and they agree
+                outside = np.array_split(outside, ranks.size())[ranks.rank()]
+            found = found or bool(_any_marked(domain.mesh.p, domain.mesh.t, outside, h, A, float(A_above),
+                                              float(grad_h), float(grad_A)))
+        return ranks.any_rank(found)
 
     @property
     def core(self) -> np.ndarray | None:
@@ -202,13 +223,18 @@ class Adapter:
     @core.setter
     def core(self, core: np.ndarray | None) -> None:
         self._core = core
-        self._core_tree = self._tree(core) if core is not None and core.shape[1] else None
+        self._zones = self.zones_of(core) if core is not None else ()
         self._safe = None
 
     @property
-    def core_tree(self) -> cKDTree | None:
-        """The k-d tree of ``core`` (None when nothing is marked)."""
-        return self._core_tree
+    def core_zones(self) -> tuple:
+        """``zones_of(core)``: the size field's fine zones of the current mesh."""
+        return self._zones
+
+    def zones_of(self, core: np.ndarray) -> tuple:
+        """The fine zones of the marked points ``core`` (3, k; ``marked``): a k-d tree of each
+        zone's points and its size, ((tree, size), ...), the finest first; () if none."""
+        return tuple((self._tree(core[:2, core[2] == size]), float(size)) for size in np.unique(core[2]))
 
     @property
     def keep(self) -> np.ndarray:
@@ -224,19 +250,19 @@ class Adapter:
         self.keep = np.concatenate([self.keep, np.vstack([pts, sizes])], axis=1)
 
     # -- how --------------------------------------------------------------------------------
-    def target(self, pts: np.ndarray, core_tree: cKDTree | None) -> np.ndarray:
-        """The size field s at the points (2, k), for the marked centroids in ``core_tree`` and
-        the kept sizes (``keep_sizes``)."""
+    def target(self, pts: np.ndarray, zones: tuple) -> np.ndarray:
+        """The size field s at the points (2, k), for the fine ``zones`` (``zones_of``) and the
+        kept sizes (``keep_sizes``)."""
         s = self.s
         coarse = max(s.dx_max, self.base_size)
         out = np.full(pts.shape[1], coarse)
         if not pts.shape[1]:
             return out
-        if core_tree is not None:
-            far = s.buffer + (coarse - self.dx_fine) / s.grading
-            d, _ = core_tree.query(self._wrap(pts).T, distance_upper_bound=far, workers=workers())
+        for tree, size in zones:
+            far = s.buffer + (coarse - size) / s.grading
+            d, _ = tree.query(self._wrap(pts).T, distance_upper_bound=far, workers=workers())
             near = np.isfinite(d)
-            out[near] = np.minimum(out[near], self.dx_fine + s.grading * np.maximum(0.0, d[near] - s.buffer))
+            out[near] = np.minimum(out[near], size + s.grading * np.maximum(0.0, d[near] - s.buffer))
         if self._keep_tree is not None:  # s <= size_k + grading d_k at the nearest kept point k
             reach = (coarse - self.keep[2].min()) / s.grading
             d, k = self._keep_tree.query(self._wrap(pts).T, distance_upper_bound=reach, workers=workers())
@@ -248,12 +274,12 @@ class Adapter:
         """A new mesh made for the state u (dof values on ``domain``): the base refined to the size
         field. ``again``: remade for the same marked elements as the last one (after ``keep_sizes``)."""
         core = self.core if again and self.core is not None else self.marked(domain, u)
-        core_tree = self._tree(core) if core.shape[1] else None  # once for all the passes
+        zones = self.zones_of(core)  # once for all the passes
         if self.pieces is not None:  # distributed: this rank's piece of that mesh
             self.core = core
             self.adaptations += 0 if again else 1
-            return self.pieces.make(core_tree)
-        mesh = self.refined_to(MeshTri(self.base.mesh.p, self.base.mesh.t), core_tree)
+            return self.pieces.make(zones)
+        mesh = self.refined_to(MeshTri(self.base.mesh.p, self.base.mesh.t), zones)
         self.core = core
         self.adaptations += 0 if again else 1
         if mesh.t.shape[1] == self.base.mesh.t.shape[1]:  # not refined: the base mesh, in its own order
@@ -261,15 +287,15 @@ class Adapter:
         p, t, _ = renumbered(mesh)
         return self.domain_of(p, t)
 
-    def refined_to(self, mesh: MeshTri, core_tree: cKDTree | None, across: bool = True,
+    def refined_to(self, mesh: MeshTri, zones: tuple, across: bool = True,
                    partial: bool = False) -> MeshTri:
         """``mesh`` (the base, or a part of it) refined until no element is coarser than the size
-        field of the marked centroids in ``core_tree``; ``across``: the closure passes across the
+        field of the fine ``zones`` (``zones_of``); ``across``: the closure passes across the
         periodic seams; ``partial``: ``mesh`` is a part of the base, and crosses the seam facets
         whose both images it holds."""
-        return self.refined_from(mesh, core_tree, across, partial)[0]
+        return self.refined_from(mesh, zones, across, partial)[0]
 
-    def refined_from(self, mesh: MeshTri, core_tree: cKDTree | None, across: bool = True,
+    def refined_from(self, mesh: MeshTri, zones: tuple, across: bool = True,
                      partial: bool = False) -> tuple[MeshTri, np.ndarray]:
         """``refined_to``, and the element of ``mesh`` each element of the refined mesh lies in."""
         limit = self.s.max_nodes
@@ -281,7 +307,7 @@ class Adapter:
             # only for the others (most of the elements, in the fine band, are not)
             e = np.flatnonzero(hT > 1.05 * self.dx_fine)
             mark = np.zeros(t.shape[1], bool)
-            mark[e] = hT[e] > 1.05 * np.maximum(self.target(p[:, t[:, e]].mean(1), core_tree), self.dx_fine)
+            mark[e] = hT[e] > 1.05 * np.maximum(self.target(p[:, t[:, e]].mean(1), zones), self.dx_fine)
             if not mark.any():
                 break
             if p.shape[1] + 1.5 * mark.sum() > limit:  # each refined element adds about 1.5 nodes
@@ -297,11 +323,15 @@ class Adapter:
         """The checkpoint's arrays of the adapter: the kept sizes, the marked centroids the
         current mesh was made for, and the count of adaptations."""
         return dict(adapt_keep=self.keep, adapt_count=self.adaptations,
-                    adapt_core=self.core if self.core is not None else np.zeros((2, 0)))
+                    adapt_core=self.core if self.core is not None else np.zeros((3, 0)))
 
     def restore(self, ck: dict) -> None:
-        """Take back what ``save`` wrote."""
-        self.core, self.keep, self.adaptations = ck["adapt_core"], ck["adapt_keep"], int(ck["adapt_count"])
+        """Take back what ``save`` wrote (a checkpoint from before the body zone holds the
+        centroids only: all of the finest zone)."""
+        core = np.asarray(ck["adapt_core"], float)
+        if core.shape[0] == 2:
+            core = np.vstack([core, np.full(core.shape[1], self.dx_fine)])
+        self.core, self.keep, self.adaptations = core, ck["adapt_keep"], int(ck["adapt_count"])
 
     def domain_of(self, p: np.ndarray, t: np.ndarray) -> Domain:
         """The Domain of an adapted mesh (p, t): periodic map and the base's boundary tags."""
@@ -313,6 +343,14 @@ class Adapter:
         return _make_domain(mesh, self._inherit_tags(mesh), base.periodic, source)
 
     # -- internals --------------------------------------------------------------------------
+    def _levels(self, size: float) -> int:
+        # a base a few per cent off dx_max (a rectangle's rounding) does not cost a level
+        return max(0, int(np.ceil(np.log2(self.base_size / size) - 0.05)))
+
+    def _rounded(self, size: float) -> float:
+        """``size`` rounded down to the base cell / 2^k."""
+        return self.base_size / 2**self._levels(size)
+
     def _wrap(self, pts: np.ndarray) -> np.ndarray:
         return np.mod(pts - self.origin[:, None], self.box[:, None])
 

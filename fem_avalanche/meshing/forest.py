@@ -70,12 +70,17 @@ class Forest:
         return np.minimum(a, b) * n + np.maximum(a, b)
 
     # -- owners ---------------------------------------------------------------------------
-    def weights(self, core_tree) -> np.ndarray:
-        """The elements each base cell will hold, about: (base size / size field at its centroid)^2."""
+    def weights(self, zones) -> np.ndarray:
+        """The elements each base cell will hold, about: the mean of (base size / size field)^2
+        over seven points of the cell (its centroid, the midpoints of its edges and of its
+        medians), so that a fine zone's edge through the cell counts in part."""
         bp, bt = self.base.mesh.p, self.base.mesh.t
         a = self.adapter
-        s = np.maximum(a.target(bp[:, bt].mean(1), core_tree), a.dx_fine)
-        return np.maximum(1.0, (element_sizes(bp, bt) / s) ** 2)
+        v = bp[:, bt]  # (2, 3, cells)
+        c = v.mean(1)
+        pts = [c] + [0.5 * (v[:, i] + v[:, (i + 1) % 3]) for i in range(3)] + [0.5 * (v[:, i] + c) for i in range(3)]
+        s = np.maximum(a.target(np.concatenate(pts, axis=1), zones), a.dx_fine).reshape(len(pts), -1)
+        return np.maximum(1.0, ((element_sizes(bp, bt) / s) ** 2).mean(0))
 
     # -- a rank's piece -----------------------------------------------------------------
     def around(self, mine: np.ndarray, layers: int) -> np.ndarray:
@@ -85,13 +90,13 @@ class Forest:
             cells = cells | (self.adjacent @ cells.astype(np.int8) > 0)
         return cells
 
-    def refined(self, cells: np.ndarray, core_tree) -> tuple[MeshTri, np.ndarray]:
+    def refined(self, cells: np.ndarray, zones) -> tuple[MeshTri, np.ndarray]:
         """The base cells ``cells`` (a mask) refined to the size field, and each element's base cell."""
         bp, bt = self.base.mesh.p, self.base.mesh.t
         ids = np.flatnonzero(cells)
         used, t = np.unique(bt[:, ids], return_inverse=True)
         sub = MeshTri(np.ascontiguousarray(bp[:, used]), np.ascontiguousarray(t.reshape(3, -1)))
-        mesh, parent = self.adapter.refined_from(sub, core_tree, partial=True)
+        mesh, parent = self.adapter.refined_from(sub, zones, partial=True)
         return mesh, ids[parent]
 
     def homes(self, mesh: MeshTri, parent: np.ndarray, kind: str) -> np.ndarray:

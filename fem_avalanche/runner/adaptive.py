@@ -132,7 +132,7 @@ class AdaptiveMesh:
             new = self.adapter.adapted(old, state.u, again=True)
         states = [self._hold(T(u, S_old.mass, mass, held=held), held) for u in state.states[:-1]] + [last]
         if self.adapter.pieces is not None:  # the same mesh on other ranks' shares, if out of balance
-            new, states = self.adapter.pieces.rebalanced_piece(new, self.adapter.core_tree, states)
+            new, states = self.adapter.pieces.rebalanced_piece(new, self.adapter.core_zones, states)
         # the old mesh's solver (PETSc's matrix and hypre's hierarchies) is not needed any more:
         # freed before the new one is built, so that an adaptation does not hold both
         disc.stepper.linear.close()
@@ -176,9 +176,9 @@ class AdaptiveMesh:
                     and owner.max(initial=0) < size:
                 pieces.owner = np.asarray(owner, np.int64)
             else:
-                pieces.balance(self.adapter.core_tree)
+                pieces.balance(self.adapter.core_zones)
             # as the run kept it: in balance (no state is on the mesh yet, so nothing moves)
-            self.domain = pieces.balanced(pieces.make(self.adapter.core_tree), self.adapter.core_tree)
+            self.domain = pieces.balanced(pieces.make(self.adapter.core_zones), self.adapter.core_zones)
             self.since, self.pending = int(ck["adapt_since"]), bool(ck["adapt_pending"])
             return self.domain
         try:

@@ -136,15 +136,15 @@ class Simulation:
                 domain = self.adapter.base
                 if self.distributed:  # each rank its base cells' piece (solver.adapted)
                     backend.check_ranks(domain.ndof)
-                    domain = Pieces(self.adapter, petsc().COMM_WORLD).make(None)
+                    domain = Pieces(self.adapter, petsc().COMM_WORLD).make(())
                 for _ in range(3):  # the stripe, sampled on ever better meshes
                     u = cfg.initial(domain)
                     if self.distributed:  # owners for the mesh to come (no rank refines more than its share)
                         core = self.adapter.marked(domain, u)
-                        self.adapter.pieces.balance(self.adapter._tree(core) if core.shape[1] else None)
+                        self.adapter.pieces.balance(self.adapter.zones_of(core))
                     domain = self.adapter.adapted(domain, u)
                     if self.distributed:
-                        domain = self.adapter.pieces.balanced(domain, self.adapter.core_tree)
+                        domain = self.adapter.pieces.balanced(domain, self.adapter.core_zones)
             else:
                 domain = mesh_mod.from_settings(cfg.mesh)
             self._build(domain)

@@ -39,22 +39,22 @@ def partition(forest: Forest, weights: np.ndarray, comm) -> np.ndarray:
     return np.concatenate(comm.tompi4py().allgather(owner))
 
 
-def adapted_piece(forest: Forest, owner: np.ndarray, core_tree, comm, halo: int = HALO) -> LocalDomain:
-    """This rank's piece of the base refined to the size field of ``core_tree``, its base cells
+def adapted_piece(forest: Forest, owner: np.ndarray, zones, comm, halo: int = HALO) -> LocalDomain:
+    """This rank's piece of the base refined to the size field of ``zones``, its base cells
     those ``owner`` gives it. Collective. Made again with a wider halo where two ranks' refinements
     disagree; an AdaptError if they still do with ``MAX_HALO`` layers."""
     for layers in range(halo, MAX_HALO + 1):
-        piece = _piece(forest, owner, core_tree, comm, layers)
+        piece = _piece(forest, owner, zones, comm, layers)
         if piece is not None:
             return piece
     raise AdaptError(f"the ranks' refinements of their base cells disagree even with {MAX_HALO} halo layers")
 
 
-def _piece(forest: Forest, owner: np.ndarray, core_tree, comm, layers: int) -> LocalDomain | None:
+def _piece(forest: Forest, owner: np.ndarray, zones, comm, layers: int) -> LocalDomain | None:
     mpi, rank = comm.tompi4py(), comm.getRank()
     base = forest.base
     mine = owner == rank
-    mesh, parent = forest.refined(forest.around(mine, layers), core_tree)
+    mesh, parent = forest.refined(forest.around(mine, layers), zones)
     p, t = mesh.p, mesh.t
     # dofs: the nodes' periodic images as one
     dkey_node = seam_key(p, base.bbox, base.periodic)
@@ -143,26 +143,26 @@ class Pieces:
         self.owner = partition(self.forest, np.ones(self.forest.ncells), comm)
         adapter.pieces = self
 
-    def make(self, core_tree) -> LocalDomain:
-        """This rank's piece of the base refined to ``core_tree``'s size field, on the current owners;
+    def make(self, zones) -> LocalDomain:
+        """This rank's piece of the base refined to the size field of ``zones``, on the current owners;
         an AdaptError (on every rank) if the whole mesh has more than adapt.max_nodes nodes."""
-        piece = adapted_piece(self.forest, self.owner, core_tree, self.comm)
+        piece = adapted_piece(self.forest, self.owner, zones, self.comm)
         limit = self.forest.adapter.s.max_nodes
         if piece.nodes > limit:
             raise AdaptError(f"the adaptive mesh would have more than adapt.max_nodes = {limit} nodes"
                              f" ({piece.nodes}); raise it, or coarsen adapt.dx_min or the criteria")
         return piece
 
-    def balance(self, core_tree) -> None:
-        """New owners for the size field of ``core_tree`` (its elements per base cell, estimated)."""
-        self.owner = partition(self.forest, self.forest.weights(core_tree), self.comm)
+    def balance(self, zones) -> None:
+        """New owners for the size field of ``zones`` (its elements per base cell, estimated)."""
+        self.owner = partition(self.forest, self.forest.weights(zones), self.comm)
 
     def imbalance(self, piece: LocalDomain) -> float:
         """The largest rank's owned elements over the mean."""
         cells = np.array(self.mpi.allgather(int(np.count_nonzero(piece.part.cells))), float)
         return float(cells.max() / max(cells.mean(), 1.0))
 
-    def balanced(self, piece: LocalDomain, core_tree) -> LocalDomain:
+    def balanced(self, piece: LocalDomain, zones) -> LocalDomain:
         """``piece``, or, when it is out of balance, the same mesh on new owners (weighted by the
         elements each base cell holds now)."""
         if self.comm.getSize() == 1 or self.imbalance(piece) <= BALANCE:
@@ -171,12 +171,12 @@ class Pieces:
         weights = np.bincount(piece.cell_home[piece.part.cells], minlength=self.forest.ncells).astype(float)
         self.mpi.Allreduce(MPI.IN_PLACE, weights, op=MPI.SUM)
         self.owner = partition(self.forest, np.maximum(weights, 1.0), self.comm)
-        return self.make(core_tree)
+        return self.make(zones)
 
-    def rebalanced_piece(self, piece: LocalDomain, core_tree, states: list) -> tuple[LocalDomain, list]:
+    def rebalanced_piece(self, piece: LocalDomain, zones, states: list) -> tuple[LocalDomain, list]:
         """``piece`` and the states on it, or, out of balance, the ``balanced`` one and the states
         moved there."""
-        new = self.balanced(piece, core_tree)
+        new = self.balanced(piece, zones)
         return (piece, states) if new is piece else (new, migrate(piece, new, self.owner, states))
 
 
