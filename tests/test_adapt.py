@@ -21,8 +21,8 @@ from fem_avalanche.meshing.adapt import Adapter, element_sizes
 from fem_avalanche.meshing.locate import locate
 from fem_avalanche.meshing.transfer import transfer
 from fem_avalanche.runner import checkpoint
-from fem_avalanche.runner.analysis import sampling_matrix
 from fem_avalanche.runner.output import read_diagnostics
+from fem_avalanche.runner.sampling import sampling_matrix
 from fem_avalanche.runner.simulation import RunError, Simulation
 from fem_avalanche.solver.assembly import P1System
 from fem_avalanche.viz import render

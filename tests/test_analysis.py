@@ -171,7 +171,7 @@ def test_sampling_along_node_rows_equals_point_location(rng, periodic):
     the rows, or a mesh whose rows are not edge chains, are left to point location (None)."""
     from fem_avalanche.config.settings import AdaptSettings
     from fem_avalanche.meshing.adapt import Adapter
-    from fem_avalanche.runner.analysis import row_sampling_matrix, sampling_matrix
+    from fem_avalanche.runner.sampling import row_sampling_matrix, sampling_matrix
 
     sides = {} if periodic == "xy" else dict(left="inflow", right="outflow")
     base = mesh.rectangle(LX, LY, 2.0, **sides)

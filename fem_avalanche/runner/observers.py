@@ -31,9 +31,10 @@ from ..progress import report
 from ..solver.timestep import State, bdf_coefficients
 from . import checkpoint
 from .adaptive import ADAPT_COLUMNS, Discretization
-from .analysis import FrontTracker, PieceSampler, fit_slope, front_analysis_of
+from .analysis import FrontTracker, fit_slope, front_analysis_of
 from .loop import Observer
 from .output import DiagnosticsLog, SeriesWriter, count_rows, load_front, read_diagnostics, save_front
+from .sampling import PieceSampler
 
 COLUMNS = ["step", "t", "dt", "mass", "mass_drift", "flux_in", "flux_out", "mass_balance",
            "h_min", "h_max", "A_max", "A_min_raw",

@@ -37,8 +37,9 @@ from ..onedim.stability import TransverseStability
 from ..onedim.steady import Soliton
 from ..progress import report, warn
 from ..runner.adaptive import AdaptiveMesh, Discretization
-from ..runner.analysis import FrontTracker, fit_slope, sampling_matrix
+from ..runner.analysis import FrontTracker, fit_slope
 from ..runner.loop import Observer, TimeLoop, output_times
+from ..runner.sampling import sampling_matrix
 from ..solver.assembly import P1System
 from ..solver.timestep import BDF2
 
