@@ -33,7 +33,7 @@ from .periodic import MeshArgumentError, MeshError, edge_keys, on_low_side, peri
 
 BOUNDARY_TAGS = ("wall", "inflow", "outflow")
 SIDES = ("left", "right", "bottom", "top")
-BYTES_PER_NODE = 3000  # a run's peak memory per node, measured (docs/performance.md: 1.9-2.8 GB at 800k)
+BYTES_PER_NODE = 3000  # a run's peak memory per node, measured (docs/performance.md: 2.2 GB at 800k, 7.9 at 3.2M)
 MAX_NODES = 50_000_000  # the largest mesh made (150 GB at BYTES_PER_NODE): the same bound on every machine
 
 
