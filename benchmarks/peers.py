@@ -1,7 +1,7 @@
 """One implicit step beside dolfinx's: CPU seconds to the same residual, one thread each.
 
     python benchmarks/peers.py [--nodes 200000 800000] [--repeat 2] [--rtol 2e-12]
-                               [--peers ../shared/peers] [--json OUT]
+                               [--peers ../shared/peers] [--only project|dolfinx] [--json OUT]
 
 The step is the peers' benchmark (``../shared/peers``, its README): one backward-Euler step of
 dt = 0.1 on the fluidized periodic 200 x 200 square of n x n cells, Newton from the old state.
@@ -82,9 +82,10 @@ def main(argv=None) -> int:
                     help="dolfinx's Newton stop ||R|| < rtol ||R_0|| (ours: its own default rule; both reported)")
     ap.add_argument("--peers", default=PEERS, help="the peers' folder (dolfinx_bench.py, common.py)")
     ap.add_argument("--python", default="/usr/bin/python3", help="the interpreter that has dolfinx")
+    ap.add_argument("--only", choices=("project", "dolfinx"), help="run one side only (no ratio)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
-    if not os.path.isfile(os.path.join(args.peers, "dolfinx_bench.py")):
+    if args.only != "project" and not os.path.isfile(os.path.join(args.peers, "dolfinx_bench.py")):
         ap.error(f"--peers {args.peers}: no dolfinx_bench.py there")
     if args.repeat < 1 or any(n < 100 or n > 4_000_000 for n in args.nodes):
         ap.error("--repeat must be >= 1 and --nodes within 100..4000000")
@@ -95,15 +96,18 @@ def main(argv=None) -> int:
         for _ in range(args.repeat):
             for name, run in (("project", lambda: ours(n)),
                               ("dolfinx", lambda: dolfinx(n, args.rtol, args.peers, args.python))):
+                if args.only not in (None, name):
+                    continue
                 r = run()
                 print(f"{name:>8} {r['nodes']:>8} {r['cpu']:>7.2f} {r['wall']:>7.2f} {r['newton']:>6}"
                       f" {r['krylov']:>6} {r['relres']:>8.1e}", flush=True)
                 if name not in best or r["cpu"] < best[name]["cpu"]:
                     best[name] = dict(r, code=name)
-        ratio = best["dolfinx"]["cpu"] / best["project"]["cpu"]
-        print(f"best of {args.repeat} at {best['project']['nodes']} nodes: dolfinx / project CPU = {ratio:.2f}",
-              flush=True)
-        rows += [best["project"], best["dolfinx"]]
+        if len(best) == 2:
+            ratio = best["dolfinx"]["cpu"] / best["project"]["cpu"]
+            print(f"best of {args.repeat} at {best['project']['nodes']} nodes: dolfinx / project CPU = {ratio:.2f}",
+                  flush=True)
+        rows += list(best.values())
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -4,9 +4,12 @@
     python benchmarks/planar_front.py --from DIR                                        # summarize
     python benchmarks/planar_front.py --config CONFIG ...                  # another rectangle's set-up
     python benchmarks/planar_front.py --set scheme.mass_h=consistent ...   # another scheme
+    python benchmarks/planar_front.py --as-shipped --dx-min 0.25 --rtol 0.02   # the example's two zones
 
 The strip is examples/fig3_adaptive.toml (or --config) with Ly = 2, dx_max = 2, no noise and
-the adaptive mesh on. Its front stays
+the adaptive mesh on, with one fine zone of dx_min where the layer varies (grad_h 0.05, grad_A
+0.02) and time.rtol = atol = 1e-2, as the docs' convergence tables were made (``--as-shipped``:
+the config's own zones and tolerances; dx_min is then swept below its body_dx). Its front stays
 planar: the narrowest transverse wave, 2 pi / 2, is far outside the unstable band (q < 0.1). So
 the run is the avalanche of Fig. 3 before it fingers, on the same adaptive meshes, for a few
 hundred to a few ten thousand nodes. Its speed is the full domain's to a fraction of a percent
@@ -36,6 +39,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 FIG3 = os.path.join(HERE, "..", "examples", "fig3_adaptive.toml")
 WINDOWS = ((50.0, 100.0), (100.0, 150.0), (150.0, 300.0), (300.0, 500.0))
 STRIP = ["mesh.Ly=2.0", "adapt.enabled=true", "adapt.dx_max=2.0", "initial.noise=0.0"]
+# one fine zone with the whole varying layer marked, and time.rtol = 1e-2: the settings of the
+# convergence tables of docs/adaptive.md and docs/accuracy.md (--as-shipped: the config's own)
+ONE_ZONE = ["adapt.body_dx=0", "adapt.grad_h=0.05", "adapt.grad_A=0.02", "time.rtol=0.01", "time.atol=0.01"]
 
 
 def summarize(run_dir: str) -> dict:
@@ -75,7 +81,10 @@ def main(argv=None):
     ap.add_argument("--config", default=FIG3, help="a rectangle's configuration (default examples/fig3_adaptive.toml)")
     ap.add_argument("--dx-min", default="1,0.5,0.25", help="comma-separated finest sizes, coarse to fine")
     ap.add_argument("--t-end", type=float, default=500.0)
-    ap.add_argument("--rtol", type=float, help="time.rtol and time.atol (default: the example's)")
+    ap.add_argument("--rtol", type=float, help="time.rtol and time.atol (default 1e-2; with --as-shipped the config's)")
+    ap.add_argument("--as-shipped", action="store_true",
+                    help="the config's own fine zones and time tolerances (default: one zone, rtol 1e-2, as the"
+                         " convergence tables were made)")
     ap.add_argument("--key", default="V_100_150", help="the speed whose order is estimated (default V_100_150)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="a config override for every run, e.g. scheme.mass_h=consistent (repeatable)")
@@ -88,7 +97,8 @@ def main(argv=None):
             ap.error(f"--dx-min {args.dx_min!r}: not a comma-separated list of numbers")
         if os.path.exists(args.out) and os.listdir(args.out):
             ap.error(f"--out {args.out} is not empty; choose another directory")
-        sets = STRIP + [f"time.t_end={args.t_end}", f"output.interval={args.t_end}"] + args.set
+        sets = STRIP + ([] if args.as_shipped else ONE_ZONE) + [f"time.t_end={args.t_end}",
+                                                                 f"output.interval={args.t_end}"] + args.set
         if args.rtol:
             sets += [f"time.rtol={args.rtol}", f"time.atol={args.rtol}"]
         try:  # every configuration is checked before the first run

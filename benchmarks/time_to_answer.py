@@ -1,6 +1,6 @@
 """Where a resolved run's time goes, and how close its answer is: Fig. 3 as shipped, per part.
 
-    [mpirun -n N] python benchmarks/time_to_answer.py run --out DIR [--t-end 500] [--set K=V ...]
+    [mpirun -n N] python benchmarks/time_to_answer.py run --out DIR [--t-end 500] [--set K=V ...] [--stop-file F]
     python benchmarks/time_to_answer.py report DIR [--window 150:300]
 
 ``run``: examples/fig3_adaptive.toml (as shipped, or with ``--set``) into DIR, with a clock on
@@ -35,6 +35,7 @@ import planar_front  # noqa: E402  (benchmarks/planar_front.py: the strip)
 import fem_avalanche as fa  # noqa: E402
 from fem_avalanche import ranks  # noqa: E402
 from fem_avalanche.config import loader  # noqa: E402
+from fem_avalanche.errors import watch_stop_file  # noqa: E402
 from fem_avalanche.runner.analysis import fit_slope  # noqa: E402
 from fem_avalanche.runner.output import read_diagnostics  # noqa: E402
 
@@ -93,12 +94,17 @@ def petsc_parts() -> dict:
                 petsc_copy_gather=s.get("copy", 0.0) + s.get("gather", 0.0) + s.get("layout", 0.0))
 
 
-def run(args) -> None:
+def run(args) -> bool:
+    """The run, clocked; True if it was stopped before t_end (continue it with --restart)."""
     install_clocks()
     cfg = loader.load(FIG3, [f"time.t_end={args.t_end}"] + args.set)
     sim = fa.Simulation(cfg)
-    start = time.perf_counter()
-    sim.run(args.out, restart=args.restart)
+    watch_stop_file(args.stop_file)
+    start, stopped = time.perf_counter(), False
+    try:
+        sim.run(args.out, restart=args.restart)
+    except KeyboardInterrupt:  # a stop (the file, a signal): the state is saved, the parts so far kept
+        stopped = True
     total = time.perf_counter() - start
     parts = dict(SECONDS)
     for k, v in petsc_parts().items():
@@ -109,7 +115,8 @@ def run(args) -> None:
     every = c.gather(mine) if c is not None else [mine]
     if ranks.is_root():
         with open(os.path.join(args.out, "parts.json"), "w") as f:
-            json.dump(dict(ranks=len(every), per_rank=every), f, indent=1)
+            json.dump(dict(ranks=len(every), stopped=stopped, per_rank=every), f, indent=1)
+    return stopped
 
 
 def limits(run_dir: str, cfg) -> dict:
@@ -185,6 +192,7 @@ def main(argv=None):
     r.add_argument("--t-end", type=float, default=500.0)
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     r.add_argument("--restart", action="store_true", help="continue DIR's run (the parts then count this part only)")
+    r.add_argument("--stop-file", help="stop when this file appears: the state saved, the parts so far written")
     r.add_argument("--window", default="150:300", help="the planar front's window of t")
     r.add_argument("--no-planar", action="store_true")
     p = sub.add_parser("report")
@@ -192,8 +200,9 @@ def main(argv=None):
     p.add_argument("--window", default="150:300", help="the planar front's window of t (150:300, 100:150, 50:100)")
     p.add_argument("--no-planar", action="store_true")
     args = ap.parse_args(argv)
+    stopped = False
     if args.what == "run":
-        run(args)
+        stopped = run(args)
         args.dir = args.out
         if ranks.size() > 1:  # the strip is a one-process run: from the MPI job, only the rest
             args.no_planar = True
@@ -201,7 +210,8 @@ def main(argv=None):
                 print(f"the planar front: python benchmarks/time_to_answer.py report {args.dir} (one process)")
     if ranks.is_root():
         report(args)
+    return 1 if stopped else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -71,8 +71,10 @@ CASES = {
                    FA + ["run", f"{EX}/fig3.toml", "--set", "mesh.Ly=150.0", "--set", "mesh.dx=2.0", "--out", "OUT"],
                    SHORT_RUN, True),
     "fig3-adaptive": ("examples/fig3_adaptive.toml (600 x 450, dx_min = 0.5, t = 500)",
-                      FA + ["run", f"{EX}/fig3_adaptive.toml", "--set", "adapt.grad_h=0.2", "--set",
-                            "adapt.grad_A=0.05", "--set", "initial.noise_length=8.0", "--out", "OUT"],
+                      FA + ["run", f"{EX}/fig3_adaptive.toml", "--set", "adapt.dx_min=0.5", "--set",
+                            "adapt.body_dx=0", "--set", "time.rtol=0.01", "--set", "time.atol=0.01", "--set",
+                            "adapt.grad_h=0.2", "--set", "adapt.grad_A=0.05", "--set", "initial.noise_length=8.0",
+                            "--out", "OUT"],
                       SHORT_RUN, True),
 }
 

@@ -4,7 +4,8 @@
     python docs/figures.py --quick --out DIR                           # coarse, in about a minute (the test)
     python docs/figures.py --only fig1,fig2 [--out DIR]                # some of them
 
-FIG3_RUN_DIR is a run of examples/fig3_adaptive.toml to t = 500 (docs/timings.md: about half an hour on 2 MPI ranks).
+FIG3_RUN_DIR is a run of examples/fig3_adaptive.toml to t = 500 (the committed pictures: its one-zone setting of
+dx_min = 0.5 from its header, about half an hour on 2 MPI ranks; docs/timings.md).
 Without --run (and with --quick) the Fig. 3 pictures come from a small run made here. The chute
 picture is examples/runout.toml to t = 30, made here. ``main`` returns the figures' numbers.
 """
@@ -28,7 +29,7 @@ NAMES = ("fig1", "fig2", "fig3", "chute", "adaptive_mesh")
 def small_fig3(out: str) -> str:
     """The Fig. 3 set-up shrunk to 150 x 60 on an adaptive mesh, to t = 60: a stand-in run."""
     sets = ["mesh.Lx=150.0", "mesh.Ly=60.0", "time.t_end=60.0", "output.interval=10.0", "initial.x_center=30.0",
-            "adapt.dx_min=1.0", "adapt.dx_max=4.0", "initial.noise=0.05", "scheme.mass_h=lumped",
+            "adapt.dx_min=1.0", "adapt.body_dx=0", "adapt.dx_max=4.0", "initial.noise=0.05", "scheme.mass_h=lumped",
             "scheme.mass_A=lumped", "scheme.reaction=nodal", "scheme.mobility=centroid"]
     fa.Simulation(fa.load_config(os.path.join(EXAMPLES, "fig3_adaptive.toml"), sets)).run(out)
     return out

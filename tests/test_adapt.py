@@ -397,7 +397,8 @@ def _planar_speed(out, sets, window=(30.0, 60.0)):
     from conftest import EXAMPLES
 
     base = ["mesh.Ly=2.0", "adapt.dx_max=2.0", "initial.noise=0.0", f"time.t_end={window[1]}",
-            f"output.interval={window[1]}"]
+            f"output.interval={window[1]}",  # one fine zone, as the measurements quoted were made
+            "adapt.body_dx=0", "adapt.grad_h=0.05", "adapt.grad_A=0.02", "time.rtol=0.01", "time.atol=0.01"]
     Simulation(config.load(os.path.join(EXAMPLES, "fig3_adaptive.toml"), base + sets)).run(out)
     d = read_diagnostics(os.path.join(out, "diagnostics.csv"))
     assert np.abs(d["mass_drift"]).max() < 1e-12

@@ -107,7 +107,7 @@ def test_own_chute_example_meshes_runs_and_draws_a_chute_of_its_own(tmp_path):
 # large), run through the library, with mass exact.
 SHRINK = {"fig3.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "mesh.dx": 1.0},
           "fig3_adaptive.toml": {"mesh.Lx": 60.0, "mesh.Ly": 12.0, "adapt.dx_min": 1.0, "adapt.dx_max": 2.0,
-                                 "initial.x_center": 20.0},
+                                 "adapt.body_dx": 2.0, "initial.x_center": 20.0},
           "beta_sign.toml": {"mesh.Ly": 6.0},
           "lab_chute.toml": {"mesh.Lx": 200.0, "mesh.Ly": 40.0, "adapt.dx_min": 1.0, "adapt.dx_max": 4.0}}
 
@@ -157,6 +157,7 @@ BENCHMARK_RUNS = {  # script, arguments (DIR: the test's directory), rows printe
     "time_to_answer": ("time_to_answer.py", ["run", "--out", "DIR/tta", "--t-end", "1", "--set", "mesh.Lx=60",
                                              "--set", "mesh.Ly=30", "--set", "initial.x_center=15", "--window",
                                              "0.5:1"], 5),  # limits, the parts' header, rule and row, planar
+    "peers": ("peers.py", ["--nodes", "2000", "--repeat", "1", "--only", "project"], 1),  # dolfinx: not here
     "schemes-pattern": ("schemes.py", ["--pattern"], 3),  # the rule line, then P1's and P2's rows
     "schemes-cost": ("schemes.py", ["--cost", "2000", "--repeat", "1", "--only", "lumped,gauss_all_consistent",
                                     "--gauss-degrees", "4,2"], 5),  # the header and rule, then a row a rule
@@ -180,7 +181,7 @@ def test_benchmarks_run_small(tmp_path, name):
         assert sum(row[k] for k in classes) == row["steps"] > 0
         part = row["parts"]["per_rank"][0]
         assert part["other"] >= 0 and part["assembly"] > 0 and part["krylov"] > 0
-        assert row["planar"]["dx_min"] == 0.5 and np.isfinite(row["planar"]["V"])
+        assert row["planar"]["dx_min"] == 0.25 and np.isfinite(row["planar"]["V"])
     if name != "fig3-adaptive":
         return
     proc = subprocess.run([sys.executable, os.path.join(BENCHMARKS, "fig3_observables.py"), str(tmp_path / "ad"),
