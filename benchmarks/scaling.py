@@ -10,8 +10,8 @@
   ||R|| < 1e-8 ||R_0||. Per rank: its nodes (owned, ghosts), its peak memory, the seconds of the
   parts, and the values it receives per step (the ghost exchanges of the state and the Krylov
   products with J).
-* ``step``: the same step on the replicated mesh (every rank holds the whole; each assembles its
-  own elements).
+* ``step``: the same step on the replicated design (every rank holds and assembles the whole
+  mesh; PETSc solves on its rows), for comparison.
 * ``segment``: a stretch of a saved run (say Fig. 3 at dx_min = 0.5 or 0.25): DIR is linked
   (hard links, nothing is copied or changed) into a scratch directory and restarted there for
   ``span`` units of t; an adaptive run's mesh is distributed by base cells (each rank its pieces),

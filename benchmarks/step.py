@@ -25,7 +25,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 import fem_avalanche as fa
-from fem_avalanche.solver import backend as backends
 from fem_avalanche.solver.reference import reference_evaluate
 
 
@@ -68,8 +67,8 @@ def fluidized(n, solver=None):
     dom, u0 = fluidized_square(n)
     params = PARAMS
     solver = solver or fa.SolverOptions(linear="amg", newton_tol=1e-6)  # reaches |R| / |R0| < 1e-8
-    # under mpirun (benchmarks/scaling.py) each rank assembles its own elements
-    system = fa.solver.P1System(dom, params, partition=backends.partition(solver, dom))
+    # under mpirun (benchmarks/scaling.py step) every rank assembles the whole: the replicated design
+    system = fa.solver.P1System(dom, params)
     return dom, params, fa.solver.BDF2(system, fa.TimeOptions(dt_init=0.1), solver), u0
 
 

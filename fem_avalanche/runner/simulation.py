@@ -184,8 +184,7 @@ class Simulation:
         """Mesh-dependent parts: fields, system, stepper (and this Simulation's view of them)."""
         cfg, self.domain = self.cfg, domain
         self.fields = fields_mod.evaluate(cfg.fields.expressions(), domain.dof_coords)
-        self.system = S = P1System(domain, self.params, cfg.scheme, fields=self.fields,
-                                   partition=None if self.distributed else backend.partition(cfg.solver, domain))
+        self.system = S = P1System(domain, self.params, cfg.scheme, fields=self.fields)
         self.stepper = BDF2(S, cfg.time, cfg.solver, u_dirichlet=self.inflow_values)
         self.disc = Discretization(domain, S, self.stepper, {k: v[domain.dof] for k, v in self.fields.items()})
         return self.disc

@@ -47,7 +47,7 @@ class Blocks:
     hA: sp.csr_matrix
     Ah: sp.csr_matrix
     AA: sp.csr_matrix
-    owner: Any = None  # a distributed assembly's petsc.Partition: which rank's rows are right
+    owner: Any = None  # a distributed mesh's layout (petsc.Layout): which rank's rows are right
 
     @property
     def n(self) -> int:
@@ -107,8 +107,6 @@ class P1System:
         The discretization's rules (default: the default scheme).
     fields : dict, optional
         dof values of ``phi`` and ``delta0`` (a varying inclination).
-    partition : petsc.Partition, optional
-        Assemble this MPI rank's elements only.
     frame_velocity, frame_diffusion : float
         V and eps of a co-moving frame (F - V D_x u + eps K u; the soliton's relaxation).
 
@@ -123,16 +121,14 @@ class P1System:
     """
 
     def __init__(self, domain: Domain, params: Parameters, scheme: SchemeSettings | None = None, *,
-                 fields: dict | None = None, partition=None, frame_velocity: float = 0.0,
+                 fields: dict | None = None, frame_velocity: float = 0.0,
                  frame_diffusion: float = 0.0):
         """``scheme``: the discretization's choices (``SchemeSettings``; None: the default
         scheme), read here once: the reaction's rule ("nodal", the vertex rule, or "gauss" for
         int f v), the mobility's ("centroid" or "gauss" for int h^3 A+ (...) in the flux of h;
         1/phi: the centroid's), the degree of the "gauss" rules, and the masses, which the time
         stepper takes from here (``BDF2``), so that one scheme holds for every term.
-        ``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py);
-        ``partition`` (petsc.Partition): assemble only this MPI rank's elements, F completed by
-        the other ranks' rows, J right on its own rows.
+        ``fields``: optional dof values of phi and delta0 (a varying inclination, fields.py).
         Long on purpose: everything a mesh allows to compute once (geometry, the CSR pattern and
         the slot order of its entries, the boundary facets' data) is computed here, in order."""
         self.domain, self.params = domain, params
@@ -153,9 +149,6 @@ class P1System:
         mesh = domain.mesh
         p, t = mesh.p, mesh.t
         self.n = n = domain.ndof
-        self.partition, whole = partition, t
-        if partition is not None:
-            t = t[:, partition.elements]
         self.t = td = domain.dof[t]  # (3, ne) dof connectivity
 
         # Everything element-wise is stored vertex-major, (..., ne), so that each kernel below
@@ -192,10 +185,6 @@ class P1System:
         self.pos[order] = np.cumsum(new) - 1
         # the same sort lists each slot's local entries, for the threaded gather (kernels.py)
         self._starts = np.append(np.flatnonzero(new), len(sk)).astype(np.int64)
-        if partition is not None:  # rows no owned element reaches keep their diagonal (BDF2 adds M there)
-            ukeys = np.union1d(ukeys, np.arange(n, dtype=np.int64) * (n + 1))
-            self.pos = np.searchsorted(ukeys, keys).astype(np.int32)
-            self._starts = np.searchsorted(self.pos[order], np.arange(len(ukeys) + 1)).astype(np.int64)
         self._entries = slot_entries(order, self.S_area)
         self.indices = (ukeys % n).astype(np.int32)
         self.indptr = np.searchsorted(ukeys // n, np.arange(n + 1)).astype(np.int32)
@@ -206,7 +195,7 @@ class P1System:
         self._ventries = np.argsort(self.vpos, kind="stable")  # for gathered_sums: bincount's order
         self._vstarts = np.searchsorted(self.vpos[self._ventries], np.arange(n + 1)).astype(np.int64)
 
-        self.mass = lumped_mass(domain, self.area if partition is None else None)  # all of it: total mass
+        self.mass = lumped_mass(domain, self.area)
         self.laplace = self._scatter(self.S_area)
         self._L = self._csr(self.laplace)
         # Vertex rule of int h_x v: (D_x h)_a = sum_K |K|/3 (h_x)_K. Since f is affine in h_x,
@@ -222,17 +211,13 @@ class P1System:
             d = p[:, e[1]] - p[:, e[0]]
             length = np.hypot(*d)
             normal = np.stack([d[1], -d[0]]) / length
-            inward = p[:, whole[:, mesh.f2t[0, f]]].mean(1) - p[:, e[0]]
+            inward = p[:, t[:, mesh.f2t[0, f]]].mean(1) - p[:, e[0]]
             normal *= np.sign((normal * inward).sum(0)) * -1.0
             ed = domain.dof[e]
             fr = np.repeat(ed.T, 2, axis=1).ravel()
             fc = np.tile(ed.T, (1, 2)).ravel()
             self.out = dict(e=ed, w=0.5 * length * normal[0] * params.alpha,
                             pos=np.searchsorted(ukeys, fr.astype(np.int64) * n + fc))
-            if partition is not None:  # assembled on the facets with an owned end (the flux: on all)
-                mine = partition.mine[ed].any(0)
-                self.out.update(flux_e=ed, flux_w=self.out["w"], e=ed[:, mine], w=self.out["w"][mine],
-                                pos=self.out["pos"].reshape(-1, 4)[mine].ravel())
             if self.space.distributed:  # the outflow: summed on the facets of owned cells, once
                 mine = self.space.cells[mesh.f2t[0, f]]
                 self.out.update(flux_e=ed[:, mine], flux_w=self.out["w"][mine])
@@ -292,8 +277,6 @@ class P1System:
             Fh += eps * (self._L @ h) - V * (self.Dx @ h)
             FA += eps * (self._L @ A) - V * (self.Dx @ A)
         F = np.concatenate([Fh, FA])
-        if self.partition is not None:
-            F = self.partition.complete(F)
         if not jacobian:
             return F, None
 
@@ -317,7 +300,7 @@ class P1System:
             d_hh += eps * self.laplace - V * self.Dx.data
             d_AA += eps * self.laplace - V * self.Dx.data
         hh, hA, Ah, AA = (self._csr(d) for d in (d_hh, d_hA, d_Ah, d_AA))
-        owner = self.space.layout if self.space.distributed else self.partition
+        owner = self.space.layout if self.space.distributed else None
         return F, Blocks(hh, hA, Ah, AA, owner=owner)
 
     def boundary_fluxes(self, u: np.ndarray) -> tuple[float, float]:
@@ -348,15 +331,6 @@ class P1System:
         pattern (no extra non-zeros). Its row sums are the lumped ``mass``, so sum_i (M h)_i is
         the same total mass."""
         return self._csr(self._scatter(_element_mass(self.area)))
-
-    @cached_property
-    def consistent_mass_all(self) -> sp.csr_matrix:
-        """``consistent_mass`` of the whole mesh: itself, unless only a rank's elements are assembled."""
-        if self.partition is None:
-            return self.consistent_mass
-        t, local = self.domain.dof[self.domain.mesh.t], _element_mass(areas(self.domain.mesh.p, self.domain.mesh.t))
-        rows, cols = np.broadcast_to(t[:, None, :], local.shape), np.broadcast_to(t[None, :, :], local.shape)
-        return sp.csr_matrix((local.ravel(), (rows.ravel(), cols.ravel())), shape=(self.n, self.n))
 
 
 def _element_mass(area: np.ndarray) -> np.ndarray:

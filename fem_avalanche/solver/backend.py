@@ -6,7 +6,7 @@ from .. import ranks
 from ..errors import InputError
 from ..progress import warn
 from .linalg import LinearSolver
-from .petsc import Partition, PETScLinearSolver
+from .petsc import PETScLinearSolver
 
 MIN_NODES_PER_RANK = 16  # a partition of fewer may leave a rank none (PT-Scotch's parts)
 
@@ -33,16 +33,6 @@ def check_ranks(dofs: int) -> None:
         raise InputError(f"{ranks.size()} MPI ranks for a mesh of {dofs} nodes: each rank needs"
                          f" {MIN_NODES_PER_RANK} or more of its own; use at most {dofs // MIN_NODES_PER_RANK}"
                          " ranks, or a finer mesh")
-
-
-def partition(s, domain):
-    """The nodes and elements this rank assembles (petsc.Partition) when a replicated mesh (an
-    adaptive run's) is on several MPI ranks with the petsc backend; None (every rank, or the one
-    process, assembles all)."""
-    if resolved(s) != "petsc" or ranks.size() == 1:
-        return None
-    check_ranks(domain.ndof)
-    return Partition(domain.dof[domain.mesh.t], domain.ndof)
 
 
 def linear_solver(s):

@@ -104,25 +104,6 @@ class Layout:
         return pointer, col[order], fills
 
 
-class Partition(Layout):
-    """The nodes each rank owns, for an assembly that each rank does on its own elements only (those
-    with an owned vertex, so that its owned rows are complete): ``complete(F)`` gathers the owned
-    rows of every rank into the whole F, on every rank."""
-
-    def __init__(self, t: np.ndarray, n: int):
-        """t: (3, ne) dof connectivity of the whole mesh; the owners: PT-Scotch's, on its node graph."""
-        import scipy.sparse as sp
-        comm = petsc().COMM_WORLD
-        rows, cols = np.repeat(t, 3, axis=0).ravel(), np.tile(t, (3, 1)).ravel()
-        graph = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-        super().__init__(_partition(graph.indptr, graph.indices, comm), comm)
-        self.elements = np.flatnonzero(self.mine[t].any(0))  # every element of an owned node
-
-    def complete(self, F: np.ndarray) -> np.ndarray:
-        """F (length 2n, right on the owned rows) with every rank's owned rows."""
-        return self.gather(np.concatenate([F[:self.n][self.own], F[self.n:][self.own]]))
-
-
 def _fixed_scotch_seed() -> None:
     """Scotch draws its random numbers from a seed of the clock unless built with a fixed one
     (Debian's is not), and its threads race: the same mesh would be split differently in every

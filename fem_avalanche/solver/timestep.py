@@ -201,8 +201,8 @@ class BDF2:
         self.M = np.concatenate([S.mass, S.mass])
         # the consistent mass matrix of an equation, or None: the lumped one (the vector M)
         # (on a rank's elements only, J's: consistent_mass; M x for the residual: the whole mesh's)
-        self.M_h = S.consistent_mass_all if S.scheme.mass_h == "consistent" else None
-        self.M_A = S.consistent_mass_all if S.scheme.mass_A == "consistent" else None
+        self.M_h = S.consistent_mass if S.scheme.mass_h == "consistent" else None
+        self.M_A = S.consistent_mass if S.scheme.mass_A == "consistent" else None
         d = S.dirichlet
         # the held inflow rows of a consistent h-mass: their M_h dh/dt is inflow (boundary_fluxes)
         self._M_h_inflow = self.M_h[d] if self.M_h is not None and len(d) else None
