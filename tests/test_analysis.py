@@ -61,6 +61,27 @@ def test_compiled_crossing_search_follows_its_rule(rng):
                                           rule(f, xs, inside, periodic, 10.0))
 
 
+def test_the_sparse_crossing_search_is_the_dense_one(rng):
+    """analysis._sparse_crossings of the samples a distributed run sends (every positive one and
+    the one after each, plus any others) against _crossings of the whole lines, and of the lines
+    with -1 where nothing was sent."""
+    from fem_avalanche.runner.analysis import _crossings, _sparse_crossings
+
+    for _ in range(500):
+        lines, n = int(rng.integers(1, 6)), int(rng.integers(2, 30))
+        f = np.round(rng.normal(size=(lines, n)) + rng.normal(), int(rng.integers(0, 3)))
+        xs, inside = np.sort(rng.random(n)) * 10.0, rng.random((lines, n)) < 0.8
+        for periodic in (True, False):
+            after = np.roll(f > 0, 1, axis=1)
+            if not periodic:
+                after[:, 0] = False
+            sent = (f > 0) | after | (rng.random((lines, n)) < rng.choice([0.0, 0.3]))
+            rows = np.flatnonzero(sent.ravel()).astype(np.int64)
+            got = _sparse_crossings(rows, f.ravel()[rows], n, lines, xs, inside, periodic, 10.0)
+            np.testing.assert_array_equal(got, _crossings(f, xs, inside, periodic, 10.0))
+            np.testing.assert_array_equal(got, _crossings(np.where(sent, f, -1.0), xs, inside, periodic, 10.0))
+
+
 def test_fingers_of_a_broken_front_are_counted(dom):
     """Three tips, and between two of them no avalanche at all (A = 0 on those lines)."""
     front = lambda y: 30.0 + 2.5 * np.cos(2 * np.pi * 3 * y / LY)

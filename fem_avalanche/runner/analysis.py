@@ -158,6 +158,42 @@ def _crossings(f, xs, inside, periodic, Lx):
     return x0
 
 
+@njit(cache=True)
+def _sparse_crossings(rows, values, n, lines, xs, inside, periodic, Lx):
+    """``_crossings`` of lines known by some of their samples: ``rows`` (ascending flat indices
+    j n + i) and their ``values``; a sample not given counts as -1 (below zero). Exact when the
+    given ones hold every positive sample and the one after each (``Rows.crossing_samples``)."""
+    x0 = np.full(lines, np.nan)
+    m, start = len(rows), 0
+    while start < m:
+        j = rows[start] // n
+        end = start
+        while end < m and rows[end] // n == j:
+            end += 1
+        k = start
+        for q in range(start + 1, end):
+            if values[q] > values[k]:
+                k = q
+        if values[k] > 0:
+            col, p, i1, f1 = rows[k] % n, k, -1, -1.0
+            for step in range(1, n if periodic else n - col):
+                c = (col + step) % n
+                q = p + 1 if p + 1 < end else start
+                f1 = values[q] if rows[q] % n == c and q != p else -1.0
+                if f1 <= 0:
+                    i1 = c
+                    break
+                p = q
+            if i1 >= 0 and inside[j, i1]:
+                i0, f0 = (i1 - 1) % n, values[p]
+                xa, xb = xs[i0], xs[i1]
+                if periodic and xb < xa:
+                    xb += Lx
+                x0[j] = xa + f0 / (f0 - f1) * (xb - xa)
+        start = end
+    return x0
+
+
 class FrontAnalysis:
     """The leading edge x0(y) of the avalanche and what is measured on it (paper Fig. 3).
 
@@ -238,9 +274,10 @@ class FrontAnalysis:
         unfolded mesh (``u[dof]``, or a VTU file's point data)."""
         nodal = A_nodes if self.field == "A" else h_nodes - self.h0
         if getattr(self.sample, "distributed", False):  # only the samples the search reads travel
-            f = self.sample.crossing_samples(nodal, self.threshold, len(self.xs), self.periodic)
-        else:
-            f = self._lines(nodal) - self.threshold
+            rows, values = self.sample.crossing_samples(nodal, self.threshold, len(self.xs), self.periodic)
+            return self._unwrap(_sparse_crossings(rows, values, len(self.xs), self.lines, self.xs, self.inside,
+                                                  self.periodic, self.Lx))
+        f = self._lines(nodal) - self.threshold
         return self._unwrap(_crossings(f, self.xs, self.inside, self.periodic, self.Lx))
 
     def _unwrap(self, x0):

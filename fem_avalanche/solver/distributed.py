@@ -206,11 +206,11 @@ class Rows:
         self.part.mpi.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out
 
-    def crossing_samples(self, nodal: np.ndarray, shift: float, n: int, periodic: bool) -> np.ndarray:
-        """f = (M @ nodal) - shift, rows as lines of n samples, with the true value only where a
-        search for the first f <= 0 after a line's maximum reads it (every f > 0, and the sample after
-        each one), -1 elsewhere: each rank sends only those of its rows (the avalanche's, and the ends
-        of its runs of rows), not the whole lines."""
+    def crossing_samples(self, nodal: np.ndarray, shift: float, n: int, periodic: bool) -> tuple:
+        """(rows, values), rows ascending: of f = (M @ nodal) - shift, rows as lines of n samples,
+        the samples a search for the first f <= 0 after a line's maximum reads (every f > 0, and the
+        sample after each one): each rank sends only those of its rows (the avalanche's, and the
+        ends of its runs of rows), not the whole lines, and no rank makes the whole lines."""
         r = self.rows  # ascending
         v = self.local @ nodal - shift
         col = r % n
@@ -221,10 +221,10 @@ class Rows:
             own_prev = r[at] == prev  # the sample before is this rank's too
             send |= ~own_prev | (own_prev & (v[at] > 0))
         parts = self.part.mpi.allgather((r[send], v[send]))
-        out = np.full(self.shape[0], -1.0)
-        for rows, values in parts:
-            out[rows] = values
-        return out.reshape(-1, n)
+        rows = np.concatenate([p[0] for p in parts]).astype(np.int64)
+        values = np.concatenate([p[1] for p in parts])
+        order = np.argsort(rows, kind="stable")  # each row is one rank's: no row twice
+        return rows[order], values[order]
 
     def line_sums(self, nodal: np.ndarray, shift: float, weights: np.ndarray, inside: np.ndarray) -> np.ndarray:
         """Per line (rows as lines of len(weights) samples): sum_i weights_i (M @ nodal - shift)_i over
