@@ -103,8 +103,10 @@ def run(args) -> bool:
     start, stopped = time.perf_counter(), False
     try:
         sim.run(args.out, restart=args.restart)
-    except KeyboardInterrupt:  # a stop (the file, a signal): the state is saved, the parts so far kept
+    except fa.RunError as exc:  # a stop (the file, a signal): the state is saved, the parts so far kept
         stopped = True
+        if ranks.is_root():
+            print(f"stopped: {exc}", flush=True)
     total = time.perf_counter() - start
     parts = dict(SECONDS)
     for k, v in petsc_parts().items():

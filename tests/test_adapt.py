@@ -140,7 +140,6 @@ def test_an_adapted_mesh_is_the_refined_one_in_an_order_with_locality(monkeypatc
     assert dofs(dom) == dofs(raw)
 
 
-@pytest.mark.parametrize("criteria", [dict(grad_h=0.05, grad_A=0.02), dict(grad_h=0.1, grad_A=0.0, A_above=0.3)])
 def body_and_tip(dom, x_tip):
     """h: a gentle slope (0.1) over the fluidized layer x in [8, 52], and a steep step (slope up
     to 1) at x_tip; A = 1 on the layer, 0 outside."""
@@ -195,6 +194,7 @@ def test_a_body_zone_takes_its_own_size_and_the_tip_the_finest():
     assert again.core.shape[0] == 3 and (again.core[2] == 0.25).all()
 
 
+@pytest.mark.parametrize("criteria", [dict(grad_h=0.05, grad_A=0.02), dict(grad_h=0.1, grad_A=0.0, A_above=0.3)])
 def test_the_compiled_due_check_marks_as_marked_does(rng, criteria):
     """``Adapter.due`` asks a compiled one-pass kernel whether any element outside the safe zone
     is marked: it must answer as ``marks`` does, on random states and element sets, and at
