@@ -17,7 +17,7 @@ zone z's criteria *mark*: fluidized ones (A > 1e-3 at a vertex) with |grad h| > 
 |grad A| > grad_A, and those with A > A_above, for the finest; body_grad_h and body_grad_A for the
 body (the fluidized layer behind the front's tip, which can take coarser cells than the tip).
 The Lipschitz size field bounds the grading (neighbours differ by at most 2x). On a periodic
-side the refinement's closure passes across the seam (``MeshTri.refined_across``): a split seam
+side the refinement's closure passes across the seam (``MeshTri.refined_tracked``): a split seam
 facet splits its image, so the seam is refined like any interior line and both images carry the
 same nodes. Boundary tags pass to the facets that lie on
 a tagged base facet; new boundary nodes lie on the straight base facets (a curved wall keeps the
@@ -359,7 +359,7 @@ class Adapter:
 
     def refine(self, mesh: MeshTri, mark: np.ndarray, partial: bool = False) -> MeshTri:
         """mesh.refined(marked), with the closure across the periodic seams
-        (``MeshTri.refined_across``), so that both images of a seam carry the same nodes."""
+        (``MeshTri.refined_tracked``), so that both images of a seam carry the same nodes."""
         pairs = self._seam_pairs(mesh, partial) if self.base.periodic else None
         return mesh.refined_tracked(np.flatnonzero(mark), pairs)[0]
 

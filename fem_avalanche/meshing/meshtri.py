@@ -6,9 +6,10 @@ columns as structured records: at 120 000 elements that is about 150 ms, and eve
 The key min * n + max of each edge sorts in the same order (lexicographic in the sorted vertex
 pair), so ``np.unique`` on the keys gives the same ``facets`` and ``t2f``, about 10x faster.
 
-``refined_across`` is ``refined(marked)`` on a periodic mesh: the closure of the red-green-blue
-refinement also passes between the two images of each seam facet, as between the two elements
-of an interior facet, so that a seam is refined like any other line of the mesh.
+``refined_tracked`` is ``refined(marked)`` that also says which element each new one lies in;
+given a periodic mesh's seam pairs, the closure of the red-green-blue refinement also passes
+between the two images of each seam facet, as between the two elements of an interior facet, so
+that a seam is refined like any other line of the mesh.
 
 ``renumbered`` orders the nodes of a mesh by reverse Cuthill-McKee and its elements by their
 smallest vertex. Refinement appends every new node, so an adapted mesh's elements span its
@@ -36,15 +37,11 @@ class MeshTri(skfem.MeshTri):
         self._facets = np.ascontiguousarray(np.array([keys // n, keys % n], dtype=t.dtype))
         self._t2f = inverse.reshape(len(self.elem.refdom.facets), t.shape[1])
 
-    def refined_across(self, marked: np.ndarray, pairs: np.ndarray) -> "MeshTri":
-        """``refined(marked)`` where facet pairs[0, i] and pairs[1, i] are one facet (a periodic
-        seam's two images): skfem's closure (split an element's longest edge when any of its
-        edges is split), with a split image splitting its partner."""
-        return self.refined_tracked(marked, pairs)[0]
-
     def refined_tracked(self, marked: np.ndarray, pairs: np.ndarray | None = None) -> tuple["MeshTri", np.ndarray]:
-        """``refined(marked)`` (``refined_across(marked, pairs)`` with ``pairs``), and the element of
-        this mesh that each new element lies in."""
+        """``refined(marked)``, and the element of this mesh that each new element lies in. With
+        ``pairs``, facet pairs[0, i] and pairs[1, i] are one facet (a periodic seam's two images):
+        skfem's closure (split an element's longest edge when any of its edges is split), with a
+        split image splitting its partner."""
         m = dataclasses.replace(self, t=self._adaptive_sort_mesh(self.p, self.t), sort_t=False)
         if pairs is None:
             facets = self._adaptive_find_facets(m, marked)

@@ -128,34 +128,13 @@ class FrontTracker:
         return float(x0.mean()), float(np.sqrt(np.mean((x0 - x0.mean()) ** 2)))
 
 
-@njit(cache=True)
 def _crossings(f, xs, inside, periodic, Lx):
     """Per line j of f (lines, n): the first zero crossing downhill of the line's maximum (searched
     cyclically if periodic), interpolated linearly between samples; nan where the line has no
     positive value, no crossing, or crosses outside the domain (``inside``)."""
     lines, n = f.shape
-    x0 = np.full(lines, np.nan)
-    for j in range(lines):
-        k = 0
-        for i in range(1, n):
-            if f[j, i] > f[j, k]:
-                k = i
-        if not f[j, k] > 0:
-            continue
-        i1 = -1
-        for step in range(1, n if periodic else n - k):
-            i = (k + step) % n
-            if f[j, i] <= 0:
-                i1 = i
-                break
-        if i1 < 0 or not inside[j, i1]:
-            continue
-        i0 = (i1 - 1) % n
-        xa, xb = xs[i0], xs[i1]
-        if periodic and xb < xa:
-            xb += Lx
-        x0[j] = xa + f[j, i0] / (f[j, i0] - f[j, i1]) * (xb - xa)
-    return x0
+    return _sparse_crossings(np.arange(lines * n, dtype=np.int64), np.ascontiguousarray(f).ravel(), n, lines, xs,
+                             inside, periodic, Lx)
 
 
 @njit(cache=True)
@@ -179,7 +158,7 @@ def _sparse_crossings(rows, values, n, lines, xs, inside, periodic, Lx):
             for step in range(1, n if periodic else n - col):
                 c = (col + step) % n
                 q = p + 1 if p + 1 < end else start
-                f1 = values[q] if rows[q] % n == c and q != p else -1.0
+                f1 = values[q] if rows[q] % n == c else -1.0
                 if f1 <= 0:
                     i1 = c
                     break
@@ -244,6 +223,7 @@ class FrontAnalysis:
         nxs = int(round(self.Lx / spacing))
         self.xs = np.linspace(x0, x1, nxs + 1)[: nxs if self.periodic else None]
         self.sample: Any = row_sampling_matrix(domain.mesh, self.y, self.xs) if sampler is None else None
+        self._every: np.ndarray | None = None
         if sampler is not None:  # a distributed mesh's: each rank its points, ``inside`` the whole's
             self.sample, self.inside = sampler(domain, self.xs, self.y)
             self.inside = self.inside.reshape(self.lines, len(self.xs))
@@ -277,8 +257,11 @@ class FrontAnalysis:
             rows, values = self.sample.crossing_samples(nodal, self.threshold, len(self.xs), self.periodic)
             return self._unwrap(_sparse_crossings(rows, values, len(self.xs), self.lines, self.xs, self.inside,
                                                   self.periodic, self.Lx))
-        f = self._lines(nodal) - self.threshold
-        return self._unwrap(_crossings(f, self.xs, self.inside, self.periodic, self.Lx))
+        f = (self._lines(nodal) - self.threshold).ravel()
+        if self._every is None or len(self._every) != len(f):  # every sample's row, made once
+            self._every = np.arange(len(f), dtype=np.int64)
+        return self._unwrap(_sparse_crossings(self._every, f, len(self.xs), self.lines, self.xs, self.inside,
+                                              self.periodic, self.Lx))
 
     def _unwrap(self, x0):
         if not self.periodic:

@@ -219,7 +219,7 @@ class Rows:
         if len(r):
             at = np.minimum(np.searchsorted(r, prev), len(r) - 1)
             own_prev = r[at] == prev  # the sample before is this rank's too
-            send |= ~own_prev | (own_prev & (v[at] > 0))
+            send |= ~own_prev | (v[at] > 0)  # the first of a run of its rows, or after an f > 0
         parts = self.part.mpi.allgather((r[send], v[send]))
         rows = np.concatenate([p[0] for p in parts]).astype(np.int64)
         values = np.concatenate([p[1] for p in parts])
