@@ -7,9 +7,10 @@
     python benchmarks/planar_front.py --as-shipped --dx-min 0.25 --rtol 0.02   # the example's two zones
 
 The strip is examples/fig3_adaptive.toml (or --config) with Ly = 2, dx_max = 2, no noise and
-the adaptive mesh on, with one fine zone of dx_min where the layer varies (grad_h 0.05, grad_A
-0.02) and time.rtol = atol = 1e-2, as the docs' convergence tables were made (``--as-shipped``:
-the config's own zones and tolerances; dx_min is then swept below its body_dx). Its front stays
+the adaptive mesh on. The example is taken with one fine zone of dx_min where the layer varies
+(grad_h 0.05, grad_A 0.02) and time.rtol = atol = 1e-2, as the docs' convergence tables were made
+(``--as-shipped``: its own two zones and tolerances, dx_min then swept below its body_dx); another
+``--config`` with its own settings. Its front stays
 planar: the narrowest transverse wave, 2 pi / 2, is far outside the unstable band (q < 0.1). So
 the run is the avalanche of Fig. 3 before it fingers, on the same adaptive meshes, for a few
 hundred to a few ten thousand nodes. Its speed is the full domain's to a fraction of a percent
@@ -81,10 +82,10 @@ def main(argv=None):
     ap.add_argument("--config", default=FIG3, help="a rectangle's configuration (default examples/fig3_adaptive.toml)")
     ap.add_argument("--dx-min", default="1,0.5,0.25", help="comma-separated finest sizes, coarse to fine")
     ap.add_argument("--t-end", type=float, default=500.0)
-    ap.add_argument("--rtol", type=float, help="time.rtol and time.atol (default 1e-2; with --as-shipped the config's)")
+    ap.add_argument("--rtol", type=float, help="time.rtol and time.atol (default: 1e-2 for the example, else its own)")
     ap.add_argument("--as-shipped", action="store_true",
-                    help="the config's own fine zones and time tolerances (default: one zone, rtol 1e-2, as the"
-                         " convergence tables were made)")
+                    help="the example's own fine zones and time tolerances (default: one zone, rtol 1e-2, as the"
+                         " convergence tables were made; another --config always runs with its own)")
     ap.add_argument("--key", default="V_100_150", help="the speed whose order is estimated (default V_100_150)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="a config override for every run, e.g. scheme.mass_h=consistent (repeatable)")
@@ -97,8 +98,10 @@ def main(argv=None):
             ap.error(f"--dx-min {args.dx_min!r}: not a comma-separated list of numbers")
         if os.path.exists(args.out) and os.listdir(args.out):
             ap.error(f"--out {args.out} is not empty; choose another directory")
-        sets = STRIP + ([] if args.as_shipped else ONE_ZONE) + [f"time.t_end={args.t_end}",
-                                                                 f"output.interval={args.t_end}"] + args.set
+        # the example's tables' settings; another config (--config) is run with its own
+        pinned = not args.as_shipped and os.path.abspath(args.config) == os.path.abspath(FIG3)
+        sets = STRIP + (ONE_ZONE if pinned else []) + [f"time.t_end={args.t_end}",
+                                                       f"output.interval={args.t_end}"] + args.set
         if args.rtol:
             sets += [f"time.rtol={args.rtol}", f"time.atol={args.rtol}"]
         try:  # every configuration is checked before the first run
